@@ -1,0 +1,71 @@
+"""Native Navier-Stokes steps per second, side by side in one run.
+
+    python benchmarks/sim_throughput.py [--quick]
+
+Rows: the plain transcription of the Gym's loop (one env, 2000 Jacobi sweeps per step),
+our gymnasium env stepping one env (NumPy), and our batched torch rollout at B = 64 and 512
+in float64 (and float32, and CUDA when present). Ratios are to the plain loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from pdejepa.envs.gym_env import NavierStokes2DEnv
+from pdejepa.envs.gym_reference import reference_rollout
+from pdejepa.envs.ns2d import rollout
+
+
+def timed(fn, repeats: int = 3) -> float:
+    """Best wall time of ``repeats`` calls (after one warm-up call)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer steps (for a smoke test)")
+    args = parser.parse_args()
+    rs = np.random.RandomState(0)
+    n_ref, n_env, n_batch = (5, 50, 20) if args.quick else (40, 199, 100)
+    f1 = rs.uniform(-5, 5, (21, 21, 2))
+
+    rows = []
+    t = timed(lambda: reference_rollout(f1, rs.uniform(0, 4, n_ref)), repeats=1)
+    rows.append(("plain Gym loop, 1 env (NumPy)", n_ref / t))
+
+    env = NavierStokes2DEnv()
+
+    def run_env():
+        env.reset(seed=0)
+        for a in rs.uniform(0, 4, n_env):
+            env.step(np.array([a]))
+
+    rows.append(("pdejepa env, 1 env (NumPy)", n_env / timed(run_env)))
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for device in devices:
+        for dtype in (torch.float64, torch.float32):
+            for b in (64, 512) + ((4096,) if device == "cuda" else ()):
+                fb = rs.uniform(-5, 5, (b, 21, 21, 2))
+                ab = rs.uniform(0, 4, (b, n_batch))
+                t = timed(lambda: rollout(fb, ab, dtype=dtype, device=device), repeats=2)
+                rows.append((f"pdejepa rollout, B={b}, {str(dtype)[6:]}, {device}", b * n_batch / t))
+
+    base = rows[0][1]
+    print(f"{'configuration':44s} {'steps/s':>12s} {'speed-up':>10s}")
+    for name, sps in rows:
+        print(f"{name:44s} {sps:12.0f} {sps / base:9.0f}x")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""The evaluation metrics every result in pdejepa is reported in (one definition, used everywhere).
+
+Fields are (..., T, ny, nx, 2) arrays of velocity frames; actions (..., T-1) per native step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LAMBDA_A = 0.1  # the Gym's action-penalty weight
+A_REF = 2.0  # the Gym's reference action
+
+
+def kinetic_energy(fields: np.ndarray) -> np.ndarray:
+    """k(U) = sum(u^2 + v^2) / (2 * ny * nx), over the last three axes."""
+    ny, nx = fields.shape[-3], fields.shape[-2]
+    return np.sum(np.square(fields), axis=(-3, -2, -1)) / (2 * ny * nx)
+
+
+def field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Per-frame RMSE over the ny*nx*2 values."""
+    return np.sqrt(np.mean(np.square(fields - target), axis=(-3, -2, -1)))
+
+
+def late_mean(per_frame: np.ndarray) -> np.ndarray:
+    """Mean over the last quarter of the episode (frames 150..199 of 200)."""
+    n = per_frame.shape[-1]
+    return per_frame[..., n - n // 4:].mean(axis=-1)
+
+
+def late_field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
+    return late_mean(field_rmse(fields, target))
+
+
+def final_field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
+    return field_rmse(fields[..., -1, :, :, :], target[..., -1, :, :, :])
+
+
+def late_ke_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """RMSE between achieved and target kinetic energy over the last quarter."""
+    err = np.square(kinetic_energy(fields) - kinetic_energy(target))
+    return np.sqrt(late_mean(err))
+
+
+def frame_reward(frame: np.ndarray, target_frame: np.ndarray, action,
+                 lambda_a: float = LAMBDA_A, a_ref: float = A_REF):
+    """The Gym's reward of one step, scored on the frame it produced (..., ny, nx, 2):
+    r = -||U - U*||^2 / (2 ny nx) - (lambda_a / 2) (a - a_ref)^2."""
+    ny, nx = frame.shape[-3], frame.shape[-2]
+    sq = np.sum(np.square(frame - target_frame), axis=(-3, -2, -1))
+    return -sq / (2 * ny * nx) - lambda_a / 2 * np.square(action - a_ref)
+
+
+def step_rewards(fields: np.ndarray, target: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The reward of each step k of an episode: action k scored on frame k+1 vs target frame k+1."""
+    return frame_reward(fields[..., 1:, :, :, :], target[..., 1:, :, :, :], actions)
+
+
+def native_reward(fields: np.ndarray, target: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The Gym's episode return: step rewards summed over the episode."""
+    return step_rewards(fields, target, actions).sum(axis=-1)
+
+
+def action_total_variation(actions: np.ndarray) -> np.ndarray:
+    return np.abs(np.diff(actions, axis=-1)).sum(axis=-1)
+
+
+def mean_ci95(x: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95% normal-approximation confidence interval (1.96 SE)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.size < 2:
+        return float(x.mean()), float("nan")
+    return float(x.mean()), float(1.96 * x.std(ddof=1) / np.sqrt(x.size))

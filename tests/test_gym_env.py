@@ -1,0 +1,79 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from pdejepa import metrics
+from pdejepa.envs import ENV_ID
+from pdejepa.envs.gym_env import NavierStokes2DEnv
+from pdejepa.envs.initial_conditions import gym_initial_condition
+from pdejepa.envs.ns2d import rollout
+from pdejepa.envs.targets import named_target
+
+
+def test_env_checker_and_registration():
+    env = gym.make(ENV_ID)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.unwrapped.action_space.low[0] == 0 and env.unwrapped.action_space.high[0] == 4
+
+
+def test_episode_reward_equals_batched_rollout_metric():
+    env = NavierStokes2DEnv(target="B")
+    obs, _ = env.reset(seed=4)
+    f0, p0 = gym_initial_condition(4)
+    np.testing.assert_array_equal(obs, f0)
+    rs = np.random.RandomState(0)
+    acts = rs.uniform(0, 4, 199)
+    total, steps, done = 0.0, 0, False
+    frames = [obs]
+    while not done:
+        obs, r, done, trunc, info = env.step(np.array([acts[steps]], dtype=np.float32))
+        total += r
+        frames.append(obs)
+        steps += 1
+        assert not trunc and not info["action_clipped"]
+    assert steps == 199
+    applied = acts.astype(np.float32).astype(np.float64)
+    ref = rollout(f0[None], applied[None], np.full((1, 21, 21), p0))
+    np.testing.assert_allclose(np.stack(frames), ref[0], atol=1e-12)
+    expected = metrics.native_reward(ref, named_target("B").fields, applied[None])[0]
+    assert total == pytest.approx(expected, abs=1e-9)
+
+
+def test_clipping_nan_and_lifecycle():
+    env = NavierStokes2DEnv()
+    with pytest.raises(RuntimeError):
+        env.step(np.array([2.0]))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([7.0]))
+    assert info["action_clipped"] and info["applied_action"] == 4.0
+    _, _, _, _, info = env.step(np.array([-1.0]))
+    assert info["action_clipped"] and info["applied_action"] == 0.0
+    for bad in (np.nan, np.inf):
+        with pytest.raises(ValueError, match="finite"):
+            env.step(np.array([bad]))
+    with pytest.raises(ValueError, match="one lid speed"):
+        env.step(np.array([1.0, 2.0]))
+    env.reset(seed=0)
+    for _ in range(199):
+        env.step(np.array([2.0]))
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(np.array([2.0]))
+
+
+def test_reset_options():
+    env = NavierStokes2DEnv()
+    t = named_target("linear")
+    obs, _ = env.reset(options={"initial_fields": t.fields[0], "target": t.actions})
+    total = sum(env.step(np.array([a]))[1] for a in t.actions)
+    assert total == pytest.approx(-13.2335, abs=1e-4)  # tracking error 0, action penalty only
+    with pytest.raises(ValueError, match="initial_fields"):
+        env.reset(options={"initial_fields": np.zeros((3, 3, 2))})
+    bad = np.zeros((21, 21, 2))
+    bad[3, 3, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        env.reset(options={"initial_fields": bad})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"initail_fields": bad})
+    with pytest.raises(ValueError, match="target"):
+        env.reset(options={"target": "D"})
