@@ -1,0 +1,115 @@
+"""Checkpoints: weights in safetensors, everything else in JSON; written atomically, never unpickled.
+
+A checkpoint is a directory holding ``model.safetensors`` (the weights), ``meta.json``
+(format tag, configs, step, the weights' SHA-256) and optionally ``train_state.safetensors``
+(optimizer moments and RNG states, for bit-exact resume). It is written into a temporary
+sibling and renamed into place, so an interrupted save never leaves a half-written checkpoint
+under the final name.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT = "pdejepa-checkpoint"
+FORMAT_VERSION = 1
+MODEL_FILE, META_FILE, STATE_FILE = "model.safetensors", "meta.json", "train_state.safetensors"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
+                    train_state: dict[str, torch.Tensor] | None = None) -> Path:
+    """Write a checkpoint directory atomically (replacing an older one of the same name)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()}, tmp / MODEL_FILE)
+        if train_state is not None:
+            save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
+        meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
+                "model_sha256": sha256_file(tmp / MODEL_FILE)}
+        write_json_atomic(tmp / META_FILE, meta)
+        old = None
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def read_meta(path: Path) -> dict:
+    """meta.json of a checkpoint directory, validated (clear errors for foreign directories)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    meta_path = path / META_FILE
+    if not path.is_dir() or not meta_path.is_file():
+        raise ValueError(f"{path} is not a pdejepa checkpoint directory (no {META_FILE})")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{meta_path} is not valid JSON: {e}") from e
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: checkpoint format version {meta.get('format_version')} is not supported")
+    return meta
+
+
+def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    try:
+        return load_file(path)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise ValueError(f"{path} is corrupt or not a safetensors file: {e}") from e
+
+
+def load_checkpoint(path: Path, with_train_state: bool = False):
+    """(weights, meta[, train_state]) of a checkpoint directory; verifies the weights' hash."""
+    path = Path(path)
+    meta = read_meta(path)
+    model_path = path / MODEL_FILE
+    if not model_path.is_file():
+        raise ValueError(f"{path} has no {MODEL_FILE}")
+    if sha256_file(model_path) != meta.get("model_sha256"):
+        raise ValueError(f"{model_path} does not match the hash in {META_FILE}: the checkpoint is corrupt")
+    weights = _load_tensors(model_path)
+    if not with_train_state:
+        return weights, meta
+    state_path = path / STATE_FILE
+    if not state_path.is_file():
+        raise ValueError(f"{path} holds no training state ({STATE_FILE}); it cannot be resumed")
+    return weights, meta, _load_tensors(state_path)

@@ -1,0 +1,69 @@
+"""The world model's architecture, as one typed config (stored in every checkpoint)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Encoder E (ViT on the 21x21x2 field), residual predictor g and action decoder d.
+
+    ``history`` (K) latents and their actions condition g; one latent step is ``stride``
+    native solver steps. Histories shorter than K (an episode's start) are left-padded by
+    repeating the earliest latent, with ``pad_action`` as the missing actions.
+    """
+
+    grid: int = 21
+    channels: int = 2
+    patch: int = 3
+    width: int = 256
+    depth: int = 4
+    heads: int = 4
+    mlp_ratio: float = 4.0
+    latent_dim: int = 256
+    predictor_hidden: tuple[int, ...] = (512, 512)
+    decoder_hidden: int = 128
+    history: int = 4
+    stride: int = 2
+    pad_action: float = 2.0
+    field_scale: float = 2.5  # fields are divided by this before encoding
+    action_center: float = 2.0  # actions enter the networks as (a - center) / half_range
+    action_half_range: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.grid % self.patch:
+            raise ValueError(f"patch {self.patch} does not tile the {self.grid}x{self.grid} grid")
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        if self.history < 1 or self.stride < 1:
+            raise ValueError("history and stride must be >= 1")
+
+    @property
+    def n_tokens(self) -> int:
+        return (self.grid // self.patch) ** 2
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown model config keys {sorted(unknown)}")
+        d = dict(d)
+        if "predictor_hidden" in d:
+            d["predictor_hidden"] = tuple(d["predictor_hidden"])
+        return cls(**d)
+
+
+MODEL_PRESETS: dict[str, ModelConfig] = {
+    # The paper's table: latent 256, patch 3, depth 4, heads 4, predictor [512, 512], K=4, stride 2.
+    # The paper does not give the ViT width: 256 (= the latent size) is our choice.
+    "paper": ModelConfig(),
+    "cpu": ModelConfig(width=96, depth=3, heads=4, mlp_ratio=2.0),
+    "tiny": ModelConfig(width=16, depth=1, heads=2, mlp_ratio=2.0, latent_dim=16,
+                        predictor_hidden=(32, 32), decoder_hidden=16),
+}

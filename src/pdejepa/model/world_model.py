@@ -1,0 +1,111 @@
+"""The frozen world model the planner uses: encode fields, roll latents forward under actions.
+
+It knows nothing of goals or of the simulator: tensors in, latents out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from pdejepa.checkpoint import MODEL_FILE, load_checkpoint
+from pdejepa.model.config import ModelConfig
+from pdejepa.model.encoder import ViTEncoder
+from pdejepa.model.predictor import ActionDecoder, ResidualPredictor
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint directory from a checkpoint dir, its model.safetensors, or a training run
+    directory (its ``best`` checkpoint, else ``latest``)."""
+    path = Path(path)
+    if path.is_file() and path.name == MODEL_FILE:
+        return path.parent
+    for name in ("best", "latest"):
+        if (path / name).is_dir():
+            return path / name
+    return path
+
+
+class WorldModel(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.config = cfg
+        self.encoder = ViTEncoder(cfg)
+        self.predictor = ResidualPredictor(cfg)
+        self.action_decoder = ActionDecoder(cfg)
+        self.checkpoint_id: str | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def _scale_actions(self, a: torch.Tensor) -> torch.Tensor:
+        return (a - self.config.action_center) / self.config.action_half_range
+
+    def encode(self, fields: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Raw velocity fields (..., 21, 21, 2); mask (..., 21, 21), 1 = observed -> (..., D)."""
+        if fields.shape[-3:] != (self.config.grid, self.config.grid, self.config.channels):
+            raise ValueError(f"fields must end in {(self.config.grid, self.config.grid, self.config.channels)}, "
+                             f"got {tuple(fields.shape)}")
+        if mask is not None and mask.shape != fields.shape[:-1]:
+            raise ValueError(f"mask must have shape {tuple(fields.shape[:-1])}, got {tuple(mask.shape)}")
+        return self.encoder(fields / self.config.field_scale, mask)
+
+    # ------------------------------------------------------------------ dynamics
+    def step(self, z_hist: torch.Tensor, a_hist: torch.Tensor) -> torch.Tensor:
+        """z_{t+1} = z_t + g(z_{t-K+1..t}, a_{t-K+1..t}); z_hist (B, K, D), a_hist (B, K) raw."""
+        return z_hist[:, -1] + self.predictor(z_hist, self._scale_actions(a_hist))
+
+    def rollout(self, z_history: torch.Tensor, a_history: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Autoregressive rollout. z_history (B, K, D) oldest first, ending at z_t; a_history
+        (B, K-1) the actions between consecutive history latents; actions (B, H) the actions
+        a_t..a_{t+H-1} -> predicted z_{t+1..t+H} (B, H, D)."""
+        k = self.config.history
+        if z_history.ndim != 3 or z_history.shape[1] != k:
+            raise ValueError(f"z_history must be (B, {k}, D), got {tuple(z_history.shape)}")
+        if a_history.shape != (z_history.shape[0], k - 1) or actions.ndim != 2 or actions.shape[0] != z_history.shape[0]:
+            raise ValueError(f"a_history must be (B, {k - 1}) and actions (B, H); got "
+                             f"{tuple(a_history.shape)} and {tuple(actions.shape)}")
+        a_all = torch.cat([a_history, actions], dim=1)
+        zs = list(z_history.unbind(1))
+        out = []
+        for h in range(actions.shape[1]):
+            z_next = self.step(torch.stack(zs[-k:], dim=1), a_all[:, h:h + k])
+            zs.append(z_next)
+            out.append(z_next)
+        return torch.stack(out, dim=1)
+
+    def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The last K latents and the K-1 actions between them. Shorter histories (an episode's
+        start) are left-padded by repeating the earliest latent, with ``pad_action`` between."""
+        k = self.config.history
+        n = z_seen.shape[1]
+        if a_seen.shape[1] != n - 1:
+            raise ValueError(f"{n} latents need {n - 1} actions, got {a_seen.shape[1]}")
+        if n < k:
+            z_seen = torch.cat([z_seen[:, :1].expand(-1, k - n, -1), z_seen], dim=1)
+            pad = torch.full((a_seen.shape[0], k - n), self.config.pad_action, dtype=a_seen.dtype, device=a_seen.device)
+            a_seen = torch.cat([pad, a_seen], dim=1)
+        return z_seen[:, -k:], a_seen[:, a_seen.shape[1] - (k - 1):]
+
+    # ------------------------------------------------------------------ io
+    @classmethod
+    def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "WorldModel":
+        """Load a checkpoint (see :func:`resolve_checkpoint`); clear errors for foreign files."""
+        ckpt = resolve_checkpoint(path)
+        weights, meta = load_checkpoint(ckpt)
+        if "model_config" not in meta:
+            raise ValueError(f"{ckpt}: meta.json has no model_config")
+        model = cls(ModelConfig.from_dict(meta["model_config"]))
+        model.load_weights(weights, source=str(ckpt))
+        model.checkpoint_id = meta["model_sha256"]
+        return model.to(map_location).eval()
+
+    def load_weights(self, weights: dict[str, torch.Tensor], source: str = "checkpoint") -> None:
+        own = self.state_dict()
+        missing, unexpected = set(own) - set(weights), set(weights) - set(own)
+        bad = [k for k in set(own) & set(weights) if own[k].shape != weights[k].shape]
+        if missing or unexpected or bad:
+            raise ValueError(
+                f"{source} does not match this model config: missing {sorted(missing)[:3]}, "
+                f"unexpected {sorted(unexpected)[:3]}, wrong shapes {sorted(bad)[:3]}")
+        self.load_state_dict(weights)

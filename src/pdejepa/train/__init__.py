@@ -1,0 +1,1 @@
+"""Training the JEPA world model: config, masks, losses, objective, loop."""

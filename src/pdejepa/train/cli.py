@@ -1,0 +1,117 @@
+"""``pdejepa train`` and ``pdejepa plot training|masks``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+
+from pdejepa.train.config import TRAIN_PRESETS, TrainConfig
+
+
+def apply_overrides(cfg: TrainConfig, pairs: list[str]) -> TrainConfig:
+    """``key=value`` overrides (``model.width=64``, ``mask.p_full=0.2``); values parsed as JSON."""
+    d = cfg.to_dict()
+    for pair in pairs:
+        if "=" not in pair:
+            raise ValueError(f"--set expects key=value, got {pair!r}")
+        key, raw = pair.split("=", 1)
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node, parts = d, key.split(".")
+        for p in parts[:-1]:
+            if p not in node or not isinstance(node[p], dict):
+                raise ValueError(f"unknown config key {key!r}")
+            node = node[p]
+        if parts[-1] not in node:
+            raise ValueError(f"unknown config key {key!r}")
+        node[parts[-1]] = value
+    return TrainConfig.from_dict(d)
+
+
+def default_device(name: str) -> str:
+    if name != "auto":
+        return name
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def ensure_data(path: str | None, data_preset: str) -> Path:
+    """The --data file, or ``data/<preset>.h5``, generated (once) when missing."""
+    if path:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"no dataset at {p}; make one with `pdejepa data generate`")
+        return p
+    from pdejepa.data.config import preset
+    from pdejepa.data.generate import generate
+
+    p = Path("data") / f"{data_preset}.h5"
+    if not p.is_file():
+        print(f"generating the {data_preset!r} corpus at {p} (once)")
+        generate(preset(data_preset), p)
+    return p
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "train", help="train the JEPA world model (resumes when the run directory has a checkpoint)",
+        description="Train the world model on an offline corpus: both stages of the paper's schedule in "
+        "one run. Rerunning with the same --out resumes from its latest checkpoint. "
+        "Multi-GPU/CPU: torchrun --nproc_per_node=N -m pdejepa.train --preset paper.")
+    p.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="cpu")
+    p.add_argument("--out", default=None, help="run directory (default runs/<preset>)")
+    p.add_argument("--data", default=None, help="HDF5 corpus (default data/<data_preset>.h5, generated if missing)")
+    p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1 or auto")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--max-steps", type=int, default=None, help="stop after this many more steps (resume later)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run_train)
+
+    plot = sub.add_parser("plot", help="figures: training curves, masking protocol")
+    psub = plot.add_subparsers(dest="figure", metavar="FIGURE", required=True)
+    pt = psub.add_parser("training", help="the paper's four-panel training figure from a run directory")
+    pt.add_argument("run_dir")
+    pt.add_argument("--out", default=None, help="PNG path (default RUN_DIR/training.png)")
+    pt.set_defaults(func=run_plot_training)
+    pm = psub.add_parser("masks", help="the masking protocol: each pattern hiding about 60%%")
+    pm.add_argument("--out", default="masks.png")
+    pm.add_argument("--fraction", type=float, default=0.6)
+    pm.set_defaults(func=run_plot_masks)
+
+
+def run_train(args) -> int:
+    from pdejepa.train.loop import train
+
+    cfg = apply_overrides(TRAIN_PRESETS[args.preset], args.set)
+    if args.print_config:
+        print(json.dumps(dataclasses.asdict(cfg), indent=2))
+        return 0
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    data = ensure_data(args.data, cfg.data_preset)
+    out = Path(args.out or f"runs/{args.preset}")
+    train(cfg, out, data, device=default_device(args.device), max_steps=args.max_steps,
+          progress=not args.no_progress)
+    print(f"run directory: {out}")
+    return 0
+
+
+def run_plot_training(args) -> int:
+    from pdejepa.train.plots import plot_training
+
+    out = plot_training(Path(args.run_dir), args.out)
+    print(out)
+    return 0
+
+
+def run_plot_masks(args) -> int:
+    from pdejepa.train.plots import plot_masks
+
+    print(plot_masks(Path(args.out), args.fraction))
+    return 0

@@ -1,0 +1,83 @@
+"""Every training hyperparameter in one typed config, with the paper / cpu / tiny presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from pdejepa.model.config import MODEL_PRESETS, ModelConfig
+from pdejepa.train.masks import MaskConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    mask: MaskConfig = field(default_factory=MaskConfig)
+    data_preset: str = "paper"  # the corpus generated when no --data file is given
+    # optimisation: stage 1 warm-up + cosine; stage 2 a continuation from a lower peak, cosine to 0
+    steps: int = 50_000
+    continuation_steps: int = 50_000
+    batch_size: int = 128
+    lr: float = 3e-4
+    continuation_lr: float = 6e-5
+    min_lr: float = 0.0
+    warmup_steps: int = 2_000
+    weight_decay: float = 1e-2
+    grad_clip: float = 0.0  # 0 = off (the paper states none)
+    # windows: K history frames (model.history) and H future frames at model.stride
+    horizon: int = 12
+    pad_prob: float = 0.1  # share of windows whose history is padded as at an episode start
+    # losses
+    w_var: float = 1.0
+    w_cov: float = 1.0
+    w_str: float = 0.1
+    w_act: float = 10.0
+    gamma: float = 0.4
+    vicreg_eps: float = 1e-4
+    cos_eps: float = 1e-8
+    # run
+    precision: str = "fp32"  # fp32 | bf16 (autocast)
+    seed: int = 0
+    log_every: int = 100
+    val_every: int = 1_000
+    val_windows: int = 512
+    ckpt_every: int = 10_000
+    keep_periodic: int = 3
+
+    def __post_init__(self) -> None:
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.batch_size < 2:
+            raise ValueError("batch_size must be >= 2 (VICReg needs a batch)")
+        if self.horizon < 2:
+            raise ValueError("horizon must be >= 2 (straightening needs three latents)")
+
+    @property
+    def total_steps(self) -> int:
+        return self.steps + self.continuation_steps
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        d = dict(d)
+        known = {f.name for f in dataclasses.fields(cls)}
+        if set(d) - known:
+            raise ValueError(f"unknown train config keys {sorted(set(d) - known)}")
+        d["model"] = ModelConfig.from_dict(d.get("model", {}))
+        d["mask"] = MaskConfig(**d.get("mask", {}))
+        return cls(**d)
+
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(model=MODEL_PRESETS["paper"]),
+    "cpu": TrainConfig(
+        model=MODEL_PRESETS["cpu"], data_preset="small", steps=6_000, continuation_steps=1_500,
+        batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0, log_every=50, val_every=500,
+        val_windows=256, ckpt_every=1_000),
+    "tiny": TrainConfig(
+        model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
+        batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
+        ckpt_every=8, keep_periodic=2),
+}

@@ -1,0 +1,87 @@
+"""World model shapes, the residual rollout, the mask convention, history padding, and
+checkpoint loading errors."""
+
+import json
+
+import pytest
+import torch
+
+from pdejepa.checkpoint import save_checkpoint
+from pdejepa.model import MODEL_PRESETS, ModelConfig, WorldModel
+
+CFG = MODEL_PRESETS["tiny"]
+
+
+def _model(seed=0, cfg=CFG):
+    torch.manual_seed(seed)
+    return WorldModel(cfg).eval()
+
+
+def test_encode_shapes_and_full_mask_equals_no_mask():
+    m = _model()
+    f = torch.randn(2, 3, 21, 21, 2)
+    z = m.encode(f)
+    assert z.shape == (2, 3, CFG.latent_dim)
+    assert torch.equal(z, m.encode(f, torch.ones(2, 3, 21, 21)))
+
+
+def test_hidden_pixels_do_not_reach_the_encoder_and_hidden_patches_use_the_mask_token():
+    m = _model()
+    f = torch.randn(4, 21, 21, 2)
+    mask = (torch.rand(4, 21, 21) > 0.5).float()
+    g = f.clone()
+    g[mask == 0] = 1e3  # change only hidden values
+    assert torch.allclose(m.encode(f, mask), m.encode(g, mask))
+    mask = torch.ones(1, 21, 21)
+    mask[0, :3, :3] = 0  # exactly patch 0 hidden
+    x, hidden = m.encoder.patches(f[:1] / CFG.field_scale, mask)
+    assert hidden[0, 0] and not hidden[0, 1:].any()
+    assert not torch.equal(m.encode(f[:1], mask), m.encode(f[:1]))
+
+
+def test_residual_rollout_matches_manual_steps():
+    m = _model()
+    b, k, h, d = 3, CFG.history, 5, CFG.latent_dim
+    z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, h) * 4
+    out = m.rollout(z_hist, a_hist, acts)
+    assert out.shape == (b, h, d)
+    zs, a_all = list(z_hist.unbind(1)), torch.cat([a_hist, acts], 1)
+    for i in range(h):
+        zh = torch.stack(zs[-k:], 1)
+        delta = m.predictor.net(torch.cat([zh.flatten(1), (a_all[:, i:i + k] - 2.0) / 2.0], -1))
+        zs.append(zh[:, -1] + delta)
+        assert torch.allclose(out[:, i], zs[-1], atol=1e-6)
+    with pytest.raises(ValueError):
+        m.rollout(z_hist[:, 1:], a_hist, acts)
+
+
+def test_pad_history_rule():
+    m = _model()
+    z = torch.randn(2, 1, CFG.latent_dim)
+    zh, ah = m.pad_history(z, torch.zeros(2, 0))
+    assert zh.shape == (2, CFG.history, CFG.latent_dim) and torch.equal(zh[:, 0], z[:, 0])
+    assert (zh == z).all() and (ah == CFG.pad_action).all()
+    z6, a6 = torch.randn(2, 6, CFG.latent_dim), torch.rand(2, 5)
+    zh, ah = m.pad_history(z6, a6)
+    assert torch.equal(zh, z6[:, -4:]) and torch.equal(ah, a6[:, -3:])
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        WorldModel.load(tmp_path / "missing")
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "meta.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(ValueError, match="not a pdejepa checkpoint"):
+        WorldModel.load(tmp_path / "foreign")
+    m = _model()
+    path = save_checkpoint(tmp_path / "ok", m.state_dict(), {"model_config": CFG.to_dict()})
+    loaded = WorldModel.load(path)
+    f = torch.randn(1, 21, 21, 2)
+    assert torch.equal(loaded.encode(f), m.encode(f)) and loaded.checkpoint_id
+    other = ModelConfig(**{**CFG.to_dict(), "latent_dim": 8, "predictor_hidden": (32, 32)})
+    bad = save_checkpoint(tmp_path / "other", m.state_dict(), {"model_config": other.to_dict()})
+    with pytest.raises(ValueError, match="does not match this model config"):
+        WorldModel.load(bad)
+    (path / "model.safetensors").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="corrupt"):
+        WorldModel.load(path)
