@@ -175,7 +175,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     step, best = 0, float("inf")
     if (run_dir / "latest").is_dir():
         meta = read_meta(run_dir / "latest")
-        if meta.get("train_config") != cfg.to_dict():
+        if TrainConfig.from_dict(meta["train_config"]) != cfg:
             raise ValueError(f"{run_dir} holds a run with another config; use a new --out directory "
                              f"(or delete {run_dir})")
         weights, meta, state = load_checkpoint(run_dir / "latest", with_train_state=True)

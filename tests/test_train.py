@@ -1,0 +1,130 @@
+"""The training loop: the real CLI for a few steps, bit-exact resume, config checks, DDP
+equality of the global-batch objective, the schedule."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from pdejepa.checkpoint import load_checkpoint
+from pdejepa.data.config import preset
+from pdejepa.data.generate import generate
+from pdejepa.model import WorldModel
+from pdejepa.train.cli import apply_overrides
+from pdejepa.train.config import TRAIN_PRESETS
+from pdejepa.train.loop import train
+from pdejepa.train.objective import TrainingObjective
+from pdejepa.train.schedule import learning_rate
+
+TINY = apply_overrides(TRAIN_PRESETS["tiny"], ["steps=6", "continuation_steps=2", "warmup_steps=2",
+                                               "log_every=2", "val_every=4", "ckpt_every=4"])
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory):
+    return generate(preset("tiny"), tmp_path_factory.mktemp("data") / "tiny.h5", progress=False)
+
+
+def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "pdejepa.cli", "train", "--preset", "tiny", "--data", str(corpus),
+                    "--out", str(run), "--no-progress", "--set", "steps=4", "continuation_steps=0",
+                    "warmup_steps=1", "log_every=2", "val_every=2"], check=True, capture_output=True)
+    recs = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == [2, 4]
+    for key in ("train/roll", "train/var", "train/cov", "train/str", "train/act", "val/roll",
+                "val/effective_rank", "val/latent_std"):
+        assert key in recs[-1] and recs[-1][key] == recs[-1][key]  # present and not NaN
+    model = WorldModel.load(run)  # the run's best checkpoint
+    assert model.encode(torch.zeros(1, 21, 21, 2)).shape == (1, TRAIN_PRESETS["tiny"].model.latent_dim)
+    out = subprocess.run([sys.executable, "-m", "pdejepa.cli", "plot", "training", str(run)],
+                         check=True, capture_output=True, text=True)
+    assert (run / "training.png").stat().st_size > 0
+
+
+def test_resume_is_bit_identical(tmp_path, corpus):
+    torch.set_num_threads(1)
+    straight = train(TINY, tmp_path / "a", corpus, progress=False)
+    train(TINY, tmp_path / "b", corpus, max_steps=4, progress=False)
+    assert load_checkpoint(tmp_path / "b" / "latest")[1]["step"] == 4
+    resumed = train(TINY, tmp_path / "b", corpus, progress=False)
+    wa, ma = load_checkpoint(straight / "latest")
+    wb, mb = load_checkpoint(resumed / "latest")
+    assert ma["step"] == mb["step"] == TINY.total_steps
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    la = (tmp_path / "a" / "metrics.jsonl").read_text()
+    lb = (tmp_path / "b" / "metrics.jsonl").read_text()
+    strip = lambda text: [{k: v for k, v in json.loads(x).items() if k != "seconds_per_step"}  # noqa: E731
+                          for x in text.splitlines()]
+    assert strip(la) == strip(lb)
+
+
+def test_resume_refuses_another_config(tmp_path, corpus):
+    train(TINY, tmp_path / "a", corpus, max_steps=2, progress=False)
+    other = apply_overrides(TINY, ["lr=0.01"])
+    with pytest.raises(ValueError, match="another config"):
+        train(other, tmp_path / "a", corpus, progress=False)
+
+
+def test_schedule_shape():
+    cfg = TRAIN_PRESETS["paper"]
+    assert learning_rate(0, cfg) == pytest.approx(3e-4 / 2000)
+    assert learning_rate(1999, cfg) == pytest.approx(3e-4)
+    assert learning_rate(49_999, cfg) < 1e-9
+    assert learning_rate(50_000, cfg) == pytest.approx(6e-5)
+    assert learning_rate(99_999, cfg) < 1e-12
+
+
+def _fixed_batch():
+    g = torch.Generator().manual_seed(0)
+    cfg = TINY
+    b, k, h = 8, cfg.model.history, cfg.horizon
+    fields = torch.randn(b, k + h, 21, 21, 2, generator=g)
+    actions = torch.rand(b, k + h - 1, generator=g) * 4
+    masks = (torch.rand(b, k, 21, 21, generator=g) > 0.3).float()
+    n_pad = torch.tensor([0, 1, 0, 2, 0, 0, 3, 0])
+    return fields, actions, masks, n_pad
+
+
+def _ddp_worker(rank, world, port, out):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world))
+    torch.set_num_threads(1)
+    torch.distributed.init_process_group("gloo", rank=rank, world_size=world)
+    from pdejepa.train.loop import global_gather
+
+    torch.manual_seed(0)
+    obj = TrainingObjective(WorldModel(TINY.model), TINY)
+    ddp = torch.nn.parallel.DistributedDataParallel(obj)
+    fields, actions, masks, n_pad = _fixed_batch()
+    sl = slice(rank * 4, rank * 4 + 4)
+    terms = ddp(fields[sl], actions[sl], masks[sl], n_pad[sl], global_gather)
+    terms["total"].backward()
+    total = terms["total"].detach().clone()
+    torch.distributed.all_reduce(total)
+    if rank == 0:
+        torch.save({"total": total / world, "var": terms["var"].detach(), "cov": terms["cov"].detach(),
+                    "grads": {n: p.grad.clone() for n, p in obj.model.named_parameters()}}, out)
+    torch.distributed.destroy_process_group()
+
+
+def test_ddp_two_ranks_equal_one_rank_on_the_global_batch(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "ddp.pt"
+    mp.start_processes(_ddp_worker, args=(2, port, str(out)), nprocs=2, join=True, start_method="spawn")
+    ddp = torch.load(out)  # our own file, written just above by the test
+    torch.manual_seed(0)
+    obj = TrainingObjective(WorldModel(TINY.model), TINY)
+    terms = obj(*_fixed_batch())
+    terms["total"].backward()
+    assert torch.allclose(ddp["total"], terms["total"].detach(), rtol=1e-5, atol=1e-6)
+    assert torch.allclose(ddp["var"], terms["var"].detach(), rtol=1e-5, atol=1e-7)
+    assert torch.allclose(ddp["cov"], terms["cov"].detach(), rtol=1e-5, atol=1e-7)
+    for n, p in obj.model.named_parameters():
+        assert torch.allclose(ddp["grads"][n], p.grad, rtol=1e-4, atol=1e-6), n
