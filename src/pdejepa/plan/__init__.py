@@ -1,0 +1,16 @@
+"""Planning in a frozen world model's latent space: MPPI, goal costs, observables and probes.
+
+Tensors in, actions out: nothing here imports the simulator (``pdejepa.envs``), so a planner
+can only know the world through the model it is handed.
+"""
+
+from pdejepa.plan.costs import OPERATING_POINTS, CostWeights, LatentTracking, ObservableTracking, OperatingPoint
+from pdejepa.plan.mppi import MPPIConfig, MPPIResult, initial_plan, shift, solve, weights
+from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.plan.probe import LinearProbe, ProbeInfo
+
+__all__ = [
+    "OBSERVABLES", "OPERATING_POINTS", "CostWeights", "LatentTracking", "LinearProbe", "MPPIConfig",
+    "MPPIResult", "ObservableTracking", "OperatingPoint", "ProbeInfo", "initial_plan", "shift", "solve",
+    "weights",
+]

@@ -1,0 +1,117 @@
+"""MPPI against the paper's equations, on toy problems with known optima."""
+
+import numpy as np
+import pytest
+import torch
+
+from pdejepa.plan.mppi import MPPIConfig, initial_plan, shift, solve, weights
+
+
+def identity_rollout(candidates):
+    return candidates
+
+
+def quadratic(goal):
+    return lambda pred, actions: (pred - goal).square().sum(dim=-1)
+
+
+def test_converges_to_the_optimum_of_a_quadratic_for_every_episode():
+    goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5], [3.5, 3.5, 3.5, 3.5, 3.5]])[:, None, :]
+    # small sigma, many samples: Monte Carlo error ~0.01, contraction 0.56 per iteration
+    cfg = MPPIConfig(n_samples=2048, iterations=12, sigma=0.2)
+    res = solve(identity_rollout, quadratic(goal), initial_plan(2, cfg), cfg, torch.Generator().manual_seed(0))
+    np.testing.assert_allclose(res.plan.numpy(), goal[:, 0].numpy(), atol=0.03)
+
+
+def test_optimum_outside_the_bounds_is_approached_from_inside_through_the_clip():
+    cfg = MPPIConfig(iterations=6)
+    seen = []
+
+    def rollout(c):
+        seen.append(c.clone())
+        return c
+
+    res = solve(rollout, quadratic(torch.full((1, 1, 5), 6.0)), initial_plan(1, cfg), cfg,
+                torch.Generator().manual_seed(1))
+    allc = torch.cat(seen)
+    assert allc.min() >= 0.0 and allc.max() <= 4.0
+    assert (allc == 4.0).float().mean() > 0.3  # clipped onto the bound, not resampled
+    assert res.plan.min() > 3.9 and res.plan.max() <= 4.0
+
+
+def test_one_iteration_is_exactly_the_papers_update():
+    """Candidates = clip(plan + sigma * eps) with eps drawn from the generator; the new plan is
+    the plain-formula softmax-weighted mean of the clipped candidates."""
+    cfg = MPPIConfig(n_samples=64, iterations=1, sigma=1.5, temperature=0.3)
+    plan = torch.tensor([[0.2, 3.9, 2.0, 1.0, 3.0], [2.0, 2.0, 2.0, 2.0, 2.0]])
+    goal = torch.tensor([0.0, 4.0, 1.0, 2.0, 3.0])
+    eps = torch.randn((2, 64, 5), generator=torch.Generator().manual_seed(7)).numpy().astype(np.float64)
+    cand = np.clip(plan.numpy()[:, None, :] + 1.5 * eps, 0.0, 4.0)
+    cost = ((cand - goal.numpy()) ** 2).sum(-1) + np.abs(cand).sum(-1)
+    w = np.exp(-(cost - cost.min(axis=1, keepdims=True)) / 0.3)
+    w /= w.sum(axis=1, keepdims=True)
+    expected = (w[..., None] * cand).sum(axis=1)
+
+    res = solve(identity_rollout, lambda p, a: (p - goal).square().sum(-1) + a.abs().sum(-1), plan, cfg,
+                torch.Generator().manual_seed(7))
+    np.testing.assert_allclose(res.plan.numpy(), expected, atol=1e-5)
+    best = cost.argmin(axis=1)
+    np.testing.assert_allclose(res.best_actions.numpy(), cand[[0, 1], best], atol=1e-5)
+    np.testing.assert_allclose(res.best_cost.numpy(), cost.min(axis=1), rtol=1e-5)
+
+
+def test_weights_are_the_plain_softmax_and_ignore_a_common_offset():
+    j = torch.tensor([[3.0, 1.0, 2.0, 10.0], [1000.0, 1000.2, 1000.1, 1003.0]], dtype=torch.float64)
+    w = weights(j, 0.1).numpy()
+    ref = np.exp(-j.numpy()[0] / 0.1) / np.exp(-j.numpy()[0] / 0.1).sum()
+    np.testing.assert_allclose(w[0], ref, rtol=1e-12)
+    np.testing.assert_allclose(w[1], weights(j[1:] - 1000.0, 0.1).numpy()[0], rtol=1e-12)
+    assert np.isfinite(w).all() and np.allclose(w.sum(1), 1.0)
+
+
+def test_executes_the_first_action_and_warm_starts_with_the_shifted_plan():
+    np.testing.assert_array_equal(shift(torch.tensor([[1.0, 2, 3, 4, 5]])).numpy(), [[2, 3, 4, 5, 5]])
+    cfg = MPPIConfig(n_samples=32)
+    res = solve(identity_rollout, quadratic(torch.tensor(3.0)), initial_plan(3, cfg), cfg,
+                torch.Generator().manual_seed(0))
+    assert torch.equal(res.action, res.plan[:, 0])
+    assert torch.equal(res.warm_start, torch.cat((res.plan[:, 1:], res.plan[:, -1:]), dim=1))
+
+
+def test_initial_plan_is_the_reference_action():
+    assert torch.equal(initial_plan(2, MPPIConfig()), torch.full((2, 5), 2.0))
+
+
+def test_one_batched_rollout_per_iteration():
+    calls = []
+
+    def rollout(c):
+        calls.append(tuple(c.shape))
+        return c
+
+    cfg = MPPIConfig()
+    solve(rollout, quadratic(torch.tensor(1.0)), initial_plan(4, cfg), cfg, torch.Generator().manual_seed(0))
+    assert calls == [(4, 512, 5)] * 3
+
+
+def test_deterministic_under_a_seed():
+    cfg = MPPIConfig(n_samples=16)
+
+    def run(seed):
+        return solve(identity_rollout, quadratic(torch.tensor(1.0)), initial_plan(2, cfg), cfg,
+                     torch.Generator().manual_seed(seed)).plan
+
+    assert torch.equal(run(3), run(3))
+    assert not torch.equal(run(3), run(4))
+
+
+def test_bad_shapes_and_configs_are_errors():
+    cfg = MPPIConfig()
+    with pytest.raises(ValueError, match="plan must be"):
+        solve(identity_rollout, quadratic(torch.tensor(1.0)), torch.zeros(2, 4), cfg)
+    with pytest.raises(ValueError, match="cost must return"):
+        solve(identity_rollout, lambda p, a: p.sum(), initial_plan(1, cfg), cfg)
+    with pytest.raises(ValueError):
+        MPPIConfig(temperature=0.0)
+    with pytest.raises(ValueError):
+        MPPIConfig(a_init=5.0)

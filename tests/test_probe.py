@@ -1,0 +1,117 @@
+"""Linear probes against plain least squares; persistence and the checkpoint guard; the
+predictor-rollout pairing."""
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from pdejepa.plan.observables import kinetic_energy
+from pdejepa.plan.probe import LinearProbe, r2_score, ridge_path
+from pdejepa.plan.probe_data import rollout_latents
+
+rng = np.random.default_rng(0)
+
+
+def make_data(n=400, d=6, noise=0.05):
+    z = rng.normal(size=(n, d)) * rng.uniform(0.1, 3, d)
+    w, b = rng.normal(size=d), 0.7
+    return z, z @ w + b + noise * rng.normal(size=n)
+
+
+def test_ridge_zero_is_least_squares_on_augmented_data():
+    z, y = make_data()
+    (w, b), = ridge_path(torch.tensor(z), torch.tensor(y), [0.0])
+    ref, *_ = np.linalg.lstsq(np.c_[z, np.ones(len(z))], y, rcond=None)
+    np.testing.assert_allclose(w.numpy(), ref[:-1], atol=1e-9)
+    assert b.item() == pytest.approx(ref[-1], abs=1e-9)
+
+
+def test_ridge_is_least_squares_with_penalty_rows_on_w_only():
+    z, y = make_data()
+    lam, n, d = 0.3, *z.shape
+    # mean (y - z w - b)^2 + lam |w|^2  ==  |[y; 0] - [[z, 1]; [sqrt(n lam) I, 0]] [w; b]|^2 / n
+    a = np.block([[z, np.ones((n, 1))], [np.sqrt(n * lam) * np.eye(d), np.zeros((d, 1))]])
+    ref, *_ = np.linalg.lstsq(a, np.r_[y, np.zeros(d)], rcond=None)
+    (w, b), = ridge_path(torch.tensor(z), torch.tensor(y), [lam])
+    np.testing.assert_allclose(w.numpy(), ref[:-1], atol=1e-9)
+    assert b.item() == pytest.approx(ref[-1], abs=1e-9)
+
+
+def test_rank_deficient_latents_give_the_minimum_norm_solution():
+    z, y = make_data(d=3)
+    z = np.c_[z, z[:, :1]]  # a duplicated (collapsed) coordinate
+    (w, b), = ridge_path(torch.tensor(z), torch.tensor(y), [0.0])
+    ref = np.linalg.pinv(np.c_[z - z.mean(0)]) @ (y - y.mean())
+    np.testing.assert_allclose(w.numpy(), ref, atol=1e-8)
+
+
+def test_fit_picks_the_ridge_weight_by_validation_r2_and_reports_it():
+    z, y = make_data(n=60, d=40, noise=0.5)  # few samples: some shrinkage helps
+    zt, yt, zv, yv = (torch.tensor(a) for a in (z[:30], y[:30], z[30:], y[30:]))
+    grid = (0.0, 1e-2, 1e-1, 1.0)
+    probe = LinearProbe.fit(zt, yt, zv, yv, "ke", "ckpt-a", ridges=grid)
+    scores = [r2_score(zv @ w + b, yv) for w, b in ridge_path(zt, yt, grid)]
+    assert probe.info.ridge == grid[int(np.argmax(scores))]
+    assert probe.info.r2_validation == pytest.approx(max(scores), abs=1e-5)
+    pred = probe(zv.float()).double().numpy()
+    r2 = 1 - np.sum((yv.numpy() - pred) ** 2) / np.sum((yv.numpy() - yv.numpy().mean()) ** 2)
+    assert r2 == pytest.approx(probe.info.r2_validation, abs=1e-4)
+
+
+def test_save_load_roundtrip_and_refusal_of_another_checkpoint(tmp_path):
+    z, y = make_data()
+    zt, yt = torch.tensor(z), torch.tensor(y)
+    probe = LinearProbe.fit(zt, yt, zt, yt, "ke", "sha-of-a").with_test_score(zt, yt)
+    probe.save(tmp_path)
+    meta = json.loads((tmp_path / "probe-ke.json").read_text())
+    assert meta["checkpoint_id"] == "sha-of-a" and meta["observable"] == "ke" and meta["r2_test"] > 0.99
+    back = LinearProbe.load(tmp_path, "ke", "sha-of-a")
+    assert torch.equal(back(zt.float()), probe(zt.float()))
+    with pytest.raises(ValueError, match="fitted on checkpoint 'sha-of-a'"):
+        LinearProbe.load(tmp_path, "ke", "sha-of-b")
+    with pytest.raises(FileNotFoundError, match="probe fit"):
+        LinearProbe.load(tmp_path, "enstrophy", "sha-of-a")
+
+
+class RampModel:
+    """Toy world model on fields whose KE grows by 1 per native frame: the latent is the KE and
+    each latent step adds ``stride``, so a correctly indexed rollout predicts the true KE."""
+
+    config = SimpleNamespace(stride=2, history=4, pad_action=2.0)
+
+    def encode(self, fields, mask=None):
+        return kinetic_energy(fields)[..., None]
+
+    def pad_history(self, z, a):
+        k = self.config.history
+        if z.shape[1] < k:
+            z = torch.cat([z[:, :1].expand(-1, k - z.shape[1], -1), z], dim=1)
+            a = torch.cat([torch.full((a.shape[0], k - 1 - a.shape[1]), 2.0), a], dim=1)
+        return z[:, -k:], a[:, -(k - 1):]
+
+    def rollout(self, z_hist, a_hist, actions):
+        steps = torch.arange(1, actions.shape[1] + 1, dtype=z_hist.dtype)
+        return z_hist[:, -1:, :] + self.config.stride * steps[None, :, None]
+
+
+def test_rollout_latents_pair_each_prediction_with_the_true_observable_at_its_time():
+    t = np.arange(21, dtype=np.float64)
+    speed = np.sqrt(2 * t)  # uniform field: KE = speed^2 / 2 = t
+    fields = np.broadcast_to(speed[None, :, None, None, None], (3, 21, 21, 21, 2)) / np.sqrt(2)
+    z, q = rollout_latents(RampModel(), torch.tensor(fields), torch.full((3, 20), 2.0), kinetic_energy, horizon=3)
+    assert z.shape == (3 * (11 - 3) * 3, 1)
+    np.testing.assert_allclose(z[:, 0].numpy(), q.numpy(), atol=1e-4)
+    assert q.max().item() == pytest.approx(20.0)  # the last start reaches the last latent frame
+
+
+def test_rollout_latents_with_a_real_world_model():
+    from pdejepa.model import MODEL_PRESETS, WorldModel
+
+    model = WorldModel(MODEL_PRESETS["tiny"]).eval()
+    fields = torch.randn(2, 21, 21, 21, 2)
+    z, q = rollout_latents(model, fields, torch.rand(2, 20) * 4, kinetic_energy, horizon=5)
+    assert z.shape == (2 * (11 - 5) * 5, model.config.latent_dim) and q.shape == (z.shape[0],)
+    assert torch.isfinite(z).all()
