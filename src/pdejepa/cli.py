@@ -13,6 +13,7 @@ import sys
 # Stage modules, in pipeline order. Imported lazily so ``--help`` stays fast.
 STAGES = [
     "pdejepa.envs.cli",
+    "pdejepa.data.cli",
     "pdejepa.train.cli",
 ]
 

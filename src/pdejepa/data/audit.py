@@ -1,0 +1,94 @@
+"""Action-space out-of-distribution audit: how far a schedule is from every training trace.
+
+The distance is the action RMSE over the episode's native steps, sqrt(mean_k (a_k - b_k)^2),
+as in the paper's audit of pulse A (nearest training trace at 0.311). The figure reproduces
+the paper's: (a) the schedule and its nearest training trace, (b) the empirical CDF of the
+distances for the schedule and for a period-0.1 cosine comparator, 2 + 1.5 cos(2 pi t / 0.1)
+(centred in the action range with a swing of 1.5, so it stays in [0.5, 3.5]), with dotted lines
+at each one's nearest-trace distance.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pdejepa.data.config import FAMILIES
+from pdejepa.data.dataset import TrajectoryDataset
+from pdejepa.envs.ns2d import DEFAULT_CONFIG
+from pdejepa.envs.targets import load_target
+
+
+def action_rmse(schedule: np.ndarray, traces: np.ndarray) -> np.ndarray:
+    """RMSE between one schedule (T,) and each trace (N, T), in float64."""
+    diff = np.asarray(traces, np.float64) - np.asarray(schedule, np.float64)
+    return np.sqrt((diff**2).mean(axis=1))
+
+
+def cosine_comparator(n_steps: int = DEFAULT_CONFIG.n_steps, dt: float = DEFAULT_CONFIG.dt) -> np.ndarray:
+    """2 + 1.5 cos(2 pi t / 0.1) at the schedules' sample times t_{k+1} = (k+1) dt."""
+    t = np.arange(1, n_steps + 1) * dt
+    return 2.0 + 1.5 * np.cos(2 * np.pi * t / 0.1)
+
+
+def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dict:
+    """Distances from schedule ``spec`` (linear, A, B, C or a .npy file) to the training
+    traces of corpus ``path``; writes ``audit_<name>.{png,json,txt}`` into ``out_dir`` (default:
+    the corpus's folder) and returns the summary."""
+    with TrajectoryDataset(path, in_memory=False) as ds:
+        train = ds.indices("train")
+        traces, family, parent = ds.actions[train], ds.family[train], ds.parent[train]
+    target = load_target(spec)
+    d = action_rmse(target.actions, traces)
+    d_cos = action_rmse(cosine_comparator(len(target.actions)), traces)
+    nn = int(np.argmin(d))
+    summary = {
+        "corpus": str(path), "schedule": target.name, "n_train_traces": len(train),
+        "nn_rmse": float(d[nn]), "nn_index": int(train[nn]), "nn_family": FAMILIES[family[nn]],
+        "nn_is_branch": bool(parent[nn] >= 0),
+        "quantiles": {q: float(np.quantile(d, float(q))) for q in ("0.01", "0.05", "0.5")},
+        "cosine_comparator_nn_rmse": float(d_cos.min()),
+    }
+    out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"audit_{target.name}"
+    _figure(target.actions, traces[nn], d, d_cos, summary, stem.with_suffix(".png"))
+    stem.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+    stem.with_suffix(".txt").write_text(summary_text(summary) + "\n")
+    return summary
+
+
+def summary_text(s: dict) -> str:
+    q = s["quantiles"]
+    return (f"schedule {s['schedule']}: nearest of {s['n_train_traces']} training traces at action RMSE "
+            f"{s['nn_rmse']:.3f} (trajectory {s['nn_index']}, family {s['nn_family']}"
+            f"{', a branch' if s['nn_is_branch'] else ''}); 1%/5%/50% quantiles {q['0.01']:.3f}/"
+            f"{q['0.05']:.3f}/{q['0.5']:.3f}; period-0.1 cosine comparator nearest at "
+            f"{s['cosine_comparator_nn_rmse']:.3f}")
+
+
+def _figure(schedule, nearest, d, d_cos, s: dict, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(1, len(schedule) + 1) * DEFAULT_CONFIG.dt
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(11, 4))
+    ax_a.plot(t, schedule, color="k", lw=2, label=f"schedule {s['schedule']}")
+    ax_a.plot(t, nearest, color="tab:red", lw=1.2,
+              label=f"nearest training trace ({s['nn_family']}, RMSE {s['nn_rmse']:.3f})")
+    ax_a.set(xlabel="t", ylabel="action a(t)", ylim=(-0.1, 4.1), title="(a) schedule and nearest trace")
+    ax_a.legend(fontsize=8, loc="lower left")
+    for dist, color, label in ((d, "k", f"schedule {s['schedule']}"), (d_cos, "tab:blue", "period-0.1 cosine")):
+        xs = np.sort(dist)
+        ax_b.step(xs, np.arange(1, len(xs) + 1) / len(xs), where="post", color=color, label=label)
+        ax_b.axvline(xs[0], color=color, ls=":", lw=1)
+    ax_b.set(xlabel="action RMSE to training trace", ylabel="empirical CDF",
+             title=f"(b) distances to {s['n_train_traces']} training traces")
+    ax_b.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)

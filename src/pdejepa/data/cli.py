@@ -1,0 +1,64 @@
+"""``pdejepa data generate|audit|describe``: make the offline corpus and inspect it."""
+
+from __future__ import annotations
+
+import json
+
+from pdejepa.data.config import PRESETS, preset
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("data", help="generate, audit and describe the offline trajectory corpus",
+                       description="The offline corpus the world model learns from (see docs/data.md).")
+    data = p.add_subparsers(dest="data_command", metavar="ACTION", required=True)
+
+    g = data.add_parser("generate", help="simulate a corpus preset into an HDF5 file (resumable)",
+                        description="Simulate a corpus preset into FILE.h5. An interrupted run leaves "
+                        "FILE.h5.partial, which a rerun with the same settings continues.")
+    g.add_argument("--preset", choices=tuple(PRESETS), default="paper", help="corpus preset (default paper)")
+    g.add_argument("--out", required=True, help="output .h5 file")
+    g.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
+    g.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    g.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_generate)
+
+    a = data.add_parser("audit", help="nearest-neighbour action RMSE from a schedule to the training traces",
+                        description="Action RMSE from a schedule to every training trace: summary, JSON "
+                        "and the empirical-CDF figure (audit_<name>.{txt,json,png}).")
+    a.add_argument("file", help="corpus .h5 file")
+    a.add_argument("--schedule", default="A", help="linear, A, B, C or a .npy schedule (default A)")
+    a.add_argument("--out", default=None, help="output folder (default: the corpus's folder)")
+    a.set_defaults(func=_audit)
+
+    d = data.add_parser("describe", help="counts per family, initial condition and split, and a figure",
+                        description="Counts per family, initial condition and split (describe.json) and "
+                        "the corpus figure (describe.png).")
+    d.add_argument("file", help="corpus .h5 file")
+    d.add_argument("--out", default=None, help="output folder (default: the corpus's folder)")
+    d.set_defaults(func=_describe)
+
+
+def _generate(args) -> int:
+    from pdejepa.data.generate import generate
+
+    if args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    cfg = preset(args.preset, **({} if args.seed is None else {"seed": args.seed}))
+    path = generate(cfg, args.out, force=args.force, progress=not args.quiet, threads=args.threads)
+    print(f"wrote {cfg.n_trajectories} trajectories ({cfg.n_train} train / {cfg.n_val} val) to {path}")
+    return 0
+
+
+def _audit(args) -> int:
+    from pdejepa.data.audit import audit, summary_text
+
+    print(summary_text(audit(args.file, args.schedule, args.out)))
+    return 0
+
+
+def _describe(args) -> int:
+    from pdejepa.data.describe import describe
+
+    print(json.dumps(describe(args.file, args.out), indent=2))
+    return 0

@@ -1,0 +1,140 @@
+"""Reading a corpus: whole trajectories, and training windows at a stride.
+
+``TrajectoryDataset`` validates the file and keeps the small arrays (actions, labels) in
+memory; the fields are read on demand, or all loaded when asked or when they fit a memory
+budget (the ``paper`` corpus is ~4.9 GB of float32). ``WindowSampler`` draws the windows the
+world model trains on: ``history + horizon`` frames ``stride`` native steps apart, with the
+action between each pair of consecutive window frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pdejepa.data.config import SPLITS, DataConfig
+from pdejepa.data.storage import open_corpus
+
+DEFAULT_MEMORY_BUDGET = 8 * 2**30  # bytes of float32 fields loaded when in_memory is None
+
+
+class TrajectoryDataset:
+    """A validated corpus file. ``n``; per trajectory ``split``, ``family``, ``init_kind``,
+    ``parent``, ``branch_step``, ``redraws`` (N,) and ``actions`` (N, T) as NumPy; ``config``, the stored
+    :class:`DataConfig`; ``fields(indices)`` the float32 frames (n, T+1, ny, nx, 2)."""
+
+    def __init__(self, path: str | Path, in_memory: bool | None = None, *,
+                 memory_budget: int = DEFAULT_MEMORY_BUDGET) -> None:
+        self.path = Path(path)
+        self._file = open_corpus(self.path)
+        f = self._file
+        self.config = DataConfig.from_json(f.attrs["config"])
+        self.split, self.family, self.init_kind, self.parent, self.branch_step, self.redraws = (
+            f[k][:] for k in ("split", "family", "init_kind", "parent", "branch_step", "redraws"))
+        self.actions = f["actions"][:]
+        dset = f["fields"]
+        nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
+        self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
+        self._fields = dset[:] if self.in_memory else dset
+
+    @property
+    def n(self) -> int:
+        return len(self.split)
+
+    @property
+    def n_frames(self) -> int:
+        return self._fields.shape[1]
+
+    def indices(self, split: str) -> np.ndarray:
+        """Trajectory indices of ``split`` ("train" or "val"), increasing."""
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        return np.flatnonzero(self.split == SPLITS.index(split))
+
+    def fields(self, indices) -> np.ndarray:
+        """Float32 frames (n, T+1, ny, nx, 2) of the trajectories ``indices``, in that order."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if self.in_memory:
+            return self._fields[idx]
+        order = np.unique(idx)  # h5py reads increasing, distinct indices
+        block = self._fields[order] if len(order) else np.empty((0,) + self._fields.shape[1:], np.float32)
+        return block[np.searchsorted(order, idx)]
+
+    def window_frames(self, traj: np.ndarray, starts: np.ndarray, stride: int, length: int) -> np.ndarray:
+        """Frames ``starts + stride * j`` (j < length) of trajectories ``traj``: (n, length, ny,
+        nx, 2); from the file, only those frames are read."""
+        if self.in_memory:
+            return self._fields[traj[:, None], starts[:, None] + stride * np.arange(length)]
+        stop = stride * (length - 1) + 1
+        return np.stack([self._fields[int(i), s:s + stop:stride] for i, s in zip(traj, starts)])
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> "TrajectoryDataset":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class WindowSampler:
+    """Uniform training windows of one split.
+
+    A window is ``L = history + horizon`` frames of one trajectory, frame j being native frame
+    ``start + stride*j``, and its ``L - 1`` actions, action j the mean of the native actions
+    between window frames j and j+1 (the held action when ``stride`` is the corpus's
+    controller stride, since starts are multiples of it). A sample picks trajectories
+    uniformly from the split, then a start uniformly among the valid aligned starts.
+    ``in_memory=True`` loads this split's fields when the dataset reads its file lazily (e.g.
+    the small validation split); otherwise windows come from wherever the dataset keeps them
+    (read frame by frame from the file when it is not in memory).
+    """
+
+    def __init__(self, dataset: TrajectoryDataset | str | Path, split: str, history: int, horizon: int,
+                 stride: int, in_memory: bool | None = None) -> None:
+        self.dataset = dataset if isinstance(dataset, TrajectoryDataset) else TrajectoryDataset(dataset, in_memory)
+        if history < 1 or horizon < 1 or stride < 1:
+            raise ValueError(f"history, horizon and stride must be >= 1, got {history}, {horizon}, {stride}")
+        self.history, self.horizon, self.stride = history, horizon, stride
+        self.length = history + horizon
+        self.trajectories = self.dataset.indices(split)
+        span = stride * (self.length - 1)
+        align = self.dataset.config.stride
+        self.n_starts = (self.dataset.n_frames - 1 - span) // align + 1 if span < self.dataset.n_frames else 0
+        if self.n_starts < 1 or len(self.trajectories) == 0:
+            raise ValueError(f"no {split} window of {self.length} frames at stride {stride} fits "
+                             f"{len(self.trajectories)} trajectories of {self.dataset.n_frames} frames")
+        self._align = align
+        self._local = self.dataset.fields(self.trajectories) if in_memory and not self.dataset.in_memory else None
+
+    def _window_fields(self, traj: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        if self._local is None:
+            return self.dataset.window_frames(traj, starts, self.stride, self.length)
+        rows = np.searchsorted(self.trajectories, traj)
+        return self._local[rows[:, None], starts[:, None] + self.stride * np.arange(self.length)]
+
+    def _window_actions(self, traj: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        steps = starts[:, None] + np.arange(self.stride * (self.length - 1))
+        native = self.dataset.actions[traj[:, None], steps]
+        return native.reshape(len(traj), self.length - 1, self.stride).mean(axis=2, dtype=np.float64)
+
+    def windows(self, traj, starts) -> tuple[torch.Tensor, torch.Tensor]:
+        """The windows of trajectories ``traj`` at native start frames ``starts``."""
+        traj, starts = np.asarray(traj, np.int64), np.asarray(starts, np.int64)
+        fields = torch.from_numpy(np.ascontiguousarray(self._window_fields(traj, starts), np.float32))
+        actions = torch.from_numpy(self._window_actions(traj, starts).astype(np.float32))
+        return fields, actions
+
+    def sample(self, batch_size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """(fields (B, L, ny, nx, 2), actions (B, L-1)) float32; deterministic given ``generator``."""
+        pick = torch.randint(len(self.trajectories), (batch_size,), generator=generator).numpy()
+        start = torch.randint(self.n_starts, (batch_size,), generator=generator).numpy() * self._align
+        return self.windows(self.trajectories[pick], start)
+
+    def fixed_windows(self, n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        """The same ``n`` windows on every call (for validation losses): a sample drawn from a
+        generator seeded with ``seed``."""
+        return self.sample(n, torch.Generator().manual_seed(seed))
