@@ -116,7 +116,7 @@ def test_reader_metadata(tiny, raw):
     ds = TrajectoryDataset(tiny, in_memory=False)
     assert ds.n == TINY.n_trajectories and ds.config == TINY and not ds.in_memory
     assert np.array_equal(ds.indices("val"), np.flatnonzero(raw["split"] == 1))
-    assert np.array_equal(ds.fields([5, 1, 5]), raw["fields"][[5, 1, 5]])
+    assert np.array_equal(ds.fields([5, 1, 5, 2, 3, 4]), raw["fields"][[5, 1, 5, 2, 3, 4]])
     assert TrajectoryDataset(tiny).in_memory  # fits the default budget
     assert not TrajectoryDataset(tiny, memory_budget=1000).in_memory
     with pytest.raises(ValueError, match="split must be"):

@@ -58,8 +58,12 @@ class TrajectoryDataset:
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if self.in_memory:
             return self._fields[idx]
-        order = np.unique(idx)  # h5py reads increasing, distinct indices
-        block = self._fields[order] if len(order) else np.empty((0,) + self._fields.shape[1:], np.float32)
+        # read runs of consecutive distinct indices as slices: h5py's list indexing is ~10x slower
+        order = np.unique(idx)
+        block = np.empty((len(order),) + self._fields.shape[1:], np.float32)
+        runs = np.split(np.arange(len(order)), np.flatnonzero(np.diff(order) != 1) + 1)
+        for run in filter(len, runs):
+            block[run[0]:run[-1] + 1] = self._fields[order[run[0]]:order[run[-1]] + 1]
         return block[np.searchsorted(order, idx)]
 
     def window_frames(self, traj: np.ndarray, starts: np.ndarray, stride: int, length: int) -> np.ndarray:

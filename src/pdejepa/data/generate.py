@@ -61,8 +61,8 @@ def _generate(config: DataConfig, out: Path, progress: bool, ns: NSConfig) -> Pa
     resumed = storage.resume(partial, config, lay, ns) if partial.exists() else None
     f, done = resumed or (storage.create(partial, config, lay, ns), 0)
     try:
-        with tqdm(total=config.n_trajectories, initial=lay.chunks[done][0] if done < len(lay.chunks)
-                  else config.n_trajectories, unit="traj", desc=f"generating {out.name}",
+        already = lay.chunks[done - 1][1] if done else 0
+        with tqdm(total=config.n_trajectories, initial=already, unit="traj", desc=f"generating {out.name}",
                   disable=not progress, smoothing=0.1) as bar:
             for c in range(done, len(lay.chunks)):
                 plan = draw_chunk(config, c, lay, ns)
