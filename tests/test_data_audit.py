@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
+from pdejepa.cli import main
 from pdejepa.data.config import FAMILIES, INIT_KINDS, preset
 from pdejepa.data.generate import torch_threads
 from pdejepa.data.plan import draw_chunk, layout
@@ -108,12 +109,15 @@ def _cli(*args):
     return subprocess.run([sys.executable, "-m", "pdejepa.cli", "data", *args], capture_output=True, text=True)
 
 
-def test_cli_generate_audit_describe(tmp_path):
+def test_cli_generate_audit_describe(tmp_path, capsys):
+    """The real CLI in subprocesses for generate and audit; describe and the error paths
+    through the same entry point in-process (each subprocess costs seconds here)."""
     out = tmp_path / "tiny.h5"
     r = _cli("generate", "--preset", "tiny", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
-    again = _cli("generate", "--preset", "tiny", "--out", str(out))
-    assert again.returncode == 2 and "already exists" in again.stderr and "--force" in again.stderr
+    assert main(["data", "generate", "--preset", "tiny", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already exists" in err and "--force" in err
 
     r = _cli("audit", str(out), "--schedule", "A", "--out", str(tmp_path / "a"))
     assert r.returncode == 0, r.stderr
@@ -126,9 +130,8 @@ def test_cli_generate_audit_describe(tmp_path):
     assert f"{d.min():.3f}" in r.stdout
     assert (tmp_path / "a" / "audit_A.png").stat().st_size > 10_000
 
-    r = _cli("describe", str(out), "--out", str(tmp_path / "d"))
-    assert r.returncode == 0, r.stderr
-    counts = json.loads(r.stdout)
+    assert main(["data", "describe", str(out), "--out", str(tmp_path / "d")]) == 0
+    counts = json.loads(capsys.readouterr().out)
     assert counts["train"] == (split == 0).sum() and counts["branches"] == (parent >= 0).sum()
     for i, name in enumerate(FAMILIES):
         assert sum(counts["family"][name].values()) == (family == i).sum()
@@ -136,5 +139,5 @@ def test_cli_generate_audit_describe(tmp_path):
     assert (tmp_path / "d" / "describe.png").stat().st_size > 10_000
 
     (tmp_path / "junk.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
-    bad = _cli("audit", str(tmp_path / "junk.h5"))
-    assert bad.returncode == 2 and "junk.h5 is not a readable HDF5 file" in bad.stderr
+    assert main(["data", "audit", str(tmp_path / "junk.h5")]) == 2
+    assert "junk.h5 is not a readable HDF5 file" in capsys.readouterr().err

@@ -38,6 +38,8 @@ class TrajectoryDataset:
         nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
         self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
         self._fields = dset[:] if self.in_memory else dset
+        if self.in_memory:
+            f.close()
 
     @property
     def n(self) -> int:
