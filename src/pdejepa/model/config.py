@@ -63,7 +63,7 @@ MODEL_PRESETS: dict[str, ModelConfig] = {
     # The paper's table: latent 256, patch 3, depth 4, heads 4, predictor [512, 512], K=4, stride 2.
     # The paper does not give the ViT width: 256 (= the latent size) is our choice.
     "paper": ModelConfig(),
-    "cpu": ModelConfig(width=96, depth=3, heads=4, mlp_ratio=2.0),
+    "cpu": ModelConfig(width=64, depth=3, heads=4, mlp_ratio=2.0),
     "tiny": ModelConfig(width=16, depth=1, heads=2, mlp_ratio=2.0, latent_dim=16,
                         predictor_hidden=(32, 32), decoder_hidden=16),
 }

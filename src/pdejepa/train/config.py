@@ -72,10 +72,14 @@ class TrainConfig:
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(model=MODEL_PRESETS["paper"]),
+    # Our CPU preset (<= 60 min on 2 cores): a narrower, shallower ViT, shorter windows,
+    # stronger VICReg weights (the paper's L_roll sums over the 256 coordinates while the
+    # VICReg terms average over them, so at weights 1 the variance target is never met in a
+    # short run), gradient clipping, and the paper corpus.
     "cpu": TrainConfig(
-        model=MODEL_PRESETS["cpu"], data_preset="small", steps=6_000, continuation_steps=1_500,
-        batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0, log_every=50, val_every=500,
-        val_windows=256, ckpt_every=1_000),
+        model=MODEL_PRESETS["cpu"], data_preset="paper", steps=5_600,
+        continuation_steps=1_400, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
+        w_var=10.0, w_cov=10.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
     "tiny": TrainConfig(
         model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
         batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
