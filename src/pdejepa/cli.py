@@ -15,6 +15,7 @@ STAGES = [
     "pdejepa.envs.cli",
     "pdejepa.data.cli",
     "pdejepa.train.cli",
+    "pdejepa.eval.cli",
 ]
 
 

@@ -1,0 +1,75 @@
+"""Latent-MPPI planning latency: ms per control step (512 candidates x 5 steps x 3 iterations)
+for one episode, and per episode-step with 50 episodes batched, fp32 and bf16 autocast side by
+side. One control step = encode the measurement + R batched predictor rollouts + the cost.
+
+    python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N]
+
+Without a checkpoint (none at src/pdejepa/checkpoints/cpu) it times a randomly initialised
+model of the ``cpu`` preset's size: latency does not depend on the weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pdejepa.envs.targets import load_target
+from pdejepa.eval.latent import LatentMPPIController
+from pdejepa.model import MODEL_PRESETS, WorldModel
+from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.probe import LinearProbe, ProbeInfo
+
+DEFAULT_CKPT = Path(__file__).resolve().parents[1] / "src" / "pdejepa" / "checkpoints" / "cpu"
+
+
+def load_model(path: str | None) -> tuple[WorldModel, str]:
+    if path or DEFAULT_CKPT.exists():
+        return WorldModel.load(path or DEFAULT_CKPT), str(path or DEFAULT_CKPT)
+    return WorldModel(MODEL_PRESETS["cpu"]).eval(), "random init, cpu preset size"
+
+
+def time_step(model, n_episodes: int, precision: str, repeats: int, point: str) -> float:
+    """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up)."""
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.randn(d) / d, torch.zeros(()), ProbeInfo("ke", "bench", 0.0, 0.0))
+    ctrl = LatentMPPIController(model, OPERATING_POINTS[point], point, probe, precision=precision)
+    target = load_target("linear")
+    ctrl.reset(target, n_episodes)
+    fields = np.repeat(target.fields[None, 20], n_episodes, axis=0)
+    times = []
+    for i in range(repeats + 1):
+        tic = time.perf_counter()
+        ctrl.act(fields, 2 * i)
+        times.append(time.perf_counter() - tic)
+    return float(np.median(times[1:]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--point", default="ke-reward", choices=sorted(OPERATING_POINTS))
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    model, source = load_model(args.checkpoint)
+    rows = {}
+    for precision in ("fp32", "bf16"):
+        one = time_step(model, 1, precision, args.repeats, args.point)
+        many = time_step(model, args.episodes, precision, args.repeats, args.point)
+        rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
+                           f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
+                           f"ms_per_step_{args.episodes}_batched": 1e3 * many}
+    print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point,
+                      "candidates": 512, "horizon": 5, "iterations": 3, **rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

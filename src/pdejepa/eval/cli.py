@@ -1,0 +1,151 @@
+"""``pdejepa evaluate`` (closed-loop episodes on the real simulator), ``pdejepa compare``
+(paired differences of two runs) and ``pdejepa probe fit`` (an observable probe for a checkpoint)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pdejepa import metrics
+from pdejepa.envs.cli import parse_seeds
+from pdejepa.envs.targets import Target, load_target, target_from_actions
+from pdejepa.eval import report
+from pdejepa.eval.corruption import Corruption
+from pdejepa.eval.optimal import OptimalConfig
+from pdejepa.eval.registry import CONTROLLERS, build_controller
+from pdejepa.eval.runner import run_episodes
+from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.observables import OBSERVABLES
+
+
+def resolve_target(spec: str) -> Target:
+    """linear, A, B, C, a .npy schedule, or ``constant:X`` (the field held at lid speed X)."""
+    if spec.startswith("constant:"):
+        n_steps = load_target("linear").actions.shape[0]
+        return target_from_actions(np.full(n_steps, float(spec.split(":", 1)[1])), name=spec)
+    return load_target(spec)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="run a controller in closed loop on the simulator",
+                       description="Run a controller on the Gym's seeded episodes with the exact simulator "
+                       "in the loop; write DIR/results.json and the KE and action figures.")
+    p.add_argument("--controller", required=True, help=f"one of {', '.join(CONTROLLERS)} or constant-X")
+    p.add_argument("--checkpoint", default=None, help="world-model checkpoint (latent-MPPI controllers only)")
+    p.add_argument("--target", default=None,
+                   help="linear, A, B, C, FILE.npy or constant:X (default linear; constant:2.5 for *-regulate)")
+    p.add_argument("--seeds", default="0-49", help="episode seeds, e.g. 0-49 (default)")
+    corrupt = p.add_mutually_exclusive_group()
+    corrupt.add_argument("--noise", type=float, default=0.0, metavar="P",
+                         help="measurement noise, std P%% of each channel's recent RMS")
+    corrupt.add_argument("--missing", type=float, default=0.0, metavar="P", help="hide P%% of pixels (fixed mask)")
+    p.add_argument("--zero-initial", action="store_true",
+                   help="start every episode from the quiescent cavity (the Gym's published protocol)")
+    p.add_argument("--optimum", default=None, metavar="DIR", help="results of `--controller optimal` for regret")
+    p.add_argument("--mppi-seed", type=int, default=0, help="seed of the planner's sampling (default 0)")
+    p.add_argument("--samples", type=int, default=MPPIConfig.n_samples, help="MPPI candidates (default 512)")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="predictor precision")
+    p.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES), help="probe of observable costs")
+    p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
+                   help="projected-gradient iterations of `optimal`")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.set_defaults(func=run_evaluate)
+
+    c = sub.add_parser("compare", help="paired comparison of two evaluations on matched seeds",
+                       description="Paired differences A - B on the seeds both runs share, with 95% CIs and win counts.")
+    c.add_argument("a", help="results directory (or results.json) A")
+    c.add_argument("b", help="results directory (or results.json) B")
+    c.set_defaults(func=run_compare)
+
+    probe = sub.add_parser("probe", help="fit observable probes for a checkpoint")
+    psub = probe.add_subparsers(dest="probe_command", metavar="ACTION", required=True)
+    f = psub.add_parser("fit", help="ridge-fit a linear probe on predictor-rollout latents",
+                        description="Fit q(z) = w.z + b on predictor-rollout latents of the dataset's train "
+                        "trajectories (ridge weight chosen on held-out train trajectories), report R^2 on "
+                        "the val split, and save the probe beside the checkpoint.")
+    f.add_argument("--checkpoint", required=True)
+    f.add_argument("--data", required=True, help="trajectory HDF5 file")
+    f.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
+    f.add_argument("--horizon", type=int, default=MPPIConfig.horizon, help="predictor rollout steps (default 5)")
+    f.add_argument("--max-trajectories", type=int, default=600, help="cap on train trajectories used")
+    f.set_defaults(func=run_probe_fit)
+
+
+def run_evaluate(args) -> int:
+    name = args.controller
+    point = OPERATING_POINTS.get(name)
+    regulating = point is not None and point.fixed
+    target = resolve_target(args.target or ("constant:2.5" if regulating else "linear"))
+    seeds = parse_seeds(args.seeds)
+    for flag in ("noise", "missing"):
+        if not 0 <= getattr(args, flag) < 100:
+            raise ValueError(f"--{flag} must be a percentage in [0, 100)")
+    corruption = Corruption(noise=args.noise / 100, missing=args.missing / 100)
+    controller = build_controller(name, args.checkpoint, seed=args.mppi_seed, precision=args.precision,
+                                  mppi=MPPIConfig(n_samples=args.samples), observable=args.observable,
+                                  optimal=OptimalConfig(iterations=args.optimal_iterations))
+    initial_kind = "zero" if args.zero_initial else "gym-seeded"
+    optimum = report.optimum_rewards(args.optimum, target.name, initial_kind) if args.optimum else None
+    if optimum is not None and set(seeds) - set(optimum):
+        raise ValueError(f"the optimum at {args.optimum} has no episode for seeds {sorted(set(seeds) - set(optimum))}")
+    initial = None
+    if args.zero_initial:
+        initial = (np.zeros((len(seeds),) + target.fields.shape[1:]), np.zeros((len(seeds),) + target.fields.shape[1:3]))
+    episodes = run_episodes(controller, target, seeds, corruption, initial, progress=True)
+    setpoint = None  # regulation reports the KE error to the setpoint, or to the goal field's KE
+    if regulating:
+        setpoint = point.setpoint if point.setpoint is not None else float(metrics.kinetic_energy(target.fields[-1]))
+    records = report.episode_records(episodes, target, setpoint)
+    summary = report.summarise(records, optimum)
+    meta = {"controller": name, "target": target.name, "checkpoint": args.checkpoint,
+            "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
+            "corruption": {"noise": corruption.noise, "missing": corruption.missing},
+            "initial": initial_kind,
+            "mppi_seed": args.mppi_seed, "precision": args.precision, "stride": controller.stride}
+    path = report.write_results(args.out, meta, records, summary)
+    if not args.no_plots:
+        report.plot(args.out, records, target, name)
+    print(json.dumps({"results": str(path), **{k: summary[k] for k in summary}}, indent=2))
+    return 0
+
+
+def run_compare(args) -> int:
+    print(json.dumps(report.compare(report.load_results(args.a), report.load_results(args.b)), indent=2))
+    return 0
+
+
+def run_probe_fit(args) -> int:
+    import torch
+
+    from pdejepa.data.dataset import TrajectoryDataset
+    from pdejepa.model import WorldModel
+    from pdejepa.model.world_model import resolve_checkpoint
+    from pdejepa.plan.observables import get
+    from pdejepa.plan.probe import LinearProbe
+    from pdejepa.plan.probe_data import dataset_rollout_latents
+
+    ckpt = resolve_checkpoint(args.checkpoint)
+    if not ckpt.exists():
+        raise FileNotFoundError(f"no checkpoint at {args.checkpoint}")
+    model = WorldModel.load(ckpt)
+    data = TrajectoryDataset(args.data)
+    train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
+    test = sorted(int(i) for i in data.indices("val"))
+    n_fit = max(1, int(round(0.8 * len(train))))
+    if n_fit >= len(train) or not test:
+        raise ValueError("the probe needs at least 2 train and 1 val trajectories")
+    obs = get(args.observable)
+    torch.manual_seed(0)
+    sets = [dataset_rollout_latents(model, data, idx, obs, args.horizon)
+            for idx in (train[:n_fit], train[n_fit:], test)]
+    probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id).with_test_score(*sets[2])
+    stem = probe.save(ckpt)
+    print(json.dumps({"probe": str(stem), "observable": args.observable, "ridge": probe.info.ridge,
+                      "r2_validation": probe.info.r2_validation, "r2_heldout": probe.info.r2_test,
+                      "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}},
+                     indent=2))
+    return 0

@@ -1,0 +1,92 @@
+"""The learned controller: latent MPPI on a frozen world model with a goal cost.
+
+Per episode it encodes the target fields once; per control step it encodes the measurement,
+keeps the last K latents and actions (padded at the start by the model's own rule), and asks
+the goal-agnostic MPPI solver for an action, the goal entering only through the cost.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+import torch
+
+from pdejepa.eval.controllers import Controller
+from pdejepa.plan.costs import LatentTracking, ObservableTracking, OperatingPoint
+from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
+from pdejepa.plan.observables import get as get_observable
+
+
+class LatentMPPIController(Controller):
+    """MPPI in the latent space of ``model`` (a WorldModel) for an operating point.
+
+    Observable costs need ``readout`` (a probe of the point's observable for this checkpoint).
+    ``precision`` "bf16" runs the predictor under CPU/CUDA bfloat16 autocast.
+    """
+
+    def __init__(self, model, point: OperatingPoint, name: str, readout=None, observable: str = "ke",
+                 mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "fp32") -> None:
+        if point.interface == "observable" and readout is None:
+            raise ValueError(f"{name} needs a probe of the {observable!r} observable")
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be fp32 or bf16, got {precision!r}")
+        self.model, self.point, self.name, self.readout = model, point, name, readout
+        self.observable = get_observable(observable)
+        self.mppi = MPPIConfig(**{**mppi.__dict__, "temperature": point.temperature})
+        self.seed, self.precision = seed, precision
+        self.stride = model.config.stride
+        self.device = next(model.parameters()).device
+
+    def _autocast(self):
+        if self.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    @torch.inference_mode()
+    def reset(self, target, n_episodes):
+        super().reset(target, n_episodes)
+        self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
+        self.plan = initial_plan(n_episodes, self.mppi, device=self.device)
+        self.z_seen = self.a_seen = self.last_action = None
+        fields = torch.as_tensor(np.array(target.fields), dtype=torch.float32, device=self.device)
+        if self.point.interface == "latent":
+            # fixed-field stabilisation holds the target's final field
+            self.goals = self.model.encode(fields[-1:] if self.point.fixed else fields).float()
+        elif self.point.fixed:
+            self.goals = torch.tensor([self.point.setpoint], device=self.device)
+        else:
+            self.goals = torch.as_tensor(self.observable(fields.double()), dtype=torch.float32, device=self.device)
+
+    def _cost(self, t: int):
+        """The cost of control step t: goals at frames t + stride * h, h = 1..H (clamped to the episode)."""
+        h = torch.arange(1, self.mppi.horizon + 1, device=self.device)
+        idx = (t + self.stride * h).clamp(max=self.goals.shape[0] - 1)
+        goal = self.goals[0] if self.point.fixed else self.goals[idx]
+        if self.point.interface == "latent":
+            return LatentTracking(self.point.weights, goal)
+        return ObservableTracking(self.point.weights, self.readout, goal)
+
+    @torch.inference_mode()
+    def act(self, measurement, t, mask=None):
+        fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)
+        m = None if mask is None else torch.as_tensor(mask, dtype=torch.float32, device=self.device)
+        z = self.model.encode(fields, m)[:, None]  # (B, 1, D)
+        k = self.model.config.history
+        if self.z_seen is None:
+            self.z_seen, self.a_seen = z, torch.zeros(z.shape[0], 0, device=self.device)
+        else:
+            self.z_seen = torch.cat((self.z_seen, z), dim=1)[:, -k:]
+            self.a_seen = torch.cat((self.a_seen, self.last_action[:, None]), dim=1)[:, -(k - 1):]
+        z_hist, a_hist = self.model.pad_history(self.z_seen, self.a_seen)
+        b, n = z_hist.shape[0], self.mppi.n_samples
+        z_rep, a_rep = z_hist.repeat_interleave(n, dim=0), a_hist.repeat_interleave(n, dim=0)
+
+        def rollout(candidates):
+            with self._autocast():
+                pred = self.model.rollout(z_rep, a_rep, candidates.reshape(b * n, -1))
+            return pred.float().reshape(b, n, candidates.shape[-1], -1)
+
+        result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
+        self.plan, self.last_action = result.warm_start, result.action
+        return result.action.double().cpu().numpy()

@@ -1,0 +1,158 @@
+"""Results of an evaluation: per-episode metrics, the summary with 95% CIs, regret to the
+optimum, the paper-style figures, and paired comparisons of two runs on matched seeds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pdejepa import metrics
+from pdejepa.envs.targets import Target
+from pdejepa.eval.runner import Episodes
+
+# metric -> True when higher is better (for paired win counts)
+SCALARS = {"native_reward": True, "late_field_rmse": False, "final_field_rmse": False,
+           "late_ke_rmse": False, "action_total_variation": False}
+REGULATION = {"ke_relative_error": False, "steady_action": None, "steady_field_rmse": False}
+STEADY_STEPS = 50  # regulation metrics average the last 50 native frames
+
+
+def episode_records(ep: Episodes, target: Target, setpoint: float | None = None) -> list[dict]:
+    """One JSON-ready dict per episode. With a KE ``setpoint`` (regulation), also the mean
+    relative KE error, the mean action and the field RMSE to the target's final field, each
+    over the last 50 native steps."""
+    tf = target.fields
+    per_frame = metrics.field_rmse(ep.fields, tf)
+    columns = {
+        "native_reward": metrics.native_reward(ep.fields, tf, ep.actions),
+        "late_field_rmse": metrics.late_field_rmse(ep.fields, tf),
+        "final_field_rmse": metrics.final_field_rmse(ep.fields, tf),
+        "late_ke_rmse": metrics.late_ke_rmse(ep.fields, tf),
+        "action_total_variation": metrics.action_total_variation(ep.actions),
+    }
+    if setpoint is not None:
+        ke = metrics.kinetic_energy(ep.fields[:, -STEADY_STEPS:])
+        columns["ke_relative_error"] = np.mean(np.abs(ke - setpoint) / setpoint, axis=-1)
+        columns["steady_action"] = ep.actions[:, -STEADY_STEPS:].mean(axis=-1)
+        columns["steady_field_rmse"] = metrics.field_rmse(ep.fields[:, -STEADY_STEPS:], tf[-1]).mean(axis=-1)
+    records = []
+    for i, seed in enumerate(ep.seeds):
+        rec = {"seed": seed, **{k: float(v[i]) for k, v in columns.items()}}
+        rec["field_rmse"] = per_frame[i].tolist()
+        rec["kinetic_energy"] = metrics.kinetic_energy(ep.fields[i]).tolist()
+        rec["actions"] = ep.actions[i].tolist()
+        rec["plan_seconds"] = ep.plan_seconds[i].tolist()
+        records.append(rec)
+    return records
+
+
+def summarise(records: list[dict], optimum: dict[int, float] | None = None) -> dict:
+    """Mean and 95% CI half-width of every scalar metric; regret to ``optimum`` (seed -> its
+    native reward) when given for every seed."""
+    summary = {"episodes": len(records)}
+    for key in list(SCALARS) + list(REGULATION):
+        if key in records[0]:
+            mean, ci = metrics.mean_ci95(np.array([r[key] for r in records]))
+            summary[key] = {"mean": mean, "ci95": ci}
+    per_step = np.concatenate([r["plan_seconds"] for r in records])
+    summary["plan_ms_per_episode_step"] = float(1e3 * per_step.mean())
+    if optimum is not None:
+        missing = [r["seed"] for r in records if r["seed"] not in optimum]
+        if missing:
+            raise ValueError(f"the optimum has no episode for seeds {missing}")
+        regret = np.array([optimum[r["seed"]] - r["native_reward"] for r in records])
+        mean, ci = metrics.mean_ci95(regret)
+        summary["regret_to_optimum"] = {"mean": mean, "ci95": ci}
+    return summary
+
+
+def write_results(out: Path, meta: dict, records: list[dict], summary: dict) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({**meta, "summary": summary, "episodes": records}, indent=1))
+    tmp.replace(path)
+    return path
+
+
+def load_results(path: str | Path) -> dict:
+    path = Path(path)
+    if path.is_dir():
+        path = path / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"no results at {path}")
+    return json.loads(path.read_text())
+
+
+def optimum_rewards(path: str | Path, target: str, initial: str) -> dict[int, float]:
+    """seed -> native reward from the results of an ``optimal`` evaluation of the same task."""
+    res = load_results(path)
+    if res.get("controller") != "optimal":
+        raise ValueError(f"{path} holds {res.get('controller')!r} results, not the optimum's")
+    if (res.get("target"), res.get("initial")) != (target, initial):
+        raise ValueError(f"{path} is the optimum of target {res.get('target')!r} from {res.get('initial')!r} "
+                         f"initial states, not of {target!r} from {initial!r}")
+    return {r["seed"]: r["native_reward"] for r in res["episodes"]}
+
+
+def _band(ax, x, rows, label, color):
+    mean = rows.mean(axis=0)
+    ci = 1.96 * rows.std(axis=0, ddof=1) / np.sqrt(rows.shape[0]) if rows.shape[0] > 1 else 0 * mean
+    ax.plot(x, mean, color=color, label=label)
+    ax.fill_between(x, mean - ci, mean + ci, color=color, alpha=0.25, linewidth=0)
+
+
+def plot(out: Path, records: list[dict], target: Target, label: str, dt: float = 1e-3) -> list[Path]:
+    """The paper's panels: target vs achieved KE, executed vs target-generating actions
+    (episode mean with a 95% band)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ke = np.array([r["kinetic_energy"] for r in records])
+    acts = np.array([r["actions"] for r in records])
+    t = np.arange(ke.shape[1]) * dt
+    paths = []
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(t, metrics.kinetic_energy(target.fields), "k--", label=f"target {target.name}")
+    _band(ax, t, ke, label, "C0")
+    ax.set(xlabel="t", ylabel="kinetic energy", title=f"{label}: kinetic energy ({len(records)} episodes)")
+    ax.set_ylim(0, max(1e-3, 1.3 * float(np.percentile(ke[:, 10:], 99))))
+    ax.legend()
+    fig.tight_layout()
+    paths.append(out / "kinetic_energy.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(t[1:], target.actions, "k--", label="target-generating")
+    _band(ax, t[1:], acts, f"{label} (executed)", "C1")
+    ax.set(xlabel="t", ylabel="lid speed a", ylim=(-0.1, 4.1), title=f"{label}: actions")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(out / "actions.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def compare(a: dict, b: dict) -> dict:
+    """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric."""
+    ea, eb = ({r["seed"]: r for r in res["episodes"]} for res in (a, b))
+    seeds = sorted(set(ea) & set(eb))
+    if not seeds:
+        raise ValueError("the two runs share no seed")
+    out = {"a": a.get("controller"), "b": b.get("controller"), "matched_episodes": len(seeds)}
+    for key, higher_better in {**SCALARS, **REGULATION}.items():
+        if key not in ea[seeds[0]] or key not in eb[seeds[0]]:
+            continue
+        d = np.array([ea[s][key] - eb[s][key] for s in seeds])
+        mean, ci = metrics.mean_ci95(d)
+        entry = {"mean_difference": mean, "ci95": ci}
+        if higher_better is not None:
+            sign = d if higher_better else -d
+            entry.update(a_wins=int((sign > 0).sum()), b_wins=int((sign < 0).sum()), ties=int((sign == 0).sum()))
+        out[key] = entry
+    return out

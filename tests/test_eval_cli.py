@@ -1,0 +1,128 @@
+"""The evaluation CLI end to end: baselines without a checkpoint, the latent controllers with
+the tiny checkpoint and its probe, paired comparison, regret, and the error paths."""
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from pdejepa import metrics
+from pdejepa.envs.targets import load_target
+from test_eval_runner import one_thread  # noqa: F401  (autouse: one torch thread)
+
+
+def cli(*args, check=True):
+    """The real command line, in-process (one interpreter start per test file, not per call)."""
+    from pdejepa.cli import main
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        rc = main([str(a) for a in args])
+    out = SimpleNamespace(returncode=rc, stdout=stdout.getvalue(), stderr=stderr.getvalue())
+    if check and rc != 0:
+        raise AssertionError(out.stderr)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny corpus, a 4-step tiny checkpoint and its KE probe, made through the real CLI."""
+    root = tmp_path_factory.mktemp("tiny")
+    cli("data", "generate", "--preset", "tiny", "--out", root / "tiny.h5", "--quiet")
+    cli("train", "--preset", "tiny", "--data", root / "tiny.h5", "--out", root / "run", "--no-progress",
+        "--set", "steps=4", "continuation_steps=0", "warmup_steps=1", "log_every=2", "val_every=2")
+    fit = json.loads(cli("probe", "fit", "--checkpoint", root / "run", "--data", root / "tiny.h5").stdout)
+    assert fit["observable"] == "ke" and np.isfinite(fit["r2_heldout"])
+    return root
+
+
+def test_constant_baseline_needs_no_checkpoint_and_writes_results_and_plots(tmp_path):
+    out = tmp_path / "c25"
+    subprocess.run([sys.executable, "-m", "pdejepa.cli", "evaluate", "--controller", "constant-2.5", "--seeds", "0-2",
+                    "--out", str(out)], check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    res = json.loads((out / "results.json").read_text())
+    ep = res["episodes"][2]
+    rewards = [e["native_reward"] for e in res["episodes"]]
+    assert res["summary"]["native_reward"]["mean"] == pytest.approx(np.mean(rewards))
+    assert res["summary"]["native_reward"]["ci95"] == pytest.approx(1.96 * np.std(rewards, ddof=1) / np.sqrt(3))
+    assert ep["seed"] == 2 and len(ep["actions"]) == 199 and len(ep["field_rmse"]) == 200
+    assert len(ep["plan_seconds"]) == 100 and ep["action_total_variation"] == 0.0
+    target = load_target("linear")
+    assert ep["late_field_rmse"] == pytest.approx(np.mean(ep["field_rmse"][150:]))
+    assert ep["late_ke_rmse"] == pytest.approx(
+        np.sqrt(np.mean((np.array(ep["kinetic_energy"][150:]) - metrics.kinetic_energy(target.fields[150:])) ** 2)))
+    assert (out / "kinetic_energy.png").stat().st_size > 0 and (out / "actions.png").stat().st_size > 0
+
+
+def test_compare_and_regret_are_plain_paired_differences(tmp_path):
+    a, b, opt = tmp_path / "a", tmp_path / "b", tmp_path / "opt"
+    cli("evaluate", "--controller", "optimal", "--optimal-iterations", "1", "--seeds", "0-1", "--out", opt, "--no-plots")
+    cli("evaluate", "--controller", "constant-2.0", "--seeds", "0-2", "--out", a, "--no-plots")
+    cli("evaluate", "--controller", "constant-3", "--seeds", "1-3", "--out", b, "--no-plots", "--optimum", opt,
+        check=False)  # seed 2 and 3 have no optimum: an error
+    assert not (b / "results.json").exists()
+    cli("evaluate", "--controller", "constant-3", "--seeds", "1", "--out", b, "--no-plots", "--optimum", opt)
+    ra, rb, ro = (json.loads((d / "results.json").read_text()) for d in (a, b, opt))
+    assert rb["summary"]["regret_to_optimum"]["mean"] == pytest.approx(
+        ro["episodes"][1]["native_reward"] - rb["episodes"][0]["native_reward"])
+    cmp = json.loads(cli("compare", a, b).stdout)
+    assert cmp["matched_episodes"] == 1
+    d = ra["episodes"][1]["native_reward"] - rb["episodes"][0]["native_reward"]
+    assert cmp["native_reward"]["mean_difference"] == pytest.approx(d)
+    assert cmp["native_reward"]["a_wins"] == int(d > 0) and cmp["native_reward"]["b_wins"] == int(d < 0)
+
+
+def test_latent_controllers_run_end_to_end_with_the_tiny_checkpoint(tiny, tmp_path):
+    for name in ("ke-reward", "latent-reward"):
+        out = tmp_path / name
+        cli("evaluate", "--controller", name, "--checkpoint", tiny / "run", "--seeds", "0-1", "--samples", "32",
+            "--missing", "10", "--out", out, "--no-plots")
+        res = json.loads((out / "results.json").read_text())
+        assert res["checkpoint_id"] and res["corruption"]["missing"] == 0.1
+        acts = np.array([e["actions"] for e in res["episodes"]])
+        assert acts.shape == (2, 199) and acts.min() >= 0 and acts.max() <= 4 and acts.std() > 0
+
+
+def test_regulation_reports_steady_state_metrics(tiny, tmp_path):
+    out = tmp_path / "reg"
+    cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0", "--samples", "16",
+        "--out", out, "--no-plots")
+    res = json.loads((out / "results.json").read_text())
+    assert res["target"] == "constant:2.5"
+    ep = res["episodes"][0]
+    ke = np.array(ep["kinetic_energy"][-50:])
+    assert ep["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.232) / 0.232))
+    assert ep["steady_action"] == pytest.approx(np.mean(ep["actions"][-50:]))
+
+
+def test_error_paths(tiny, tmp_path):
+    r = cli("evaluate", "--controller", "ke-reward", "--seeds", "0", "--out", tmp_path / "x", check=False)
+    assert r.returncode == 2 and "pass --checkpoint" in r.stderr
+    r = cli("evaluate", "--controller", "ke-reward", "--checkpoint", tmp_path / "nope", "--seeds", "0",
+            "--out", tmp_path / "x", check=False)
+    assert r.returncode == 2 and "no checkpoint" in r.stderr
+    other = tmp_path / "other"  # the same weights' probe, claimed by another checkpoint id
+    shutil.copytree(tiny / "run" / "best", other)
+    meta = json.loads((other / "probe-ke.json").read_text())
+    (other / "probe-ke.json").write_text(json.dumps({**meta, "checkpoint_id": "someone-else"}))
+    r = cli("evaluate", "--controller", "ke-reward", "--checkpoint", other, "--seeds", "0", "--out", tmp_path / "x",
+            check=False)
+    assert r.returncode == 2 and "fitted on checkpoint 'someone-else'" in r.stderr
+    bad_shape, nan = tmp_path / "short.npy", tmp_path / "nan.npy"
+    np.save(bad_shape, np.full(50, 2.0))
+    sched = np.full(199, 2.0)
+    sched[7] = np.nan
+    np.save(nan, sched)
+    for path, msg in ((bad_shape, "shape (199,)"), (nan, "NaN")):
+        r = cli("evaluate", "--controller", "constant-2.5", "--target", path, "--seeds", "0", "--out", tmp_path / "x",
+                check=False)
+        assert r.returncode == 2 and msg in r.stderr
+    r = cli("evaluate", "--controller", "warp-drive", "--seeds", "0", "--out", tmp_path / "x", check=False)
+    assert r.returncode == 2 and "unknown controller" in r.stderr
