@@ -119,8 +119,6 @@ def run_compare(args) -> int:
 
 
 def run_probe_fit(args) -> int:
-    import torch
-
     from pdejepa.data.dataset import TrajectoryDataset
     from pdejepa.model import WorldModel
     from pdejepa.model.world_model import resolve_checkpoint
@@ -132,14 +130,13 @@ def run_probe_fit(args) -> int:
     if not ckpt.exists():
         raise FileNotFoundError(f"no checkpoint at {args.checkpoint}")
     model = WorldModel.load(ckpt)
-    data = TrajectoryDataset(args.data)
+    data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
     test = sorted(int(i) for i in data.indices("val"))
     n_fit = max(1, int(round(0.8 * len(train))))
     if n_fit >= len(train) or not test:
         raise ValueError("the probe needs at least 2 train and 1 val trajectories")
     obs = get(args.observable)
-    torch.manual_seed(0)
     sets = [dataset_rollout_latents(model, data, idx, obs, args.horizon)
             for idx in (train[:n_fit], train[n_fit:], test)]
     probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id).with_test_score(*sets[2])

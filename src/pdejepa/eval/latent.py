@@ -8,6 +8,7 @@ the goal-agnostic MPPI solver for an action, the goal entering only through the 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 import numpy as np
 import torch
@@ -33,7 +34,7 @@ class LatentMPPIController(Controller):
             raise ValueError(f"precision must be fp32 or bf16, got {precision!r}")
         self.model, self.point, self.name, self.readout = model, point, name, readout
         self.observable = get_observable(observable)
-        self.mppi = MPPIConfig(**{**mppi.__dict__, "temperature": point.temperature})
+        self.mppi = dataclasses.replace(mppi, temperature=point.temperature)
         self.seed, self.precision = seed, precision
         self.stride = model.config.stride
         self.device = next(model.parameters()).device

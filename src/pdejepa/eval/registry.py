@@ -14,10 +14,6 @@ BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS)
 
 
-def needs_checkpoint(name: str) -> bool:
-    return name in OPERATING_POINTS
-
-
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "fp32",
                      mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
                      observable: str = "ke") -> Controller:

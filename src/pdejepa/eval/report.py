@@ -17,6 +17,7 @@ SCALARS = {"native_reward": True, "late_field_rmse": False, "final_field_rmse": 
            "late_ke_rmse": False, "action_total_variation": False}
 REGULATION = {"ke_relative_error": False, "steady_action": None, "steady_field_rmse": False}
 STEADY_STEPS = 50  # regulation metrics average the last 50 native frames
+KE_SKIP_FRAMES = 10  # the KE figure starts after the first ten native steps
 
 
 def episode_records(ep: Episodes, target: Target, setpoint: float | None = None) -> list[dict]:
@@ -105,8 +106,8 @@ def _band(ax, x, rows, label, color):
 
 
 def plot(out: Path, records: list[dict], target: Target, label: str, dt: float = 1e-3) -> list[Path]:
-    """The paper's panels: target vs achieved KE, executed vs target-generating actions
-    (episode mean with a 95% band)."""
+    """The paper's panels: target vs achieved KE (after the first ten native steps), executed
+    vs target-generating actions (episode mean with a 95% band)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,10 +118,12 @@ def plot(out: Path, records: list[dict], target: Target, label: str, dt: float =
     t = np.arange(ke.shape[1]) * dt
     paths = []
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(t, metrics.kinetic_energy(target.fields), "k--", label=f"target {target.name}")
-    _band(ax, t, ke, label, "C0")
+    skip = KE_SKIP_FRAMES  # as the paper's figure: the initial transient is off scale
+    target_ke = metrics.kinetic_energy(target.fields)[skip:]
+    ax.plot(t[skip:], target_ke, "k--", label=f"target {target.name}")
+    _band(ax, t[skip:], ke[:, skip:], label, "C0")
     ax.set(xlabel="t", ylabel="kinetic energy", title=f"{label}: kinetic energy ({len(records)} episodes)")
-    ax.set_ylim(0, max(1e-3, 1.3 * float(np.percentile(ke[:, 10:], 99))))
+    ax.set_ylim(0, 1.15 * max(target_ke.max(), float(np.percentile(ke[:, skip:], 99))))
     ax.legend()
     fig.tight_layout()
     paths.append(out / "kinetic_energy.png")
