@@ -12,6 +12,7 @@ import sys
 
 # Stage modules, in pipeline order. Imported lazily so ``--help`` stays fast.
 STAGES = [
+    "pdejepa.eval.quickstart",
     "pdejepa.envs.cli",
     "pdejepa.data.cli",
     "pdejepa.train.cli",
