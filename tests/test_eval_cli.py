@@ -126,3 +126,21 @@ def test_error_paths(tiny, tmp_path):
         assert r.returncode == 2 and msg in r.stderr
     r = cli("evaluate", "--controller", "warp-drive", "--seeds", "0", "--out", tmp_path / "x", check=False)
     assert r.returncode == 2 and "unknown controller" in r.stderr
+
+
+def test_zero_initial_protocol_and_an_optimum_of_another_task_is_refused(tmp_path):
+    from pdejepa.envs.ns2d import rollout
+
+    out = tmp_path / "zero"
+    cli("evaluate", "--controller", "constant-2.5", "--zero-initial", "--seeds", "0-1", "--out", out, "--no-plots")
+    res = json.loads((out / "results.json").read_text())
+    target = load_target("linear")
+    acts = np.full((1, 199), 2.5)
+    ref = metrics.native_reward(rollout(np.zeros((1, 21, 21, 2)), acts), target.fields, acts)[0]
+    assert res["initial"] == "zero"
+    assert [e["native_reward"] for e in res["episodes"]] == pytest.approx([ref, ref])
+    opt = tmp_path / "opt"
+    cli("evaluate", "--controller", "optimal", "--optimal-iterations", "1", "--seeds", "0", "--out", opt, "--no-plots")
+    r = cli("evaluate", "--controller", "constant-2.5", "--zero-initial", "--seeds", "0", "--optimum", opt,
+            "--out", tmp_path / "x", check=False)
+    assert r.returncode == 2 and "from 'gym-seeded' initial states" in r.stderr
