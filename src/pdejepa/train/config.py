@@ -79,7 +79,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "cpu": TrainConfig(
         model=MODEL_PRESETS["cpu"], data_preset="paper", steps=5_600,
         continuation_steps=1_400, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
-        w_var=10.0, w_cov=10.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
+        w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
     "tiny": TrainConfig(
         model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
         batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
