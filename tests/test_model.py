@@ -85,3 +85,13 @@ def test_load_errors(tmp_path):
     (path / "model.safetensors").write_bytes(b"garbage")
     with pytest.raises(ValueError, match="corrupt"):
         WorldModel.load(path)
+
+
+def test_candidate_rollout_equals_rollout_on_repeated_history():
+    m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
+    b, n, h, k, d = 2, 7, 5, CFG.history, CFG.latent_dim
+    z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, h) * 4
+    fast = m.rollout_candidates(z_hist, a_hist, acts)
+    plain = m.rollout(z_hist.repeat_interleave(n, 0), a_hist.repeat_interleave(n, 0), acts.reshape(b * n, h))
+    assert fast.shape == (b, n, h, d)
+    assert torch.allclose(fast, plain.reshape(b, n, h, d), atol=1e-5)

@@ -80,13 +80,10 @@ class LatentMPPIController(Controller):
             self.z_seen = torch.cat((self.z_seen, z), dim=1)[:, -k:]
             self.a_seen = torch.cat((self.a_seen, self.last_action[:, None]), dim=1)[:, -(k - 1):]
         z_hist, a_hist = self.model.pad_history(self.z_seen, self.a_seen)
-        b, n = z_hist.shape[0], self.mppi.n_samples
-        z_rep, a_rep = z_hist.repeat_interleave(n, dim=0), a_hist.repeat_interleave(n, dim=0)
 
         def rollout(candidates):
             with self._autocast():
-                pred = self.model.rollout(z_rep, a_rep, candidates.reshape(b * n, -1))
-            return pred.float().reshape(b, n, candidates.shape[-1], -1)
+                return self.model.rollout_candidates(z_hist, a_hist, candidates).float()
 
         result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
