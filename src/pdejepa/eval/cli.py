@@ -105,7 +105,8 @@ def run_evaluate(args) -> int:
             "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
             "corruption": {"noise": corruption.noise, "missing": corruption.missing},
             "initial": initial_kind,
-            "mppi_seed": args.mppi_seed, "precision": args.precision, "stride": controller.stride}
+            "mppi_seed": args.mppi_seed, "mppi_samples": args.samples, "precision": args.precision,
+            "stride": controller.stride}
     path = report.write_results(args.out, meta, records, summary)
     if not args.no_plots:
         report.plot(args.out, records, target, name)
