@@ -82,8 +82,12 @@ class LatentMPPIController(Controller):
         z_hist, a_hist = self.model.pad_history(self.z_seen, self.a_seen)
 
         def rollout(candidates):
+            # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache
+            step = max(1, 4096 // candidates.shape[1])
             with self._autocast():
-                return self.model.rollout_candidates(z_hist, a_hist, candidates).float()
+                return torch.cat([self.model.rollout_candidates(z_hist[i:i + step], a_hist[i:i + step],
+                                                                candidates[i:i + step]).float()
+                                  for i in range(0, candidates.shape[0], step)])
 
         result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
