@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Every control number the README reports for the committed cpu checkpoint, in one script.
+#   bash scripts/cpu_results.sh [CHECKPOINT] [DATA]
+# Needs the paper corpus (pdejepa data generate --preset paper --out data/paper.h5).
+# Writes out/<task>/results.json (+ plots) and prints each summary.
+set -euo pipefail
+CKPT=${1:-src/pdejepa/checkpoints/cpu}
+DATA=${2:-data/paper.h5}
+OUT=out
+summary() { python - "$1" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1] + "/results.json")); s = r["summary"]
+keys = ["native_reward", "late_field_rmse", "final_field_rmse", "late_ke_rmse", "regret_to_optimum",
+        "ke_relative_error", "steady_action", "steady_field_rmse"]
+print(r["controller"], r["target"], s["episodes"], "episodes:",
+      {k: (round(s[k]["mean"], 5), round(s[k]["ci95"], 5)) for k in keys if k in s},
+      "plan ms/episode-step", round(s["plan_ms_per_episode_step"], 1))
+PY
+}
+[ -f "$CKPT/probe-ke.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA"
+pdejepa quickstart --checkpoint "$CKPT" --out $OUT/quickstart
+pdejepa compare $OUT/quickstart/ke-tracking $OUT/quickstart/latent-tracking
+pdejepa evaluate --controller optimal --seeds 0-49 --out $OUT/optimal-50 --no-plots; summary $OUT/optimal-50
+pdejepa evaluate --controller constant-2.5 --seeds 0-49 --optimum $OUT/optimal-50 --out $OUT/constant-50 --no-plots
+summary $OUT/constant-50
+for c in ke-reward latent-reward; do
+  pdejepa evaluate --checkpoint "$CKPT" --controller $c --seeds 0-49 --optimum $OUT/optimal-50 --out $OUT/$c-50
+  summary $OUT/$c-50
+done
+pdejepa compare $OUT/ke-reward-50 $OUT/latent-reward-50
+for c in ke-regulate latent-regulate; do
+  pdejepa evaluate --checkpoint "$CKPT" --controller $c --seeds 0-9 --out $OUT/$c; summary $OUT/$c
+done
+if [ "${WITH_TRUE_MPPI:-0}" = 1 ]; then  # about 8 minutes on 2 cores
+  pdejepa evaluate --controller true-mppi --seeds 0-9 --out $OUT/true-mppi-10 --no-plots; summary $OUT/true-mppi-10
+fi
