@@ -34,3 +34,8 @@ done
 if [ "${WITH_TRUE_MPPI:-0}" = 1 ]; then  # about 8 minutes on 2 cores
   pdejepa evaluate --controller true-mppi --seeds 0-9 --out $OUT/true-mppi-10 --no-plots; summary $OUT/true-mppi-10
 fi
+for sig in A B C; do  # the paper's aperiodic suite: KE (1, 0, lambda_T 0.004) against latent-L2 (1, 0)
+  for c in ke-aperiodic latent-tracking; do
+    pdejepa evaluate --checkpoint "$CKPT" --controller $c --target $sig --seeds 0-9 --out $OUT/$sig-$c; summary $OUT/$sig-$c
+  done
+done
