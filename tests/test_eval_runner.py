@@ -10,7 +10,7 @@ from pdejepa.envs.ns2d import rollout, solver
 from pdejepa.envs.targets import Target, load_target
 from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedController, ReplayController
 from pdejepa.eval.corruption import Corruption, Sensor
-from pdejepa.eval.native import frame_rewards, hold
+from pdejepa.eval.native import hold
 from pdejepa.eval.optimal import OptimalConfig, optimise_schedule
 from pdejepa.eval.runner import run_episodes
 from pdejepa.eval.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
@@ -76,12 +76,15 @@ def test_privileged_controllers_see_the_true_state_and_invalid_actions_fail():
     assert [t for t, _ in seen] == [0, 2, 4]
 
 
-def test_torch_native_reward_matches_the_metric():
+def test_native_reward_is_the_gym_formula_on_numpy_and_torch():
     f = np.random.default_rng(0).normal(size=(2, 6, 21, 21, 2))
     a = np.random.default_rng(1).uniform(0, 4, (2, 5))
     tf = LINEAR.fields[:6]
-    got = frame_rewards(torch.tensor(f[:, 1:]), torch.tensor(tf[1:]), torch.tensor(a)).numpy()
-    np.testing.assert_allclose(got, metrics.step_rewards(f, tf, a), rtol=1e-12)
+    plain = np.array([[-np.linalg.norm(f[b, k + 1] - tf[k + 1]) ** 2 / 21 / 21 / 2 - 0.1 / 2 * (a[b, k] - 2.0) ** 2
+                       for k in range(5)] for b in range(2)])  # the Gym's own expression
+    np.testing.assert_allclose(metrics.step_rewards(f, tf, a), plain, rtol=1e-12)
+    got = metrics.frame_reward(torch.tensor(f[:, 1:]), torch.tensor(tf[1:]), torch.tensor(a)).numpy()
+    np.testing.assert_allclose(got, plain, rtol=1e-12)
     np.testing.assert_array_equal(hold(torch.tensor([[1.0, 2.0, 3.0]]), 2, 5).numpy(), [[1, 1, 2, 2, 3]])
 
 

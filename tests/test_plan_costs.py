@@ -70,10 +70,13 @@ def test_the_papers_operating_points():
     assert p["ke-regulate"].setpoint == 0.232 and p["ke-regulate"].fixed and p["latent-regulate"].fixed
 
 
-def test_kinetic_energy_equals_the_metric_on_numpy_and_torch():
+def test_kinetic_energy_is_the_paper_formula_on_numpy_and_torch():
     f = rng.normal(size=(3, 7, 21, 21, 2))
-    np.testing.assert_allclose(kinetic_energy(f), metrics.kinetic_energy(f), rtol=1e-12)
-    np.testing.assert_allclose(kinetic_energy(torch.tensor(f)).numpy(), metrics.kinetic_energy(f), rtol=1e-12)
+    plain = np.array([[sum(f[a, b, i, j, 0] ** 2 + f[a, b, i, j, 1] ** 2 for i in range(21) for j in range(21))
+                       / (2 * 21 ** 2) for b in range(7)] for a in range(3)])
+    assert kinetic_energy is metrics.kinetic_energy  # the probe reads out the evaluation metric itself
+    np.testing.assert_allclose(kinetic_energy(f), plain, rtol=1e-12)
+    np.testing.assert_allclose(kinetic_energy(torch.tensor(f)).numpy(), plain, rtol=1e-12)
 
 
 def test_enstrophy_of_solid_body_rotation_and_upper_mean_u():

@@ -1,6 +1,8 @@
 """The evaluation metrics every result in pdejepa is reported in (one definition, used everywhere).
 
 Fields are (..., T, ny, nx, 2) arrays of velocity frames; actions (..., T-1) per native step.
+``kinetic_energy`` and ``frame_reward`` use only operators and ``.sum(axis=...)``, so they work
+unchanged on torch tensors (the planner's observable, the privileged baselines' cost).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ A_REF = 2.0  # the Gym's reference action
 def kinetic_energy(fields: np.ndarray) -> np.ndarray:
     """k(U) = sum(u^2 + v^2) / (2 * ny * nx), over the last three axes."""
     ny, nx = fields.shape[-3], fields.shape[-2]
-    return np.sum(np.square(fields), axis=(-3, -2, -1)) / (2 * ny * nx)
+    return (fields ** 2).sum(axis=(-3, -2, -1)) / (2 * ny * nx)
 
 
 def field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -47,8 +49,8 @@ def frame_reward(frame: np.ndarray, target_frame: np.ndarray, action,
     """The Gym's reward of one step, scored on the frame it produced (..., ny, nx, 2):
     r = -||U - U*||^2 / (2 ny nx) - (lambda_a / 2) (a - a_ref)^2."""
     ny, nx = frame.shape[-3], frame.shape[-2]
-    sq = np.sum(np.square(frame - target_frame), axis=(-3, -2, -1))
-    return -sq / (2 * ny * nx) - lambda_a / 2 * np.square(action - a_ref)
+    sq = ((frame - target_frame) ** 2).sum(axis=(-3, -2, -1))
+    return -sq / (2 * ny * nx) - lambda_a / 2 * (action - a_ref) ** 2
 
 
 def step_rewards(fields: np.ndarray, target: np.ndarray, actions: np.ndarray) -> np.ndarray:

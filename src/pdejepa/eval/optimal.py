@@ -13,7 +13,8 @@ import torch
 from pdejepa.envs.ns2d import NSState, rollout
 from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target
 from pdejepa.eval.controllers import PrivilegedController
-from pdejepa.eval.native import frame_rewards, hold
+from pdejepa.eval.native import hold
+from pdejepa.metrics import frame_reward
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ def optimise_schedule(fields0: torch.Tensor, pressure0: torch.Tensor, target: Ta
     def rewards(held):
         native = hold(held, config.stride, n_steps)
         frames = rollout(fields0, native, pressure0)[:, 1:]
-        return frame_rewards(frames, target_fields, native).sum(dim=-1)
+        return frame_reward(frames, target_fields, native).sum(dim=-1)
 
     for _ in range(config.iterations):
         opt.zero_grad()

@@ -11,7 +11,8 @@ import torch
 
 from pdejepa.envs.ns2d import NSState, solver
 from pdejepa.eval.controllers import PrivilegedController
-from pdejepa.eval.native import frame_rewards, hold
+from pdejepa.eval.native import hold
+from pdejepa.metrics import frame_reward
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 
 
@@ -44,7 +45,7 @@ class NativeRewardCost:
 
     def __call__(self, frames: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         native = hold(actions.to(frames.dtype), self.stride, frames.shape[2])
-        r = frame_rewards(frames, self.target_frames.to(frames.dtype), native)  # (B, N, S)
+        r = frame_reward(frames, self.target_frames.to(frames.dtype), native)  # (B, N, S)
         return -(r * self.valid.to(r.dtype)).sum(dim=-1)
 
 

@@ -9,13 +9,9 @@ from __future__ import annotations
 
 from typing import Callable
 
+from pdejepa.metrics import kinetic_energy  # the evaluation metric itself: k(U), the paper's eq. (ke)
+
 Observable = Callable[[object], object]
-
-
-def kinetic_energy(fields):
-    """k(U) = sum(u^2 + v^2) / (2 ny nx): the paper's eq. (ke)."""
-    ny, nx = fields.shape[-3], fields.shape[-2]
-    return (fields ** 2).sum(axis=(-3, -2, -1)) / (2 * ny * nx)
 
 
 def enstrophy(fields, spacing: float = 0.05):

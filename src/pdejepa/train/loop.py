@@ -161,10 +161,12 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     torch.manual_seed(cfg.seed)
     model = WorldModel(cfg.model).to(device)
     objective = TrainingObjective(model, cfg)
-    decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "pos" not in n and "mask_token" not in n]
-    no_decay = [p for n, p in model.named_parameters() if not (p.ndim >= 2 and "pos" not in n and "mask_token" not in n)]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
-                             {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr)
+    # weight decay on weight matrices only (not biases, norms, positions or the mask token)
+    decays = {n: p.ndim >= 2 and n not in ("encoder.pos", "encoder.mask_token") for n, p in model.named_parameters()}
+    opt = torch.optim.AdamW([{"params": [p for n, p in model.named_parameters() if decays[n]],
+                              "weight_decay": cfg.weight_decay},
+                             {"params": [p for n, p in model.named_parameters() if not decays[n]],
+                              "weight_decay": 0.0}], lr=cfg.lr)
     dataset = TrajectoryDataset(data_path)
     k, h = cfg.model.history, cfg.horizon
     train_sampler = WindowSampler(dataset, "train", history=k, horizon=h, stride=cfg.model.stride)
