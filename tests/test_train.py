@@ -3,7 +3,6 @@ equality of the global-batch objective, the schedule."""
 
 import json
 import os
-import socket
 import subprocess
 import sys
 
@@ -91,10 +90,10 @@ def _fixed_batch():
     return fields, actions, masks, n_pad
 
 
-def _ddp_worker(rank, world, port, out):
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world))
+def _ddp_worker(rank, world, store_file, out):
     torch.set_num_threads(1)
-    torch.distributed.init_process_group("gloo", rank=rank, world_size=world)
+    # A file rendezvous: no port to race for on a shared CI machine.
+    torch.distributed.init_process_group("gloo", init_method=f"file://{store_file}", rank=rank, world_size=world)
     from pdejepa.train.loop import global_gather
 
     torch.manual_seed(0)
@@ -109,15 +108,15 @@ def _ddp_worker(rank, world, port, out):
     if rank == 0:
         torch.save({"total": total / world, "var": terms["var"].detach(), "cov": terms["cov"].detach(),
                     "grads": {n: p.grad.clone() for n, p in obj.model.named_parameters()}}, out)
+    # Neither rank may tear gloo down while the other still talks to it (that aborts the process).
+    torch.distributed.barrier()
     torch.distributed.destroy_process_group()
+    os._exit(0)  # see pdejepa/train/__main__.py: gloo DDP may abort in interpreter teardown
 
 
 def test_ddp_two_ranks_equal_one_rank_on_the_global_batch(tmp_path):
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
     out = tmp_path / "ddp.pt"
-    mp.start_processes(_ddp_worker, args=(2, port, str(out)), nprocs=2, join=True, start_method="spawn")
+    mp.start_processes(_ddp_worker, args=(2, str(tmp_path / "rendezvous"), str(out)), nprocs=2, join=True, start_method="spawn")
     ddp = torch.load(out)  # our own file, written just above by the test
     torch.manual_seed(0)
     obj = TrainingObjective(WorldModel(TINY.model), TINY)

@@ -48,11 +48,30 @@ def setup_distributed(device: str) -> Dist:
     return Dist(dist.get_rank(), dist.get_world_size())
 
 
+class _GatherRows(torch.autograd.Function):
+    """All-gather whose backward sums every rank's gradient for our rows (VICReg's FullGatherLayer).
+
+    Written out rather than taken from torch.distributed.nn: that one's backward left gloo
+    state behind that aborted the process at exit about one run in ten.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        parts = [torch.empty_like(x) for _ in range(dist.get_world_size())]
+        dist.all_gather(parts, x.contiguous())
+        return torch.cat(parts, dim=0)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        grad = grad.contiguous()
+        dist.all_reduce(grad)
+        rows = grad.shape[0] // dist.get_world_size()
+        return grad[dist.get_rank() * rows:(dist.get_rank() + 1) * rows]
+
+
 def global_gather(x: torch.Tensor) -> torch.Tensor:
     """All ranks' rows concatenated, differentiable (VICReg over the global batch)."""
-    from torch.distributed.nn.functional import all_gather
-
-    return torch.cat(all_gather(x), dim=0)
+    return _GatherRows.apply(x)
 
 
 class Batches:
