@@ -87,9 +87,10 @@ def test_load_errors(tmp_path):
         WorldModel.load(path)
 
 
-def test_candidate_rollout_equals_rollout_on_repeated_history():
+@pytest.mark.parametrize("h", [1, 3, 5, 9])  # shorter than, equal to and beyond the history window
+def test_candidate_rollout_equals_rollout_on_repeated_history(h):
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
-    b, n, h, k, d = 2, 7, 5, CFG.history, CFG.latent_dim
+    b, n, k, d = 2, 7, CFG.history, CFG.latent_dim
     z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, h) * 4
     fast = m.rollout_candidates(z_hist, a_hist, acts)
     plain = m.rollout(z_hist.repeat_interleave(n, 0), a_hist.repeat_interleave(n, 0), acts.reshape(b * n, h))

@@ -85,9 +85,10 @@ class LatentMPPIController(Controller):
             # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache
             step = max(1, 4096 // candidates.shape[1])
             with self._autocast():
-                return torch.cat([self.model.rollout_candidates(z_hist[i:i + step], a_hist[i:i + step],
-                                                                candidates[i:i + step]).float()
-                                  for i in range(0, candidates.shape[0], step)])
+                blocks = [self.model.rollout_candidates(z_hist[i:i + step], a_hist[i:i + step],
+                                                        candidates[i:i + step]).float()
+                          for i in range(0, candidates.shape[0], step)]
+            return blocks[0] if len(blocks) == 1 else torch.cat(blocks)
 
         result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action

@@ -77,33 +77,31 @@ class WorldModel(nn.Module):
     def rollout_candidates(self, z_history: torch.Tensor, a_history: torch.Tensor,
                            actions: torch.Tensor) -> torch.Tensor:
         """``rollout`` of N candidate action sequences (B, N, H) from one shared history per
-        episode -> (B, N, H, D). The predictor's first layer is split by history slot, so the
-        shared history latents are projected once per episode instead of once per candidate
-        (the planner's hot path: about 30% fewer FLOPs at H=5, K=4); equal to ``rollout`` on
-        the repeated history up to float rounding."""
+        episode -> (B, N, H, D); equal to ``rollout`` on the repeated history up to float rounding.
+
+        The planner's hot path. The predictor's first layer is split by history slot: the
+        shared history latents go through their slots once per episode instead of once per
+        candidate (about 30% fewer FLOPs at H=5, K=4); the predicted latents and the actions
+        of a step's window go through theirs in one GEMM, whose weight is a view (the last
+        slots and the action columns are adjacent in the first layer).
+        """
         k = self.config.history
         b, n, h = actions.shape
         if z_history.shape[:2] != (b, k) or a_history.shape != (b, k - 1):
             raise ValueError(f"z_history must be ({b}, {k}, D) and a_history ({b}, {k - 1}); got "
                              f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
         first, rest = self.predictor.net[0], self.predictor.net[1:]
-        d = self.config.latent_dim
-        w_slot = [first.weight[:, j * d:(j + 1) * d] for j in range(k)]
-        w_act = first.weight[:, k * d:]
+        d, w = self.config.latent_dim, first.weight
         a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2))
-        seq = list(z_history[:, None].unbind(2))  # shared latents as (B, 1, D)
-        # projections of the shared history latents through each slot they will occupy
-        shared = {(i, j): seq[i] @ w_slot[j].T for i in range(k) for j in range(i + 1)}
-        out = []
+        out = [z_history[:, -1:]]  # z_t as (B, 1, D): broadcast over candidates at the first step
         for step in range(h):
-            pre = first.bias + a_all[:, :, step:step + k] @ w_act.T
-            for j in range(k):
-                i = step + j
-                pre = pre + (shared[(i, j)] if i < k else seq[i] @ w_slot[j].T)
-            z_next = seq[step + k - 1] + rest(pre)
-            seq.append(z_next)
-            out.append(z_next)
-        return torch.stack(out, dim=2)
+            # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
+            m = min(step, k)
+            shared = first.bias + sum(z_history[:, i] @ w[:, (i - step) * d:(i - step + 1) * d].T
+                                      for i in range(step, k))[:, None] if step < k else first.bias
+            own = torch.cat([*out[len(out) - m:], a_all[:, :, step:step + k]], dim=2)
+            out.append(out[-1] + rest(torch.matmul(own, w[:, (k - m) * d:].T) + shared))
+        return torch.stack(out[1:], dim=2)
 
     def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The last K latents and the K-1 actions between them. Shorter histories (an episode's
