@@ -102,6 +102,28 @@ def test_regulation_reports_steady_state_metrics(tiny, tmp_path):
     assert ep["steady_action"] == pytest.approx(np.mean(ep["actions"][-50:]))
 
 
+def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
+    out = tmp_path / "adjusted"
+    cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0", "--samples", "16",
+        "--weights", "30,0.02", "--cost-steps", "3,5", "--temperature", "0.5", "--setpoint", "0.2",
+        "--out", out, "--no-plots")
+    res = json.loads((out / "results.json").read_text())
+    point = res["operating_point"]
+    assert point["weights"] == {"scale": 30.0, "action_weight": 0.02, "a_ref": 2.0, "steps": [3, 5]}
+    assert point["temperature"] == 0.5 and point["setpoint"] == 0.2 and point["fixed"]
+    ke = np.array(res["episodes"][0]["kinetic_energy"][-50:])  # the error is to the adjusted setpoint
+    assert res["episodes"][0]["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.2) / 0.2))
+    for bad, msg in ((("--controller", "constant-2.5", "--weights", "1,0"), "apply to latent-MPPI"),
+                     (("--controller", "ke-reward", "--setpoint", "0.2"), "only to observable regulation"),
+                     (("--controller", "ke-reward", "--temperature", "0"), "temperature must be > 0"),
+                     (("--controller", "ke-reward", "--cost-steps", "0,2"), "steps >= 1")):
+        r = cli("evaluate", *bad, "--checkpoint", tiny / "run", "--seeds", "0", "--out", tmp_path / "x", check=False)
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+    with pytest.raises(SystemExit) as usage:  # argparse's own usage error
+        cli("evaluate", "--controller", "ke-reward", "--weights", "1", "--seeds", "0", "--out", tmp_path / "x")
+    assert usage.value.code == 2
+
+
 def test_error_paths(tiny, tmp_path):
     r = cli("evaluate", "--controller", "ke-reward", "--seeds", "0", "--out", tmp_path / "x", check=False)
     assert r.returncode == 2 and "pass --checkpoint" in r.stderr

@@ -68,6 +68,8 @@ def test_the_papers_operating_points():
     assert (p["ke-tracking"].weights.scale, p["ke-tracking"].weights.action_weight) == (100.0, 0.05)
     assert (p["ke-aperiodic"].weights.scale, p["ke-aperiodic"].weights.action_weight, p["ke-aperiodic"].temperature) == (1.0, 0.0, 0.004)
     assert p["ke-regulate"].setpoint == 0.232 and p["ke-regulate"].fixed and p["latent-regulate"].fixed
+    # our choice (docs/planning.md): score the last rollout step only
+    assert p["latent-regulate"].weights.steps == (5,)
 
 
 def test_kinetic_energy_is_the_paper_formula_on_numpy_and_torch():

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -16,7 +18,7 @@ from pdejepa.eval.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.registry import CONTROLLERS, build_controller
 from pdejepa.eval.runner import run_episodes
-from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 
@@ -27,6 +29,34 @@ def resolve_target(spec: str) -> Target:
         n_steps = load_target("linear").actions.shape[0]
         return target_from_actions(np.full(n_steps, float(spec.split(":", 1)[1])), name=spec)
     return load_target(spec)
+
+
+def _floats(text: str) -> tuple[float, float]:
+    try:
+        scale, action_weight = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SCALE,LAMBDA_A (two numbers), got {text!r}") from None
+    return scale, action_weight
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated step numbers, got {text!r}") from None
+
+
+def operating_point(args) -> OperatingPoint | None:
+    """The named operating point with the command line's cost options applied (None: a baseline)."""
+    point = OPERATING_POINTS.get(args.controller)
+    overrides = (args.weights, args.cost_steps, args.temperature, args.setpoint)
+    if point is None:
+        if any(v is not None for v in overrides):
+            raise ValueError(f"--weights/--cost-steps/--temperature/--setpoint apply to latent-MPPI "
+                             f"controllers, not {args.controller}")
+        return None
+    scale, action_weight = args.weights or (None, None)
+    return adjust_point(point, scale, action_weight, args.cost_steps, args.temperature, args.setpoint)
 
 
 def add_parser(sub) -> None:
@@ -51,6 +81,13 @@ def add_parser(sub) -> None:
     p.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES), help="probe of observable costs")
     p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
                    help="projected-gradient iterations of `optimal`")
+    cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
+    cost.add_argument("--weights", type=_floats, default=None, metavar="SCALE,LAMBDA_A",
+                      help="alpha (latent) or beta (observable), and the action weight lambda_a")
+    cost.add_argument("--cost-steps", type=_ints, default=None, metavar="H1,H2,...",
+                      help="scored rollout steps, 1-based (default all of 1..H)")
+    cost.add_argument("--temperature", type=float, default=None, help="MPPI temperature lambda_T")
+    cost.add_argument("--setpoint", type=float, default=None, help="the scalar q* of observable regulation")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.set_defaults(func=run_evaluate)
@@ -77,7 +114,7 @@ def add_parser(sub) -> None:
 
 def run_evaluate(args) -> int:
     name = args.controller
-    point = OPERATING_POINTS.get(name)
+    point = operating_point(args)
     regulating = point is not None and point.fixed
     target = resolve_target(args.target or ("constant:2.5" if regulating else "linear"))
     seeds = parse_seeds(args.seeds)
@@ -87,7 +124,7 @@ def run_evaluate(args) -> int:
     corruption = Corruption(noise=args.noise / 100, missing=args.missing / 100)
     controller = build_controller(name, args.checkpoint, seed=args.mppi_seed, precision=args.precision,
                                   mppi=MPPIConfig(n_samples=args.samples), observable=args.observable,
-                                  optimal=OptimalConfig(iterations=args.optimal_iterations))
+                                  optimal=OptimalConfig(iterations=args.optimal_iterations), point=point)
     initial_kind = "zero" if args.zero_initial else "gym-seeded"
     optimum = report.optimum_rewards(args.optimum, target.name, initial_kind) if args.optimum else None
     if optimum is not None and set(seeds) - set(optimum):
@@ -106,7 +143,8 @@ def run_evaluate(args) -> int:
             "corruption": {"noise": corruption.noise, "missing": corruption.missing},
             "initial": initial_kind,
             "mppi_seed": args.mppi_seed, "mppi_samples": args.samples, "precision": args.precision,
-            "stride": controller.stride}
+            "stride": controller.stride,
+            "operating_point": None if point is None else dataclasses.asdict(point)}
     path = report.write_results(args.out, meta, records, summary)
     if not args.no_plots:
         report.plot(args.out, records, target, name)

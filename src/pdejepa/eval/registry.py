@@ -6,7 +6,7 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalConfig, OptimalController
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 
@@ -16,9 +16,10 @@ CONTROLLERS = BASELINES + tuple(OPERATING_POINTS)
 
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "fp32",
                      mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
-                     observable: str = "ke") -> Controller:
+                     observable: str = "ke", point: OperatingPoint | None = None) -> Controller:
     """A controller by name. ``constant-X`` accepts any X in [0, 4]; latent-MPPI points load the
-    checkpoint (and, for observable costs, its probe of ``observable``)."""
+    checkpoint (and, for observable costs, its probe of ``observable``); ``point`` replaces the
+    named operating point's weights (see :func:`pdejepa.plan.costs.adjust_point`)."""
     if name.startswith("constant-"):
         try:
             value = float(name.split("-", 1)[1])
@@ -42,7 +43,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if not ckpt.exists():
         raise FileNotFoundError(f"no checkpoint at {checkpoint}")
     model = WorldModel.load(ckpt)
-    point = OPERATING_POINTS[name]
+    point = point or OPERATING_POINTS[name]
     probe = None
     if point.interface == "observable":
         probe = LinearProbe.load(ckpt, observable, model.checkpoint_id)

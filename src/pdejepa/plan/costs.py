@@ -9,6 +9,7 @@ against the predictions, so a fixed target is just a goal without a horizon axis
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -90,6 +91,27 @@ class OperatingPoint:
     setpoint: float | None = None  # the scalar q* of observable regulation
 
 
+def adjust_point(point: OperatingPoint, scale: float | None = None, action_weight: float | None = None,
+                 steps: tuple[int, ...] | None = None, temperature: float | None = None,
+                 setpoint: float | None = None) -> OperatingPoint:
+    """A named operating point with some of its numbers replaced (None keeps the named value)."""
+    w = point.weights
+    weights = dataclasses.replace(w, scale=w.scale if scale is None else scale,
+                                  action_weight=w.action_weight if action_weight is None else action_weight,
+                                  steps=w.steps if steps is None else tuple(steps))
+    if setpoint is not None and not (point.fixed and point.interface == "observable"):
+        raise ValueError("a setpoint applies only to observable regulation (e.g. ke-regulate)")
+    if weights.scale < 0 or weights.action_weight < 0:
+        raise ValueError(f"cost weights must be >= 0, got {weights}")
+    if weights.steps is not None and (not weights.steps or min(weights.steps) < 1):
+        raise ValueError(f"cost steps must be a non-empty set of steps >= 1, got {weights.steps}")
+    if temperature is not None and temperature <= 0:
+        raise ValueError(f"the MPPI temperature must be > 0, got {temperature}")
+    return dataclasses.replace(point, weights=weights,
+                               temperature=point.temperature if temperature is None else temperature,
+                               setpoint=point.setpoint if setpoint is None else setpoint)
+
+
 # The paper's operating points ("Latent MPPI", "Fixed kinetic-energy regulation").
 # The two regulation weights are not given in the paper; chosen here so that the cost spread
 # is O(lambda_T) and documented in docs/planning.md.
@@ -100,5 +122,5 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
     "ke-tracking": OperatingPoint("observable", CostWeights(100.0, 0.05)),
     "ke-aperiodic": OperatingPoint("observable", CostWeights(1.0, 0.0), temperature=0.004),
     "ke-regulate": OperatingPoint("observable", CostWeights(100.0, 0.0), fixed=True, setpoint=0.232),
-    "latent-regulate": OperatingPoint("latent", CostWeights(1.0, 0.0), fixed=True),
+    "latent-regulate": OperatingPoint("latent", CostWeights(1.0, 0.01, steps=(5,)), fixed=True),
 }
