@@ -85,3 +85,15 @@ def test_deterministic_under_a_seed_and_observable_costs_need_a_probe():
     assert not np.array_equal(np.stack(a1), np.stack(a3))
     with pytest.raises(ValueError, match="needs a probe"):
         LatentMPPIController(SpyModel(), OPERATING_POINTS["ke-reward"], "ke-reward")
+
+
+def test_a_per_step_probe_must_match_the_planner_horizon():
+    model = SpyModel()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.ones(3, d) / d, torch.zeros(3), ProbeInfo("ke", "x", [0.0] * 3, 0.0, per_step=True))
+    with pytest.raises(ValueError, match="fitted per step for H = 3"):
+        LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe, mppi=MPPIConfig(horizon=5))
+    ctrl = LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe,
+                                mppi=MPPIConfig(n_samples=8, horizon=3))
+    _, acts = run(ctrl, n_steps=2)
+    assert all(np.isfinite(a).all() for a in acts)

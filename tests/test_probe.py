@@ -76,6 +76,38 @@ def test_save_load_roundtrip_and_refusal_of_another_checkpoint(tmp_path):
         LinearProbe.load(tmp_path, "enstrophy", "sha-of-a")
 
 
+def test_per_step_probe_is_least_squares_per_step_and_pools_r2():
+    n, h, d = 300, 3, 5
+    z = rng.normal(size=(n, h, d))
+    w, b = rng.normal(size=(h, d)), np.array([0.1, -0.4, 2.0])  # each step its own map
+    y = np.einsum("nhd,hd->nh", z, w) + b + 0.01 * rng.normal(size=(n, h))
+    zt, yt = torch.tensor(z), torch.tensor(y)
+    probe = LinearProbe.fit(zt[:200], yt[:200], zt[200:], yt[200:], "ke", "sha", ridges=(0.0,), per_step=True)
+    assert probe.info.per_step and probe.steps == h and probe.info.ridge == [0.0] * h
+    for k in range(h):  # step k is plain least squares on step k's rows alone
+        ref, *_ = np.linalg.lstsq(np.c_[z[:200, k], np.ones(200)], y[:200, k], rcond=None)
+        np.testing.assert_allclose(probe.weight[k].numpy(), ref[:-1], atol=1e-5)
+        assert probe.bias[k].item() == pytest.approx(ref[-1], abs=1e-5)
+    pred = np.einsum("nhd,hd->nh", z[200:], probe.weight.double().numpy()) + probe.bias.double().numpy()
+    pooled = 1 - np.sum((y[200:] - pred) ** 2) / np.sum((y[200:] - y[200:].mean()) ** 2)
+    assert probe.info.r2_validation == pytest.approx(pooled, abs=1e-6) and pooled > 0.999
+    shared = LinearProbe.fit(zt[:200], yt[:200], zt[200:], yt[200:], "ke", "sha", ridges=(0.0,))
+    assert shared.info.r2_validation < 0.9  # one map cannot read three different ones
+    assert shared(zt.float()).shape == (n, h)  # a shared probe reads any number of steps
+    with pytest.raises(ValueError, match=r"reads \(\.\.\., 3, D\)"):
+        probe(torch.zeros(4, 5, d))
+
+
+def test_per_step_probe_roundtrip(tmp_path):
+    z = torch.tensor(rng.normal(size=(50, 4, 3)))
+    y = z.sum(-1) * torch.arange(1, 5)
+    probe = LinearProbe.fit(z, y, z, y, "ke", "sha", per_step=True).with_test_score(z, y)
+    probe.save(tmp_path)
+    back = LinearProbe.load(tmp_path, "ke", "sha")
+    assert back.info == probe.info and back.steps == 4
+    assert torch.equal(back(z.float()), probe(z.float()))
+
+
 class RampModel:
     """Toy world model on fields whose KE grows by 1 per native frame: the latent is the KE and
     each latent step adds ``stride``, so a correctly indexed rollout predicts the true KE."""
@@ -102,8 +134,8 @@ def test_rollout_latents_pair_each_prediction_with_the_true_observable_at_its_ti
     speed = np.sqrt(2 * t)  # uniform field: KE = speed^2 / 2 = t
     fields = np.broadcast_to(speed[None, :, None, None, None], (3, 21, 21, 21, 2)) / np.sqrt(2)
     z, q = rollout_latents(RampModel(), torch.tensor(fields), torch.full((3, 20), 2.0), kinetic_energy, horizon=3)
-    assert z.shape == (3 * (11 - 3) * 3, 1)
-    np.testing.assert_allclose(z[:, 0].numpy(), q.numpy(), atol=1e-4)
+    assert z.shape == (3 * (11 - 3), 3, 1) and q.shape == (3 * (11 - 3), 3)
+    np.testing.assert_allclose(z[..., 0].numpy(), q.numpy(), atol=1e-4)
     assert q.max().item() == pytest.approx(20.0)  # the last start reaches the last latent frame
 
 
@@ -113,5 +145,5 @@ def test_rollout_latents_with_a_real_world_model():
     model = WorldModel(MODEL_PRESETS["tiny"]).eval()
     fields = torch.randn(2, 21, 21, 21, 2)
     z, q = rollout_latents(model, fields, torch.rand(2, 20) * 4, kinetic_energy, horizon=5)
-    assert z.shape == (2 * (11 - 5) * 5, model.config.latent_dim) and q.shape == (z.shape[0],)
+    assert z.shape == (2 * (11 - 5), 5, model.config.latent_dim) and q.shape == z.shape[:2]
     assert torch.isfinite(z).all()

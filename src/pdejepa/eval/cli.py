@@ -109,6 +109,8 @@ def add_parser(sub) -> None:
     f.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
     f.add_argument("--horizon", type=int, default=MPPIConfig.horizon, help="predictor rollout steps (default 5)")
     f.add_argument("--max-trajectories", type=int, default=600, help="cap on train trajectories used")
+    f.add_argument("--shared", action="store_true",
+                   help="the paper's single probe for every rollout step (default: one per step)")
     f.set_defaults(func=run_probe_fit)
 
 
@@ -162,7 +164,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.model import WorldModel
     from pdejepa.model.world_model import resolve_checkpoint
     from pdejepa.plan.observables import get
-    from pdejepa.plan.probe import LinearProbe
+    from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
     ckpt = resolve_checkpoint(args.checkpoint)
@@ -178,10 +180,14 @@ def run_probe_fit(args) -> int:
     obs = get(args.observable)
     sets = [dataset_rollout_latents(model, data, idx, obs, args.horizon)
             for idx in (train[:n_fit], train[n_fit:], test)]
-    probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id).with_test_score(*sets[2])
+    probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id,
+                            per_step=not args.shared).with_test_score(*sets[2])
     stem = probe.save(ckpt)
-    print(json.dumps({"probe": str(stem), "observable": args.observable, "ridge": probe.info.ridge,
-                      "r2_validation": probe.info.r2_validation, "r2_heldout": probe.info.r2_test,
+    z_test, y_test = sets[2]
+    by_step = [r2_score(probe(z_test.float())[:, h], y_test[:, h]) for h in range(y_test.shape[1])]
+    print(json.dumps({"probe": str(stem), "observable": args.observable, "per_step": probe.info.per_step,
+                      "ridge": probe.info.ridge, "r2_validation": probe.info.r2_validation,
+                      "r2_heldout": probe.info.r2_test, "r2_heldout_by_step": by_step,
                       "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}},
                      indent=2))
     return 0

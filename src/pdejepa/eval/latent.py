@@ -32,6 +32,10 @@ class LatentMPPIController(Controller):
             raise ValueError(f"{name} needs a probe of the {observable!r} observable")
         if precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {precision!r}")
+        steps = getattr(readout, "steps", None)
+        if point.interface == "observable" and steps is not None and steps != mppi.horizon:
+            raise ValueError(f"the {observable!r} probe was fitted per step for H = {steps}, "
+                             f"but the planner's horizon is {mppi.horizon}")
         self.model, self.point, self.name, self.readout = model, point, name, readout
         self.observable = get_observable(observable)
         self.mppi = dataclasses.replace(mppi, temperature=point.temperature)

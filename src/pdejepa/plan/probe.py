@@ -4,6 +4,11 @@ The probe is the readout of an observable cost. It is fitted on frozen predictor
 latents (see :mod:`pdejepa.plan.probe_data`), so it is calibrated on the latents the planner
 actually scores, and it belongs to one checkpoint: its JSON names that checkpoint's id and
 loading it against another one fails.
+
+Two kinds: the paper's *shared* probe, one (w, b) for every rollout step, and the *per-step*
+probe, one linear (w_h, b_h) for each rollout step h = 1..H. Rollout latents drift with h, and
+one shared map reads them with an h-dependent bias (about +2.5 % at h = 1 and -1.6 % at h = 3
+near k* for the cpu checkpoint); the per-step probe removes it (docs/planning.md).
 """
 
 from __future__ import annotations
@@ -24,9 +29,10 @@ class ProbeInfo:
 
     observable: str
     checkpoint_id: str
-    ridge: float  # the chosen lambda of  mean (y - w^T z - b)^2 + lambda ||w||^2
+    ridge: float | list[float]  # the chosen lambda of mean (y - w^T z - b)^2 + lambda ||w||^2 (per step)
     r2_validation: float  # on the data that chose lambda
     r2_test: float | None = None  # on held-out trajectories, if measured
+    per_step: bool = False  # one (w_h, b_h) per rollout step: weight (H, D), bias (H,)
 
 
 def r2_score(pred: torch.Tensor, y: torch.Tensor) -> float:
@@ -59,28 +65,65 @@ def ridge_path(z: torch.Tensor, y: torch.Tensor, ridges) -> list[tuple[torch.Ten
     return out
 
 
+def _fit_one(z_train, y_train, z_val, y_val, ridges):
+    """(r2 on validation, lambda, w, b) of the best ridge weight on (z_val, y_val)."""
+    scores = [(r2_score(z_val.double() @ w + b, y_val), lam, w, b)
+              for lam, (w, b) in zip(ridges, ridge_path(z_train, y_train, ridges))]
+    return max(scores, key=lambda s: s[0])
+
+
 class LinearProbe(torch.nn.Module):
-    """q_hat(z) = w^T z + b over the last axis of z; a readout for observable costs."""
+    """q_hat(z) = w^T z + b over the last axis of z; a readout for observable costs.
+
+    A per-step probe (weight (H, D)) reads predictions (..., H, D), step h with (w_h, b_h).
+    """
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor, info: ProbeInfo) -> None:
         super().__init__()
-        self.register_buffer("weight", weight.detach().float().reshape(-1))
-        self.register_buffer("bias", bias.detach().float().reshape(()))
+        shape = (-1, weight.shape[-1]) if info.per_step else (-1,)
+        self.register_buffer("weight", weight.detach().float().reshape(shape))
+        self.register_buffer("bias", bias.detach().float().reshape(-1 if info.per_step else ()))
+        if info.per_step and self.bias.shape != self.weight.shape[:1]:
+            raise ValueError(f"a per-step probe needs one bias per step: weight {tuple(self.weight.shape)}, "
+                             f"bias {tuple(self.bias.shape)}")
         self.info = info
 
+    @property
+    def steps(self) -> int | None:
+        """The rollout steps H a per-step probe reads (None: any number)."""
+        return self.weight.shape[0] if self.info.per_step else None
+
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return z @ self.weight.to(z.dtype) + self.bias.to(z.dtype)
+        if not self.info.per_step:
+            return z @ self.weight.to(z.dtype) + self.bias.to(z.dtype)
+        if z.ndim < 2 or z.shape[-2] != self.steps:
+            raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
+                             f"got {tuple(z.shape)}")
+        return (z * self.weight.to(z.dtype)).sum(dim=-1) + self.bias.to(z.dtype)
 
     @classmethod
     def fit(cls, z_train: torch.Tensor, y_train: torch.Tensor, z_val: torch.Tensor, y_val: torch.Tensor,
-            observable: str, checkpoint_id: str, ridges=RIDGE_GRID) -> "LinearProbe":
-        """Fit on (z_train, y_train) for every ridge weight; keep the best R^2 on (z_val, y_val)."""
-        if z_train.ndim != 2 or y_train.shape != z_train.shape[:1]:
-            raise ValueError(f"expected z (n, D) and y (n,), got {tuple(z_train.shape)} and {tuple(y_train.shape)}")
-        scores = [(r2_score(z_val.double() @ w + b, y_val), lam, w, b)
-                  for lam, (w, b) in zip(ridges, ridge_path(z_train, y_train, ridges))]
-        r2, lam, w, b = max(scores, key=lambda s: s[0])
-        return cls(w, b, ProbeInfo(observable, checkpoint_id, float(lam), r2))
+            observable: str, checkpoint_id: str, ridges=RIDGE_GRID, per_step: bool = False) -> "LinearProbe":
+        """Fit on (z_train, y_train) for every ridge weight; keep the best R^2 on (z_val, y_val).
+
+        z (n, H, D) and y (n, H) rollout latents and truths ((n, D) and (n,) for a shared probe
+        too). A shared probe pools all steps; a per-step one fits and chooses lambda per step.
+        """
+        if z_train.ndim not in (2, 3) or y_train.shape != z_train.shape[:-1]:
+            raise ValueError(f"expected z (n, [H,] D) and y (n, [H]), got {tuple(z_train.shape)} and "
+                             f"{tuple(y_train.shape)}")
+        if not per_step:
+            d = z_train.shape[-1]
+            r2, lam, w, b = _fit_one(z_train.reshape(-1, d), y_train.reshape(-1), z_val.reshape(-1, d),
+                                     y_val.reshape(-1), ridges)
+            return cls(w, b, ProbeInfo(observable, checkpoint_id, float(lam), r2))
+        if z_train.ndim != 3:
+            raise ValueError(f"a per-step probe needs z (n, H, D), got {tuple(z_train.shape)}")
+        fits = [_fit_one(z_train[:, h], y_train[:, h], z_val[:, h], y_val[:, h], ridges)
+                for h in range(z_train.shape[1])]
+        w, b = torch.stack([f[2] for f in fits]), torch.stack([f[3] for f in fits])
+        r2 = r2_score((z_val.double() * w).sum(dim=-1) + b, y_val)
+        return cls(w, b, ProbeInfo(observable, checkpoint_id, [float(f[1]) for f in fits], r2, per_step=True))
 
     def with_test_score(self, z_test: torch.Tensor, y_test: torch.Tensor) -> "LinearProbe":
         info = ProbeInfo(**{**asdict(self.info), "r2_test": r2_score(self(z_test.float()), y_test)})
@@ -89,7 +132,7 @@ class LinearProbe(torch.nn.Module):
     def save(self, directory: str | Path) -> Path:
         """Write ``probe-<observable>.safetensors`` and ``.json`` into ``directory``."""
         stem = probe_path(directory, self.info.observable)
-        save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(1).contiguous()},
+        save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()},
                   str(stem.with_suffix(".safetensors")))
         stem.with_suffix(".json").write_text(json.dumps(asdict(self.info), indent=2))
         return stem

@@ -21,11 +21,11 @@ def strided_actions(actions: torch.Tensor, stride: int) -> torch.Tensor:
 @torch.inference_mode()
 def rollout_latents(model, fields: torch.Tensor, actions: torch.Tensor, observable: Observable,
                     horizon: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
-    """(latents (n, D), observable values (n,)) from trajectories fields (B, T+1, ny, nx, 2)
-    and native actions (B, T).
+    """(latents (n, H, D), observable values (n, H)) from trajectories fields (B, T+1, ny, nx, 2)
+    and native actions (B, T): row i holds the H predictions of one start and their truths.
 
     Latent step j is native frame j * stride. Every start j with j + horizon latent steps
-    inside the episode contributes ``horizon`` pairs per trajectory.
+    inside the episode contributes one row per trajectory.
     """
     stride = model.config.stride
     frames = fields[:, ::stride].float()  # (B, J, ny, nx, 2)
@@ -36,8 +36,8 @@ def rollout_latents(model, fields: torch.Tensor, actions: torch.Tensor, observab
     for j in range(frames.shape[1] - horizon):
         z_hist, a_hist = model.pad_history(z[:, : j + 1], acts[:, :j])
         pred = model.rollout(z_hist, a_hist, acts[:, j: j + horizon])  # (B, H, D)
-        zs.append(pred.reshape(-1, pred.shape[-1]))
-        qs.append(values[:, j + 1: j + 1 + horizon].reshape(-1))
+        zs.append(pred)
+        qs.append(values[:, j + 1: j + 1 + horizon])
     return torch.cat(zs), torch.cat(qs)
 
 
