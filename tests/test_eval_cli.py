@@ -116,7 +116,8 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     for bad, msg in ((("--controller", "constant-2.5", "--weights", "1,0"), "apply to latent-MPPI"),
                      (("--controller", "ke-reward", "--setpoint", "0.2"), "only to observable regulation"),
                      (("--controller", "ke-reward", "--temperature", "0"), "temperature must be > 0"),
-                     (("--controller", "ke-reward", "--cost-steps", "0,2"), "steps >= 1")):
+                     (("--controller", "ke-reward", "--cost-steps", "0,2"), "must lie in 1..5"),
+                     (("--controller", "ke-reward", "--weights=-1,0"), "cost weights must be >= 0")):
         r = cli("evaluate", *bad, "--checkpoint", tiny / "run", "--seeds", "0", "--out", tmp_path / "x", check=False)
         assert r.returncode == 2 and msg in r.stderr, r.stderr
     with pytest.raises(SystemExit) as usage:  # argparse's own usage error

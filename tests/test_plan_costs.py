@@ -58,6 +58,10 @@ def test_observable_tracking_is_the_papers_formula():
 def test_step_subset_out_of_range_is_an_error():
     with pytest.raises(ValueError, match="1..5"):
         LatentTracking(CostWeights(1.0, 0.0, steps=(0, 6)), torch.zeros(D))(torch.zeros(B, N, H, D), torch.zeros(B, N, H))
+    with pytest.raises(ValueError, match="at least one rollout step"):
+        CostWeights(1.0, 0.0, steps=())
+    with pytest.raises(ValueError, match="must be >= 0"):
+        CostWeights(1.0, -0.05)
 
 
 def test_the_papers_operating_points():

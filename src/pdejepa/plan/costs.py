@@ -28,6 +28,12 @@ class CostWeights:
     a_ref: float = 2.0
     steps: tuple[int, ...] | None = None
 
+    def __post_init__(self) -> None:
+        if self.scale < 0 or self.action_weight < 0:
+            raise ValueError(f"cost weights must be >= 0, got {self}")
+        if self.steps is not None and not self.steps:
+            raise ValueError("cost steps must name at least one rollout step (None = all)")
+
     def step_mask(self, horizon: int, like: torch.Tensor) -> torch.Tensor:
         """(H,) 0/1 selector of the scored rollout steps."""
         if self.steps is None:
@@ -90,26 +96,24 @@ class OperatingPoint:
     fixed: bool = False  # True: a single goal (encoded field or scalar setpoint) for all h
     setpoint: float | None = None  # the scalar q* of observable regulation
 
+    def __post_init__(self) -> None:
+        if self.setpoint is not None and not (self.fixed and self.interface == "observable"):
+            raise ValueError("a setpoint applies only to observable regulation (e.g. ke-regulate)")
+
 
 def adjust_point(point: OperatingPoint, scale: float | None = None, action_weight: float | None = None,
                  steps: tuple[int, ...] | None = None, temperature: float | None = None,
                  setpoint: float | None = None) -> OperatingPoint:
-    """A named operating point with some of its numbers replaced (None keeps the named value)."""
-    w = point.weights
-    weights = dataclasses.replace(w, scale=w.scale if scale is None else scale,
-                                  action_weight=w.action_weight if action_weight is None else action_weight,
-                                  steps=w.steps if steps is None else tuple(steps))
-    if setpoint is not None and not (point.fixed and point.interface == "observable"):
-        raise ValueError("a setpoint applies only to observable regulation (e.g. ke-regulate)")
-    if weights.scale < 0 or weights.action_weight < 0:
-        raise ValueError(f"cost weights must be >= 0, got {weights}")
-    if weights.steps is not None and (not weights.steps or min(weights.steps) < 1):
-        raise ValueError(f"cost steps must be a non-empty set of steps >= 1, got {weights.steps}")
-    if temperature is not None and temperature <= 0:
-        raise ValueError(f"the MPPI temperature must be > 0, got {temperature}")
-    return dataclasses.replace(point, weights=weights,
-                               temperature=point.temperature if temperature is None else temperature,
-                               setpoint=point.setpoint if setpoint is None else setpoint)
+    """A named operating point with some of its numbers replaced (None keeps the named value).
+
+    Checked where each number is used: the weights and setpoint here (the dataclasses), the
+    steps against the horizon by the cost, the temperature by ``MPPIConfig``.
+    """
+    def given(**values):
+        return {k: v for k, v in values.items() if v is not None}
+
+    weights = dataclasses.replace(point.weights, **given(scale=scale, action_weight=action_weight, steps=steps))
+    return dataclasses.replace(point, weights=weights, **given(temperature=temperature, setpoint=setpoint))
 
 
 # The paper's operating points ("Latent MPPI", "Fixed kinetic-energy regulation").
