@@ -94,5 +94,16 @@ def test_candidate_rollout_equals_rollout_on_repeated_history(h):
     z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, h) * 4
     fast = m.rollout_candidates(z_hist, a_hist, acts)
     plain = m.rollout(z_hist.repeat_interleave(n, 0), a_hist.repeat_interleave(n, 0), acts.reshape(b * n, h))
-    assert fast.shape == (b, n, h, d)
+    assert fast.shape == (b, n, h, d) and not fast.requires_grad  # planning only: no graph kept
     assert torch.allclose(fast, plain.reshape(b, n, h, d), atol=1e-5)
+
+
+def test_candidate_rollout_under_bf16_autocast_matches_fp32():
+    m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
+    b, n, k, d = 2, 5, CFG.history, CFG.latent_dim
+    z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, 5) * 4
+    ref = m.rollout_candidates(z_hist, a_hist, acts)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = m.rollout_candidates(z_hist, a_hist, acts)
+    assert low.shape == ref.shape and low.dtype == torch.float32  # written into the fp32 buffer
+    assert torch.allclose(low, ref, atol=0.05 * ref.abs().max().item())

@@ -74,16 +74,18 @@ class WorldModel(nn.Module):
             out.append(z_next)
         return torch.stack(out, dim=1)
 
+    @torch.no_grad()
     def rollout_candidates(self, z_history: torch.Tensor, a_history: torch.Tensor,
                            actions: torch.Tensor) -> torch.Tensor:
         """``rollout`` of N candidate action sequences (B, N, H) from one shared history per
         episode -> (B, N, H, D); equal to ``rollout`` on the repeated history up to float rounding.
+        Sampling planners need no gradients, so none are kept (``rollout`` is differentiable).
 
-        The planner's hot path. The predictor's first layer is split by history slot: the
-        shared history latents go through their slots once per episode instead of once per
-        candidate (about 30% fewer FLOPs at H=5, K=4); the predicted latents and the actions
-        of a step's window go through theirs in one GEMM, whose weight is a view (the last
-        slots and the action columns are adjacent in the first layer).
+        The planner's hot path. The predictor's first layer is split by input slot: the shared
+        history latents go through their slots once per episode instead of once per candidate
+        (about 30% fewer FLOPs at H=5, K=4); a step's window of predicted latents is a column
+        view of one (B*N, H*D) buffer that the predictions are written into, so it enters its
+        slots in one in-place GEMM with no copy (the weight is a view too).
         """
         k = self.config.history
         b, n, h = actions.shape
@@ -93,15 +95,22 @@ class WorldModel(nn.Module):
         first, rest = self.predictor.net[0], self.predictor.net[1:]
         d, w = self.config.latent_dim, first.weight
         a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2))
-        out = [z_history[:, -1:]]  # z_t as (B, 1, D): broadcast over candidates at the first step
+        pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
+        rows = pred.view(b * n, h * d)
         for step in range(h):
             # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
             m = min(step, k)
-            shared = first.bias + sum(z_history[:, i] @ w[:, (i - step) * d:(i - step + 1) * d].T
-                                      for i in range(step, k))[:, None] if step < k else first.bias
-            own = torch.cat([*out[len(out) - m:], a_all[:, :, step:step + k]], dim=2)
-            out.append(out[-1] + rest(torch.matmul(own, w[:, (k - m) * d:].T) + shared))
-        return torch.stack(out[1:], dim=2)
+            x = torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T)  # (B, N, hidden)
+            x += first.bias
+            if step < k:
+                x += sum(z_history[:, i] @ w[:, (i - step) * d:(i - step + 1) * d].T for i in range(step, k))[:, None]
+            if m:
+                # (under autocast x is bf16 and an in-place op is not cast for us)
+                x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(x.dtype),
+                                         w[:, (k - m) * d:k * d].T.to(x.dtype))
+            previous = z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
+            torch.add(previous, rest(x), out=pred[:, :, step * d:(step + 1) * d])
+        return pred.view(b, n, h, d)
 
     def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The last K latents and the K-1 actions between them. Shorter histories (an episode's
