@@ -2,7 +2,10 @@
 for one episode, and per episode-step with 50 episodes batched, fp32 and bf16 autocast side by
 side. One control step = encode the measurement + R batched predictor rollouts + the cost.
 
-    python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N]
+    python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N] [--profile]
+
+``--profile`` also prints torch.profiler's table of the operators of ten fp32 one-episode
+control steps (where the time goes: the GEMMs against everything else).
 
 Without a checkpoint (none at src/pdejepa/checkpoints/cpu) it times a randomly initialised
 model of the ``cpu`` preset's size: latency does not depend on the weights.
@@ -33,14 +36,19 @@ def load_model(path: str | None) -> tuple[WorldModel, str]:
     return WorldModel(MODEL_PRESETS["cpu"]).eval(), "random init, cpu preset size"
 
 
-def time_step(model, n_episodes: int, precision: str, repeats: int, point: str) -> float:
-    """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up)."""
+def controller(model, n_episodes: int, precision: str, point: str):
+    """A latent-MPPI controller reset on the linear target, and a measurement for it."""
     d = model.config.latent_dim
     probe = LinearProbe(torch.randn(d) / d, torch.zeros(()), ProbeInfo("ke", "bench", 0.0, 0.0))
     ctrl = LatentMPPIController(model, OPERATING_POINTS[point], point, probe, precision=precision)
     target = load_target("linear")
     ctrl.reset(target, n_episodes)
-    fields = np.repeat(target.fields[None, 20], n_episodes, axis=0)
+    return ctrl, np.repeat(target.fields[None, 20], n_episodes, axis=0)
+
+
+def time_step(model, n_episodes: int, precision: str, repeats: int, point: str) -> float:
+    """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up)."""
+    ctrl, fields = controller(model, n_episodes, precision, point)
     times = []
     for i in range(repeats + 1):
         tic = time.perf_counter()
@@ -56,6 +64,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--point", default="ke-reward", choices=sorted(OPERATING_POINTS))
+    ap.add_argument("--profile", action="store_true", help="also print the operator table of 10 fp32 steps")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -69,6 +78,14 @@ def main() -> None:
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many}
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point,
                       "candidates": 512, "horizon": 5, "iterations": 3, **rows}, indent=2))
+    if args.profile:
+        ctrl, fields = controller(model, 1, "fp32", args.point)
+        for i in range(3):
+            ctrl.act(fields, 2 * i)
+        with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+            for i in range(10):
+                ctrl.act(fields, 2 * i + 6)
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
 
 
 if __name__ == "__main__":

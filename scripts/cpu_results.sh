@@ -34,6 +34,14 @@ done
 if [ "${WITH_TRUE_MPPI:-0}" = 1 ]; then  # about 8 minutes on 2 cores
   pdejepa evaluate --controller true-mppi --seeds 0-9 --out $OUT/true-mppi-10 --no-plots; summary $OUT/true-mppi-10
 fi
+if [ "${WITH_KE_SCREEN:-0}" = 1 ]; then  # the paper's linear KE cost-scale screen (lambda_a 0.05), about 7 minutes
+  for beta in 10 25 50 200 400; do
+    pdejepa evaluate --checkpoint "$CKPT" --controller ke-tracking --weights $beta,0.05 --seeds 0-9 \
+      --out $OUT/screen/ke-$beta --no-plots; summary $OUT/screen/ke-$beta
+    pdejepa compare $OUT/screen/ke-$beta $OUT/quickstart/latent-tracking | python -c \
+      "import json,sys; c=json.load(sys.stdin)['late_field_rmse']; print('late field RMSE: KE wins', c['a_wins'], 'of', c['a_wins']+c['b_wins']+c['ties'])"
+  done
+fi
 for sig in A B C; do  # the paper's aperiodic suite: KE (1, 0, lambda_T 0.004) against latent-L2 (1, 0)
   for c in ke-aperiodic latent-tracking; do
     pdejepa evaluate --checkpoint "$CKPT" --controller $c --target $sig --seeds 0-9 --out $OUT/$sig-$c; summary $OUT/$sig-$c

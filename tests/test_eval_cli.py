@@ -125,6 +125,41 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     assert usage.value.code == 2
 
 
+def test_probe_check_reads_the_replayed_target_as_a_plain_rollout_does(tiny):
+    import torch
+
+    from pdejepa.envs.initial_conditions import gym_initial_conditions
+    from pdejepa.envs.ns2d import rollout
+    from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
+    from pdejepa.model import WorldModel
+    from pdejepa.plan.probe import LinearProbe
+
+    model = WorldModel.load(tiny / "run")
+    probe = LinearProbe.load(tiny / "run" / "best", "ke", model.checkpoint_id)
+    target, seeds, s = load_target("linear"), [3, 5], model.config.stride
+    errors, truths = replay_probe_errors(model, probe, target, seeds, metrics.kinetic_energy, 5)
+    # plain: simulate seed 5 under the held schedule, encode, roll from start j = 7 with model.rollout
+    held = np.repeat(target.actions[::s], s)[:199]
+    f0, p0 = gym_initial_conditions([5])
+    fields = rollout(f0, held[None], p0)[0]
+    j = 7
+    with torch.no_grad():
+        z = model.encode(torch.as_tensor(fields[: s * j + 1: s], dtype=torch.float32))[None]
+        a = torch.as_tensor(held[: s * j: s], dtype=torch.float32)[None]
+        z_hist, a_hist = model.pad_history(z, a)
+        pred = model.rollout(z_hist, a_hist, torch.as_tensor(held[s * j: s * (j + 5): s], dtype=torch.float32)[None])
+        reading = probe(pred)[0]
+    true_ke = metrics.kinetic_energy(fields[s * (j + 1): s * (j + 6): s])
+    assert errors.shape == truths.shape == (100 - 5, 2, 5)
+    assert np.allclose(truths[j, 1].numpy(), true_ke, atol=1e-6)
+    assert np.allclose(errors[j, 1].numpy(), reading.numpy() - true_ke, atol=1e-5)
+    summary = summarise_errors(errors, truths, s)
+    assert np.allclose(summary["bias_by_step"], errors.mean(dim=(0, 1)).numpy())
+    assert [w["native_frames"] for w in summary["windows"]][::3] == [[0, 46], [144, 188]]
+    out = json.loads(cli("probe", "check", "--checkpoint", tiny / "run", "--seeds", "3,5").stdout)
+    assert out["target"] == "linear" and out["seeds"] == 2 and np.allclose(out["bias_by_step"], summary["bias_by_step"])
+
+
 def test_error_paths(tiny, tmp_path):
     r = cli("evaluate", "--controller", "ke-reward", "--seeds", "0", "--out", tmp_path / "x", check=False)
     assert r.returncode == 2 and "pass --checkpoint" in r.stderr

@@ -1,5 +1,6 @@
 """``pdejepa evaluate`` (closed-loop episodes on the real simulator), ``pdejepa compare``
-(paired differences of two runs) and ``pdejepa probe fit`` (an observable probe for a checkpoint)."""
+(paired differences of two runs), ``pdejepa probe fit`` (an observable probe for a checkpoint)
+and ``pdejepa probe check`` (that probe's error along a target's replay)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pdejepa.envs.targets import Target, load_target, target_from_actions
 from pdejepa.eval import report
 from pdejepa.eval.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
-from pdejepa.eval.registry import CONTROLLERS, build_controller
+from pdejepa.eval.registry import CONTROLLERS, build_controller, load_model
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
@@ -112,6 +113,15 @@ def add_parser(sub) -> None:
     f.add_argument("--shared", action="store_true",
                    help="the paper's single probe for every rollout step (default: one per step)")
     f.set_defaults(func=run_probe_fit)
+    k = psub.add_parser("check", help="probe error along a target's replay (the latents a planner scores)",
+                        description="Replay the target's schedule (held as the planner holds actions) from the "
+                        "Gym's seeded initial states, roll the predictor from every start and print the probe's "
+                        "bias and RMS error by rollout step, overall and over the episode's quarters.")
+    k.add_argument("--checkpoint", required=True)
+    k.add_argument("--target", default="linear", help="linear, A, B, C, FILE.npy or constant:X")
+    k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
+    k.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
+    k.set_defaults(func=run_probe_check)
 
 
 def run_evaluate(args) -> int:
@@ -161,16 +171,11 @@ def run_compare(args) -> int:
 
 def run_probe_fit(args) -> int:
     from pdejepa.data.dataset import TrajectoryDataset
-    from pdejepa.model import WorldModel
-    from pdejepa.model.world_model import resolve_checkpoint
     from pdejepa.plan.observables import get
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
-    ckpt = resolve_checkpoint(args.checkpoint)
-    if not ckpt.exists():
-        raise FileNotFoundError(f"no checkpoint at {args.checkpoint}")
-    model = WorldModel.load(ckpt)
+    model, ckpt = load_model(args.checkpoint)
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
     test = sorted(int(i) for i in data.indices("val"))
@@ -190,4 +195,19 @@ def run_probe_fit(args) -> int:
                       "r2_heldout": probe.info.r2_test, "r2_heldout_by_step": by_step,
                       "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}},
                      indent=2))
+    return 0
+
+
+def run_probe_check(args) -> int:
+    from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
+    from pdejepa.plan.observables import get
+    from pdejepa.plan.probe import LinearProbe
+
+    model, ckpt = load_model(args.checkpoint)
+    probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id)
+    horizon = probe.steps or MPPIConfig.horizon
+    target, seeds = resolve_target(args.target), parse_seeds(args.seeds)
+    errors, truths = replay_probe_errors(model, probe, target, seeds, get(args.observable), horizon)
+    print(json.dumps({"probe": str(ckpt), "observable": args.observable, "target": target.name, "seeds": len(seeds),
+                      **summarise_errors(errors, truths, model.config.stride)}, indent=2))
     return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pdejepa.eval.controllers import ConstantController, Controller, ReplayController
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalConfig, OptimalController
@@ -12,6 +14,17 @@ from pdejepa.plan.probe import LinearProbe
 
 BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS)
+
+
+def load_model(checkpoint: str | Path):
+    """(frozen WorldModel, its checkpoint directory) from a checkpoint or training-run path."""
+    from pdejepa.model import WorldModel
+    from pdejepa.model.world_model import resolve_checkpoint
+
+    ckpt = resolve_checkpoint(checkpoint)
+    if not ckpt.exists():
+        raise FileNotFoundError(f"no checkpoint at {checkpoint}")
+    return WorldModel.load(ckpt), ckpt
 
 
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "fp32",
@@ -36,13 +49,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)} (or constant-X)")
     if checkpoint is None:
         raise ValueError(f"controller {name} plans with a world model: pass --checkpoint")
-    from pdejepa.model import WorldModel
-    from pdejepa.model.world_model import resolve_checkpoint
-
-    ckpt = resolve_checkpoint(checkpoint)
-    if not ckpt.exists():
-        raise FileNotFoundError(f"no checkpoint at {checkpoint}")
-    model = WorldModel.load(ckpt)
+    model, ckpt = load_model(checkpoint)
     point = point or OPERATING_POINTS[name]
     probe = None
     if point.interface == "observable":

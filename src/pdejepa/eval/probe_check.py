@@ -1,0 +1,47 @@
+"""How well a probe reads the latents a planner would score on a task's own trajectories.
+
+The probe's R^2 is measured on held-out corpus trajectories; a planner, though, scores
+rollouts along the evaluation target, which the corpus excludes by construction. Here the
+target's schedule (held ``stride`` native steps, as a planner acts) is replayed from the
+Gym's seeded initial conditions on the exact simulator, and every start's predictor rollout
+is read by the probe against the observable of the true fields. A bias here is what a
+planner steering on the probe inherits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pdejepa.envs.initial_conditions import gym_initial_conditions
+from pdejepa.envs.ns2d import rollout
+from pdejepa.envs.targets import Target
+from pdejepa.eval.native import hold
+from pdejepa.plan.observables import Observable
+from pdejepa.plan.probe import r2_score
+from pdejepa.plan.probe_data import rollout_latents
+
+
+def replay_probe_errors(model, probe, target: Target, seeds, observable: Observable,
+                        horizon: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
+    """(errors q_hat - q, truths q), both (J, B, H): start j (native frame j * stride), episode
+    b, rollout step h, for the held target schedule replayed from each seed's initial state."""
+    stride = model.config.stride
+    fields0, pressure0 = gym_initial_conditions(seeds)
+    n_steps = target.actions.shape[0]
+    actions = hold(torch.tensor(target.actions[::stride]), stride, n_steps).expand(len(seeds), n_steps)
+    fields = rollout(torch.as_tensor(fields0), actions.double(), torch.as_tensor(pressure0))
+    z, q = rollout_latents(model, fields, actions, observable, horizon)  # rows start-major
+    errors = probe(z) - q
+    return errors.reshape(-1, len(seeds), horizon), q.reshape(-1, len(seeds), horizon)
+
+
+def summarise_errors(errors: torch.Tensor, truths: torch.Tensor, stride: int, windows: int = 4) -> dict:
+    """Bias and RMS error by rollout step, overall and over ``windows`` equal spans of starts."""
+    def by_step(e: torch.Tensor) -> dict:
+        return {"bias_by_step": e.mean(dim=(0, 1)).tolist(), "rmse_by_step": e.square().mean(dim=(0, 1)).sqrt().tolist()}
+
+    spans = np.array_split(np.arange(errors.shape[0]), windows)
+    return {"r2": r2_score(errors + truths, truths), **by_step(errors),
+            "windows": [{"native_frames": [int(s[0]) * stride, int(s[-1]) * stride], **by_step(errors[s])}
+                        for s in spans if len(s)]}
