@@ -12,7 +12,9 @@ import json, sys
 r = json.load(open(sys.argv[1] + "/results.json")); s = r["summary"]
 keys = ["native_reward", "late_field_rmse", "final_field_rmse", "late_ke_rmse", "regret_to_optimum",
         "ke_relative_error", "steady_action", "steady_field_rmse"]
-print(r["controller"], r["target"], s["episodes"], "episodes:",
+point = r.get("operating_point") or {}
+weights = point.get("weights") or {}
+print(r["controller"], weights and (weights["scale"], weights["action_weight"]) or "", r["target"], s["episodes"], "episodes:",
       {k: (round(s[k]["mean"], 5), round(s[k]["ci95"], 5)) for k in keys if k in s},
       "plan ms/episode-step", round(s["plan_ms_per_episode_step"], 1))
 PY
