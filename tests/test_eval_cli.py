@@ -77,6 +77,10 @@ def test_compare_and_regret_are_plain_paired_differences(tmp_path):
     d = ra["episodes"][1]["native_reward"] - rb["episodes"][0]["native_reward"]
     assert cmp["native_reward"]["mean_difference"] == pytest.approx(d)
     assert cmp["native_reward"]["a_wins"] == int(d > 0) and cmp["native_reward"]["b_wins"] == int(d < 0)
+    other = tmp_path / "other-task"  # the same seed on another target does not pair
+    cli("evaluate", "--controller", "constant-3", "--target", "A", "--seeds", "1", "--out", other, "--no-plots")
+    r = cli("compare", a, other, check=False)
+    assert r.returncode == 2 and "different tasks (target 'linear' against 'A')" in r.stderr
 
 
 def test_latent_controllers_run_end_to_end_with_the_tiny_checkpoint(tiny, tmp_path):
@@ -184,6 +188,13 @@ def test_error_paths(tiny, tmp_path):
         assert r.returncode == 2 and msg in r.stderr
     r = cli("evaluate", "--controller", "warp-drive", "--seeds", "0", "--out", tmp_path / "x", check=False)
     assert r.returncode == 2 and "unknown controller" in r.stderr
+    for seeds, msg in (("a", "bad seeds 'a'"), ("5-3", "no seeds in '5-3'")):
+        r = cli("evaluate", "--controller", "constant-2.5", "--seeds", seeds, "--out", tmp_path / "x", check=False)
+        assert r.returncode == 2 and msg in r.stderr
+    taken = tmp_path / "notes.txt"  # --out naming a file: refused before any episode, the file untouched
+    taken.write_text("keep me")
+    r = cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", taken, check=False)
+    assert r.returncode == 2 and "is a file, not a directory" in r.stderr and taken.read_text() == "keep me"
 
 
 def test_zero_initial_protocol_and_an_optimum_of_another_task_is_refused(tmp_path):

@@ -15,13 +15,16 @@ from pdejepa.envs.targets import load_target
 def parse_seeds(spec: str) -> list[int]:
     """'0-49' or '0,3,7' or '5' -> list of ints."""
     seeds: list[int] = []
-    for part in spec.split(","):
-        part = part.strip()
-        if "-" in part:
-            lo, hi = part.split("-", 1)
-            seeds.extend(range(int(lo), int(hi) + 1))
-        elif part:
-            seeds.append(int(part))
+    try:
+        for part in spec.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = part.split("-", 1)
+                seeds.extend(range(int(lo), int(hi) + 1))
+            elif part:
+                seeds.append(int(part))
+    except ValueError:
+        raise ValueError(f"bad seeds {spec!r}: expected a range, a list or one seed (0-49, 0,3,7, 5)") from None
     if not seeds:
         raise ValueError(f"no seeds in {spec!r}")
     return seeds

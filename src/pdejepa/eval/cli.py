@@ -130,6 +130,8 @@ def run_evaluate(args) -> int:
     regulating = point is not None and point.fixed
     target = resolve_target(args.target or ("constant:2.5" if regulating else "linear"))
     seeds = parse_seeds(args.seeds)
+    if args.out.exists() and not args.out.is_dir():
+        raise FileExistsError(f"--out {args.out} is a file, not a directory")
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")

@@ -142,7 +142,12 @@ def plot(out: Path, records: list[dict], target: Target, label: str, dt: float =
 
 
 def compare(a: dict, b: dict) -> dict:
-    """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric."""
+    """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric.
+    Episodes pair only within one task: the same target and the same initial-state protocol."""
+    for key in ("target", "initial"):
+        if a.get(key) != b.get(key):
+            raise ValueError(f"the runs are of different tasks ({key} {a.get(key)!r} against {b.get(key)!r}): "
+                             "their episodes do not pair")
     ea, eb = ({r["seed"]: r for r in res["episodes"]} for res in (a, b))
     seeds = sorted(set(ea) & set(eb))
     if not seeds:
