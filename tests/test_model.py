@@ -87,23 +87,34 @@ def test_load_errors(tmp_path):
         WorldModel.load(path)
 
 
+def _plain_candidate_rollout(m, z_hist, a_hist, acts):
+    """The reference: ``rollout`` on the history repeated for every candidate."""
+    b, n, h = acts.shape
+    plain = m.rollout(z_hist.repeat_interleave(n, 0), a_hist.repeat_interleave(n, 0), acts.reshape(b * n, h))
+    return plain.reshape(b, n, h, -1)
+
+
 @pytest.mark.parametrize("h", [1, 3, 5, 9])  # shorter than, equal to and beyond the history window
 def test_candidate_rollout_equals_rollout_on_repeated_history(h):
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
     b, n, k, d = 2, 7, CFG.history, CFG.latent_dim
-    z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, h) * 4
-    fast = m.rollout_candidates(z_hist, a_hist, acts)
-    plain = m.rollout(z_hist.repeat_interleave(n, 0), a_hist.repeat_interleave(n, 0), acts.reshape(b * n, h))
-    assert fast.shape == (b, n, h, d) and not fast.requires_grad  # planning only: no graph kept
-    assert torch.allclose(fast, plain.reshape(b, n, h, d), atol=1e-5)
+    z_hist, a_hist = torch.randn(b, k, d), torch.rand(b, k - 1) * 4
+    roll = m.candidate_rollout(z_hist, a_hist)
+    for acts in (torch.rand(b, n, h) * 4, torch.rand(b, n + 2, h) * 4):  # one preparation, many calls
+        fast = roll(acts)
+        assert fast.shape == acts.shape + (d,) and not fast.requires_grad  # planning only: no graph kept
+        assert torch.allclose(fast, _plain_candidate_rollout(m, z_hist, a_hist, acts), atol=1e-5)
+    with pytest.raises(ValueError, match=r"actions must be \(2, N, H\)"):
+        roll(torch.rand(3, n, h))
 
 
-def test_candidate_rollout_under_bf16_autocast_matches_fp32():
+def test_candidate_rollout_under_bf16_autocast_matches_the_plain_rollout():
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
     b, n, k, d = 2, 5, CFG.history, CFG.latent_dim
     z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, 5) * 4
-    ref = m.rollout_candidates(z_hist, a_hist, acts)
+    ref = _plain_candidate_rollout(m, z_hist, a_hist, acts)
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        low = m.rollout_candidates(z_hist, a_hist, acts)
+        low = m.candidate_rollout(z_hist, a_hist)(acts)
     assert low.shape == ref.shape and low.dtype == torch.float32  # written into the fp32 buffer
     assert torch.allclose(low, ref, atol=0.05 * ref.abs().max().item())
+    assert not torch.equal(low, ref)  # bf16 did run

@@ -85,14 +85,15 @@ class LatentMPPIController(Controller):
             self.a_seen = torch.cat((self.a_seen, self.last_action[:, None]), dim=1)[:, -(k - 1):]
         z_hist, a_hist = self.model.pad_history(self.z_seen, self.a_seen)
 
+        # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache
+        step = max(1, 4096 // self.mppi.n_samples)
+        blocks = [(i, self.model.candidate_rollout(z_hist[i:i + step], a_hist[i:i + step]))
+                  for i in range(0, z_hist.shape[0], step)]
+
         def rollout(candidates):
-            # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache
-            step = max(1, 4096 // candidates.shape[1])
             with self._autocast():
-                blocks = [self.model.rollout_candidates(z_hist[i:i + step], a_hist[i:i + step],
-                                                        candidates[i:i + step]).float()
-                          for i in range(0, candidates.shape[0], step)]
-            return blocks[0] if len(blocks) == 1 else torch.cat(blocks)
+                out = [block(candidates[i:i + step]).float() for i, block in blocks]
+            return out[0] if len(out) == 1 else torch.cat(out)
 
         result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action

@@ -6,6 +6,7 @@ It knows nothing of goals or of the simulator: tensors in, latents out.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import torch
 from torch import nn
@@ -75,42 +76,55 @@ class WorldModel(nn.Module):
         return torch.stack(out, dim=1)
 
     @torch.no_grad()
-    def rollout_candidates(self, z_history: torch.Tensor, a_history: torch.Tensor,
-                           actions: torch.Tensor) -> torch.Tensor:
-        """``rollout`` of N candidate action sequences (B, N, H) from one shared history per
-        episode -> (B, N, H, D); equal to ``rollout`` on the repeated history up to float rounding.
-        Sampling planners need no gradients, so none are kept (``rollout`` is differentiable).
+    def candidate_rollout(self, z_history: torch.Tensor, a_history: torch.Tensor
+                          ) -> Callable[[torch.Tensor], torch.Tensor]:
+        """``rollout`` of candidate action sequences from one shared history per episode,
+        prepared once per control step: returns f(actions (B, N, H)) -> (B, N, H, D), equal to
+        ``rollout`` on the repeated history up to float rounding. Sampling planners need no
+        gradients, so none are kept (``rollout`` is differentiable).
 
-        The planner's hot path. The predictor's first layer is split by input slot: the shared
-        history latents go through their slots once per episode instead of once per candidate
-        (about 30% fewer FLOPs at H=5, K=4); a step's window of predicted latents is a column
-        view of one (B*N, H*D) buffer that the predictions are written into, so it enters its
-        slots in one in-place GEMM with no copy (the weight is a view too).
+        The planner's hot path (MPPI calls f R times per control step). The predictor's first
+        layer is split by input slot: the shared history latents go through their slots here,
+        once per episode and control step, instead of once per candidate and iteration (about
+        30% fewer FLOPs at H=5, K=4); a step's window of predicted latents is a column view of
+        one (B*N, H*D) buffer that the predictions are written into, so it enters its slots in
+        one in-place GEMM with no copy (the weight is a view too).
         """
         k = self.config.history
-        b, n, h = actions.shape
-        if z_history.shape[:2] != (b, k) or a_history.shape != (b, k - 1):
-            raise ValueError(f"z_history must be ({b}, {k}, D) and a_history ({b}, {k - 1}); got "
+        b = z_history.shape[0]
+        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
+            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
                              f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
         first, rest = self.predictor.net[0], self.predictor.net[1:]
         d, w = self.config.latent_dim, first.weight
-        a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2))
-        pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
-        rows = pred.view(b * n, h * d)
-        for step in range(h):
-            # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
-            m = min(step, k)
-            x = torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T)  # (B, N, hidden)
-            x += first.bias
-            if step < k:
-                x += sum(z_history[:, i] @ w[:, (i - step) * d:(i - step + 1) * d].T for i in range(step, k))[:, None]
-            if m:
-                # (under autocast x is bf16 and an in-place op is not cast for us)
-                x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(x.dtype),
-                                         w[:, (k - m) * d:k * d].T.to(x.dtype))
-            previous = z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
-            torch.add(previous, rest(x), out=pred[:, :, step * d:(step + 1) * d])
-        return pred.view(b, n, h, d)
+        # step s < K: history latents s..K-1 through the first K-s latent slots
+        shared = [sum(z_history[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k))[:, None]
+                  for s in range(k)]
+
+        @torch.no_grad()
+        def rollout(actions: torch.Tensor) -> torch.Tensor:
+            if actions.ndim != 3 or actions.shape[0] != b:
+                raise ValueError(f"actions must be ({b}, N, H), got {tuple(actions.shape)}")
+            n, h = actions.shape[1:]
+            a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2))
+            pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
+            rows = pred.view(b * n, h * d)
+            for step in range(h):
+                # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
+                m = min(step, k)
+                x = torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T)  # (B, N, hidden)
+                x += first.bias
+                if step < k:
+                    x += shared[step]
+                if m:
+                    # (under autocast x is bf16 and an in-place op is not cast for us)
+                    x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(x.dtype),
+                                             w[:, (k - m) * d:k * d].T.to(x.dtype))
+                previous = z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
+                torch.add(previous, rest(x), out=pred[:, :, step * d:(step + 1) * d])
+            return pred.view(b, n, h, d)
+
+        return rollout
 
     def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The last K latents and the K-1 actions between them. Shorter histories (an episode's
