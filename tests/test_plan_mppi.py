@@ -39,6 +39,17 @@ def test_optimum_outside_the_bounds_is_approached_from_inside_through_the_clip()
     assert res.plan.min() > 3.9 and res.plan.max() <= 4.0
 
 
+def test_the_plan_never_leaves_the_bounds_through_rounding():
+    """Weights favouring candidates clipped to a_max: their float32 weighted mean can round one
+    ulp above 4.0 (it did for 6 of these 50 seeds), and an executed 4.0000005 is an invalid action."""
+    cfg = MPPIConfig(iterations=1)
+    for seed in range(50):
+        res = solve(identity_rollout, lambda p, a: -10 * a.sum(dim=-1), torch.full((8, 5), 4.0), cfg,
+                    torch.Generator().manual_seed(seed))
+        assert res.plan.max() <= 4.0 and res.action.max() <= 4.0
+        assert res.plan.max() > 3.99  # pushed onto the bound, not away from it
+
+
 def test_one_iteration_is_exactly_the_papers_update():
     """Candidates = clip(plan + sigma * eps) with eps drawn from the generator; the new plan is
     the plain-formula softmax-weighted mean of the clipped candidates."""

@@ -86,7 +86,9 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
         if costs.shape != (b, config.n_samples):
             raise ValueError(f"cost must return (B, N) = {(b, config.n_samples)}, got {tuple(costs.shape)}")
         w = weights(costs.to(plan.dtype), config.temperature)
-        plan = (w[..., None] * candidates).sum(dim=1)
+        # a convex combination of in-bound candidates; the clamp only undoes float rounding
+        # (a mean of candidates all at a_max can come out one ulp above it)
+        plan = (w[..., None] * candidates).sum(dim=1).clamp(config.a_min, config.a_max)
     best = costs.argmin(dim=1)
     rows = torch.arange(b, device=plan.device)
     return MPPIResult(plan[:, 0], plan, shift(plan), candidates[rows, best], costs[rows, best])
