@@ -9,7 +9,6 @@ under the final name.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -20,27 +19,11 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from pdejepa.files import sha256_file, write_json
+
 FORMAT = "pdejepa-checkpoint"
 FORMAT_VERSION = 1
 MODEL_FILE, META_FILE, STATE_FILE = "model.safetensors", "meta.json", "train_state.safetensors"
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def write_json_atomic(path: Path, obj) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
@@ -55,7 +38,7 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
             save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
         meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
                 "model_sha256": sha256_file(tmp / MODEL_FILE)}
-        write_json_atomic(tmp / META_FILE, meta)
+        write_json(tmp / META_FILE, meta, sort_keys=True)
         old = None
         if path.exists():
             old = path.with_name(f".{path.name}.old")

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+from pdejepa.files import Busy
 
 # Stage modules, in pipeline order. Imported lazily so ``--help`` stays fast.
 STAGES = [
@@ -43,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, FileExistsError) as e:
+    except (ValueError, OSError, Busy) as e:  # bad input, a file problem, a busy output
+        if os.environ.get("PDEJEPA_DEBUG"):
+            raise
         print(f"pdejepa {args.command}: error: {e}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,107 @@
+"""How pdejepa writes files: one rule for every file, and one writer at a time.
+
+Every file the project writes goes through :func:`atomic_write` (or a helper built on it): the
+content goes to a temporary sibling, is flushed and fsynced, and is renamed onto the final
+name, so a crash or a kill leaves either the old file or the new one, never a half-written
+one. JSON is strict (a non-finite float is written as ``null``, never as ``NaN``).
+:func:`exclusive` takes an advisory lock that a second writer of the same output is refused
+by, before it touches anything.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+
+class Busy(RuntimeError):
+    """Another process holds the lock on an output."""
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path):
+    """Yield the path of a temporary sibling of ``path`` to write; on success it is fsynced and
+    renamed onto ``path``, on an exception it is removed and ``path`` is left as it was."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
+
+
+def json_safe(obj):
+    """``obj`` with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def write_json(path: str | Path, obj, indent: int | None = 2, sort_keys: bool = False) -> Path:
+    return write_text(path, json.dumps(json_safe(obj), indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n")
+
+
+def save_figure(fig, path: str | Path, **kwargs) -> Path:
+    """``fig.savefig`` through :func:`atomic_write` (the temporary name keeps the suffix, which
+    matplotlib reads the format from)."""
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, **kwargs)
+    return Path(path)
+
+
+def lock_path(output: str | Path) -> Path:
+    """The lock file of an output: a hidden sibling (a directory's lock lies inside it)."""
+    output = Path(output)
+    return output / ".lock" if output.is_dir() else output.with_name(f".{output.name}.lock")
+
+
+@contextlib.contextmanager
+def exclusive(output: str | Path, what: str):
+    """Hold the advisory lock of ``output`` for the block; raise :class:`Busy` at once (before
+    anything is written) when another process holds it. The lock dies with its process, so a
+    killed writer never leaves a stale lock behind."""
+    path = lock_path(output)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            raise Busy(f"{what} {output} is in use by process {holder}; wait for it to finish "
+                       f"(or write elsewhere)") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)
