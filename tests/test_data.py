@@ -21,8 +21,8 @@ TINY = preset("tiny")
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return generate(TINY, tmp_path_factory.mktemp("tiny") / "tiny.h5", progress=False)
+def tiny(tiny_corpus):
+    return tiny_corpus
 
 
 @pytest.fixture(scope="module")

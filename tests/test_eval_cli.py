@@ -15,7 +15,6 @@ import pytest
 
 from pdejepa import metrics
 from pdejepa.envs.targets import load_target
-from test_eval_runner import one_thread  # noqa: F401  (autouse: one torch thread)
 
 
 def cli(*args, check=True):

@@ -11,7 +11,6 @@ from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import OPERATING_POINTS
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
-from test_eval_runner import one_thread  # noqa: F401  (autouse: one torch thread)
 
 TARGET = load_target("linear")
 

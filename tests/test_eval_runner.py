@@ -17,14 +17,6 @@ from pdejepa.eval.true_model import NativeRewardCost, TrueModelMPPI, simulator_r
 from pdejepa.plan.mppi import MPPIConfig
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: on a shared 2-core machine, two threads spin against other jobs."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 LINEAR = load_target("linear")
 
 

@@ -11,8 +11,6 @@ import torch
 import torch.multiprocessing as mp
 
 from pdejepa.checkpoint import load_checkpoint
-from pdejepa.data.config import preset
-from pdejepa.data.generate import generate
 from pdejepa.model import WorldModel
 from pdejepa.train.cli import apply_overrides
 from pdejepa.train.config import TRAIN_PRESETS
@@ -25,8 +23,8 @@ TINY = apply_overrides(TRAIN_PRESETS["tiny"], ["steps=6", "continuation_steps=2"
 
 
 @pytest.fixture(scope="module")
-def corpus(tmp_path_factory):
-    return generate(preset("tiny"), tmp_path_factory.mktemp("data") / "tiny.h5", progress=False)
+def corpus(tiny_corpus):
+    return tiny_corpus
 
 
 def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
