@@ -80,9 +80,10 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
 
 
 def lock_path(output: str | Path) -> Path:
-    """The lock file of an output: a hidden sibling (a directory's lock lies inside it)."""
-    output = Path(output)
-    return output / ".lock" if output.is_dir() else output.with_name(f".{output.name}.lock")
+    """The lock file of an output (a file or a directory, existing or not): a hidden sibling,
+    so two writers agree on it whether or not the output exists yet."""
+    output = Path(output).absolute()
+    return output.with_name(f".{output.name}.lock")
 
 
 @contextlib.contextmanager
