@@ -73,7 +73,7 @@ def read_meta(path: Path) -> dict:
     return meta
 
 
-def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
+def load_tensors(path: Path) -> dict[str, torch.Tensor]:
     try:
         return load_file(path)
     except (SafetensorError, OSError, ValueError) as e:
@@ -89,10 +89,10 @@ def load_checkpoint(path: Path, with_train_state: bool = False):
         raise ValueError(f"{path} has no {MODEL_FILE}")
     if sha256_file(model_path) != meta.get("model_sha256"):
         raise ValueError(f"{model_path} does not match the hash in {META_FILE}: the checkpoint is corrupt")
-    weights = _load_tensors(model_path)
+    weights = load_tensors(model_path)
     if not with_train_state:
         return weights, meta
     state_path = path / STATE_FILE
     if not state_path.is_file():
         raise ValueError(f"{path} holds no training state ({STATE_FILE}); it cannot be resumed")
-    return weights, meta, _load_tensors(state_path)
+    return weights, meta, load_tensors(state_path)
