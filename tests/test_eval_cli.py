@@ -86,11 +86,13 @@ def test_latent_controllers_run_end_to_end_with_the_tiny_checkpoint(tiny, tmp_pa
     for name in ("ke-reward", "latent-reward"):
         out = tmp_path / name
         cli("evaluate", "--controller", name, "--checkpoint", tiny / "run", "--seeds", "0-1", "--samples", "32",
-            "--missing", "10", "--out", out, "--no-plots")
+            "--missing", "10", "--precision", "fp32", "--out", out, "--no-plots")
         res = json.loads((out / "results.json").read_text())
         assert res["checkpoint_id"] and res["corruption"]["missing"] == 0.1
+        assert res["precision"] == "fp32" and res["mppi_samples"] == 32 and res["seeds"] == [0, 1]
         acts = np.array([e["actions"] for e in res["episodes"]])
-        assert acts.shape == (2, 199) and acts.min() >= 0 and acts.max() <= 4 and acts.std() > 0
+        assert acts.shape == (2, 199) and acts.min() >= 0 and acts.max() <= 4
+        # (that the planner follows its cost is tests/test_eval_latent.py's test_the_planner_follows_its_cost)
 
 
 def test_regulation_reports_steady_state_metrics(tiny, tmp_path):
@@ -118,7 +120,7 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     assert res["episodes"][0]["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.2) / 0.2))
     for bad, msg in ((("--controller", "constant-2.5", "--weights", "1,0"), "apply to latent-MPPI"),
                      (("--controller", "ke-reward", "--setpoint", "0.2"), "only to observable regulation"),
-                     (("--controller", "ke-reward", "--temperature", "0"), "temperature must be > 0"),
+                     (("--controller", "ke-reward", "--temperature", "0"), "temperature must be a finite number > 0"),
                      (("--controller", "ke-reward", "--cost-steps", "0,2"), "must lie in 1..5"),
                      (("--controller", "ke-reward", "--weights=-1,0"), "cost weights must be >= 0")):
         r = cli("evaluate", *bad, "--checkpoint", tiny / "run", "--seeds", "0", "--out", tmp_path / "x", check=False)
@@ -138,7 +140,7 @@ def test_probe_check_reads_the_replayed_target_as_a_plain_rollout_does(tiny):
     from pdejepa.plan.probe import LinearProbe
 
     model = WorldModel.load(tiny / "run")
-    probe = LinearProbe.load(tiny / "run" / "best", "ke", model.checkpoint_id)
+    probe = LinearProbe.load(tiny / "run" / "best", "ke", model.checkpoint_id, model.config.latent_dim)
     target, seeds, s = load_target("linear"), [3, 5], model.config.stride
     errors, truths = replay_probe_errors(model, probe, target, seeds, metrics.kinetic_energy, 5)
     # plain: simulate seed 5 under the held schedule, encode, roll from start j = 7 with model.rollout
@@ -212,3 +214,98 @@ def test_zero_initial_protocol_and_an_optimum_of_another_task_is_refused(tmp_pat
     r = cli("evaluate", "--controller", "constant-2.5", "--zero-initial", "--seeds", "0", "--optimum", opt,
             "--out", tmp_path / "x", check=False)
     assert r.returncode == 2 and "from 'gym-seeded' initial states" in r.stderr
+
+
+def test_an_earlier_evaluation_is_replaced_only_with_force(tmp_path):
+    out = tmp_path / "run"
+    cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", out)
+    before = (out / "results.json").read_bytes()
+    assert (out / "actions.png").exists()
+    r = cli("evaluate", "--controller", "constant-3", "--seeds", "0", "--out", out, "--no-plots", check=False)
+    assert r.returncode == 2 and "holds the results of an earlier evaluation; pass --force" in r.stderr
+    assert (out / "results.json").read_bytes() == before
+    cli("evaluate", "--controller", "constant-3", "--seeds", "0", "--out", out, "--no-plots", "--force")
+    res = json.loads((out / "results.json").read_text())
+    assert res["controller"] == "constant-3"
+    assert not (out / "actions.png").exists() and not (out / "kinetic_energy.png").exists()  # not the old run's
+
+
+def test_a_second_evaluation_into_a_busy_output_is_refused(tmp_path):
+    """A real second process holds the output's lock: the evaluation is refused before it runs."""
+    from pdejepa.files import lock_path
+
+    out = tmp_path / "busy"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pdejepa.files import exclusive\n"
+                               "with exclusive(sys.argv[1], 'x'):\n print('held', flush=True); time.sleep(60)", str(out)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held" and lock_path(out).exists()
+        r = cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", out, check=False)
+        assert r.returncode == 2 and f"evaluation output {out} is in use by process {holder.pid}" in r.stderr
+        assert not (out / "results.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", out, "--no-plots")  # the lock died with it
+
+
+def test_one_episode_results_are_strict_json(tmp_path):
+    out = tmp_path / "one"
+    cli("evaluate", "--controller", "constant-2.5", "--seeds", "4", "--out", out, "--no-plots")
+    text = (out / "results.json").read_text()
+    res = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    assert res["summary"]["native_reward"]["ci95"] is None and res["episodes"][0]["seed"] == 4
+
+
+def test_optimal_records_its_settings_and_refuses_no_iterations(tmp_path):
+    r = cli("evaluate", "--controller", "optimal", "--optimal-iterations", "0", "--seeds", "0", "--out",
+            tmp_path / "x", check=False)
+    assert r.returncode == 2 and "iterations >= 1" in r.stderr and not (tmp_path / "x").exists()
+    opt = tmp_path / "opt"
+    cli("evaluate", "--controller", "optimal", "--optimal-iterations", "2", "--seeds", "0", "--out", opt, "--no-plots")
+    assert json.loads((opt / "results.json").read_text())["optimal"]["iterations"] == 2
+    res = json.loads((opt / "results.json").read_text())  # an optimum without its settings is refused
+    (opt / "results.json").write_text(json.dumps({**res, "optimal": None}))
+    r = cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--optimum", opt, "--out", tmp_path / "y",
+            check=False)
+    assert r.returncode == 2 and "does not record the optimiser's settings" in r.stderr
+
+
+@pytest.mark.parametrize("args, msg", [
+    (("--seeds", "0,0,0"), "repeat [0]: each episode must be counted once"),
+    (("--seeds", "0-1000000000"), "more than 1000"),
+    (("--seeds", "-3"), "seeds must lie in [0,"),
+    (("--target", "constant:abc"), "constant:X needs a lid speed X in [0, 4]"),
+    (("--target", "constant:9"), "leaves the action range"),
+    (("--noise", "nan"), "--noise must be a percentage"),
+    (("--samples", "0"), "n_samples, iterations and horizon must be >= 1"),
+])
+def test_bad_evaluation_inputs_are_one_line_errors(tmp_path, args, msg):
+    r = cli("evaluate", "--controller", "constant-2.5", "--out", tmp_path / "x", *(("--seeds", "0") if
+            "--seeds" not in args else ()), *args, check=False)
+    assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_cost_numbers_are_refused_before_running(tiny, tmp_path):
+    for bad, msg in ((("--weights", "nan,0"), "cost weights must be finite"),
+                     (("--temperature", "nan"), "temperature must be a finite number > 0"),
+                     (("--setpoint", "inf"), "setpoint must be a finite number")):
+        r = cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0",
+                "--out", tmp_path / "x", *bad, check=False)
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+
+
+def test_a_text_file_named_npy_and_bad_results_files_are_clear_errors(tmp_path):
+    fake = tmp_path / "schedule.npy"
+    fake.write_text("0.5, 1.0, 2.0\n")
+    r = cli("evaluate", "--controller", "constant-2.5", "--target", fake, "--seeds", "0", "--out", tmp_path / "x",
+            check=False)
+    assert r.returncode == 2 and "not a NumPy .npy array" in r.stderr and "allow_pickle" not in r.stderr
+    good = tmp_path / "good"
+    cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", good, "--no-plots")
+    for name, content in (("list.json", "[1, 2]"), ("noeps.json", json.dumps({"controller": "x"})),
+                          ("text.json", "not json")):
+        (tmp_path / name).write_text(content)
+        r = cli("compare", good, tmp_path / name, check=False)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and name in r.stderr, r.stderr

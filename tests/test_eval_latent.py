@@ -1,6 +1,8 @@
 """The latent-MPPI controller's bookkeeping: history, once-per-episode target encoding, goal
 times, determinism."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -8,7 +10,7 @@ import torch
 from pdejepa.envs.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.costs import OPERATING_POINTS, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
@@ -96,3 +98,85 @@ def test_a_per_step_probe_must_match_the_planner_horizon():
                                 mppi=MPPIConfig(n_samples=8, horizon=3))
     _, acts = run(ctrl, n_steps=2)
     assert all(np.isfinite(a).all() for a in acts)
+
+
+def _executed_plan_cost(ctrl, t):
+    """The controller's own cost of the plan it executed at control step t (rebuilt from the
+    executed action and the shifted warm start), against the cost of the nominal plan it started from."""
+    model = ctrl.model
+    z_hist, a_hist = model.pad_history(ctrl.z_seen, ctrl.a_seen)
+    plan = torch.cat((ctrl.last_action[:, None], ctrl.plan[:, :-1]), dim=1)[:, None]  # (B, 1, H)
+    nominal = torch.full_like(plan, ctrl.mppi.a_init)
+    rollout = model.candidate_rollout(z_hist, a_hist)
+    cost = ctrl._cost(t)
+    return cost(rollout(plan), plan), cost(rollout(nominal), nominal)
+
+
+@pytest.mark.parametrize("goal_action", [0.5, 3.5])
+def test_the_planner_follows_its_cost(goal_action):
+    """Regulate a probe reading to the value the model predicts under a constant action: the
+    executed plan must cost far less than the nominal plan it started from, and the two goals
+    must be reached by different actions. A planner that ignored the cost (uniform weights:
+    the plan stays at the nominal one) fails both."""
+    torch.manual_seed(0)
+    model = WorldModel(MODEL_PRESETS["tiny"]).eval()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.randn(d), torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    fields = torch.tensor(TARGET.fields[20:21], dtype=torch.float32).expand(2, -1, -1, -1)
+    with torch.no_grad():
+        z = model.encode(fields)[:, None]
+        z_hist, a_hist = model.pad_history(z, torch.zeros(2, 0))
+        reach = probe(model.rollout(z_hist, a_hist, torch.full((2, 5), goal_action)))[:, -1]
+    point = adjust_point(OPERATING_POINTS["ke-regulate"], steps=(5,), setpoint=float(reach[0]))
+    ctrl = LatentMPPIController(model, point, "ke-regulate", probe, mppi=MPPIConfig(n_samples=256))
+    ctrl.reset(TARGET, 2)
+    action = ctrl.act(fields.numpy(), 0)
+    planned, nominal = _executed_plan_cost(ctrl, 0)
+    assert (planned < 0.2 * nominal).all(), (planned, nominal)
+    assert ((action < 2.0) if goal_action < 2 else (action > 2.0)).all(), action
+
+
+def test_a_history_of_one_latent_plans_in_closed_loop():
+    """K = 1 (the config allows it, training handles it): no action history, every step."""
+    torch.manual_seed(0)
+    model = WorldModel(dataclasses.replace(MODEL_PRESETS["tiny"], history=1)).eval()
+    ctrl = controller("latent-reward", model=model)
+    _, acts = run(ctrl, n_steps=4)
+    assert all(np.isfinite(a).all() and a.shape == (2,) for a in acts)
+    assert ctrl.a_seen.shape == (2, 0) and ctrl.z_seen.shape[1] == 1
+    z, a = torch.randn(3, 1, model.config.latent_dim), torch.rand(3, 4, 5) * 4
+    fast = model.candidate_rollout(z, torch.zeros(3, 0))(a)
+    plain = model.rollout(z.repeat_interleave(4, 0), torch.zeros(12, 0), a.reshape(12, 5)).reshape(fast.shape)
+    torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
+
+
+def test_the_committed_checkpoint_and_its_probe_load_and_plan_a_step():
+    from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
+    from pdejepa.eval.registry import build_controller
+
+    for name in ("ke-tracking", "latent-tracking"):
+        ctrl = build_controller(name, str(DEFAULT_CHECKPOINT), mppi=MPPIConfig(n_samples=64), precision="fp32")
+        assert ctrl.model.checkpoint_id and ctrl.model.config.latent_dim == 256
+        ctrl.reset(TARGET, 1)
+        a = ctrl.act(TARGET.fields[None, 0], 0)
+        assert a.shape == (1,) and 0.0 <= a[0] <= 4.0
+
+
+def test_auto_precision_follows_the_cpu_flags(monkeypatch):
+    from pdejepa.eval import latent
+
+    cpu = torch.device("cpu")
+    for amx, expected in ((True, "bf16"), (False, "fp32")):
+        monkeypatch.setattr(latent, "cpu_has_amx_bf16", lambda: amx)
+        assert latent.resolve_precision("auto", cpu) == expected
+        assert controller_with_precision("auto").precision == expected
+    assert latent.resolve_precision("fp32", cpu) == "fp32" and latent.resolve_precision("bf16", cpu) == "bf16"
+    with pytest.raises(ValueError, match="precision must be one of"):
+        controller_with_precision("fp16")
+
+
+def controller_with_precision(precision):
+    model = SpyModel()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    return LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe, precision=precision)

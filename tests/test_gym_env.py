@@ -77,3 +77,40 @@ def test_reset_options():
         env.reset(options={"initail_fields": bad})
     with pytest.raises(ValueError, match="target"):
         env.reset(options={"target": "D"})
+
+
+def test_a_blown_up_state_is_an_error_naming_the_step():
+    """Initial fields of 60 make the explicit scheme blow up: an error at the step it happens,
+    never a NaN observation or a reward of -inf; the episode cannot be continued."""
+    env = NavierStokes2DEnv()
+    env.reset(options={"initial_fields": np.full((21, 21, 2), 60.0)})
+    steps = 0
+    with pytest.raises(ValueError, match=r"blew up after native step (\d+)") as err:
+        while True:
+            obs, r, *_ = env.step(np.array([2.0]))
+            assert np.isfinite(obs).all() and np.isfinite(r)
+            steps += 1
+    assert f"step {steps + 1} " in str(err.value)
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.array([2.0]))
+    # the batched rollout names the same step
+    with pytest.raises(ValueError, match=f"after native step {steps + 1} "):
+        rollout(np.full((1, 21, 21, 2), 60.0), np.full((1, 199), 2.0))
+
+
+def test_a_failed_reset_changes_nothing():
+    env = NavierStokes2DEnv()
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step(np.array([2.5]))
+    before = (env._state, env._k, env.target, env.np_random.bit_generator.state)
+    for bad in ({"target": "nonexistent"}, {"initial_fields": np.zeros((3, 3))},
+                {"initial_pressure": np.full((21, 21), np.nan)}, {"initial_pressure": np.zeros(5)},
+                {"target": "A", "initial_fields": np.full((21, 21, 2), np.inf)}):
+        with pytest.raises(ValueError):
+            env.reset(seed=9, options=bad)
+        assert (env._state, env._k, env.target) == before[:3] and env.np_random.bit_generator.state == before[3]
+    obs, r, *_ = env.step(np.array([2.5]))  # the old episode goes on against its own target
+    assert env._k == 6 and env.target.name == "linear"
+    ref = rollout(gym_initial_condition(3)[0][None], np.full((1, 6), 2.5), np.full((1, 21, 21), gym_initial_condition(3)[1]))
+    np.testing.assert_allclose(obs, ref[0, -1], atol=1e-12)

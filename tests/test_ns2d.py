@@ -8,7 +8,7 @@ import torch
 from pdejepa import metrics
 from pdejepa.envs.gym_reference import _pressure, reference_rollout
 from pdejepa.envs.initial_conditions import gym_initial_condition, gym_initial_conditions
-from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, pressure_map, rollout
+from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, pressure_map, rollout, solver
 from pdejepa.envs.targets import named_target, pulse_signal, target_from_actions
 
 T = DEFAULT_CONFIG.n_steps
@@ -147,3 +147,23 @@ def test_error_paths():
         target_from_actions(np.full(10, 2.0))
     with pytest.raises(ValueError, match="range"):
         target_from_actions(np.full(T, 5.0))
+
+
+@pytest.mark.parametrize("fields, lid", [(0.0, 100.0), (1e3, 2.0)])
+def test_a_rollout_that_blows_up_is_an_error_naming_its_step(fields, lid):
+    """A lid of 100 or fields of 1e3 (far outside the Gym's range) diverge; the rollout says at
+    which step, instead of returning inf/NaN frames. The step named is the first one at which
+    a plain step-by-step check of the same simulation fails."""
+    f0, acts = np.full((2, 21, 21, 2), fields), np.full((2, 199), lid)
+    sim, first_bad = solver(), None
+    state = sim.initial_state(f0)
+    for k in range(199):
+        state = sim.step(state, acts[:, k])
+        if not (np.abs(state.fields) <= 1e6).all():
+            first_bad = k + 1
+            break
+    assert first_bad is not None
+    with pytest.raises(ValueError, match=f"blew up after native step {first_bad} "):
+        rollout(f0, acts)
+    with pytest.raises(ValueError, match=f"blew up after native step {first_bad} "):
+        rollout(torch.tensor(f0), torch.tensor(acts))

@@ -66,9 +66,6 @@ def test_one_iteration_is_exactly_the_papers_update():
     res = solve(identity_rollout, lambda p, a: (p - goal).square().sum(-1) + a.abs().sum(-1), plan, cfg,
                 torch.Generator().manual_seed(7))
     np.testing.assert_allclose(res.plan.numpy(), expected, atol=1e-5)
-    best = cost.argmin(axis=1)
-    np.testing.assert_allclose(res.best_actions.numpy(), cand[[0, 1], best], atol=1e-5)
-    np.testing.assert_allclose(res.best_cost.numpy(), cost.min(axis=1), rtol=1e-5)
 
 
 def test_weights_are_the_plain_softmax_and_ignore_a_common_offset():

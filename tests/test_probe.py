@@ -7,8 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import save_file
 
 from pdejepa.plan.observables import kinetic_energy
+from pdejepa.files import sha256_file
 from pdejepa.plan.probe import LinearProbe, r2_score, ridge_path
 from pdejepa.plan.probe_data import rollout_latents
 
@@ -68,12 +70,43 @@ def test_save_load_roundtrip_and_refusal_of_another_checkpoint(tmp_path):
     probe.save(tmp_path)
     meta = json.loads((tmp_path / "probe-ke.json").read_text())
     assert meta["checkpoint_id"] == "sha-of-a" and meta["observable"] == "ke" and meta["r2_test"] > 0.99
-    back = LinearProbe.load(tmp_path, "ke", "sha-of-a")
+    back = LinearProbe.load(tmp_path, "ke", "sha-of-a", zt.shape[-1])
     assert torch.equal(back(zt.float()), probe(zt.float()))
     with pytest.raises(ValueError, match="fitted on checkpoint 'sha-of-a'"):
-        LinearProbe.load(tmp_path, "ke", "sha-of-b")
+        LinearProbe.load(tmp_path, "ke", "sha-of-b", zt.shape[-1])
     with pytest.raises(FileNotFoundError, match="probe fit"):
-        LinearProbe.load(tmp_path, "enstrophy", "sha-of-a")
+        LinearProbe.load(tmp_path, "enstrophy", "sha-of-a", zt.shape[-1])
+
+
+def test_bad_probe_files_are_clear_errors(tmp_path):
+    """A probe pair that does not belong together, or that is not a probe, is refused by name."""
+    z, y = make_data()
+    zt, yt = torch.tensor(z), torch.tensor(y)
+    d = zt.shape[-1]
+    stem = LinearProbe.fit(zt, yt, zt, yt, "ke", "sha").save(tmp_path)
+    meta, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
+    good_meta, good_weights = meta.read_text(), weights.read_bytes()
+    with pytest.raises(ValueError, match="latent"):  # read against a model of another latent size
+        LinearProbe.load(tmp_path, "ke", "sha", d + 1)
+    meta.write_text(json.dumps({**json.loads(good_meta), "colour": "blue"}))
+    with pytest.raises(ValueError, match="not a pdejepa probe description"):
+        LinearProbe.load(tmp_path, "ke", "sha", d)
+    meta.write_text("{not json")
+    with pytest.raises(ValueError, match="not a pdejepa probe description"):
+        LinearProbe.load(tmp_path, "ke", "sha", d)
+    meta.write_text(good_meta)
+    weights.write_bytes(good_weights[: len(good_weights) // 2])  # truncated (or half-saved) weights
+    with pytest.raises(ValueError, match="not the file probe-ke.json describes"):
+        LinearProbe.load(tmp_path, "ke", "sha", d)
+    # a consistent pair whose weights are not a probe: corrupt safetensors, and the wrong shape
+    for blob in (b"garbage bytes", None):
+        if blob is None:
+            save_file({"weight": torch.zeros(2, d + 3), "bias": torch.zeros(1)}, str(weights))
+        else:
+            weights.write_bytes(blob)
+        meta.write_text(json.dumps({**json.loads(good_meta), "weights_sha256": sha256_file(weights)}))
+        with pytest.raises(ValueError, match="corrupt or not a safetensors|holds no probe"):
+            LinearProbe.load(tmp_path, "ke", "sha", d)
 
 
 def test_per_step_probe_is_least_squares_per_step_and_pools_r2():
@@ -103,7 +136,7 @@ def test_per_step_probe_roundtrip(tmp_path):
     y = z.sum(-1) * torch.arange(1, 5)
     probe = LinearProbe.fit(z, y, z, y, "ke", "sha", per_step=True).with_test_score(z, y)
     probe.save(tmp_path)
-    back = LinearProbe.load(tmp_path, "ke", "sha")
+    back = LinearProbe.load(tmp_path, "ke", "sha", 3)
     assert back.info == probe.info and back.steps == 4
     assert torch.equal(back(z.float()), probe(z.float()))
 

@@ -11,9 +11,12 @@ import importlib
 import os
 import sys
 
+from pdejepa import threads
 from pdejepa.files import Busy
 
-# Stage modules, in pipeline order. Imported lazily so ``--help`` stays fast.
+threads.set_passive_wait()  # before any stage module imports torch
+
+# Stage modules, in pipeline order; each registers its subcommands.
 STAGES = [
     "pdejepa.eval.quickstart",
     "pdejepa.envs.cli",
@@ -21,6 +24,9 @@ STAGES = [
     "pdejepa.train.cli",
     "pdejepa.eval.cli",
 ]
+
+
+QUICK_COMMANDS = ("compare", "plot")  # no heavy compute: no thread sampling at start-up
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        if args.command not in QUICK_COMMANDS:
+            threads.apply(getattr(args, "threads", None))
         return int(args.func(args) or 0)
     except (ValueError, OSError, Busy) as e:  # bad input, a file problem, a busy output
         if os.environ.get("PDEJEPA_DEBUG"):

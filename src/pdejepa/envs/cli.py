@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import json
 
 import numpy as np
@@ -12,21 +13,34 @@ from pdejepa.envs.ns2d import rollout
 from pdejepa.envs.targets import load_target
 
 
+MAX_SEEDS = 1000  # episodes per command: each keeps its 200 frames in memory (1.4 MB)
+MAX_SEED = 2**32 - 1  # the Gym draws with np.random.seed(s)
+
+
 def parse_seeds(spec: str) -> list[int]:
-    """'0-49' or '0,3,7' or '5' -> list of ints."""
-    seeds: list[int] = []
+    """'0-49' or '0,3,7' or '5' -> list of distinct ints in [0, 2**32 - 1], at most MAX_SEEDS.
+
+    A repeated seed is refused (its episodes are the same episode: a mean and CI over
+    duplicates would be silently wrong), and so is a list too long to run."""
+    ranges = []
     try:
-        for part in spec.split(","):
-            part = part.strip()
-            if "-" in part:
-                lo, hi = part.split("-", 1)
-                seeds.extend(range(int(lo), int(hi) + 1))
-            elif part:
-                seeds.append(int(part))
+        for part in (p.strip() for p in spec.split(",")):
+            if part:
+                lo, _, hi = part.partition("-") if "-" in part[1:] else (part, "", part)
+                ranges.append((int(lo), int(hi)))
     except ValueError:
         raise ValueError(f"bad seeds {spec!r}: expected a range, a list or one seed (0-49, 0,3,7, 5)") from None
-    if not seeds:
+    total = sum(max(0, hi - lo + 1) for lo, hi in ranges)
+    if total == 0:
         raise ValueError(f"no seeds in {spec!r}")
+    if total > MAX_SEEDS:
+        raise ValueError(f"seeds {spec!r} name {total} episodes, more than {MAX_SEEDS}; split the run")
+    seeds = [s for lo, hi in ranges for s in range(lo, hi + 1)]
+    if min(seeds) < 0 or max(seeds) > MAX_SEED:
+        raise ValueError(f"seeds must lie in [0, {MAX_SEED}] (the Gym's np.random.seed), got {spec!r}")
+    repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
+    if repeated:
+        raise ValueError(f"seeds {spec!r} repeat {repeated[:5]}: each episode must be counted once")
     return seeds
 
 

@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from pdejepa import metrics
 from pdejepa.envs.initial_conditions import gym_initial_condition
-from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, solver
+from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, require_finite_frames, solver
 from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target, load_target, target_from_actions
 
 
@@ -53,29 +53,42 @@ class NavierStokes2DEnv(gym.Env):
         return target_from_actions(np.asarray(target, dtype=np.float64), cfg=self.config)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        # Everything that can fail is checked before the env changes: a failed reset leaves
+        # the env as it was (its episode, target and random stream).
         options = dict(options or {})
         unknown = set(options) - {"initial_fields", "initial_pressure", "target"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}")
-        self.target = self._resolve_target(options["target"]) if "target" in options else self._default_target
+        target = self._resolve_target(options["target"]) if "target" in options else self._default_target
+        fields = None
         if "initial_fields" in options:
             fields = np.array(options["initial_fields"], dtype=np.float64)
             if fields.shape != self.config.field_shape:
                 raise ValueError(f"initial_fields must be {self.config.field_shape}, got {fields.shape}")
             if not np.isfinite(fields).all():
                 raise ValueError("initial_fields contains NaN or infinite values")
-            p = options.get("initial_pressure", 0.0)
-        else:
+        pressure = None
+        if "initial_pressure" in options:
+            pressure = self._pressure(options["initial_pressure"])
+        super().reset(seed=seed)
+        if fields is None:
             draw_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
             fields, p = gym_initial_condition(draw_seed, self.config)
-            p = options.get("initial_pressure", p)
-        pressure = np.broadcast_to(np.asarray(p, dtype=np.float64), (self.config.ny, self.config.nx)).copy()
-        if not np.isfinite(pressure).all():
-            raise ValueError("initial_pressure contains NaN or infinite values")
-        self._state = self._sim.initial_state(fields, pressure)
+            pressure = self._pressure(p) if pressure is None else pressure
+        self.target = target
+        self._state = self._sim.initial_state(fields, self._pressure(0.0) if pressure is None else pressure)
         self._k = 0
         return fields.copy(), {"time_index": 0}
+
+    def _pressure(self, p) -> np.ndarray:
+        """A pressure field (ny, nx) from a scalar or an array of that shape, finite."""
+        shape = (self.config.ny, self.config.nx)
+        p = np.asarray(p, dtype=np.float64)
+        if p.shape not in ((), shape):
+            raise ValueError(f"initial_pressure must be a number or {shape}, got shape {p.shape}")
+        if not np.isfinite(p).all():
+            raise ValueError("initial_pressure contains NaN or infinite values")
+        return np.broadcast_to(p, shape).copy()
 
     def step(self, action):
         if self._state is None:
@@ -88,9 +101,14 @@ class NavierStokes2DEnv(gym.Env):
         if not np.isfinite(a).all():
             raise ValueError(f"the action must be finite, got {a[0]}")
         applied = float(np.clip(a[0], ACTION_LOW, ACTION_HIGH))
-        self._state = self._sim.step(self._state, np.asarray(applied))
-        self._k += 1
-        obs = self._state.fields
+        state = self._sim.step(self._state, np.asarray(applied))
+        obs = state.fields
+        try:
+            require_finite_frames(obs[None, None], first_step=self._k + 1)
+        except ValueError:
+            self._state = None  # the episode cannot go on: reset() starts a new one
+            raise
+        self._state, self._k = state, self._k + 1
         reward = float(metrics.frame_reward(obs, self.target.fields[self._k], applied))
         info = {"time_index": self._k, "applied_action": applied, "action_clipped": applied != a[0]}
         return obs.copy(), reward, self._k >= self.config.n_steps, False, info

@@ -204,6 +204,27 @@ def solver(config: NSConfig = DEFAULT_CONFIG) -> NavierStokes2D:
     return NavierStokes2D(config)
 
 
+BLOWUP_SPEED = 1e6  # |velocity| beyond this (10^5 x the Gym's lid-speed range) means the scheme blew up
+
+
+def require_finite_frames(frames: Array, first_step: int = 1) -> None:
+    """Raise a ValueError naming the first native step whose state has blown up (a velocity
+    that is not finite or exceeds ``BLOWUP_SPEED``); ``frames`` (B, S, ...) are the states after
+    steps first_step .. first_step + S - 1. The explicit scheme diverges for lid speeds or
+    initial fields far outside the Gym's range, through huge values (whose squared errors
+    overflow the reward) to NaN, never back, so checking the frames once after a rollout is
+    enough."""
+    if isinstance(frames, torch.Tensor):
+        ok = (frames.detach().abs() <= BLOWUP_SPEED).flatten(2).all(dim=2).all(dim=0).cpu().numpy()
+    else:
+        ok = (np.abs(frames) <= BLOWUP_SPEED).reshape(frames.shape[0], frames.shape[1], -1).all(axis=(0, 2))
+    if not ok.all():
+        step = first_step + int(np.argmin(ok))
+        raise ValueError(f"the simulated state blew up after native step {step} (a velocity above "
+                         f"{BLOWUP_SPEED:g} or not finite): the lid speed or the initial field is far "
+                         "outside the range the Gym's explicit scheme is stable for")
+
+
 def _check_finite(name: str, x: Array) -> None:
     finite = torch.isfinite(x).all().item() if isinstance(x, torch.Tensor) else np.isfinite(x).all()
     if not finite:
@@ -233,7 +254,8 @@ def rollout(
     pressure if ``return_pressure``). NumPy inputs give float64 NumPy (computed in ``dtype``
     with torch on ``device``, default CPU); torch inputs give a torch tensor on their device,
     differentiable with respect to the actions and the initial fields.
-    Actions are not clipped here: the simulator accepts any finite lid speed.
+    Actions are not clipped here: any finite lid speed is accepted, but a state that blows up
+    (:data:`BLOWUP_SPEED`) raises a ValueError naming the step.
     """
     torch_in = isinstance(initial_fields, torch.Tensor) or isinstance(actions, torch.Tensor)
     fields0, acts = _as_tensor(initial_fields), _as_tensor(actions)
@@ -263,6 +285,7 @@ def rollout(
             state = sim.step(state, acts[:, k])
             frames.append(state.fields)
         out = torch.stack(frames, dim=1)
+    require_finite_frames(out[:, 1:])
     if not torch_in:
         out = out.detach().cpu().to(torch.float64).numpy()
         final_p = state.p.detach().cpu().to(torch.float64).numpy()

@@ -97,6 +97,9 @@ def load_target(spec: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
         raise ValueError(f"target must be one of {TARGET_NAMES} or an existing .npy file, got {spec!r}")
     try:
         acts = np.load(path, allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is a user error
-        raise ValueError(f"cannot read target schedule {path}: {e}") from e
+    except (ValueError, OSError, EOFError):  # pickled, truncated or not a .npy file at all
+        raise ValueError(f"cannot read target schedule {path}: it is not a NumPy .npy array file "
+                         "(write one with numpy.save)") from None
+    if not isinstance(acts, np.ndarray) or not np.issubdtype(acts.dtype, np.number):
+        raise ValueError(f"target schedule {path} must hold a numeric array, got {getattr(acts, 'dtype', type(acts))}")
     return target_from_actions(acts, name=path.stem, cfg=cfg)

@@ -5,20 +5,19 @@ and ``pdejepa probe check`` (that probe's error along a target's replay)."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 
-from pdejepa import metrics
 from pdejepa.envs.cli import parse_seeds
 from pdejepa.envs.targets import Target, load_target, target_from_actions
 from pdejepa.eval import report
 from pdejepa.eval.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
-from pdejepa.eval.registry import CONTROLLERS, build_controller, load_model
-from pdejepa.eval.runner import run_episodes
+from pdejepa.eval.evaluation import Evaluation, run_evaluation
+from pdejepa.eval.latent import PRECISIONS
+from pdejepa.eval.registry import CONTROLLERS, load_model
 from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
@@ -27,8 +26,12 @@ from pdejepa.plan.observables import OBSERVABLES
 def resolve_target(spec: str) -> Target:
     """linear, A, B, C, a .npy schedule, or ``constant:X`` (the field held at lid speed X)."""
     if spec.startswith("constant:"):
+        try:
+            value = float(spec.split(":", 1)[1])
+        except ValueError:
+            raise ValueError(f"bad target {spec!r}: constant:X needs a lid speed X in [0, 4], e.g. constant:2.5") from None
         n_steps = load_target("linear").actions.shape[0]
-        return target_from_actions(np.full(n_steps, float(spec.split(":", 1)[1])), name=spec)
+        return target_from_actions(np.full(n_steps, value), name=spec)
     return load_target(spec)
 
 
@@ -78,7 +81,9 @@ def add_parser(sub) -> None:
     p.add_argument("--optimum", default=None, metavar="DIR", help="results of `--controller optimal` for regret")
     p.add_argument("--mppi-seed", type=int, default=0, help="seed of the planner's sampling (default 0)")
     p.add_argument("--samples", type=int, default=MPPIConfig.n_samples, help="MPPI candidates (default 512)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="predictor precision")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="predictor precision; auto (default): bf16 autocast where the CPU has AMX-BF16 (or on a "
+                   "bf16 GPU), else fp32; results.json records the choice")
     p.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES), help="probe of observable costs")
     p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
                    help="projected-gradient iterations of `optimal`")
@@ -91,6 +96,7 @@ def add_parser(sub) -> None:
     cost.add_argument("--setpoint", type=float, default=None, help="the scalar q* of observable regulation")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--force", action="store_true", help="replace the results of an earlier evaluation in --out")
     p.set_defaults(func=run_evaluate)
 
     c = sub.add_parser("compare", help="paired comparison of two evaluations on matched seeds",
@@ -125,44 +131,20 @@ def add_parser(sub) -> None:
 
 
 def run_evaluate(args) -> int:
-    name = args.controller
     point = operating_point(args)
     regulating = point is not None and point.fixed
-    target = resolve_target(args.target or ("constant:2.5" if regulating else "linear"))
-    seeds = parse_seeds(args.seeds)
-    if args.out.exists() and not args.out.is_dir():
-        raise FileExistsError(f"--out {args.out} is a file, not a directory")
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
-    corruption = Corruption(noise=args.noise / 100, missing=args.missing / 100)
-    controller = build_controller(name, args.checkpoint, seed=args.mppi_seed, precision=args.precision,
-                                  mppi=MPPIConfig(n_samples=args.samples), observable=args.observable,
-                                  optimal=OptimalConfig(iterations=args.optimal_iterations), point=point)
-    initial_kind = "zero" if args.zero_initial else "gym-seeded"
-    optimum = report.optimum_rewards(args.optimum, target.name, initial_kind) if args.optimum else None
-    if optimum is not None and set(seeds) - set(optimum):
-        raise ValueError(f"the optimum at {args.optimum} has no episode for seeds {sorted(set(seeds) - set(optimum))}")
-    initial = None
-    if args.zero_initial:
-        initial = (np.zeros((len(seeds),) + target.fields.shape[1:]), np.zeros((len(seeds),) + target.fields.shape[1:3]))
-    episodes = run_episodes(controller, target, seeds, corruption, initial, progress=True)
-    setpoint = None  # regulation reports the KE error to the setpoint, or to the goal field's KE
-    if regulating:
-        setpoint = point.setpoint if point.setpoint is not None else float(metrics.kinetic_energy(target.fields[-1]))
-    records = report.episode_records(episodes, target, setpoint)
-    summary = report.summarise(records, optimum)
-    meta = {"controller": name, "target": target.name, "checkpoint": args.checkpoint,
-            "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
-            "corruption": {"noise": corruption.noise, "missing": corruption.missing},
-            "initial": initial_kind,
-            "mppi_seed": args.mppi_seed, "mppi_samples": args.samples, "precision": args.precision,
-            "stride": controller.stride,
-            "operating_point": None if point is None else dataclasses.asdict(point)}
-    path = report.write_results(args.out, meta, records, summary)
-    if not args.no_plots:
-        report.plot(args.out, records, target, name)
-    print(json.dumps({"results": str(path), **{k: summary[k] for k in summary}}, indent=2))
+    ev = Evaluation(
+        controller=args.controller, checkpoint=args.checkpoint, point=point,
+        target=resolve_target(args.target or ("constant:2.5" if regulating else "linear")),
+        seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
+        zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
+        precision=args.precision, observable=args.observable,
+        optimal=OptimalConfig(iterations=args.optimal_iterations), optimum=args.optimum)
+    res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
+    print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
     return 0
 
 
@@ -206,7 +188,7 @@ def run_probe_check(args) -> int:
     from pdejepa.plan.probe import LinearProbe
 
     model, ckpt = load_model(args.checkpoint)
-    probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id)
+    probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id, model.config.latent_dim)
     horizon = probe.steps or MPPIConfig.horizon
     target, seeds = resolve_target(args.target), parse_seeds(args.seeds)
     errors, truths = replay_probe_errors(model, probe, target, seeds, get(args.observable), horizon)

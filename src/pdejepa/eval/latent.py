@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -19,19 +20,43 @@ from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.plan.observables import get as get_observable
 
 
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def cpu_has_amx_bf16() -> bool:
+    """Whether this CPU reports AMX-BF16 tiles (Linux's /proc/cpuinfo flags)."""
+    try:
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``auto``: bf16 autocast where it beats fp32, else fp32. On CPUs with AMX-BF16 bf16
+    planning measured 0.6-0.7x the fp32 time per control step; without AMX (AVX-512 only) it
+    was 4x slower, and on GPUs bf16 is the native fast path. Decided by the hardware's flags,
+    not a timing, so the choice does not depend on how busy the machine is."""
+    if precision != "auto":
+        return precision
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if cpu_has_amx_bf16() else "fp32"
+
+
 class LatentMPPIController(Controller):
     """MPPI in the latent space of ``model`` (a WorldModel) for an operating point.
 
     Observable costs need ``readout`` (a probe of the point's observable for this checkpoint).
-    ``precision`` "bf16" runs the predictor under CPU/CUDA bfloat16 autocast.
+    ``precision`` "bf16" runs the predictor under CPU/CUDA bfloat16 autocast; "auto" picks it
+    where the hardware makes it faster (:func:`resolve_precision`).
     """
 
     def __init__(self, model, point: OperatingPoint, name: str, readout=None, observable: str = "ke",
-                 mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "fp32") -> None:
+                 mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "auto") -> None:
         if point.interface == "observable" and readout is None:
             raise ValueError(f"{name} needs a probe of the {observable!r} observable")
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be fp32 or bf16, got {precision!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         steps = getattr(readout, "steps", None)
         if point.interface == "observable" and steps is not None and steps != mppi.horizon:
             raise ValueError(f"the {observable!r} probe was fitted per step for H = {steps}, "
@@ -39,9 +64,9 @@ class LatentMPPIController(Controller):
         self.model, self.point, self.name, self.readout = model, point, name, readout
         self.observable = get_observable(observable)
         self.mppi = dataclasses.replace(mppi, temperature=point.temperature)
-        self.seed, self.precision = seed, precision
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
+        self.seed, self.precision = seed, resolve_precision(precision, self.device)
 
     def _autocast(self):
         if self.precision == "bf16":
@@ -82,7 +107,8 @@ class LatentMPPIController(Controller):
             self.z_seen, self.a_seen = z, torch.zeros(z.shape[0], 0, device=self.device)
         else:
             self.z_seen = torch.cat((self.z_seen, z), dim=1)[:, -k:]
-            self.a_seen = torch.cat((self.a_seen, self.last_action[:, None]), dim=1)[:, -(k - 1):]
+            a_seen = torch.cat((self.a_seen, self.last_action[:, None]), dim=1)
+            self.a_seen = a_seen[:, max(0, a_seen.shape[1] - (k - 1)):]  # the last K-1 (none at K = 1)
         z_hist, a_hist = self.model.pad_history(self.z_seen, self.a_seen)
 
         # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache

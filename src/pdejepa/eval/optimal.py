@@ -26,6 +26,13 @@ class OptimalConfig:
     init: float = 2.5
     stride: int = 2
 
+    def __post_init__(self) -> None:
+        # zero iterations would return the initial schedule labelled "optimal"
+        if self.iterations < 1 or self.stride < 1:
+            raise ValueError(f"the optimiser needs iterations >= 1 and stride >= 1, got {self}")
+        if not (math.isfinite(self.lr) and self.lr > 0 and ACTION_LOW <= self.init <= ACTION_HIGH):
+            raise ValueError(f"the optimiser needs a finite lr > 0 and init in [{ACTION_LOW}, {ACTION_HIGH}], got {self}")
+
 
 def optimise_schedule(fields0: torch.Tensor, pressure0: torch.Tensor, target: Target,
                       config: OptimalConfig = OptimalConfig()) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +74,7 @@ class OptimalController(PrivilegedController):
 
     def observe_state(self, state: NSState, t: int) -> None:
         if t == 0:
-            self.schedule, self.predicted_reward = optimise_schedule(
+            self.schedule, _ = optimise_schedule(
                 state.fields, state.p, self.target, self.config)
 
     def act(self, measurement, t, mask=None):

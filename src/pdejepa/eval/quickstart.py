@@ -4,14 +4,13 @@ numbers beside the paper's."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from pdejepa import files
 from pdejepa.envs.cli import parse_seeds
 from pdejepa.envs.targets import load_target
-from pdejepa.eval import report
-from pdejepa.eval.registry import build_controller
-from pdejepa.eval.runner import run_episodes
+from pdejepa.eval.evaluation import Evaluation, run_evaluation
+from pdejepa.plan.costs import OPERATING_POINTS
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "cpu"
 
@@ -39,25 +38,21 @@ def add_parser(sub) -> None:
 
 
 def run_quickstart(args) -> int:
-    target = load_target("linear")
-    seeds = parse_seeds(args.seeds)
+    """Each row is an ordinary evaluation (the same results.json as ``pdejepa evaluate``) into
+    DIR/<controller>; the quickstart owns DIR and replaces what an earlier run left there."""
+    target, seeds = load_target("linear"), tuple(parse_seeds(args.seeds))
     rows = []
     for name, (label, p_reward, p_ci, p_late) in PAPER_ROWS.items():
-        controller = build_controller(name, args.checkpoint)
-        episodes = run_episodes(controller, target, seeds, progress=True)
-        records = report.episode_records(episodes, target)
-        summary = report.summarise(records)
-        out = args.out / name
-        report.write_results(out, {"controller": name, "target": target.name, "checkpoint": args.checkpoint,
-                                   "initial": "gym-seeded", "stride": controller.stride}, records, summary)
-        report.plot(out, records, target, label)
+        ev = Evaluation(controller=name, target=target, seeds=seeds, checkpoint=args.checkpoint,
+                        point=OPERATING_POINTS.get(name))
+        summary = run_evaluation(ev, args.out / name, force=True, label=label)["summary"]
         rows.append({"controller": label, "episodes": len(seeds),
                      "reward": summary["native_reward"]["mean"], "reward_ci95": summary["native_reward"]["ci95"],
                      "late_field_rmse": summary["late_field_rmse"]["mean"],
                      "paper_reward": p_reward, "paper_reward_ci95": p_ci, "paper_late_field_rmse": p_late,
                      "plan_ms_per_episode_step": summary["plan_ms_per_episode_step"]})
     print(format_table(rows))
-    (args.out / "table.json").write_text(json.dumps(rows, indent=2))
+    files.write_json(args.out / "table.json", rows)
     print(f"results and plots: {args.out}/")
     return 0
 

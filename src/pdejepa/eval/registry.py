@@ -27,7 +27,7 @@ def load_model(checkpoint: str | Path):
     return WorldModel.load(ckpt), ckpt
 
 
-def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "fp32",
+def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "auto",
                      mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
                      observable: str = "ke", point: OperatingPoint | None = None) -> Controller:
     """A controller by name. ``constant-X`` accepts any X in [0, 4]; latent-MPPI points load the
@@ -53,5 +53,5 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     point = point or OPERATING_POINTS[name]
     probe = None
     if point.interface == "observable":
-        probe = LinearProbe.load(ckpt, observable, model.checkpoint_id)
+        probe = LinearProbe.load(ckpt, observable, model.checkpoint_id, model.config.latent_dim)
     return LatentMPPIController(model, point, name, probe, observable, mppi, seed, precision)

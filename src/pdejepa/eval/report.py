@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdejepa import metrics
+from pdejepa import files, metrics
 from pdejepa.envs.targets import Target
 from pdejepa.eval.runner import Episodes
 
@@ -18,6 +18,8 @@ SCALARS = {"native_reward": True, "late_field_rmse": False, "final_field_rmse": 
 REGULATION = {"ke_relative_error": False, "steady_action": None, "steady_field_rmse": False}
 STEADY_STEPS = 50  # regulation metrics average the last 50 native frames
 KE_SKIP_FRAMES = 10  # the KE figure starts after the first ten native steps
+RESULTS = "results.json"
+FIGURES = ("kinetic_energy.png", "actions.png")  # what :func:`plot` writes
 
 
 def episode_records(ep: Episodes, target: Target, setpoint: float | None = None) -> list[dict]:
@@ -70,21 +72,26 @@ def summarise(records: list[dict], optimum: dict[int, float] | None = None) -> d
 
 
 def write_results(out: Path, meta: dict, records: list[dict], summary: dict) -> Path:
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "results.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({**meta, "summary": summary, "episodes": records}, indent=1))
-    tmp.replace(path)
-    return path
+    """``out/results.json``, atomically, in strict JSON (an undefined CI is ``null``)."""
+    return files.write_json(Path(out) / RESULTS, {**meta, "summary": summary, "episodes": records}, indent=1)
 
 
 def load_results(path: str | Path) -> dict:
+    """An evaluation's results (a results.json or its directory), checked to be one."""
     path = Path(path)
     if path.is_dir():
-        path = path / "results.json"
+        path = path / RESULTS
     if not path.is_file():
         raise FileNotFoundError(f"no results at {path}")
-    return json.loads(path.read_text())
+    try:
+        res = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
+    episodes = res.get("episodes") if isinstance(res, dict) else None
+    if not isinstance(episodes, list) or not episodes or not all(
+            isinstance(e, dict) and isinstance(e.get("seed"), int) for e in episodes):
+        raise ValueError(f"{path} is not the results of a pdejepa evaluation (no list of episodes with seeds)")
+    return res
 
 
 def optimum_rewards(path: str | Path, target: str, initial: str) -> dict[int, float]:
@@ -95,6 +102,9 @@ def optimum_rewards(path: str | Path, target: str, initial: str) -> dict[int, fl
     if (res.get("target"), res.get("initial")) != (target, initial):
         raise ValueError(f"{path} is the optimum of target {res.get('target')!r} from {res.get('initial')!r} "
                          f"initial states, not of {target!r} from {initial!r}")
+    if not isinstance(res.get("optimal"), dict):
+        raise ValueError(f"{path} does not record the optimiser's settings (written by an older pdejepa): "
+                         "rerun `pdejepa evaluate --controller optimal`")
     return {r["seed"]: r["native_reward"] for r in res["episodes"]}
 
 
@@ -126,8 +136,7 @@ def plot(out: Path, records: list[dict], target: Target, label: str, dt: float =
     ax.set_ylim(0, 1.15 * max(target_ke.max(), float(np.percentile(ke[:, skip:], 99))))
     ax.legend()
     fig.tight_layout()
-    paths.append(out / "kinetic_energy.png")
-    fig.savefig(paths[-1], dpi=120)
+    paths.append(files.save_figure(fig, out / FIGURES[0], dpi=120))
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t[1:], target.actions, "k--", label="target-generating")
@@ -135,8 +144,7 @@ def plot(out: Path, records: list[dict], target: Target, label: str, dt: float =
     ax.set(xlabel="t", ylabel="lid speed a", ylim=(-0.1, 4.1), title=f"{label}: actions")
     ax.legend()
     fig.tight_layout()
-    paths.append(out / "actions.png")
-    fig.savefig(paths[-1], dpi=120)
+    paths.append(files.save_figure(fig, out / FIGURES[1], dpi=120))
     plt.close(fig)
     return paths
 

@@ -10,7 +10,7 @@ import torch
 from tqdm import tqdm
 
 from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import solver
+from pdejepa.envs.ns2d import require_finite_frames, solver
 from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target
 from pdejepa.eval.controllers import Controller, PrivilegedController
 from pdejepa.eval.corruption import Corruption, Sensor
@@ -56,5 +56,6 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
             state = sim.step(state, torch.from_numpy(a))
             fields[:, k + 1] = state.fields.numpy()
             actions[:, k] = a
+        require_finite_frames(fields[:, t + 1:k + 2], first_step=t + 1)
     per_episode = np.repeat(np.asarray(times)[None] / b, b, axis=0)
     return Episodes(seeds, fields, actions, per_episode)

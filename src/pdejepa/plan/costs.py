@@ -10,6 +10,7 @@ against the predictions, so a fixed target is just a goal without a horizon axis
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -29,6 +30,8 @@ class CostWeights:
     steps: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.scale, self.action_weight, self.a_ref)):
+            raise ValueError(f"cost weights must be finite numbers, got {self}")
         if self.scale < 0 or self.action_weight < 0:
             raise ValueError(f"cost weights must be >= 0, got {self}")
         if self.steps is not None and not self.steps:
@@ -97,6 +100,12 @@ class OperatingPoint:
     setpoint: float | None = None  # the scalar q* of observable regulation
 
     def __post_init__(self) -> None:
+        if self.interface not in ("latent", "observable"):
+            raise ValueError(f"interface must be 'latent' or 'observable', got {self.interface!r}")
+        if not (math.isfinite(self.temperature) and self.temperature > 0):
+            raise ValueError(f"the MPPI temperature must be a finite number > 0, got {self.temperature}")
+        if self.setpoint is not None and not math.isfinite(self.setpoint):
+            raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
         if self.setpoint is not None and not (self.fixed and self.interface == "observable"):
             raise ValueError("a setpoint applies only to observable regulation (e.g. ke-regulate)")
 

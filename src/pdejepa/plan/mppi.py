@@ -8,6 +8,7 @@ of ``rollout`` and one of ``cost`` per refinement iteration.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -31,6 +32,8 @@ class MPPIConfig:
     a_init: float = 2.0  # the nominal plan starts at a_ref
 
     def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init)):
+            raise ValueError(f"MPPI settings must be finite numbers: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
             raise ValueError(f"n_samples, iterations and horizon must be >= 1: {self}")
         if self.sigma <= 0 or self.temperature <= 0:
@@ -46,8 +49,6 @@ class MPPIResult:
     action: torch.Tensor  # (B,) the executed first action of the final nominal plan
     plan: torch.Tensor  # (B, H) the final nominal plan
     warm_start: torch.Tensor  # (B, H) the shifted plan for the next control step
-    best_actions: torch.Tensor  # (B, H) the last iteration's argmin candidate (diagnostic only)
-    best_cost: torch.Tensor  # (B,) its cost
 
 
 def initial_plan(batch: int, config: MPPIConfig, dtype: torch.dtype = torch.float32,
@@ -89,6 +90,4 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
         # a convex combination of in-bound candidates; the clamp only undoes float rounding
         # (a mean of candidates all at a_max can come out one ulp above it)
         plan = (w[..., None] * candidates).sum(dim=1).clamp(config.a_min, config.a_max)
-    best = costs.argmin(dim=1)
-    rows = torch.arange(b, device=plan.device)
-    return MPPIResult(plan[:, 0], plan, shift(plan), candidates[rows, best], costs[rows, best])
+    return MPPIResult(plan[:, 0], plan, shift(plan))

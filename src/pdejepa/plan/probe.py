@@ -18,7 +18,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
+
+from pdejepa import files
+from pdejepa.checkpoint import load_tensors
 
 RIDGE_GRID = (0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 
@@ -130,28 +133,47 @@ class LinearProbe(torch.nn.Module):
         return LinearProbe(self.weight, self.bias, info)
 
     def save(self, directory: str | Path) -> Path:
-        """Write ``probe-<observable>.safetensors`` and ``.json`` into ``directory``."""
+        """Write ``probe-<observable>.safetensors``, then ``.json`` naming its SHA-256, each
+        atomically: a crash between the two leaves a pair that :meth:`load` refuses, never a
+        mismatched probe that it reads."""
         stem = probe_path(directory, self.info.observable)
-        save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()},
-                  str(stem.with_suffix(".safetensors")))
-        stem.with_suffix(".json").write_text(json.dumps(asdict(self.info), indent=2))
+        weights = stem.with_suffix(".safetensors")
+        with files.atomic_write(weights) as tmp:
+            save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, str(tmp))
+        files.write_json(stem.with_suffix(".json"), {**asdict(self.info), "weights_sha256": files.sha256_file(weights)})
         return stem
 
     @classmethod
-    def load(cls, directory: str | Path, observable: str, checkpoint_id: str) -> "LinearProbe":
+    def load(cls, directory: str | Path, observable: str, checkpoint_id: str, latent_dim: int) -> "LinearProbe":
         """Load the probe of ``observable`` from ``directory``, refusing a probe fitted on
-        another checkpoint than ``checkpoint_id``."""
+        another checkpoint than ``checkpoint_id``, weights that are not the ones its JSON names,
+        and weights that do not read ``latent_dim``-dimensional latents."""
         stem = probe_path(directory, observable)
         meta, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
         if not meta.is_file() or not weights.is_file():
             raise FileNotFoundError(f"no {observable!r} probe at {stem}.{{json,safetensors}}; "
                                     f"fit one with `pdejepa probe fit --checkpoint {directory}`")
-        info = ProbeInfo(**json.loads(meta.read_text()))
+        try:
+            record = json.loads(meta.read_text())
+            digest = record.pop("weights_sha256")
+            info = ProbeInfo(**record)
+        except (json.JSONDecodeError, UnicodeDecodeError, TypeError, KeyError, AttributeError) as e:
+            raise ValueError(f"{meta} is not a pdejepa probe description ({type(e).__name__}: {e}); "
+                             "refit the probe") from None
         if info.checkpoint_id != checkpoint_id:
             raise ValueError(f"probe {stem} was fitted on checkpoint {info.checkpoint_id!r}, not on "
                              f"{checkpoint_id!r}; refit it for this checkpoint")
-        tensors = load_file(str(weights))
-        return cls(tensors["weight"], tensors["bias"], info)
+        if files.sha256_file(weights) != digest:
+            raise ValueError(f"{weights} is not the file {meta.name} describes (corrupt, or an interrupted save); "
+                             "refit the probe")
+        tensors = load_tensors(weights)
+        w, b = tensors.get("weight"), tensors.get("bias")
+        shape = (-1, latent_dim) if info.per_step else (latent_dim,)
+        if w is None or b is None or w.shape[-1:] != (latent_dim,) or w.ndim != len(shape) or \
+                b.numel() != (w.shape[0] if info.per_step else 1):
+            raise ValueError(f"{weights} holds no {'per-step ' if info.per_step else ''}probe of "
+                             f"{latent_dim}-dimensional latents (weight {None if w is None else tuple(w.shape)})")
+        return cls(w, b, info)
 
 
 def probe_path(directory: str | Path, observable: str) -> Path:

@@ -1,0 +1,100 @@
+"""One evaluation: a controller on a task's seeded episodes, written to DIR/results.json.
+
+``pdejepa evaluate`` and ``pdejepa quickstart`` both run through :func:`run_evaluation`, so
+every results.json carries the same record of what produced it (controller, checkpoint id,
+operating point, planner settings, precision, corruption, initial-state protocol). An output
+directory is held by one evaluation at a time, and earlier results in it are replaced only
+when asked to (``force``); their figures go with them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pdejepa import files, metrics
+from pdejepa.envs.targets import Target
+from pdejepa.eval import report
+from pdejepa.eval.corruption import Corruption
+from pdejepa.eval.optimal import OptimalConfig
+from pdejepa.eval.registry import build_controller
+from pdejepa.eval.runner import run_episodes
+from pdejepa.plan.costs import OperatingPoint
+from pdejepa.plan.mppi import MPPIConfig
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Everything that decides an evaluation's results."""
+
+    controller: str
+    target: Target
+    seeds: tuple[int, ...]
+    checkpoint: str | None = None
+    point: OperatingPoint | None = None  # latent-MPPI controllers: the (adjusted) operating point
+    corruption: Corruption = Corruption()
+    zero_initial: bool = False
+    mppi: MPPIConfig = MPPIConfig()
+    mppi_seed: int = 0
+    precision: str = "auto"
+    observable: str = "ke"
+    optimal: OptimalConfig = field(default_factory=OptimalConfig)
+    optimum: str | None = None  # results of `optimal` on the same task, for regret
+
+    @property
+    def initial(self) -> str:
+        return "zero" if self.zero_initial else "gym-seeded"
+
+
+def check_output(out: Path, force: bool) -> None:
+    """Refuse, before anything runs, an --out that is a file or that holds earlier results."""
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} is a file, not a directory")
+    if (out / report.RESULTS).exists() and not force:
+        raise FileExistsError(f"{out} holds the results of an earlier evaluation; pass --force to replace "
+                              "them, or choose another --out")
+
+
+def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool = True,
+                   label: str | None = None, progress: bool = True) -> dict:
+    """Run ``ev``, write ``out/results.json`` (and the figures unless ``plots`` is False) and
+    return what was written."""
+    out = Path(out)
+    check_output(out, force)
+    with files.exclusive(out, "evaluation output"):
+        check_output(out, force)  # again under the lock: another writer may have finished meanwhile
+        controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
+                                      mppi=ev.mppi, observable=ev.observable, optimal=ev.optimal, point=ev.point)
+        optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
+        if optimum is not None and set(ev.seeds) - set(optimum):
+            raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
+                             f"{sorted(set(ev.seeds) - set(optimum))}")
+        initial = None
+        if ev.zero_initial:
+            shape = ev.target.fields.shape[1:]
+            initial = (np.zeros((len(ev.seeds),) + shape), np.zeros((len(ev.seeds),) + shape[:2]))
+        episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress)
+        regulating = ev.point is not None and ev.point.fixed
+        setpoint = None  # regulation reports the KE error to the setpoint, or to the goal field's KE
+        if regulating:
+            setpoint = ev.point.setpoint if ev.point.setpoint is not None else \
+                float(metrics.kinetic_energy(ev.target.fields[-1]))
+        records = report.episode_records(episodes, ev.target, setpoint)
+        summary = report.summarise(records, optimum)
+        results = {"controller": ev.controller, "target": ev.target.name, "checkpoint": ev.checkpoint,
+                   "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
+                   "corruption": {"noise": ev.corruption.noise, "missing": ev.corruption.missing},
+                   "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
+                   "mppi_seed": ev.mppi_seed, "mppi_samples": ev.mppi.n_samples,
+                   "precision": getattr(controller, "precision", None),
+                   "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
+                   "optimal": dataclasses.asdict(ev.optimal) if ev.controller == "optimal" else None,
+                   "optimum": ev.optimum}
+        report.write_results(out, results, records, summary)
+        written = report.plot(out, records, ev.target, label or ev.controller) if plots else []
+        for stale in set(report.FIGURES) - {p.name for p in written}:  # figures of the replaced results
+            (out / stale).unlink(missing_ok=True)
+    return {**results, "summary": summary, "results": str(out / report.RESULTS)}
