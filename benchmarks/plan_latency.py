@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from pdejepa.envs.targets import load_target
-from pdejepa.eval.latent import LatentMPPIController
+from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import OPERATING_POINTS
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
@@ -76,8 +76,11 @@ def main() -> None:
         rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
                            f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many}
+    ratio = {k: rows["bf16"][k] / rows["fp32"][k] for k in rows["fp32"] if not k.startswith("ms_per_step_")}
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point,
-                      "candidates": 512, "horizon": 5, "iterations": 3, **rows}, indent=2))
+                      "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
+                      "cpu_has_amx_bf16": cpu_has_amx_bf16(),
+                      "auto_precision": resolve_precision("auto", torch.device("cpu"))}, indent=2))
     if args.profile:
         ctrl, fields = controller(model, 1, "fp32", args.point)
         for i in range(3):

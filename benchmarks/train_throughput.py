@@ -1,7 +1,7 @@
 """Training throughput (windows per second), side by side in one run: fp32 and bf16 autocast,
 for the ``paper`` and ``cpu`` model sizes, on the CPU (and CUDA when present).
 
-    python benchmarks/train_throughput.py [--steps 3] [--batch 32]
+    python benchmarks/train_throughput.py [--steps 3] [--batch 32] [--presets cpu,paper]
 
 Each row times full optimisation steps (masked encode, rollout, every loss, backward, AdamW)
 on synthetic windows of the preset's shape: throughput does not depend on the data.
@@ -55,11 +55,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--batch", type=int, default=32, help="windows per step on the CPU (presets' own on CUDA)")
+    ap.add_argument("--presets", default="cpu,paper", help="comma-separated training presets")
     args = ap.parse_args()
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     print(f"{'device':6s} {'preset':6s} {'batch':>5s} {'fp32 win/s':>11s} {'bf16 win/s':>11s} {'bf16/fp32':>9s}")
     for device in devices:
-        for preset in ("cpu", "paper"):
+        for preset in args.presets.split(","):
             batch = args.batch if device == "cpu" else TRAIN_PRESETS[preset].batch_size
             fp32 = windows_per_second(preset, "fp32", device, batch, args.steps)
             bf16 = windows_per_second(preset, "bf16", device, batch, args.steps)

@@ -1,0 +1,38 @@
+"""Every benchmark script runs for a few iterations, so none of them can rot unnoticed (the
+numbers they print are measured by running them in full; nothing here is timed)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def run(script, *args):
+    out = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True,
+                         timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_plan_latency():
+    res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2"))
+    assert res["candidates"] == 512 and res["fp32"]["ms_per_step_1_episode"] > 0
+    assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
+
+
+def test_sim_throughput():
+    lines = run("sim_throughput.py", "--quick").splitlines()
+    assert "speed-up" in lines[0] and sum("x" == ln.rstrip()[-1:] for ln in lines) == 6
+
+def test_train_throughput():
+    out = run("train_throughput.py", "--steps", "1", "--batch", "4", "--presets", "tiny")
+    assert "tiny" in out and "x" in out.splitlines()[1]
+
+
+def test_data_generation():
+    res = json.loads(run("data_generation.py", "--preset", "tiny"))
+    assert res["trajectories"] == 14 and res["pulse_A_nn_rmse"] > 0
