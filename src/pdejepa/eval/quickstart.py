@@ -10,6 +10,7 @@ from pdejepa import files
 from pdejepa.envs.cli import parse_seeds
 from pdejepa.envs.targets import load_target
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
+from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.costs import OPERATING_POINTS
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "cpu"
@@ -34,6 +35,8 @@ def add_parser(sub) -> None:
                    help="world-model checkpoint with a KE probe (default: the committed cpu model)")
     p.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9, the paper's ten)")
     p.add_argument("--out", default="out/quickstart", type=Path, help="output directory")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="predictor precision (default auto: bf16 where the CPU has AMX-BF16; the README's table is fp32)")
     p.set_defaults(func=run_quickstart)
 
 
@@ -44,14 +47,17 @@ def run_quickstart(args) -> int:
     rows = []
     for name, (label, p_reward, p_ci, p_late) in PAPER_ROWS.items():
         ev = Evaluation(controller=name, target=target, seeds=seeds, checkpoint=args.checkpoint,
-                        point=OPERATING_POINTS.get(name))
-        summary = run_evaluation(ev, args.out / name, force=True, label=label)["summary"]
+                        point=OPERATING_POINTS.get(name), precision=args.precision)
+        res = run_evaluation(ev, args.out / name, force=True, label=label)
+        summary = res["summary"]
         rows.append({"controller": label, "episodes": len(seeds),
                      "reward": summary["native_reward"]["mean"], "reward_ci95": summary["native_reward"]["ci95"],
                      "late_field_rmse": summary["late_field_rmse"]["mean"],
                      "paper_reward": p_reward, "paper_reward_ci95": p_ci, "paper_late_field_rmse": p_late,
-                     "plan_ms_per_episode_step": summary["plan_ms_per_episode_step"]})
+                     "plan_ms_per_episode_step": summary["plan_ms_per_episode_step"], "precision": res["precision"]})
     print(format_table(rows))
+    used = sorted({r["precision"] for r in rows if r["precision"]})
+    print(f"latent planners ran in {', '.join(used)} (--precision {args.precision})")
     files.write_json(args.out / "table.json", rows)
     print(f"results and plots: {args.out}/")
     return 0
