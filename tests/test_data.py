@@ -106,10 +106,8 @@ def test_sampling_is_deterministic_uniform_and_storage_independent(tiny, raw):
     keys = {raw["fields"][i, s].tobytes(): (i, s) for i in val for s in range(0, 192, 2)}
     seen = {keys[x.tobytes()] for x in outs[0][0][:, 0].numpy()}
     assert seen <= set(keys.values()) and len(seen) > 0.8 * len(keys)
-    f1, a1 = lazy.fixed_windows(16, seed=5)
-    f2, a2 = lazy.fixed_windows(16, seed=5)
-    assert torch.equal(f1, f2) and torch.equal(a1, a2)
-    assert not torch.equal(lazy.fixed_windows(16, seed=6)[0], f1)
+    again, other = (lazy.sample(400, torch.Generator().manual_seed(s))[0] for s in (7, 8))
+    assert torch.equal(again, outs[0][0]) and not torch.equal(other, again)
 
 
 def test_reader_metadata(tiny, raw):

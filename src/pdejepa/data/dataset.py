@@ -139,8 +139,3 @@ class WindowSampler:
         pick = torch.randint(len(self.trajectories), (batch_size,), generator=generator).numpy()
         start = torch.randint(self.n_starts, (batch_size,), generator=generator).numpy() * self._align
         return self.windows(self.trajectories[pick], start)
-
-    def fixed_windows(self, n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-        """The same ``n`` windows on every call (for validation losses): a sample drawn from a
-        generator seeded with ``seed``."""
-        return self.sample(n, torch.Generator().manual_seed(seed))
