@@ -2,9 +2,10 @@
 
 A checkpoint is a directory holding ``model.safetensors`` (the weights), ``meta.json``
 (format tag, configs, step, the weights' SHA-256) and optionally ``train_state.safetensors``
-(optimizer moments and RNG states, for bit-exact resume). It is written into a temporary
-sibling and renamed into place, so an interrupted save never leaves a half-written checkpoint
-under the final name.
+(optimizer moments and RNG states, for bit-exact resume; its SHA-256 is in meta.json too). It
+is written into a temporary sibling and renamed into place, so an interrupted save never
+leaves a half-written checkpoint under the final name: a kill between the two renames leaves
+the previous one as ``.NAME.old`` (which a training run recovers from).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from pdejepa import typed_config
 from pdejepa.files import sha256_file, write_json
 
 FORMAT = "pdejepa-checkpoint"
@@ -34,10 +36,11 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     try:
         save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()}, tmp / MODEL_FILE)
-        if train_state is not None:
-            save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
         meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
                 "model_sha256": sha256_file(tmp / MODEL_FILE)}
+        if train_state is not None:
+            save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
+            meta["train_state_sha256"] = sha256_file(tmp / STATE_FILE)
         write_json(tmp / META_FILE, meta, sort_keys=True)
         old = None
         if path.exists():
@@ -55,7 +58,8 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
 
 
 def read_meta(path: Path) -> dict:
-    """meta.json of a checkpoint directory, validated (clear errors for foreign directories)."""
+    """meta.json of a checkpoint directory, validated (clear errors for foreign directories and
+    for a model_config that does not type-check)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint at {path}")
@@ -70,6 +74,12 @@ def read_meta(path: Path) -> dict:
         raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format version {meta.get('format_version')} is not supported")
+    from pdejepa.model.config import ModelConfig  # here: pdejepa.model imports this module
+
+    try:
+        typed_config.from_dict(ModelConfig, meta.get("model_config"), "model_config.")
+    except ValueError as e:
+        raise ValueError(f"{meta_path}: {e}") from None
     return meta
 
 
@@ -80,19 +90,26 @@ def load_tensors(path: Path) -> dict[str, torch.Tensor]:
         raise ValueError(f"{path} is corrupt or not a safetensors file: {e}") from e
 
 
+def _verified(path: Path, meta: dict, key: str) -> Path:
+    if key not in meta:
+        raise ValueError(f"{path.parent / META_FILE} has no {key} (written by an older pdejepa?): "
+                         f"{path.name} cannot be verified")
+    if sha256_file(path) != meta[key]:
+        raise ValueError(f"{path} does not match the hash in {META_FILE}: the checkpoint is corrupt")
+    return path
+
+
 def load_checkpoint(path: Path, with_train_state: bool = False):
-    """(weights, meta[, train_state]) of a checkpoint directory; verifies the weights' hash."""
+    """(weights, meta[, train_state]) of a checkpoint directory; verifies the files' hashes."""
     path = Path(path)
     meta = read_meta(path)
     model_path = path / MODEL_FILE
     if not model_path.is_file():
         raise ValueError(f"{path} has no {MODEL_FILE}")
-    if sha256_file(model_path) != meta.get("model_sha256"):
-        raise ValueError(f"{model_path} does not match the hash in {META_FILE}: the checkpoint is corrupt")
-    weights = load_tensors(model_path)
+    weights = load_tensors(_verified(model_path, meta, "model_sha256"))
     if not with_train_state:
         return weights, meta
     state_path = path / STATE_FILE
     if not state_path.is_file():
         raise ValueError(f"{path} holds no training state ({STATE_FILE}); it cannot be resumed")
-    return weights, meta, load_tensors(state_path)
+    return weights, meta, load_tensors(_verified(state_path, meta, "train_state_sha256"))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from pdejepa import typed_config
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -33,12 +35,15 @@ class ModelConfig:
     action_half_range: float = 2.0
 
     def __post_init__(self) -> None:
+        typed_config.check_range(self, "grid channels patch width depth heads latent_dim decoder_hidden "
+                                 "history stride", at_least=1)
+        typed_config.check_range(self, "mlp_ratio field_scale action_half_range", above=0)
+        if not all(n >= 1 for n in self.predictor_hidden):
+            raise ValueError(f"predictor_hidden sizes must be >= 1, got {self.predictor_hidden}")
         if self.grid % self.patch:
             raise ValueError(f"patch {self.patch} does not tile the {self.grid}x{self.grid} grid")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
-        if self.history < 1 or self.stride < 1:
-            raise ValueError("history and stride must be >= 1")
 
     @property
     def n_tokens(self) -> int:
@@ -49,14 +54,8 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown model config keys {sorted(unknown)}")
-        d = dict(d)
-        if "predictor_hidden" in d:
-            d["predictor_hidden"] = tuple(d["predictor_hidden"])
-        return cls(**d)
+        """From JSON (a checkpoint's meta.json), every field type-checked: ValueError otherwise."""
+        return typed_config.from_dict(cls, d)
 
 
 MODEL_PRESETS: dict[str, ModelConfig] = {

@@ -12,7 +12,8 @@ from pdejepa.train.config import TRAIN_PRESETS, TrainConfig
 
 
 def apply_overrides(cfg: TrainConfig, pairs: list[str]) -> TrainConfig:
-    """``key=value`` overrides (``model.width=64``, ``mask.p_full=0.2``); values parsed as JSON."""
+    """``key=value`` overrides (``model.width=64``, ``mask.p_full=0.2``); values parsed as JSON
+    (else taken as a string), then type- and range-checked by ``TrainConfig.from_dict``."""
     d = cfg.to_dict()
     for pair in pairs:
         if "=" not in pair:
@@ -33,10 +34,21 @@ def apply_overrides(cfg: TrainConfig, pairs: list[str]) -> TrainConfig:
     return TrainConfig.from_dict(d)
 
 
-def default_device(name: str) -> str:
-    if name != "auto":
-        return name
-    return "cuda" if torch.cuda.is_available() else "cpu"
+def resolve_device(name: str) -> str:
+    """The --device to train on, checked before anything runs (a bad name, a missing GPU)."""
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device {name!r} is not a device: cpu, cuda, cuda:N or auto") from None
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"--device {name!r}: training runs on cpu or cuda")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: no CUDA device is available to this torch ({torch.__version__})")
+    if device.type == "cuda" and (device.index or 0) >= torch.cuda.device_count():
+        raise ValueError(f"--device {name}: there are {torch.cuda.device_count()} CUDA device(s)")
+    return name
 
 
 def ensure_data(path: str | None, data_preset: str) -> Path:
@@ -60,7 +72,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "train", help="train the JEPA world model (resumes when the run directory has a checkpoint)",
         description="Train the world model on an offline corpus: both stages of the paper's schedule in "
-        "one run. Rerunning with the same --out resumes from its latest checkpoint. "
+        "one run. Rerunning with the same --out resumes from its newest intact checkpoint; "
+        "a second run into an --out in use is refused. "
         "Multi-GPU/CPU: torchrun --nproc_per_node=N -m pdejepa.train --preset paper.")
     p.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="cpu")
     p.add_argument("--out", default=None, help="run directory (default runs/<preset>)")
@@ -92,12 +105,12 @@ def run_train(args) -> int:
     if args.print_config:
         print(json.dumps(dataclasses.asdict(cfg), indent=2))
         return 0
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)  # (--threads was applied, and checked, by pdejepa.cli)
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
     data = ensure_data(args.data, cfg.data_preset)
     out = Path(args.out or f"runs/{args.preset}")
-    train(cfg, out, data, device=default_device(args.device), max_steps=args.max_steps,
-          progress=not args.no_progress)
+    train(cfg, out, data, device=device, max_steps=args.max_steps, progress=not args.no_progress)
     print(f"run directory: {out}")
     return 0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from pdejepa import typed_config
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig
 from pdejepa.train.masks import MaskConfig
 
@@ -38,7 +39,7 @@ class TrainConfig:
     # run
     precision: str = "fp32"  # fp32 | bf16 (autocast)
     seed: int = 0
-    log_every: int = 100
+    log_every: int = 100  # a metrics record every log_every steps, at each validation and at the end
     val_every: int = 1_000
     val_windows: int = 512
     ckpt_every: int = 10_000
@@ -47,10 +48,18 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
-        if self.batch_size < 2:
-            raise ValueError("batch_size must be >= 2 (VICReg needs a batch)")
+        typed_config.check_range(self, "batch_size val_windows", at_least=2)  # VICReg, the latent std need a batch
         if self.horizon < 2:
             raise ValueError("horizon must be >= 2 (straightening needs three latents)")
+        typed_config.check_range(self, "steps continuation_steps warmup_steps", at_least=0)
+        typed_config.check_range(self, "seed", at_least=0, at_most=2**63 - 1)  # torch's seed range
+        typed_config.check_range(self, "log_every val_every ckpt_every keep_periodic", at_least=1)
+        typed_config.check_range(self, "lr gamma vicreg_eps cos_eps", above=0)
+        typed_config.check_range(self, "continuation_lr min_lr weight_decay grad_clip w_var w_cov w_str w_act",
+                                 at_least=0)
+        typed_config.check_range(self, "pad_prob", at_least=0, at_most=1)
+        if self.total_steps < 1:
+            raise ValueError("steps + continuation_steps must be >= 1")
 
     @property
     def total_steps(self) -> int:
@@ -61,13 +70,8 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        d = dict(d)
-        known = {f.name for f in dataclasses.fields(cls)}
-        if set(d) - known:
-            raise ValueError(f"unknown train config keys {sorted(set(d) - known)}")
-        d["model"] = ModelConfig.from_dict(d.get("model", {}))
-        d["mask"] = MaskConfig(**d.get("mask", {}))
-        return cls(**d)
+        """From JSON (``--set`` overrides, a checkpoint's meta.json), every field type-checked."""
+        return typed_config.from_dict(cls, d)
 
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import torch
 
+from pdejepa import typed_config
+
 FULL, RECT, PIXELS, ROWS = -1, 0, 1, 2
 KIND_NAMES = {FULL: "full", RECT: "rectangle", PIXELS: "pixels", ROWS: "rows"}
 
@@ -20,6 +22,14 @@ class MaskConfig:
     p_rect: float = 0.5
     p_pixels: float = 0.3
     p_rows: float = 0.2
+
+    def __post_init__(self) -> None:
+        typed_config.check_range(self, "p_full frac_low frac_high", at_least=0, at_most=1)
+        typed_config.check_range(self, "p_rect p_pixels p_rows", at_least=0)
+        if self.frac_low > self.frac_high:
+            raise ValueError(f"frac_low {self.frac_low} is above frac_high {self.frac_high}")
+        if self.p_rect + self.p_pixels + self.p_rows <= 0:
+            raise ValueError("p_rect, p_pixels and p_rows are all 0: no pattern to draw")
 
 
 def _rank(scores: torch.Tensor) -> torch.Tensor:
