@@ -1,16 +1,19 @@
 """The training loop: one function, readable in one sitting (nanoGPT-style).
 
-Run directory layout: ``metrics.jsonl`` (every logged step), TensorBoard events (when
-tensorboard is installed), and checkpoints ``latest``, ``best`` (lowest validation rollout
-loss) and ``step_NNNNNNN`` (periodic, the newest ``keep_periodic`` kept). Starting again in a
-run directory resumes from ``latest`` bit-identically (CPU), after checking the config.
+Run directory (see :mod:`pdejepa.train.rundir`): ``metrics.jsonl`` (every logged step),
+TensorBoard events (when tensorboard is installed), and checkpoints ``latest``, ``best``
+(lowest validation rollout loss) and ``step_NNNNNNN`` (periodic, the newest ``keep_periodic``
+kept). Starting again in a run directory resumes from its newest intact checkpoint
+bit-identically (CPU), after checking the config and the corpus: an interrupted and resumed
+run ends with the weights, ``best`` and logs of an uninterrupted one. A non-finite loss stops
+training before its update.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,10 +21,10 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
-from pdejepa import __version__
-from pdejepa.checkpoint import load_checkpoint, read_meta, save_checkpoint
+from pdejepa import __version__, files
+from pdejepa.checkpoint import save_checkpoint
 from pdejepa.model.world_model import WorldModel
-from pdejepa.train import losses
+from pdejepa.train import losses, rundir
 from pdejepa.train.config import TrainConfig
 from pdejepa.train.masks import sample_masks
 from pdejepa.train.objective import TrainingObjective
@@ -136,11 +139,22 @@ class Logger:
             self.tb.flush()
 
     def truncate_after(self, step: int) -> None:
-        """Drop records past ``step`` (written after the checkpoint we resume from)."""
+        """Drop records past ``step`` (written after the checkpoint we resume from) and a last
+        line torn by a kill mid-append; the file is replaced atomically."""
         if not self.path.exists():
             return
-        keep = [ln for ln in self.path.read_text().splitlines() if ln and json.loads(ln)["step"] <= step]
-        self.path.write_text("".join(ln + "\n" for ln in keep))
+        lines = [ln for ln in self.path.read_text().splitlines() if ln.strip()]
+        keep = []
+        for i, line in enumerate(lines):
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                if i == len(lines) - 1:
+                    break
+                raise ValueError(f"{self.path}: record {i + 1} is not JSON (the file was edited?)") from None
+            if record["step"] <= step:
+                keep.append(line)
+        files.write_text(self.path, "".join(ln + "\n" for ln in keep))
 
 
 @torch.no_grad()
@@ -165,18 +179,52 @@ def validate(objective: TrainingObjective, windows, cfg: TrainConfig, device: st
     return out
 
 
-def _meta(cfg: TrainConfig, step: int, data_path: str, extra: dict) -> dict:
+def _meta(cfg: TrainConfig, step: int, data_path: Path, fingerprint: str, extra: dict) -> dict:
     return {"model_config": cfg.model.to_dict(), "train_config": cfg.to_dict(), "step": step,
-            "data": str(data_path), "pdejepa_version": __version__, **extra}
+            "data": str(data_path), "data_fingerprint": fingerprint, "pdejepa_version": __version__, **extra}
+
+
+def _check_resumable(ckpt: Path, meta: dict, cfg: TrainConfig, data_path: Path, fingerprint: str) -> None:
+    """Refuse to resume under another config or on another corpus (a moved copy is the same one)."""
+    try:
+        stored = TrainConfig.from_dict(meta.get("train_config"))
+    except ValueError as e:
+        raise ValueError(f"{ckpt / 'meta.json'}: train_config: {e}") from None
+    if stored != cfg:
+        raise ValueError(f"{ckpt.parent} holds a run with another config; use a new --out directory "
+                         f"(or delete {ckpt.parent})")
+    if meta.get("data_fingerprint") != fingerprint:
+        raise ValueError(f"{ckpt.parent} was trained on another corpus ({meta.get('data')}) than {data_path}; "
+                         f"resume with that corpus or use a new --out directory")
+
+
+def _log_window(sums: dict[str, float], steps: int) -> dict[str, torch.Tensor]:
+    """The logging accumulators as training state (float64 holds a Python float exactly)."""
+    return {"log.steps": torch.tensor(steps), **{f"log.sum.{k}": torch.tensor(v, dtype=torch.float64)
+                                                for k, v in sums.items()}}
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: str = "cpu",
           max_steps: int | None = None, progress: bool = True) -> Path:
-    """Train (or resume) in ``run_dir``; stop at ``cfg.total_steps`` or after ``max_steps`` more steps."""
-    from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
-
+    """Train (or resume) in ``run_dir``; stop at ``cfg.total_steps`` or after ``max_steps`` more
+    steps. The main process holds the run directory's lock throughout."""
     run_dir = Path(run_dir)
     dd = setup_distributed(device)
+    with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext():
+        _train(cfg, run_dir, Path(data_path), dd, device, max_steps, progress)
+    if dd.world > 1:
+        dist.barrier()
+    return run_dir
+
+
+def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: str,
+           max_steps: int | None, progress: bool) -> None:
+    from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
+
+    fingerprint = rundir.corpus_fingerprint(data_path)
+    resume = rundir.resume_point(run_dir)  # refuses a run's history without an intact checkpoint
+    if resume:
+        _check_resumable(resume[0], resume[2], cfg, data_path, fingerprint)
     torch.manual_seed(cfg.seed)
     model = WorldModel(cfg.model).to(device)
     objective = TrainingObjective(model, cfg)
@@ -193,22 +241,25 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     batches = Batches(train_sampler, cfg, cfg.seed, dd.rank, device)
     val_windows = Batches(val_sampler, cfg, cfg.seed + 7919, 0, "cpu").draw(cfg.val_windows, 0)
 
-    step, best = 0, float("inf")
-    if (run_dir / "latest").is_dir():
-        meta = read_meta(run_dir / "latest")
-        if TrainConfig.from_dict(meta["train_config"]) != cfg:
-            raise ValueError(f"{run_dir} holds a run with another config; use a new --out directory "
-                             f"(or delete {run_dir})")
-        weights, meta, state = load_checkpoint(run_dir / "latest", with_train_state=True)
-        model.load_weights({k2: v.to(device) for k2, v in weights.items()}, source=str(run_dir / "latest"))
+    step, best, acc, n_acc = 0, float("inf"), {}, 0  # acc, n_acc: sums and steps since the last record
+    if resume:
+        ckpt, weights, meta, state = resume
+        if ckpt.name != "latest" and dd.main:
+            print(f"{run_dir / 'latest'} is missing or broken: resuming from {ckpt.name} (step {meta['step']})")
+        model.load_weights({k2: v.to(device) for k2, v in weights.items()}, source=str(ckpt))
         _restore_optimizer(opt, state, meta["optim_param_groups"])
         torch.set_rng_state(state["rng.torch"])
-        step, best = meta["step"], meta.get("best_val_roll", float("inf"))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    logger = Logger(run_dir) if dd.main else None
-    if logger:
+        step = meta["step"]
+        best = float("inf") if meta.get("best_val_roll") is None else meta["best_val_roll"]  # null: none yet
+        acc = {name[len("log.sum."):]: v.item() for name, v in state.items() if name.startswith("log.sum.")}
+        n_acc = int(state["log.steps"])
+    logger = None
+    if dd.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        rundir.remove_temporaries(run_dir)
+        logger = Logger(run_dir)
         logger.truncate_after(step)
-        (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+        files.write_json(run_dir / "config.json", cfg.to_dict())
     wrapped = objective
     if dd.world > 1:
         wrapped = torch.nn.parallel.DistributedDataParallel(objective)
@@ -218,9 +269,10 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     def save(name: str, extra: dict | None = None) -> None:
         tensors, groups = _optimizer_tensors(opt)
         tensors["rng.torch"] = torch.get_rng_state()
+        tensors.update(_log_window(acc, n_acc))
         save_checkpoint(run_dir / name, model.state_dict(),
-                        _meta(cfg, step, str(data_path), {"optim_param_groups": groups, "best_val_roll": best,
-                                                          **(extra or {})}), tensors)
+                        _meta(cfg, step, data_path, fingerprint,
+                              {"optim_param_groups": groups, "best_val_roll": best, **(extra or {})}), tensors)
 
     end = cfg.total_steps if max_steps is None else min(cfg.total_steps, step + max_steps)
     local_batch = cfg.batch_size // dd.world
@@ -229,7 +281,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
         from tqdm import tqdm
 
         bar = tqdm(total=end, initial=step, desc="train", unit="step")
-    t0, acc, n_acc = time.time(), {}, 0
+    t0, timed = time.time(), 0
     while step < end:
         lr = learning_rate(step, cfg)
         for g in opt.param_groups:
@@ -237,6 +289,10 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
         fields, actions, masks, n_pad = batches.draw(local_batch, step)
         with autocast:
             terms = wrapped(fields, actions, masks, n_pad, gather)
+        if not torch.isfinite(terms["total"]):
+            values = ", ".join(f"{key} {float(v.detach()):.4g}" for key, v in terms.items())
+            raise ValueError(f"the training loss of step {step + 1} is not finite ({values}); stopped before "
+                             f"its update, the checkpoints in {run_dir} are from earlier steps")
         opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         if cfg.grad_clip > 0:
@@ -244,16 +300,20 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
         opt.step()
         step += 1
         n_acc += 1
+        timed += 1
         for key, v in terms.items():
             acc[key] = acc.get(key, 0.0) + float(v.detach())
         if bar:
             bar.update(1)
-        if step % cfg.log_every == 0 or step == end:
+        # records and validations at their periods and at the run's last step only (not where
+        # --max-steps stops), so an interrupted and resumed run logs what an uninterrupted one does
+        validating = step % cfg.val_every == 0 or step == cfg.total_steps
+        if step % cfg.log_every == 0 or validating:
             record = {f"train/{key}": v / n_acc for key, v in acc.items()}
-            record.update(lr=lr, seconds_per_step=(time.time() - t0) / n_acc)
-            if step % cfg.val_every == 0 or step == end:
+            record.update(lr=lr, seconds_per_step=(time.time() - t0) / timed)
+            if validating:
                 record.update(validate(objective, val_windows, cfg, device))
-            acc, t0, n_acc = {}, time.time(), 0
+            acc, n_acc, t0, timed = {}, 0, time.time(), 0
             if logger:
                 logger.log(step, record)
                 if bar:
@@ -265,11 +325,6 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
             save("latest")
             if step % cfg.ckpt_every == 0:
                 save(f"step_{step:07d}")
-                periodic = sorted(p for p in run_dir.glob("step_*") if p.is_dir())
-                for old in periodic[: max(0, len(periodic) - cfg.keep_periodic)]:
-                    shutil.rmtree(old)
+                rundir.prune_periodic(run_dir, cfg.keep_periodic, step)
     if bar:
         bar.close()
-    if dd.world > 1:
-        dist.barrier()
-    return run_dir
