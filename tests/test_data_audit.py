@@ -4,15 +4,20 @@ describe and the real CLI agree with plain re-computations."""
 
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
+from pdejepa import files
 from pdejepa.cli import main
+from pdejepa.data.audit import audit
 from pdejepa.data.config import FAMILIES, INIT_KINDS, preset
+from pdejepa.data.describe import describe
 from pdejepa.data.generate import torch_threads
 from pdejepa.data.plan import draw_chunk, layout
 
@@ -141,3 +146,32 @@ def test_cli_generate_audit_describe(tmp_path, capsys):
     (tmp_path / "junk.h5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
     assert main(["data", "audit", str(tmp_path / "junk.h5")]) == 2
     assert "junk.h5 is not a readable HDF5 file" in capsys.readouterr().err
+
+
+def test_audit_refusals_are_one_line_errors(tiny_corpus, tmp_path, capsys):
+    no_train = tmp_path / "no_train.h5"
+    shutil.copy(tiny_corpus, no_train)
+    with h5py.File(no_train, "r+") as f:
+        f["split"][:] = 1
+    assert main(["data", "audit", str(no_train), "--out", str(tmp_path)]) == 2
+    assert "no_train.h5 has no training trajectories to audit against" in capsys.readouterr().err
+    for schedule in ("Z", str(tmp_path / "absent.npy")):
+        assert main(["data", "audit", str(tiny_corpus), "--schedule", schedule, "--out", str(tmp_path)]) == 2
+        assert f"target must be one of ('linear', 'A', 'B', 'C') or an existing .npy file, got '{schedule}'" \
+            in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["no_train.h5"]
+
+
+def test_describe_and_audit_write_every_file_atomically(tiny_corpus, tmp_path, monkeypatch):
+    """Through ``pdejepa.files``: each file appears whole, under its name, or not at all."""
+    written, real = [], files.atomic_write
+
+    def recording(path):
+        written.append(Path(path).name)
+        return real(path)
+    monkeypatch.setattr(files, "atomic_write", recording)
+    describe(tiny_corpus, tmp_path)
+    audit(tiny_corpus, "B", tmp_path)
+    on_disk = sorted(p.name for p in tmp_path.iterdir())
+    assert sorted(written) == on_disk == ["audit_B.json", "audit_B.png", "audit_B.txt", "describe.json", "describe.png"]
+    assert json.loads((tmp_path / "audit_B.json").read_text())["schedule"] == "B"

@@ -10,11 +10,11 @@ at each one's nearest-trace distance.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from pdejepa import files
 from pdejepa.data.config import FAMILIES
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.envs.ns2d import DEFAULT_CONFIG
@@ -37,10 +37,12 @@ def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dic
     """Distances from schedule ``spec`` (linear, A, B, C or a .npy file) to the training
     traces of corpus ``path``; writes ``audit_<name>.{png,json,txt}`` into ``out_dir`` (default:
     the corpus's folder) and returns the summary."""
+    target = load_target(spec)
     with TrajectoryDataset(path, in_memory=False) as ds:
         train = ds.indices("train")
         traces, family, parent = ds.actions[train], ds.family[train], ds.parent[train]
-    target = load_target(spec)
+    if len(train) == 0:
+        raise ValueError(f"{path} has no training trajectories to audit against")
     d = action_rmse(target.actions, traces)
     d_cos = action_rmse(cosine_comparator(len(target.actions)), traces)
     nn = int(np.argmin(d))
@@ -52,11 +54,10 @@ def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dic
         "cosine_comparator_nn_rmse": float(d_cos.min()),
     }
     out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
-    out.mkdir(parents=True, exist_ok=True)
     stem = out / f"audit_{target.name}"
     _figure(target.actions, traces[nn], d, d_cos, summary, stem.with_suffix(".png"))
-    stem.with_suffix(".json").write_text(json.dumps(summary, indent=2))
-    stem.with_suffix(".txt").write_text(summary_text(summary) + "\n")
+    files.write_json(stem.with_suffix(".json"), summary)
+    files.write_text(stem.with_suffix(".txt"), summary_text(summary) + "\n")
     return summary
 
 
@@ -90,5 +91,5 @@ def _figure(schedule, nearest, d, d_cos, s: dict, png: Path) -> None:
              title=f"(b) distances to {s['n_train_traces']} training traces")
     ax_b.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(png, dpi=120)
+    files.save_figure(fig, png, dpi=120)
     plt.close(fig)

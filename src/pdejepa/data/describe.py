@@ -4,11 +4,11 @@ family and split, branches apart, (c) initial conditions)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from pdejepa import files
 from pdejepa.data.config import FAMILIES, INIT_KINDS
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.envs.ns2d import DEFAULT_CONFIG
@@ -38,11 +38,10 @@ def describe(path: str | Path, out_dir: str | Path | None = None) -> dict:
     """Counts of corpus ``path``; writes ``describe.{png,json}`` into ``out_dir`` (default:
     the corpus's folder) and returns the counts."""
     out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
-    out.mkdir(parents=True, exist_ok=True)
     with TrajectoryDataset(path, in_memory=False) as ds:
         c = counts(ds)
         _figure(ds, c, out / "describe.png")
-    (out / "describe.json").write_text(json.dumps(c, indent=2))
+    files.write_json(out / "describe.json", c)
     return c
 
 
@@ -78,5 +77,5 @@ def _figure(ds: TrajectoryDataset, c: dict, png: Path) -> None:
              autopct="%1.0f%%")
     ax_c.set(title="(c) initial conditions")
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    fig.savefig(png, dpi=110)
+    files.save_figure(fig, png, dpi=110)
     plt.close(fig)
