@@ -108,13 +108,12 @@ def test_candidate_rollout_equals_rollout_on_repeated_history(h):
         roll(torch.rand(3, n, h))
 
 
-def test_candidate_rollout_under_bf16_autocast_matches_the_plain_rollout():
+def test_candidate_rollout_in_bf16_matches_the_plain_rollout():
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
     b, n, k, d = 2, 5, CFG.history, CFG.latent_dim
     z_hist, a_hist, acts = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, n, 5) * 4
     ref = _plain_candidate_rollout(m, z_hist, a_hist, acts)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        low = m.candidate_rollout(z_hist, a_hist)(acts)
+    low = m.candidate_rollout(z_hist, a_hist, torch.bfloat16)(acts)
     assert low.shape == ref.shape and low.dtype == torch.float32  # written into the fp32 buffer
     assert torch.allclose(low, ref, atol=0.05 * ref.abs().max().item())
     assert not torch.equal(low, ref)  # bf16 did run

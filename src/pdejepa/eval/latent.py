@@ -7,7 +7,6 @@ the goal-agnostic MPPI solver for an action, the goal entering only through the 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from pathlib import Path
 
@@ -47,8 +46,8 @@ class LatentMPPIController(Controller):
     """MPPI in the latent space of ``model`` (a WorldModel) for an operating point.
 
     Observable costs need ``readout`` (a probe of the point's observable for this checkpoint).
-    ``precision`` "bf16" runs the predictor under CPU/CUDA bfloat16 autocast; "auto" picks it
-    where the hardware makes it faster (:func:`resolve_precision`).
+    ``precision`` "bf16" runs the predictor's layers in bfloat16 (the latents stay float32);
+    "auto" picks it where the hardware makes it faster (:func:`resolve_precision`).
     """
 
     def __init__(self, model, point: OperatingPoint, name: str, readout=None, observable: str = "ke",
@@ -67,11 +66,6 @@ class LatentMPPIController(Controller):
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
         self.seed, self.precision = seed, resolve_precision(precision, self.device)
-
-    def _autocast(self):
-        if self.precision == "bf16":
-            return torch.autocast(self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
 
     @torch.inference_mode()
     def reset(self, target, n_episodes):
@@ -113,12 +107,12 @@ class LatentMPPIController(Controller):
 
         # episodes in blocks of ~4k candidate rows keep the predictor's activations in cache
         step = max(1, 4096 // self.mppi.n_samples)
-        blocks = [(i, self.model.candidate_rollout(z_hist[i:i + step], a_hist[i:i + step]))
+        dtype = torch.bfloat16 if self.precision == "bf16" else None
+        blocks = [(i, self.model.candidate_rollout(z_hist[i:i + step], a_hist[i:i + step], dtype))
                   for i in range(0, z_hist.shape[0], step)]
 
         def rollout(candidates):
-            with self._autocast():
-                out = [block(candidates[i:i + step]).float() for i, block in blocks]
+            out = [block(candidates[i:i + step]) for i, block in blocks]
             return out[0] if len(out) == 1 else torch.cat(out)
 
         result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)

@@ -76,8 +76,8 @@ class WorldModel(nn.Module):
         return torch.stack(out, dim=1)
 
     @torch.no_grad()
-    def candidate_rollout(self, z_history: torch.Tensor, a_history: torch.Tensor
-                          ) -> Callable[[torch.Tensor], torch.Tensor]:
+    def candidate_rollout(self, z_history: torch.Tensor, a_history: torch.Tensor,
+                          dtype: torch.dtype | None = None) -> Callable[[torch.Tensor], torch.Tensor]:
         """``rollout`` of candidate action sequences from one shared history per episode,
         prepared once per control step: returns f(actions (B, N, H)) -> (B, N, H, D), equal to
         ``rollout`` on the repeated history up to float rounding. Sampling planners need no
@@ -89,39 +89,50 @@ class WorldModel(nn.Module):
         30% fewer FLOPs at H=5, K=4); a step's window of predicted latents is a column view of
         one (B*N, H*D) buffer that the predictions are written into, so it enters its slots in
         one in-place GEMM with no copy (the weight is a view too).
+
+        ``dtype`` (e.g. bfloat16) runs the predictor's layers in that precision, with weights
+        cast here once per control step (autocast recasts them at every call: a third of a
+        bf16 step's time); the predicted latents accumulate in z_history's precision.
         """
         k = self.config.history
         b = z_history.shape[0]
         if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
             raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
                              f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
+        cd = dtype or z_history.dtype
         first, rest = self.predictor.net[0], self.predictor.net[1:]
-        d, w = self.config.latent_dim, first.weight
+        d, w, bias = self.config.latent_dim, first.weight.to(cd), first.bias.to(cd)
+        layers = [(m.weight.to(cd), m.bias.to(cd)) if isinstance(m, nn.Linear) else m for m in rest]
+        zc = z_history.to(cd)
         # step s < K: history latents s..K-1 through the first K-s latent slots
-        shared = [sum(z_history[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k))[:, None]
+        shared = [sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k))[:, None]
                   for s in range(k)]
+
+        def head(x: torch.Tensor) -> torch.Tensor:
+            """The predictor's layers after the first."""
+            for layer in layers:
+                x = nn.functional.linear(x, *layer) if isinstance(layer, tuple) else layer(x)
+            return x
 
         @torch.no_grad()
         def rollout(actions: torch.Tensor) -> torch.Tensor:
             if actions.ndim != 3 or actions.shape[0] != b:
                 raise ValueError(f"actions must be ({b}, N, H), got {tuple(actions.shape)}")
             n, h = actions.shape[1:]
-            a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2))
+            a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2)).to(cd)
             pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
             rows = pred.view(b * n, h * d)
             for step in range(h):
                 # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
                 m = min(step, k)
                 x = torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T)  # (B, N, hidden)
-                x += first.bias
+                x += bias
                 if step < k:
                     x += shared[step]
                 if m:
-                    # (under autocast x is bf16 and an in-place op is not cast for us)
-                    x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(x.dtype),
-                                             w[:, (k - m) * d:k * d].T.to(x.dtype))
+                    x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(cd), w[:, (k - m) * d:k * d].T)
                 previous = z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
-                torch.add(previous, rest(x), out=pred[:, :, step * d:(step + 1) * d])
+                torch.add(previous, head(x), out=pred[:, :, step * d:(step + 1) * d])
             return pred.view(b, n, h, d)
 
         return rollout
