@@ -2,6 +2,7 @@
 equality of the global-batch objective, the schedule."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -36,7 +37,7 @@ def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
     assert [r["step"] for r in recs] == [2, 4]
     for key in ("train/roll", "train/var", "train/cov", "train/str", "train/act", "val/roll",
                 "val/effective_rank", "val/latent_std"):
-        assert key in recs[-1] and recs[-1][key] == recs[-1][key]  # present and not NaN
+        assert key in recs[-1] and math.isfinite(recs[-1][key])  # present, not NaN, not inf
     model = WorldModel.load(run)  # the run's best checkpoint
     assert model.encode(torch.zeros(1, 21, 21, 2)).shape == (1, TRAIN_PRESETS["tiny"].model.latent_dim)
     out = subprocess.run([sys.executable, "-m", "pdejepa.cli", "plot", "training", str(run)],
