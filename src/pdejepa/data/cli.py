@@ -19,7 +19,8 @@ def add_parser(sub) -> None:
     g.add_argument("--out", required=True, help="output .h5 file")
     g.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    g.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    g.add_argument("--threads", type=int, default=1,
+                   help="torch intra-op threads (default 1; recorded: a partial file is continued only with the same)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
 
@@ -42,8 +43,6 @@ def add_parser(sub) -> None:
 def _generate(args) -> int:
     from pdejepa.data.generate import generate
 
-    if args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
     cfg = preset(args.preset, **({} if args.seed is None else {"seed": args.seed}))
     path = generate(cfg, args.out, force=args.force, progress=not args.quiet, threads=args.threads)
     print(f"wrote {cfg.n_trajectories} trajectories ({cfg.n_train} train / {cfg.n_val} val) to {path}")

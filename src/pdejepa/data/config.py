@@ -1,7 +1,8 @@
 """The one typed configuration of the offline corpus; stored in every file it produces.
 
 Everything that decides a file's content lives here (and in the simulator's ``NSConfig``,
-stored beside it), so a stored config plus the package regenerates the file bit for bit.
+stored beside it), so a stored config plus the package regenerates the file bit for bit, under
+the same arithmetic (BLAS and torch threads, recorded beside it: see ``numerics.py``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,8 @@ class DataConfig:
         n_train = self.n_trajectories - self.n_val
         if self.n_trajectories < 1 or not 0 <= self.n_val < self.n_trajectories:
             raise ValueError(f"need 0 <= n_val < n_trajectories, got {self.n_val} and {self.n_trajectories}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0 (NumPy's seeds are non-negative), got {self.seed}")
         if self.stride < 1:
             raise ValueError(f"stride must be >= 1, got {self.stride}")
         for name, weights, keys in (("family_weights", self.family_weights, FAMILIES),

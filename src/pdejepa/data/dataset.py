@@ -2,9 +2,11 @@
 
 ``TrajectoryDataset`` validates the file and keeps the small arrays (actions, labels) in
 memory; the fields are read on demand, or all loaded when asked or when they fit a memory
-budget (the ``paper`` corpus is ~4.9 GB of float32). ``WindowSampler`` draws the windows the
-world model trains on: ``history + horizon`` frames ``stride`` native steps apart, with the
-action between each pair of consecutive window frames.
+budget (the ``paper`` corpus is ~4.9 GB of float32). Every read goes through
+``storage.read``/``read_rows``, so a stored chunk that fails its checksum is a ``ValueError``
+naming the file and the trajectory, never garbage frames. ``WindowSampler`` draws the windows
+the world model trains on: ``history + horizon`` frames ``stride`` native steps apart, with
+the action between each pair of consecutive window frames.
 """
 
 from __future__ import annotations
@@ -14,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdejepa.data.config import SPLITS, DataConfig
-from pdejepa.data.storage import open_corpus
+from pdejepa.data import storage
+from pdejepa.data.config import SPLITS
 
 DEFAULT_MEMORY_BUDGET = 8 * 2**30  # bytes of float32 fields loaded when in_memory is None
 
@@ -28,16 +30,21 @@ class TrajectoryDataset:
     def __init__(self, path: str | Path, in_memory: bool | None = None, *,
                  memory_budget: int = DEFAULT_MEMORY_BUDGET) -> None:
         self.path = Path(path)
-        self._file = open_corpus(self.path)
+        self._file, self.config, _ = storage.open_corpus(self.path)
         f = self._file
-        self.config = DataConfig.from_json(f.attrs["config"])
-        self.split, self.family, self.init_kind, self.parent, self.branch_step, self.redraws = (
-            f[k][:] for k in ("split", "family", "init_kind", "parent", "branch_step", "redraws"))
-        self.actions = f["actions"][:]
-        dset = f["fields"]
-        nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
-        self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
-        self._fields = dset[:] if self.in_memory else dset
+        try:
+            n = f["actions"].shape[0]
+            self.split, self.family, self.init_kind, self.parent, self.branch_step, self.redraws = (
+                storage.read_rows(self.path, f[k], 0, n)
+                for k in ("split", "family", "init_kind", "parent", "branch_step", "redraws"))
+            self.actions = storage.read_rows(self.path, f["actions"], 0, n)
+            dset = f["fields"]
+            nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
+            self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
+            self._fields = storage.read_rows(self.path, dset, 0, n) if self.in_memory else dset
+        except BaseException:
+            f.close()
+            raise
         if self.in_memory:
             f.close()
 
@@ -65,7 +72,7 @@ class TrajectoryDataset:
         block = np.empty((len(order),) + self._fields.shape[1:], np.float32)
         runs = np.split(np.arange(len(order)), np.flatnonzero(np.diff(order) != 1) + 1)
         for run in filter(len, runs):
-            block[run[0]:run[-1] + 1] = self._fields[order[run[0]]:order[run[-1]] + 1]
+            block[run[0]:run[-1] + 1] = storage.read_rows(self.path, self._fields, order[run[0]], order[run[-1]] + 1)
         return block[np.searchsorted(order, idx)]
 
     def window_frames(self, traj: np.ndarray, starts: np.ndarray, stride: int, length: int) -> np.ndarray:
@@ -74,7 +81,8 @@ class TrajectoryDataset:
         if self.in_memory:
             return self._fields[traj[:, None], starts[:, None] + stride * np.arange(length)]
         stop = stride * (length - 1) + 1
-        return np.stack([self._fields[int(i), s:s + stop:stride] for i, s in zip(traj, starts)])
+        return np.stack([storage.read(self.path, self._fields, (int(i), slice(s, s + stop, stride)), int(i))
+                         for i, s in zip(traj, starts)])
 
     def close(self) -> None:
         self._file.close()

@@ -1,6 +1,7 @@
 """What a corpus holds: counts per family, initial condition and split, and the paper's
 corpus figure ((a) representative action schedules of each family, (b) trajectories per
-family and split, branches apart, (c) initial conditions)."""
+family and split, branches apart, (c) initial conditions). Describing a file first reads all
+of it (``storage.verify``), so a description is also a check that every chunk is intact."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files
+from pdejepa.data import storage
 from pdejepa.data.config import FAMILIES, INIT_KINDS
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.envs.ns2d import DEFAULT_CONFIG
@@ -35,11 +37,13 @@ def counts(ds: TrajectoryDataset) -> dict:
 
 
 def describe(path: str | Path, out_dir: str | Path | None = None) -> dict:
-    """Counts of corpus ``path``; writes ``describe.{png,json}`` into ``out_dir`` (default:
-    the corpus's folder) and returns the counts."""
+    """Verify corpus ``path`` (raising a ``ValueError`` naming what is corrupt), then write its
+    counts and what was verified to ``describe.json`` and its figure to ``describe.png`` in
+    ``out_dir`` (default: the corpus's folder); return the counts."""
     out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
+    verified = storage.verify(path)
     with TrajectoryDataset(path, in_memory=False) as ds:
-        c = counts(ds)
+        c = {**counts(ds), "verified": verified}
         _figure(ds, c, out / "describe.png")
     files.write_json(out / "describe.json", c)
     return c

@@ -1,26 +1,33 @@
-"""Generate a corpus file safely: resumable, atomic, never clobbering a finished file.
+"""Generate a corpus file safely: one writer, resumable, atomic, never clobbering a finished file.
 
-The file is written as ``OUT.partial`` chunk by chunk; each chunk's content depends only on
-(config, seed, chunk index), so a rerun after Ctrl-C or a kill continues the partial file
-(if its stored config, simulator and version match and its finished chunks check out) and
-ends bit-identical to an uninterrupted run; anything else restarts from scratch. Only a
-finished, flushed file is renamed onto ``OUT`` (atomically), so ``OUT`` is always either a
-valid corpus or absent (or the previous corpus, with ``force``, until the new one is done).
+A generation holds the output's lock (``files.exclusive``) from start to end, so a second
+writer of the same ``OUT`` is refused before it touches anything. The file is written as
+``OUT.partial`` chunk by chunk; each chunk's content depends only on (config, seed, chunk
+index) and the process's arithmetic (``numerics.py``), so a rerun after Ctrl-C or a kill
+continues the partial file and ends bit-identical to an uninterrupted run. A partial that is
+not one of this config is replaced (and the reason printed); one that cannot be continued for
+any other reason (open in another process, refused by the OS, computed with other numerics) is
+left alone and the run refused. Only a finished, fsynced file is renamed onto ``OUT``
+(atomically), so ``OUT`` is always either a valid corpus or absent (or the previous corpus,
+with ``force``, until the new one is done).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import sys
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from pdejepa.data import storage
+from pdejepa import files
+from pdejepa.data import numerics, storage
 from pdejepa.data.config import DataConfig
-from pdejepa.data.plan import draw_chunk, layout
+from pdejepa.data.plan import Layout, draw_chunk, layout
 from pdejepa.data.simulate import branching_rollout
 from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig
 
@@ -48,18 +55,35 @@ def generate(config: DataConfig, out: str | Path, force: bool = False, progress:
              *, threads: int | None = 1, ns: NSConfig = DEFAULT_CONFIG) -> Path:
     """Write the corpus described by ``config`` to ``out`` and return its path."""
     out = Path(out)
-    if out.exists() and not force:
-        raise FileExistsError(f"{out} already exists; pass --force (force=True) to overwrite it")
-    with torch_threads(threads):
-        return _generate(config, out, progress, ns)
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads must be >= 1, got {threads}")
+    if out.is_dir():
+        raise IsADirectoryError(f"{out} is a directory; give the corpus file's path, e.g. {out / 'corpus.h5'}")
+    with files.exclusive(out, "corpus"):
+        if out.exists() and not force:
+            raise FileExistsError(f"{out} already exists; pass --force (force=True) to overwrite it")
+        with torch_threads(threads):
+            return _generate(config, out, progress, ns)
+
+
+def _open_partial(partial: Path, config: DataConfig, lay: Layout, ns: NSConfig,
+                  fingerprint: dict) -> tuple[h5py.File, int]:
+    """The partial file to write and its finished chunks: the existing one when it can be
+    continued, a new one when it is not a partial of this config (said on stderr); any other
+    failure raises, leaving it as it is."""
+    if partial.exists():
+        try:
+            return storage.resume(partial, config, lay, ns, fingerprint)
+        except storage.NotResumable as why:
+            print(f"{partial} cannot be continued ({why}); starting over", file=sys.stderr)
+            partial.unlink()
+    return storage.create(partial, config, lay, ns, fingerprint), 0
 
 
 def _generate(config: DataConfig, out: Path, progress: bool, ns: NSConfig) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_path(out)
     lay = layout(config)
-    resumed = storage.resume(partial, config, lay, ns) if partial.exists() else None
-    f, done = resumed or (storage.create(partial, config, lay, ns), 0)
+    f, done = _open_partial(partial, config, lay, ns, numerics.fingerprint(ns))
     try:
         already = lay.chunks[done - 1][1] if done else 0
         with tqdm(total=config.n_trajectories, initial=already, unit="traj", desc=f"generating {out.name}",
@@ -74,7 +98,15 @@ def _generate(config: DataConfig, out: Path, progress: bool, ns: NSConfig) -> Pa
         f.flush()
     finally:
         f.close()
-    with open(partial, "rb+") as fh:
-        os.fsync(fh.fileno())
+    _fsync(partial)
     os.replace(partial, out)
+    _fsync(out.parent)  # makes the rename itself durable
     return out
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

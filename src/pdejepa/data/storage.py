@@ -1,17 +1,22 @@
-"""The corpus's HDF5 layout: creating, resuming, writing chunks and validating a file.
+"""The corpus's HDF5 layout: creating, resuming, writing chunks, and reading and validating a file.
 
 One file, datasets indexed by trajectory: ``fields`` (N, 200, 21, 21, 2) float32 and
 ``actions`` (N, 199) float32, chunked one trajectory per chunk and LZF-compressed (with the
 byte shuffle: 1.44x smaller, ~2.4x faster to write than gzip level 1); ``family``,
 ``init_kind``, ``split``, ``parent``, ``branch_step``, ``redraws`` (N,) ints; ``chunk_crc``
-(one CRC32 per generation chunk, checked when a partial file is resumed). Attributes: the
-``DataConfig`` and ``NSConfig`` as JSON, the package version, the family / initial-condition
-/ split names, ``chunks_done`` and ``complete``.
+(one CRC32 per generation chunk). Every dataset carries HDF5's fletcher32 filter, last in the
+pipeline, so each stored (compressed) chunk is checked whenever it is read: a flipped bit is a
+read error, which :func:`read` and :func:`read_rows` turn into a ``ValueError`` naming the file
+and the trajectory, never garbage values. Attributes: the ``DataConfig`` and ``NSConfig`` as
+JSON, the package version, the generating process's ``numerics`` (see ``numerics.py``), the
+family / initial-condition / split names, ``chunks_done`` and ``complete``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
+import itertools
 import json
 import zlib
 from pathlib import Path
@@ -20,65 +25,109 @@ import h5py
 import numpy as np
 
 import pdejepa
+from pdejepa.data import numerics
 from pdejepa.data.config import FAMILIES, INIT_KINDS, SPLITS, DataConfig
-from pdejepa.data.plan import ChunkPlan, Layout
+from pdejepa.data.plan import ChunkPlan, Layout, layout
 from pdejepa.envs.ns2d import NSConfig
+from pdejepa.files import Busy
 
 FORMAT = "pdejepa-trajectories"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: fletcher32 checksums on every dataset
 PER_TRAJECTORY = ("family", "init_kind", "split", "parent", "branch_step", "redraws")
+BLOCK = 64  # trajectories read at once when reading whole datasets (45 MB of fields)
+
+
+class NotResumable(ValueError):
+    """A partial file that is not one of this config (its message says why): start over."""
 
 
 def _identity(cfg: DataConfig, ns: NSConfig) -> dict[str, str | int]:
-    """The attributes a resumable partial file must carry to be continued."""
+    """The attributes a partial file must carry to be continued by this config."""
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "config": cfg.to_json(),
             "simulator": json.dumps(dataclasses.asdict(ns), sort_keys=True),
             "version": pdejepa.__version__}
 
 
-def _crc(frames: np.ndarray, actions: np.ndarray) -> int:
-    return zlib.crc32(actions.tobytes(), zlib.crc32(frames.tobytes()))
+def _crc(arrays) -> int:
+    """CRC32 of the arrays' bytes, one after the other (a generation chunk: its frames, then
+    its actions; either may come in blocks)."""
+    crc = 0
+    for a in arrays:
+        crc = zlib.crc32(np.ascontiguousarray(a), crc)
+    return crc
 
 
-def create(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig) -> h5py.File:
+def create(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig, fingerprint: dict) -> h5py.File:
+    """A new partial file (``path`` must not exist: an existing file is never truncated)."""
     n = cfg.n_trajectories
-    f = h5py.File(path, "w")
+    f = h5py.File(path, "x")
     f.create_dataset("fields", (n, ns.n_frames) + ns.field_shape, np.float32,
-                     chunks=(1, ns.n_frames) + ns.field_shape, compression="lzf", shuffle=True)
+                     chunks=(1, ns.n_frames) + ns.field_shape, compression="lzf", shuffle=True, fletcher32=True)
     f.create_dataset("actions", (n, ns.n_steps), np.float32, chunks=(1, ns.n_steps),
-                     compression="lzf", shuffle=True)
+                     compression="lzf", shuffle=True, fletcher32=True)
     for name, dtype in zip(PER_TRAJECTORY, (np.int8, np.int8, np.int8, np.int64, np.int64, np.int32)):
-        f.create_dataset(name, (n,), dtype)
+        f.create_dataset(name, (n,), dtype, fletcher32=True)
     f["split"][:] = lay.split
     f["parent"][:] = lay.parent
-    f.create_dataset("chunk_crc", (len(lay.chunks),), np.uint32)
+    f.create_dataset("chunk_crc", (len(lay.chunks),), np.uint32, fletcher32=True)
     f.attrs.update(_identity(cfg, ns))
-    f.attrs.update(family_names=json.dumps(FAMILIES), init_kind_names=json.dumps(INIT_KINDS),
+    f.attrs.update(numerics=json.dumps({**fingerprint, **numerics.settings()}, sort_keys=True),
+                   family_names=json.dumps(FAMILIES), init_kind_names=json.dumps(INIT_KINDS),
                    split_names=json.dumps(SPLITS), chunks_done=0, complete=False)
     f.flush()
     return f
 
 
-def resume(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig) -> tuple[h5py.File, int] | None:
-    """Reopen a partial file written for exactly this config, simulator and package version,
-    with its finished chunks' CRCs intact; ``None`` when it cannot be continued."""
-    try:
-        f = h5py.File(path, "r+")
-    except OSError:
-        return None
-    try:
-        ident = _identity(cfg, ns)
+def resume(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig, fingerprint: dict) -> tuple[h5py.File, int]:
+    """Reopen the partial file ``path`` to continue it; return it and its finished chunks.
+
+    Raise :class:`NotResumable` when it is not a partial of exactly this config, simulator and
+    package version with intact finished chunks (not HDF5, truncated, foreign, corrupt): the
+    caller starts over. Anything else raises and leaves it byte for byte as it was (it is only
+    read until it is known to be resumable): another process has it open (``Busy``), the OS
+    refuses it (``OSError``), or it was computed with other numerics than this process's
+    (``ValueError``: continuing it would mix two arithmetics in one file).
+    """
+    with _open(path, "r") as f:
+        bad = [k for k, v in _identity(cfg, ns).items() if f.attrs.get(k) != v]
+        if bad:
+            raise NotResumable(f"written with another {', '.join(bad)}")
         done = int(f.attrs.get("chunks_done", -1))
-        if any(f.attrs.get(k) != v for k, v in ident.items()) or not 0 <= done <= len(lay.chunks):
-            raise ValueError("foreign partial file")
-        for c in range(done):
-            lo, hi = lay.chunks[c]
-            if _crc(f["fields"][lo:hi], f["actions"][lo:hi]) != f["chunk_crc"][c]:
-                raise ValueError("corrupt chunk")
-        return f, done
-    except (ValueError, KeyError, OSError):
-        f.close()
-        return None
+        if not 0 <= done <= len(lay.chunks):
+            raise NotResumable(f"chunks_done={done} does not fit its {len(lay.chunks)} chunks")
+        _same_numerics(path, f, fingerprint)
+        try:
+            check_chunks(path, f, lay.chunks[:done])
+        except (ValueError, KeyError) as e:
+            raise NotResumable(str(e)) from e
+    return _open(path, "r+"), done
+
+
+def _open(path: Path, mode: str) -> h5py.File:
+    try:
+        return h5py.File(path, mode)
+    except OSError as e:
+        if e.errno is None:  # HDF5's own complaint about the content: no signature, truncated
+            raise NotResumable(f"not a readable HDF5 file ({e})") from e
+        if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise Busy(f"{path} is open in another process (HDF5 file lock); close it and rerun") from e
+        raise
+
+
+def _same_numerics(path: Path, f: h5py.File, fingerprint: dict) -> None:
+    """Refuse to continue a partial file computed with another arithmetic than this process's."""
+    try:
+        stored = json.loads(f.attrs["numerics"])
+    except (KeyError, ValueError) as e:
+        raise NotResumable(f"no readable numerics attribute ({e})") from e
+    diff = numerics.differences(stored, fingerprint)
+    if diff:
+        used = ", ".join(f"{k}={stored.get(k)}" if stored.get(k) is not None else f"{k} unset"
+                         for k in numerics.THREAD_VARIABLES)
+        raise ValueError(
+            f"{path} was computed with other numerics than this process's ({'; '.join(diff)}); continuing it "
+            f"would mix two arithmetics in one file. Continue it under the settings it was started with "
+            f"({used}, {stored.get('cpus')} CPUs, --threads {stored.get('torch_threads')}), or delete it to start over")
 
 
 def write_chunk(f: h5py.File, chunk: int, plan: ChunkPlan, frames: np.ndarray) -> None:
@@ -90,15 +139,93 @@ def write_chunk(f: h5py.File, chunk: int, plan: ChunkPlan, frames: np.ndarray) -
     for name in PER_TRAJECTORY:
         if name not in ("split", "parent"):
             f[name][lo:hi] = getattr(plan, name)
-    f["chunk_crc"][chunk] = _crc(frames, actions)
+    f["chunk_crc"][chunk] = _crc((frames, actions))
     f.flush()
     f.attrs["chunks_done"] = chunk + 1
     f.flush()
 
 
-def open_corpus(path: str | Path) -> h5py.File:
-    """Open a finished corpus read-only, or raise a ``ValueError`` that names the file and
-    says what is wrong with it."""
+def read(path: Path, dset: h5py.Dataset, key, row: int):
+    """``dset[key]``, a selection within trajectory ``row``; a failed read (a chunk whose
+    checksum does not match, or an I/O error) is a ``ValueError`` naming the file."""
+    try:
+        return dset[key]
+    except OSError as e:
+        name = dset.name.lstrip("/")
+        what = f"{name} of {'generation chunk' if name == 'chunk_crc' else 'trajectory'} {row}"
+        raise ValueError(f"{path} is corrupt: {what} cannot be read ({e}: a stored chunk fails its "
+                         f"checksum, or the disk failed); regenerate the file") from e
+
+
+def read_rows(path: Path, dset: h5py.Dataset, lo: int, hi: int) -> np.ndarray:
+    """Trajectories ``lo``..``hi-1`` of ``dset``, read ``BLOCK`` at a time; a block that fails
+    is read again row by row, so the error names the first corrupt trajectory."""
+    out = np.empty((hi - lo,) + dset.shape[1:], dset.dtype)
+    for a in range(lo, hi, BLOCK):
+        b = min(a + BLOCK, hi)
+        try:
+            dset.read_direct(out, np.s_[a:b], np.s_[a - lo:b - lo])
+        except OSError:
+            for r in range(a, b):
+                read(path, dset, r, r)
+            raise
+    return out
+
+
+def check_chunks(path: Path, f: h5py.File, chunks) -> None:
+    """Compare each generation chunk ``(lo, hi)`` with its stored CRC32 (reading it, and so
+    checking its HDF5 chunks' checksums on the way)."""
+    crcs = read_rows(path, f["chunk_crc"], 0, len(chunks))
+    for c, (lo, hi) in enumerate(chunks):
+        blocks = (read_rows(path, f["fields"], a, min(a + BLOCK, hi)) for a in range(lo, hi, BLOCK))
+        if _crc(itertools.chain(blocks, [read_rows(path, f["actions"], lo, hi)])) != crcs[c]:
+            raise ValueError(f"{path} is corrupt: trajectories {lo}..{hi - 1} (generation chunk {c}) "
+                             f"do not match their CRC32; regenerate the file")
+
+
+def verify(path: str | Path) -> dict[str, int | str]:
+    """Read all of corpus ``path``: every HDF5 chunk (checked against its fletcher32 checksum)
+    and every generation chunk (against its CRC32). Return what was checked, or raise a
+    ``ValueError`` naming what is corrupt."""
+    path = Path(path)
+    f, cfg, _ = open_corpus(path)
+    with f:
+        chunks = layout(cfg).chunks
+        if chunks[-1][1] != f["actions"].shape[0] or f["chunk_crc"].shape != (len(chunks),):
+            raise ValueError(f"{path} does not have the layout of its stored config")
+        check_chunks(path, f, chunks)
+        for name in PER_TRAJECTORY:
+            read_rows(path, f[name], 0, f[name].shape[0])
+        return {"hdf5_chunks": sum(f[k].id.get_num_chunks() for k in f), "generation_chunks": len(chunks),
+                "checks": "fletcher32 per HDF5 chunk, CRC32 per generation chunk"}
+
+
+def _regenerate_hint(f: h5py.File, path: Path) -> str:
+    """How to make this file again: the command for a preset, the call for a custom config."""
+    try:
+        cfg, _ = _configs(f, path)
+    except ValueError as e:
+        return f"regenerate it (its stored config is unreadable: {e})"
+    if cfg.preset == "custom":
+        return "regenerate it with pdejepa.data.generate.generate(DataConfig.from_json(<its config attribute>), ...)"
+    return f"regenerate it with `pdejepa data generate --preset {cfg.preset} --seed {cfg.seed} --out {path} --force`"
+
+
+def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, NSConfig]:
+    out = []
+    for name, parse in (("config", DataConfig.from_json), ("simulator", lambda s: NSConfig(**json.loads(s)))):
+        if name not in f.attrs:
+            raise ValueError(f"{path} has no {name!r} attribute (not written by pdejepa data generate?)")
+        try:
+            out.append(parse(f.attrs[name]))
+        except (ValueError, TypeError, KeyError) as e:
+            raise ValueError(f"{path} has a malformed {name!r} attribute: {type(e).__name__}: {e}") from e
+    return out[0], out[1]
+
+
+def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, NSConfig]:
+    """Open a finished corpus read-only and return it with its stored configs, or raise a
+    ``ValueError`` that names the file and says what is wrong with it."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no corpus file at {path}")
@@ -109,24 +236,30 @@ def open_corpus(path: str | Path) -> h5py.File:
     try:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path} is not a pdejepa trajectory corpus (no format={FORMAT!r} attribute)")
-        if f.attrs.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{path} has corpus format version {f.attrs.get('format_version')}, "
-                             f"this package reads {FORMAT_VERSION}")
+        version = f.attrs.get("format_version")
+        if version != FORMAT_VERSION:
+            raise ValueError(f"{path} has corpus format version {version}, this package reads {FORMAT_VERSION} "
+                             f"(format 2 added checksums on every chunk): {_regenerate_hint(f, path)}, "
+                             f"which gives the same values bit for bit under the same numerics (docs/data.md)")
         if not f.attrs.get("complete", False):
             raise ValueError(f"{path} is an incomplete corpus (its generation did not finish)")
-        missing = [k for k in ("fields", "actions") + PER_TRAJECTORY if k not in f]
+        missing = [k for k in ("fields", "actions", "chunk_crc") + PER_TRAJECTORY if k not in f]
         if missing:
             raise ValueError(f"{path} lacks the dataset(s) {', '.join(missing)}")
-        n, ns = f["actions"].shape[0], NSConfig(**json.loads(f.attrs["simulator"]))
+        cfg, ns = _configs(f, path)
+        n = f["actions"].shape[0]
         expected = {"fields": (n, ns.n_frames) + ns.field_shape, "actions": (n, ns.n_steps)}
         expected.update({k: (n,) for k in PER_TRAJECTORY})
         bad = [f"{k} {f[k].shape} (expected {s})" for k, s in expected.items() if f[k].shape != s]
         if bad:
             raise ValueError(f"{path} has inconsistent dataset shapes: {'; '.join(bad)}")
+        for k in ("fields", "actions"):  # a chunk never written reads as zeros, unchecked
+            if f[k].id.get_num_chunks() != n:
+                raise ValueError(f"{path} is corrupt: {k} holds {f[k].id.get_num_chunks()} of its {n} trajectories")
     except ValueError:
         f.close()
         raise
     except (KeyError, TypeError) as e:
         f.close()
         raise ValueError(f"{path} has malformed attributes: {e}") from e
-    return f
+    return f, cfg, ns

@@ -1,0 +1,133 @@
+"""Reading a corpus never returns garbage: a flipped byte in a stored chunk, a chunk never
+written, an old format or a malformed attribute is a one-line error naming the file, checked
+against the raw HDF5 bytes and arrays (h5py), not against the reader itself."""
+
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from pdejepa.cli import main
+from pdejepa.data import storage
+from pdejepa.data.config import preset
+from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
+from pdejepa.data.generate import generate, partial_path
+
+
+def _flip_byte(path, dataset, trajectory):
+    """Flip one bit in the middle of the stored (compressed) chunk of ``trajectory``."""
+    with h5py.File(path, "r") as f:
+        info = f[dataset].id.get_chunk_info_by_coord((trajectory,) + (0,) * (f[dataset].ndim - 1))
+    with open(path, "r+b") as fh:
+        fh.seek(info.byte_offset + info.size // 2)
+        byte = fh.read(1)[0]
+        fh.seek(info.byte_offset + info.size // 2)
+        fh.write(bytes([byte ^ 0x10]))
+
+
+def _copy(tiny, tmp_path, name):
+    out = tmp_path / name
+    shutil.copy(tiny, out)
+    return out
+
+
+def test_a_flipped_byte_in_fields_is_refused_wherever_it_is_read(tiny_corpus, tmp_path, capsys):
+    bad = _copy(tiny_corpus, tmp_path, "flipped.h5")
+    _flip_byte(bad, "fields", 5)
+    with h5py.File(tiny_corpus, "r") as f:
+        intact, split_of_5 = f["fields"][3], ("train", "val")[f["split"][5]]
+
+    assert main(["data", "describe", str(bad), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err
+    assert "flipped.h5 is corrupt: fields of trajectory 5" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "d" / "describe.json").exists()
+    with pytest.raises(ValueError, match="flipped.h5 is corrupt: fields of trajectory 5"):
+        TrajectoryDataset(bad, in_memory=True)
+
+    lazy = TrajectoryDataset(bad, in_memory=False)  # actions and labels are intact
+    assert np.array_equal(lazy.fields([3])[0], intact)
+    with pytest.raises(ValueError, match="fields of trajectory 5"):
+        lazy.fields([4, 5])
+    sampler = WindowSampler(lazy, "train", 2, 3, 2)
+    assert torch.equal(sampler.windows([3], [0])[0][0, 0], torch.from_numpy(intact[0]))
+    with pytest.raises(ValueError, match="fields of trajectory 5"):
+        sampler.windows([5], [10])
+    with pytest.raises(ValueError, match="fields of trajectory 5"):
+        WindowSampler(lazy, split_of_5, 2, 3, 2, in_memory=True)  # loads that split's fields
+
+
+def test_a_flipped_byte_in_actions_is_refused_on_opening(tiny_corpus, tmp_path, capsys):
+    bad = _copy(tiny_corpus, tmp_path, "flipped.h5")
+    _flip_byte(bad, "actions", 2)
+    with pytest.raises(ValueError, match="flipped.h5 is corrupt: actions of trajectory 2"):
+        TrajectoryDataset(bad, in_memory=False)
+    assert main(["data", "audit", str(bad), "--out", str(tmp_path)]) == 2
+    assert "actions of trajectory 2" in capsys.readouterr().err
+
+
+def test_describe_reads_and_checks_the_whole_file(tiny_corpus, tmp_path, capsys):
+    assert main(["data", "describe", str(tiny_corpus), "--out", str(tmp_path)]) == 0
+    verified = json.loads(capsys.readouterr().out)["verified"]
+    with h5py.File(tiny_corpus, "r") as f:
+        assert all(f[k].fletcher32 for k in f)
+        n_chunks = sum(f[k].id.get_num_chunks() for k in f)
+        n_generation = len(f["chunk_crc"])
+    assert verified["hdf5_chunks"] == n_chunks and verified["generation_chunks"] == n_generation == 3
+    assert json.loads((tmp_path / "describe.json").read_text())["verified"] == verified
+    # the same values under a valid checksum but another CRC32: only the whole-file check sees it
+    bad = _copy(tiny_corpus, tmp_path, "crc.h5")
+    with h5py.File(bad, "r+") as f:
+        f["chunk_crc"][1] ^= 1
+    assert main(["data", "describe", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "crc.h5 is corrupt: trajectories 6..9 (generation chunk 1) do not match their CRC32" in err
+
+
+def test_a_chunk_never_written_is_not_read_as_zeros(tmp_path, monkeypatch):
+    """A file marked complete whose later chunks never reached the disk."""
+    out = tmp_path / "c.h5"
+    real = storage.write_chunk
+
+    def write_one_then_stop(f, chunk, *rest):
+        real(f, chunk, *rest)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(storage, "write_chunk", write_one_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        generate(preset("tiny"), out, progress=False)
+    with h5py.File(partial_path(out), "r+") as f:
+        f.attrs["complete"] = True
+    with pytest.raises(ValueError, match="c.h5.partial is corrupt: fields holds 6 of its 14 trajectories"):
+        TrajectoryDataset(partial_path(out))
+
+
+def test_an_old_format_file_is_refused_with_the_command_that_remakes_it(tiny_corpus, tmp_path):
+    old = _copy(tiny_corpus, tmp_path, "old.h5")
+    with h5py.File(old, "r+") as f:
+        f.attrs["format_version"] = 1
+    with pytest.raises(ValueError, match=r"old.h5 has corpus format version 1, this package reads 2") as e:
+        TrajectoryDataset(old)
+    assert f"pdejepa data generate --preset tiny --seed 0 --out {old} --force" in str(e.value)
+
+
+@pytest.mark.parametrize("attr, value, message", [
+    ("config", None, "has no 'config' attribute"),
+    ("simulator", None, "has no 'simulator' attribute"),
+    ("config", "{not json", "has a malformed 'config' attribute: JSONDecodeError"),
+    ("simulator", "[1, 2", "has a malformed 'simulator' attribute: JSONDecodeError"),
+    ("config", json.dumps({"seed": 0}), "has a malformed 'config' attribute: KeyError"),
+    ("simulator", json.dumps({"dt": 1.0}), "has a malformed 'simulator' attribute: ValueError"),
+])
+def test_missing_or_malformed_configs_are_one_line_errors(tiny_corpus, tmp_path, capsys, attr, value, message):
+    bad = _copy(tiny_corpus, tmp_path, "bad.h5")
+    with h5py.File(bad, "r+") as f:
+        if value is None:
+            del f.attrs[attr]
+        else:
+            f.attrs[attr] = value
+    for command in ("describe", "audit"):
+        assert main(["data", command, str(bad), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert f"bad.h5 {message}" in err and len(err.strip().splitlines()) == 1
