@@ -18,6 +18,6 @@ def one_thread():
 
 @pytest.fixture(scope="session")
 def tiny_corpus(tmp_path_factory):
-    """The ``tiny`` corpus preset (14 trajectories), generated once per test session."""
-    torch.set_num_threads(1)
-    return generate(preset("tiny"), tmp_path_factory.mktemp("tiny-corpus") / "tiny.h5", progress=False)
+    """The ``tiny`` corpus preset (14 trajectories), generated once per test session (on one
+    thread, as ``pdejepa data generate`` runs by default)."""
+    return generate(preset("tiny"), tmp_path_factory.mktemp("tiny-corpus") / "tiny.h5", progress=False, threads=1)

@@ -18,7 +18,7 @@ from pdejepa.cli import main
 from pdejepa.data.audit import audit
 from pdejepa.data.config import FAMILIES, INIT_KINDS, preset
 from pdejepa.data.describe import describe
-from pdejepa.data.generate import torch_threads
+from pdejepa.threads import torch_threads
 from pdejepa.data.plan import draw_chunk, layout
 
 T = (np.arange(199) + 1) * 1e-3

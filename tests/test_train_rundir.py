@@ -22,6 +22,7 @@ from pdejepa.train.cli import apply_overrides
 from pdejepa.train.config import TRAIN_PRESETS
 from pdejepa.train.loop import train
 from pdejepa.train.objective import TrainingObjective
+from pdejepa.threads import torch_threads
 
 # 8 steps: records at 2, 4, 6, 8, validations at 4 and 8, checkpoints at 4 and 8
 SETS = ["steps=6", "continuation_steps=2", "warmup_steps=2", "log_every=2", "val_every=4", "ckpt_every=4"]
@@ -57,8 +58,9 @@ def _assert_same_run(a, b):
 
 @pytest.fixture(scope="module")
 def straight(tiny_corpus, tmp_path_factory):
-    """TINY trained in one go: the reference."""
-    return train(TINY, tmp_path_factory.mktemp("straight") / "run", tiny_corpus, progress=False)
+    """TINY trained in one go: the reference (on one thread, as the CLI runs below train)."""
+    with torch_threads(1):
+        return train(TINY, tmp_path_factory.mktemp("straight") / "run", tiny_corpus, progress=False)
 
 
 def test_a_second_run_into_a_locked_run_directory_is_refused_before_touching_it(tmp_path, tiny_corpus):
@@ -201,7 +203,7 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp
     monkeypatch.setattr(TrainingObjective, "forward", nan_at_step_6)
     run = tmp_path / "run"
     args = ["train", "--preset", "tiny", "--data", str(tiny_corpus), "--out", str(run), "--no-progress",
-            "--set", *SETS]
+            "--threads", "1", "--set", *SETS]  # one thread, as the reference trained
     capsys.readouterr()
     assert main(args) == 2
     err = capsys.readouterr().err.strip()

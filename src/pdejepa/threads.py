@@ -10,6 +10,7 @@ runs as many threads as there are idle cores, measured at start-up. Both stay ov
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 
@@ -61,6 +62,20 @@ def choose_threads(requested: int | None = None) -> int:
         except ValueError:
             raise ValueError(f"OMP_NUM_THREADS must be a positive integer, got {env!r}") from None
     return free_cores()
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Run the block with ``n`` torch intra-op threads (``None``: leave torch's setting)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def apply(requested: int | None = None) -> int:

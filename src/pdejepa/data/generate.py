@@ -14,14 +14,12 @@ with ``force``, until the new one is done).
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from pdejepa import files
@@ -30,6 +28,7 @@ from pdejepa.data.config import DataConfig
 from pdejepa.data.plan import Layout, draw_chunk, layout
 from pdejepa.data.simulate import branching_rollout
 from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig
+from pdejepa.threads import torch_threads
 
 
 def partial_path(out: str | Path) -> Path:
@@ -37,23 +36,11 @@ def partial_path(out: str | Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-@contextlib.contextmanager
-def torch_threads(n: int | None):
-    """Run with ``n`` intra-op threads (``None``: leave torch's setting). On a shared 2-core
-    machine one thread is ~9x faster than two competing with other jobs (measured: 17k vs
-    2k native steps/s at B=256), so generation defaults to one."""
-    before = torch.get_num_threads()
-    if n is not None:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def generate(config: DataConfig, out: str | Path, force: bool = False, progress: bool = True,
              *, threads: int | None = 1, ns: NSConfig = DEFAULT_CONFIG) -> Path:
-    """Write the corpus described by ``config`` to ``out`` and return its path."""
+    """Write the corpus described by ``config`` to ``out`` and return its path. One torch thread
+    by default: on a shared 2-core machine it was ~9x faster than two competing with other jobs
+    (17k vs 2k native steps/s at B=256)."""
     out = Path(out)
     if threads is not None and threads < 1:
         raise ValueError(f"threads must be >= 1, got {threads}")
@@ -98,15 +85,7 @@ def _generate(config: DataConfig, out: Path, progress: bool, ns: NSConfig) -> Pa
         f.flush()
     finally:
         f.close()
-    _fsync(partial)
+    files.fsync(partial)
     os.replace(partial, out)
-    _fsync(out.parent)  # makes the rename itself durable
+    files.fsync(out.parent)  # makes the rename itself durable
     return out
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

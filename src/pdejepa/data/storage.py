@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import hashlib
 import itertools
 import json
 import zlib
@@ -198,6 +199,19 @@ def verify(path: str | Path) -> dict[str, int | str]:
             read_rows(path, f[name], 0, f[name].shape[0])
         return {"hdf5_chunks": sum(f[k].id.get_num_chunks() for k in f), "generation_chunks": len(chunks),
                 "checks": "fletcher32 per HDF5 chunk, CRC32 per generation chunk"}
+
+
+def fingerprint(path: str | Path) -> str:
+    """SHA-256 of a corpus's stored configs and per-chunk CRCs: what the file holds, not where it
+    lies (a moved copy has the same one), read in milliseconds without loading the corpus."""
+    path = Path(path)
+    f, _, _ = open_corpus(path)
+    with f:
+        configs = "\0".join(str(f.attrs[k]) for k in ("config", "simulator"))
+        crcs = read(path, f["chunk_crc"], slice(None), 0)
+    h = hashlib.sha256(configs.encode())
+    h.update(np.asarray(crcs, dtype="<u4").tobytes())
+    return h.hexdigest()
 
 
 def _regenerate_hint(f: h5py.File, path: Path) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, rollout
+from pdejepa.threads import torch_threads
 
 # (baseline a0, [(c_k, mu_k, sigma_k), ...]) from the paper's table of pulse parameters.
 PULSES: dict[str, tuple[float, list[tuple[float, float, float]]]] = {
@@ -76,7 +77,11 @@ def target_from_actions(actions: np.ndarray, initial_lid: float | None = None, n
     if acts.min() < ACTION_LOW or acts.max() > ACTION_HIGH:
         raise ValueError(f"the target schedule leaves the action range [{ACTION_LOW}, {ACTION_HIGH}]")
     lid = float(acts[0]) if initial_lid is None else float(initial_lid)
-    fields = rollout(quiescent_with_lid(lid, cfg)[None], acts[None], config=cfg)[0]
+    # One thread: a one-row rollout runs no slower on it, and MKL rounds one- and two-row
+    # products differently under other thread counts, which would make every target (and the
+    # corpus's near-target initial states) depend on the machine's thread settings.
+    with torch_threads(1):
+        fields = rollout(quiescent_with_lid(lid, cfg)[None], acts[None], config=cfg)[0]
     fields.setflags(write=False)
     acts.setflags(write=False)
     return Target(name, acts, fields, lid)

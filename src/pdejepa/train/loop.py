@@ -23,6 +23,7 @@ import torch.distributed as dist
 
 from pdejepa import __version__, files
 from pdejepa.checkpoint import save_checkpoint
+from pdejepa.data import storage
 from pdejepa.model.world_model import WorldModel
 from pdejepa.train import losses, rundir
 from pdejepa.train.config import TrainConfig
@@ -221,7 +222,7 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
            max_steps: int | None, progress: bool) -> None:
     from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 
-    fingerprint = rundir.corpus_fingerprint(data_path)
+    fingerprint = storage.fingerprint(data_path)
     resume = rundir.resume_point(run_dir)  # refuses a run's history without an intact checkpoint
     if resume:
         _check_resumable(resume[0], resume[2], cfg, data_path, fingerprint)

@@ -12,12 +12,8 @@ intact checkpoint is refused, never restarted over. What a killed write leaves b
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 from pathlib import Path
-
-import h5py
-import numpy as np
 
 from pdejepa.checkpoint import load_checkpoint, read_meta
 
@@ -90,16 +86,3 @@ def prune_periodic(run_dir: Path, keep: int, current: int) -> None:
     older = sorted((s, p) for s, p in periodic(run_dir).items() if s < current)
     for _, p in older[: max(0, len(older) - (keep - 1))]:
         shutil.rmtree(p)
-
-
-def corpus_fingerprint(data_path: Path) -> str:
-    """SHA-256 of a corpus's stored configs and per-chunk CRCs: what the file holds, not where
-    it lies, read in milliseconds (before the corpus itself is loaded)."""
-    try:
-        with h5py.File(data_path, "r") as f:
-            configs, crcs = [str(f.attrs[k]) for k in ("config", "simulator")], f["chunk_crc"][:]
-    except (OSError, KeyError) as e:
-        raise ValueError(f"{data_path} is not a pdejepa corpus with stored configs and chunk CRCs ({e})") from None
-    h = hashlib.sha256("\0".join(configs).encode())
-    h.update(np.asarray(crcs, dtype="<u4").tobytes())
-    return h.hexdigest()
