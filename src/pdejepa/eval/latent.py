@@ -60,6 +60,7 @@ class LatentMPPIController(Controller):
         if point.interface == "observable" and steps is not None and steps != mppi.horizon:
             raise ValueError(f"the {observable!r} probe was fitted per step for H = {steps}, "
                              f"but the planner's horizon is {mppi.horizon}")
+        point.weights.step_mask(mppi.horizon, torch.zeros(()))  # scored steps within 1..H, checked before any episode
         self.model, self.point, self.name, self.readout = model, point, name, readout
         self.observable = get_observable(observable)
         self.mppi = dataclasses.replace(mppi, temperature=point.temperature)
