@@ -1,6 +1,6 @@
 """The quickstart on a quiet machine and beside one busy process, side by side in one run.
 
-    python benchmarks/busy_machine.py [--seeds 0-1] [--repeats 1]
+    python benchmarks/busy_machine.py [--seeds 0-1] [--repeats 1] [--checkpoint CKPT]
 
 Times ``pdejepa quickstart --seeds S`` (a fresh output folder each run) as a whole process:
 1. quiet, with pdejepa's thread settings (passive OpenMP wait set before torch loads, threads =
@@ -46,11 +46,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", default="0-1")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--checkpoint", default=None, help="world model with a KE probe (default: the committed cpu one)")
     args = ap.parse_args()
+    model = ["--checkpoint", args.checkpoint] if args.checkpoint else []
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS")}
     with tempfile.TemporaryDirectory() as tmp:
         def quickstart(prefix: list[str], i: int) -> list[str]:
-            return [*prefix, "quickstart", "--seeds", args.seeds, "--out", f"{tmp}/qs{i}"]
+            return [*prefix, "quickstart", *model, "--seeds", args.seeds, "--out", f"{tmp}/qs{i}"]
 
         ours = [sys.executable, "-m", "pdejepa.cli"]
         old = [sys.executable, "-c", TORCH_DEFAULTS]

@@ -76,7 +76,8 @@ def main() -> None:
         rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
                            f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many}
-    ratio = {k: rows["bf16"][k] / rows["fp32"][k] for k in rows["fp32"] if not k.startswith("ms_per_step_")}
+    ratio = {k: rows["bf16"][k] / rows["fp32"][k] for k in rows["fp32"] if not k.endswith("_batched")
+             or "episode_step" in k}  # one episode, and per episode-step batched
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point,
                       "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
                       "cpu_has_amx_bf16": cpu_has_amx_bf16(),

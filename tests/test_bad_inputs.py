@@ -28,13 +28,10 @@ def run(*argv):
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory, tiny_corpus):
-    """A tiny run with its KE probe, and the broken copies of files that the cases use."""
+def world(tmp_path_factory, tiny_corpus, tiny_checkpoint):
+    """The tiny checkpoint with its KE probe, and the broken copies of files that the cases use."""
     root = tmp_path_factory.mktemp("bad")
-    run("train", "--preset", "tiny", "--data", tiny_corpus, "--out", root / "run", "--no-progress", "--threads", "1",
-        "--set", "steps=2", "continuation_steps=0", "warmup_steps=1", "log_every=1", "val_every=2")
-    ckpt = root / "run" / "best"
-    assert run("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus)[0] == 0
+    ckpt = tiny_checkpoint
 
     def variant(name, edit):
         d = root / name

@@ -36,3 +36,9 @@ def test_train_throughput():
 def test_data_generation():
     res = json.loads(run("data_generation.py", "--preset", "tiny"))
     assert res["trajectories"] == 14 and res["pulse_A_nn_rmse"] > 0
+
+
+def test_busy_machine(tiny_checkpoint):
+    res = json.loads(run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 3)[3])
+    assert set(res["seconds"]) == {"quiet, pdejepa settings", "busy, pdejepa settings", "busy, torch defaults"}
+    assert res["ratio_to_quiet"]["quiet, pdejepa settings"] == 1.0
