@@ -6,8 +6,8 @@ Times ``pdejepa quickstart --seeds S`` (a fresh output folder each run) as a who
 1. quiet, with pdejepa's thread settings (passive OpenMP wait set before torch loads, threads =
    the cores idle at start-up);
 2. beside one busy process (a Python loop spinning on one core), the same settings;
-3. beside the same busy process, torch's own defaults as the command had them before
-   (torch imported first, so OpenMP keeps its spinning wait policy, and one thread per core).
+3. and 4. quiet and beside the same busy process, torch's own defaults as the command had them
+   before (torch imported first, so OpenMP keeps its spinning wait policy; one thread per core).
 Prints each wall time (median of ``--repeats``) and the ratios to the quiet run; the goal is
 row 2 within 1.5x of row 1. Run it on an otherwise idle machine.
 """
@@ -58,7 +58,7 @@ def main() -> None:
         old = [sys.executable, "-c", TORCH_DEFAULTS]
         cores = {**env, "OMP_NUM_THREADS": str(len(os.sched_getaffinity(0)))}
         runs = {"quiet, pdejepa settings": (ours, env, False), "busy, pdejepa settings": (ours, env, True),
-                "busy, torch defaults": (old, cores, True)}
+                "quiet, torch defaults": (old, cores, False), "busy, torch defaults": (old, cores, True)}
         seconds, i = {}, 0
         for name, (prefix, run_env, busy) in runs.items():
             times = []

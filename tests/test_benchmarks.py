@@ -39,6 +39,7 @@ def test_data_generation():
 
 
 def test_busy_machine(tiny_checkpoint):
-    res = json.loads(run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 3)[3])
-    assert set(res["seconds"]) == {"quiet, pdejepa settings", "busy, pdejepa settings", "busy, torch defaults"}
+    res = json.loads(run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 4)[4])
+    assert set(res["seconds"]) == {"quiet, pdejepa settings", "busy, pdejepa settings", "quiet, torch defaults",
+                                   "busy, torch defaults"}
     assert res["ratio_to_quiet"]["quiet, pdejepa settings"] == 1.0
