@@ -140,6 +140,9 @@ CASES = [
     ("evaluate --controller constant-2.5 --seeds 0 --out {earlier}", "pass --force"),
     ("evaluate --controller latent-tracking --checkpoint {root}/nowhere --seeds 0 --out {root}/x", "no checkpoint"),
     ("probe fit --checkpoint {ckpt} --data {root}/nowhere.h5", "no corpus file"),
+    ("probe fit --checkpoint {ckpt} --data {corpus} --horizon 0", "--horizon >= 1"),
+    ("probe fit --checkpoint {ckpt} --data {corpus} --max-trajectories -5", "--max-trajectories >= 2"),
+    ("probe check --checkpoint {ckpt} --seeds 0,0", "each episode must be counted once"),
     ("simulate --constant nan --seeds 0", "--constant must be in [0, 4]"),
     ("simulate --seeds 3-1", "no seeds"),
 ]
@@ -150,6 +153,7 @@ def test_bad_input_is_a_one_line_error(world, line, fragment):
     if "--device cuda" in line and torch.cuda.is_available():
         pytest.skip("a CUDA device is available here")
     earlier = (world["earlier"] / "results.json").read_bytes()
+    probe = (world["ckpt"] / "probe-ke.json").read_bytes()
     code, err = run(*line.format(**{k: str(v) for k, v in world.items()}).split())
     lines = err.strip().splitlines()
     assert code == 2 and "Traceback" not in err, err
@@ -158,3 +162,4 @@ def test_bad_input_is_a_one_line_error(world, line, fragment):
         assert len(lines) == 1 and lines[0].startswith("pdejepa "), err
     assert not (world["root"] / "x").exists() and not (world["root"] / "t").exists()
     assert (world["earlier"] / "results.json").read_bytes() == earlier  # nothing written is changed
+    assert (world["ckpt"] / "probe-ke.json").read_bytes() == probe

@@ -159,6 +159,9 @@ def run_probe_fit(args) -> int:
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
+    if args.horizon < 1 or args.max_trajectories < 2:
+        raise ValueError(f"probe fit needs --horizon >= 1 and --max-trajectories >= 2, got {args.horizon} "
+                         f"and {args.max_trajectories}")
     model, ckpt = load_model(args.checkpoint)
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
+from pdejepa import files  # noqa: E402
 from pdejepa.train.masks import KIND_NAMES, PIXELS, RECT, ROWS, MaskConfig, sample_masks  # noqa: E402
 
 
@@ -47,8 +48,7 @@ def plot_training(run_dir: Path, out: str | None = None) -> Path:
     tw.plot(vs, [r["val/latent_std"] for r in val], "C1")
     tw.set_ylabel("mean coordinate std", color="C1")
     fig.tight_layout()
-    path = Path(out) if out else run_dir / "training.png"
-    fig.savefig(path, dpi=110)
+    path = files.save_figure(fig, Path(out) if out else run_dir / "training.png", dpi=110)
     plt.close(fig)
     return path
 
@@ -66,6 +66,6 @@ def plot_masks(out: Path, fraction: float = 0.6, grid: int = 21) -> Path:
         ax[i].imshow(mask.numpy(), cmap="gray", vmin=-0.6, vmax=1.0, origin="lower")
         ax[i].set(title=f"{KIND_NAMES[kind]}: {100 * (1 - float(mask.mean())):.0f}% hidden", xticks=[], yticks=[])
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    files.save_figure(fig, out, dpi=110)
     plt.close(fig)
     return out

@@ -1,0 +1,59 @@
+"""The one rule for writing files: old or new content, never half; strict JSON; plain
+permissions; one writer at a time (a real second process is refused)."""
+
+import json
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+
+from pdejepa import files
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    path = tmp_path / "out.txt"
+    path.write_text("old")
+    with pytest.raises(RuntimeError):
+        with files.atomic_write(path) as tmp:
+            tmp.write_text("half of the new")
+            raise RuntimeError("killed mid-write")
+    assert path.read_text() == "old" and os.listdir(tmp_path) == ["out.txt"]
+    files.write_text(path, "new")
+    assert path.read_text() == "new" and os.listdir(tmp_path) == ["out.txt"]
+
+
+def test_files_get_the_permissions_of_a_plain_open(tmp_path):
+    old = os.umask(0o022)
+    try:
+        files.write_text(tmp_path / "a.txt", "x")
+        with open(tmp_path / "b.txt", "w") as f:
+            f.write("x")
+    finally:
+        os.umask(old)
+    mode = lambda name: stat.S_IMODE((tmp_path / name).stat().st_mode)  # noqa: E731
+    assert mode("a.txt") == mode("b.txt") == 0o644
+
+
+def test_json_is_strict(tmp_path):
+    files.write_json(tmp_path / "r.json", {"ci": float("nan"), "x": [1.5, float("inf")], "n": 3})
+    text = (tmp_path / "r.json").read_text()
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(c)) == {"ci": None, "x": [1.5, None], "n": 3}
+
+
+def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
+    out = tmp_path / "result"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pdejepa.files import exclusive\n"
+                               "with exclusive(sys.argv[1], 'output'):\n print('held', flush=True); time.sleep(60)",
+                               str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(files.Busy, match=f"output {out} is in use by process {holder.pid}"):
+            with files.exclusive(out, "output"):
+                pytest.fail("entered a held lock")
+    finally:
+        holder.kill()
+        holder.wait()
+    with files.exclusive(out, "output"):  # released with its process: no stale lock
+        assert not out.exists()
