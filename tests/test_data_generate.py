@@ -145,15 +145,16 @@ def test_a_kill_9_resumes_bit_identically_but_only_under_the_same_blas_threads(p
     out = tmp_path / "c.h5"
     other = "2" if _effective_blas_threads() == "1" else "1"
     other_env = _env(OMP_NUM_THREADS=other, OPENBLAS_NUM_THREADS=other)
-    assert _pressure_map_sha_in(other_env) != _pressure_map_sha()  # measured: 159,354 of 353,682 entries differ
-
-    before = _sha(partial)
-    refused = _generate(out, other_env)
-    assert refused.returncode == 2, refused.stderr
-    assert f"{partial} was computed with other numerics than this process's (pressure_map_sha256" in refused.stderr
-    omp = os.environ.get("OMP_NUM_THREADS")
-    assert (f"OMP_NUM_THREADS={omp}" if omp else "OMP_NUM_THREADS unset") in refused.stderr  # how it was started
-    assert _sha(partial) == before and not out.exists()
+    # measured on the project's 2-core machines: 159,354 of 353,682 entries differ; a BLAS that
+    # builds the same map on both thread counts has nothing to refuse, and only the resume is checked
+    if _pressure_map_sha_in(other_env) != _pressure_map_sha():
+        before = _sha(partial)
+        refused = _generate(out, other_env)
+        assert refused.returncode == 2, refused.stderr
+        assert f"{partial} was computed with other numerics than this process's (pressure_map_sha256" in refused.stderr
+        omp = os.environ.get("OMP_NUM_THREADS")
+        assert (f"OMP_NUM_THREADS={omp}" if omp else "OMP_NUM_THREADS unset") in refused.stderr  # how it was started
+        assert _sha(partial) == before and not out.exists()
 
     resumed = _generate(out)
     assert resumed.returncode == 0 and "starting over" not in resumed.stderr, resumed.stderr

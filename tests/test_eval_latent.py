@@ -37,7 +37,8 @@ def controller(name="latent-reward", model=None, seed=0):
     model = model or SpyModel()
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
-    return LatentMPPIController(model, OPERATING_POINTS[name], name, probe, mppi=MPPIConfig(n_samples=32), seed=seed)
+    return LatentMPPIController(model, OPERATING_POINTS[name], name, probe, mppi=MPPIConfig(n_samples=32), seed=seed,
+                                precision="fp32")  # the same arithmetic on every machine
 
 
 def run(ctrl, n_steps=6, b=2):
@@ -112,8 +113,9 @@ def _executed_plan_cost(ctrl, t):
     return cost(rollout(plan), plan), cost(rollout(nominal), nominal)
 
 
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
 @pytest.mark.parametrize("goal_action", [0.5, 3.5])
-def test_the_planner_follows_its_cost(goal_action):
+def test_the_planner_follows_its_cost(goal_action, precision):
     """Regulate a probe reading to the value the model predicts under a constant action: the
     executed plan must cost far less than the nominal plan it started from, and the two goals
     must be reached by different actions. A planner that ignored the cost (uniform weights:
@@ -128,7 +130,7 @@ def test_the_planner_follows_its_cost(goal_action):
         z_hist, a_hist = model.pad_history(z, torch.zeros(2, 0))
         reach = probe(model.rollout(z_hist, a_hist, torch.full((2, 5), goal_action)))[:, -1]
     point = adjust_point(OPERATING_POINTS["ke-regulate"], steps=(5,), setpoint=float(reach[0]))
-    ctrl = LatentMPPIController(model, point, "ke-regulate", probe, mppi=MPPIConfig(n_samples=256))
+    ctrl = LatentMPPIController(model, point, "ke-regulate", probe, mppi=MPPIConfig(n_samples=256), precision=precision)
     ctrl.reset(TARGET, 2)
     action = ctrl.act(fields.numpy(), 0)
     planned, nominal = _executed_plan_cost(ctrl, 0)
