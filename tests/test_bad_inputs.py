@@ -8,7 +8,6 @@ import json
 import shutil
 
 import h5py
-import numpy as np
 import pytest
 import torch
 from safetensors.torch import save_file

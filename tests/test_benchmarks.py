@@ -42,4 +42,4 @@ def test_busy_machine(tiny_checkpoint):
     res = json.loads(run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 4)[4])
     assert set(res["seconds"]) == {"quiet, pdejepa settings", "busy, pdejepa settings", "quiet, torch defaults",
                                    "busy, torch defaults"}
-    assert res["ratio_to_quiet"]["quiet, pdejepa settings"] == 1.0
+    assert all(0 < t < 600 for t in res["seconds"].values())  # each quickstart ran to its end (check=True)

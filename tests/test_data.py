@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa.data import generate as gen_mod
 from pdejepa.data import storage
 from pdejepa.data.config import FAMILIES, preset
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler

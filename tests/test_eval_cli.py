@@ -31,15 +31,9 @@ def cli(*args, check=True):
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """A tiny corpus, a 4-step tiny checkpoint and its KE probe, made through the real CLI."""
-    root = tmp_path_factory.mktemp("tiny")
-    cli("data", "generate", "--preset", "tiny", "--out", root / "tiny.h5", "--quiet")
-    cli("train", "--preset", "tiny", "--data", root / "tiny.h5", "--out", root / "run", "--no-progress",
-        "--set", "steps=4", "continuation_steps=0", "warmup_steps=1", "log_every=2", "val_every=2")
-    fit = json.loads(cli("probe", "fit", "--checkpoint", root / "run", "--data", root / "tiny.h5").stdout)
-    assert fit["observable"] == "ke" and np.isfinite(fit["r2_heldout"])
-    return root
+def tiny(tiny_checkpoint):
+    """The folder of the shared tiny run (conftest.py): ``tiny / "run"``, its KE probe in ``best``."""
+    return tiny_checkpoint.parent.parent
 
 
 def test_constant_baseline_needs_no_checkpoint_and_writes_results_and_plots(tmp_path):

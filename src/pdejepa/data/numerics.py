@@ -6,8 +6,9 @@ and the number of BLAS threads (``OMP_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS``, 
 one per core). Measured here: maps built on 1 and on 2 OpenBLAS threads differ in 159,354 of
 353,682 entries (by at most 1.7e-18), and so do 87 of the 2.47 M values of a ``tiny`` corpus.
 Torch's float64 products in the solver step (MKL) depend on its intra-op thread count for
-batches of one or two rows, such as the linear target's rollout that near-target initial
-fields are drawn from (``--threads 2`` changes 3 values of ``tiny``). The simulator must not
+batches of one or two rows; the only such batch, the targets' rollouts (near-target initial
+fields are drawn from the linear one), runs on one thread whatever ``--threads`` says, and the
+thread count is kept in the fingerprint as a precaution. The simulator must not
 change, so instead of pinning the arithmetic the generator records it: :func:`fingerprint`
 goes into every file, and a partial file is only continued by a process whose fingerprint is
 the same, which keeps one file from mixing two arithmetics.

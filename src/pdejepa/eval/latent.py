@@ -31,9 +31,9 @@ def cpu_has_amx_bf16() -> bool:
 
 
 def resolve_precision(precision: str, device: torch.device) -> str:
-    """``auto``: bf16 autocast where it beats fp32, else fp32. On CPUs with AMX-BF16 bf16
-    planning measured 0.6-0.7x the fp32 time per control step; without AMX (AVX-512 only) it
-    was 4x slower, and on GPUs bf16 is the native fast path. Decided by the hardware's flags,
+    """``auto``: bf16 where it beats fp32, else fp32. On a CPU with AMX-BF16 bf16 planning
+    measured 0.33-0.40x the fp32 time per episode-step (benchmarks/plan_latency.py); without
+    AMX (AVX-512 only) it was 4x slower, and on GPUs bf16 is the native fast path. Decided by the hardware's flags,
     not a timing, so the choice does not depend on how busy the machine is."""
     if precision != "auto":
         return precision
