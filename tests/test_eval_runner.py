@@ -5,11 +5,11 @@ import pytest
 import torch
 
 from pdejepa import metrics
+from pdejepa.corruption import Corruption, Sensor
 from pdejepa.envs.initial_conditions import gym_initial_conditions
 from pdejepa.envs.ns2d import rollout, solver
 from pdejepa.envs.targets import Target, load_target
 from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedController, ReplayController
-from pdejepa.eval.corruption import Corruption, Sensor
 from pdejepa.eval.native import hold
 from pdejepa.eval.optimal import OptimalConfig, optimise_schedule
 from pdejepa.eval.runner import run_episodes

@@ -13,7 +13,7 @@ import numpy as np
 from pdejepa.envs.cli import parse_seeds
 from pdejepa.envs.targets import Target, load_target, target_from_actions
 from pdejepa.eval import report
-from pdejepa.eval.corruption import Corruption
+from pdejepa.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files, metrics
+from pdejepa.corruption import Corruption
 from pdejepa.envs.targets import Target
 from pdejepa.eval import report
-from pdejepa.eval.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes

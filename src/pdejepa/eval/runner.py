@@ -9,11 +9,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from pdejepa.corruption import Corruption, Sensor
 from pdejepa.envs.initial_conditions import gym_initial_conditions
 from pdejepa.envs.ns2d import require_finite_frames, solver
 from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target
 from pdejepa.eval.controllers import Controller, PrivilegedController
-from pdejepa.eval.corruption import Corruption, Sensor
 
 
 @dataclass(frozen=True)
