@@ -6,10 +6,17 @@ the paper's: (a) the schedule and its nearest training trace, (b) the empirical 
 distances for the schedule and for a period-0.1 cosine comparator, 2 + 1.5 cos(2 pi t / 0.1)
 (centred in the action range with a swing of 1.5, so it stays in [0.5, 3.5]), with dotted lines
 at each one's nearest-trace distance.
+
+A range of the seeded random pulse family, ``random:LO-HI`` (LO..HI inclusive, see
+``pdejepa.envs.targets``), is audited without figures: ``nearest_rmse`` reads the training
+traces once and gives each member's nearest-trace distance, and ``audit_range`` writes them,
+with each nearest trace's family, to ``audit_random-LO-HI.json``. Output files never carry
+the spec's ``:`` (``random:7`` writes ``audit_random-7.*``).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +25,9 @@ from pdejepa import files
 from pdejepa.data.config import FAMILIES
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.envs.ns2d import DEFAULT_CONFIG
-from pdejepa.envs.targets import load_target
+from pdejepa.envs.targets import RANDOM_K_MAX, RANDOM_PREFIX, TARGET_NAMES, load_target, random_index, schedule
+
+_RANGE_RE = re.compile(r"random:([0-9]+)-([0-9]+)")
 
 
 def action_rmse(schedule: np.ndarray, traces: np.ndarray) -> np.ndarray:
@@ -33,16 +42,83 @@ def cosine_comparator(n_steps: int = DEFAULT_CONFIG.n_steps, dt: float = DEFAULT
     return 2.0 + 1.5 * np.cos(2 * np.pi * t / 0.1)
 
 
-def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dict:
-    """Distances from schedule ``spec`` (linear, A, B, C or a .npy file) to the training
-    traces of corpus ``path``; writes ``audit_<name>.{png,json,txt}`` into ``out_dir`` (default:
-    the corpus's folder) and returns the summary."""
-    target = load_target(spec)
+def file_stem(name: str) -> str:
+    """A schedule's name as used in output file names: ``:`` becomes ``-`` (random:7 -> random-7)."""
+    return name.replace(":", "-")
+
+
+def expand_schedules(spec: str) -> list[str] | None:
+    """``random:LO-HI`` -> [random:LO, ..., random:HI] (both ends included); None for any other
+    spec. A ValueError for an empty or out-of-range range."""
+    m = _RANGE_RE.fullmatch(spec)
+    if m is None:
+        return None
+    lo, hi = int(m.group(1)), int(m.group(2))
+    if not lo <= hi <= RANDOM_K_MAX:
+        raise ValueError(f"bad schedule range {spec!r}: expected random:LO-HI with 0 <= LO <= HI <= 2**31-1, "
+                         "e.g. random:100-109")
+    return [f"{RANDOM_PREFIX}{k}" for k in range(lo, hi + 1)]
+
+
+def _train_traces(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(train indices, their actions (N, T), family codes, parents) of corpus ``path``."""
     with TrajectoryDataset(path, in_memory=False) as ds:
         train = ds.indices("train")
         traces, family, parent = ds.actions[train], ds.family[train], ds.parent[train]
     if len(train) == 0:
         raise ValueError(f"{path} has no training trajectories to audit against")
+    return train, traces, family, parent
+
+
+def _schedule_actions(spec: str) -> np.ndarray:
+    """A schedule's actions (T,); named and random:K schedules without rolling them out."""
+    if spec in TARGET_NAMES or random_index(spec) is not None:
+        return schedule(spec)[1]
+    return load_target(spec).actions
+
+
+def _nearest(path: str | Path, specs) -> tuple[int, dict[str, dict]]:
+    train, traces, family, _ = _train_traces(path)
+    out = {}
+    for spec in specs:
+        d = action_rmse(_schedule_actions(spec), traces)
+        nn = int(np.argmin(d))
+        out[spec] = {"nn_rmse": float(d[nn]), "nn_family": FAMILIES[family[nn]], "nn_index": int(train[nn])}
+    return len(train), out
+
+
+def nearest_rmse(path: str | Path, specs) -> dict[str, float]:
+    """{spec: action RMSE to the nearest training trace of corpus ``path``} for each schedule
+    spec (linear, A, B, C, random:K or a .npy file), reading the training traces once."""
+    return {spec: r["nn_rmse"] for spec, r in _nearest(path, list(specs))[1].items()}
+
+
+def audit_range(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dict:
+    """The nearest-trace distance and family of every member of ``random:LO-HI``; writes
+    ``audit_random-LO-HI.json`` (no figure) into ``out_dir`` (default: the corpus's folder)."""
+    specs = expand_schedules(spec)
+    if specs is None:
+        raise ValueError(f"bad schedule range {spec!r}: expected random:LO-HI, e.g. random:100-109")
+    n_train, per = _nearest(path, specs)
+    d = np.array([r["nn_rmse"] for r in per.values()])
+    summary = {
+        "corpus": str(path), "schedules": f"{specs[0]}-{specs[-1][len(RANDOM_PREFIX):]}",
+        "n_schedules": len(specs), "n_train_traces": n_train,
+        "nn_rmse_min": float(d.min()), "nn_rmse_median": float(np.median(d)), "nn_rmse_max": float(d.max()),
+        "results": per,
+    }
+    out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
+    files.write_json(out / f"audit_{file_stem(summary['schedules'])}.json", summary)
+    return summary
+
+
+def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dict:
+    """Distances from schedule ``spec`` (linear, A, B, C, random:K or a .npy file) to the
+    training traces of corpus ``path``; writes ``audit_<name>.{png,json,txt}`` (``:`` in the
+    name written as ``-``) into ``out_dir`` (default: the corpus's folder) and returns the
+    summary."""
+    target = load_target(spec)
+    train, traces, family, parent = _train_traces(path)
     d = action_rmse(target.actions, traces)
     d_cos = action_rmse(cosine_comparator(len(target.actions)), traces)
     nn = int(np.argmin(d))
@@ -54,7 +130,7 @@ def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dic
         "cosine_comparator_nn_rmse": float(d_cos.min()),
     }
     out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
-    stem = out / f"audit_{target.name}"
+    stem = out / f"audit_{file_stem(target.name)}"
     _figure(target.actions, traces[nn], d, d_cos, summary, stem.with_suffix(".png"))
     files.write_json(stem.with_suffix(".json"), summary)
     files.write_text(stem.with_suffix(".txt"), summary_text(summary) + "\n")

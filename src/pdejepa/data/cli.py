@@ -26,9 +26,12 @@ def add_parser(sub) -> None:
 
     a = data.add_parser("audit", help="nearest-neighbour action RMSE from a schedule to the training traces",
                         description="Action RMSE from a schedule to every training trace: summary, JSON "
-                        "and the empirical-CDF figure (audit_<name>.{txt,json,png}).")
+                        "and the empirical-CDF figure (audit_<name>.{txt,json,png}). A range random:LO-HI "
+                        "of the random pulse family prints and writes (audit_random-LO-HI.json) each "
+                        "member's nearest-trace RMSE and family, without figures.")
     a.add_argument("file", help="corpus .h5 file")
-    a.add_argument("--schedule", default="A", help="linear, A, B, C or a .npy schedule (default A)")
+    a.add_argument("--schedule", default="A",
+                   help="linear, A, B, C, random:K, a range random:LO-HI or a .npy schedule (default A)")
     a.add_argument("--out", default=None, help="output folder (default: the corpus's folder)")
     a.set_defaults(func=_audit)
 
@@ -50,9 +53,12 @@ def _generate(args) -> int:
 
 
 def _audit(args) -> int:
-    from pdejepa.data.audit import audit, summary_text
+    from pdejepa.data.audit import audit, audit_range, expand_schedules, summary_text
 
-    print(summary_text(audit(args.file, args.schedule, args.out)))
+    if expand_schedules(args.schedule) is not None:
+        print(json.dumps(audit_range(args.file, args.schedule, args.out), indent=2))
+    else:
+        print(summary_text(audit(args.file, args.schedule, args.out)))
     return 0
 
 

@@ -1,10 +1,28 @@
 """Target trajectories: the Gym's default linear target, the paper's aperiodic pulses A, B, C,
-and any user-given action schedule, each rolled out from the quiescent cavity with the lid
-already at the schedule's initial value (the Gym's convention for its ``target.npz``)."""
+a seeded family of unseen random pulse schedules ``random:K``, and any user-given action
+schedule, each rolled out from the quiescent cavity with the lid already at the schedule's
+initial value (the Gym's convention for its ``target.npz``).
+
+Unseen goals, ``random:K`` (K an integer in 0..2**31-1): the K-th member of a family of
+Gaussian-pulse schedules modelled on the paper's A, B, C and fixed before any result,
+
+    a(t) = clip(a0 + sum_k c_k exp(-((t - mu_k) / sigma_k)^2 / 2), 0, 4),
+
+with baseline a0 ~ U(2.0, 2.8), pulse count n uniform in {2, 3, 4}, amplitudes c_k of random
+sign (+-1 with probability 1/2) and |c_k| ~ U(0.6, 1.4), centres mu_k ~ U(0.02, 0.18) and
+widths sigma_k ~ U(0.006, 0.020), all independent (the ``RANDOM_*`` constants below). Member
+K is drawn from ``np.random.default_rng([RANDOM_FAMILY_SEED, K])`` alone, in the order a0, n,
+signs, |c|, mu, sigma (each of the last four as one vector of n), with the pulses then listed
+by centre: it never depends on numpy's global state or on which members were drawn before.
+Sampled like A, B, C (``schedule``): a(0) is the initial lid and the actions are
+a_k = a(t_{k+1}), t_j = j dt. ``random_pulses(K)`` gives a member's parameters. Members
+K < 100 may be used for tuning; K >= 100 are held out for reporting (``docs/data.md``).
+"""
 
 from __future__ import annotations
 
 import functools
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +40,21 @@ PULSES: dict[str, tuple[float, list[tuple[float, float, float]]]] = {
 TARGET_NAMES = ("linear", "A", "B", "C")
 ACTION_LOW, ACTION_HIGH = 0.0, 4.0
 
+# The random:K family (see the module docstring); fixed before any result was seen.
+RANDOM_FAMILY_SEED = 31_415_926  # member K is drawn from np.random.default_rng([RANDOM_FAMILY_SEED, K])
+RANDOM_PREFIX = "random:"
+RANDOM_K_MAX = 2**31 - 1  # K in 0..RANDOM_K_MAX
+RANDOM_BASELINE = (2.0, 2.8)  # a0 ~ U(2.0, 2.8)
+RANDOM_N_PULSES = (2, 4)  # n uniform in {2, 3, 4} (both ends included)
+RANDOM_AMPLITUDE = (0.6, 1.4)  # |c_k| ~ U(0.6, 1.4), sign +-1 with probability 1/2 each
+RANDOM_CENTRE = (0.02, 0.18)  # mu_k ~ U(0.02, 0.18); the episode is t in [0, 0.199]
+RANDOM_WIDTH = (0.006, 0.020)  # sigma_k ~ U(0.006, 0.020)
+RANDOM_HELD_OUT = 100  # K < 100 may be used for tuning; K >= 100 is held out for reporting
+_RANDOM_FORM = "random:K with K an integer in 0..2**31-1, e.g. random:100"
+_RANDOM_RE = re.compile(r"[0-9]+")
+
+Pulses = tuple[float, list[tuple[float, float, float]]]
+
 
 @dataclass(frozen=True)
 class Target:
@@ -33,11 +66,45 @@ class Target:
     initial_lid: float
 
 
-def pulse_signal(name: str, t: np.ndarray) -> np.ndarray:
-    """a_X(t) = a0 + sum_k c_k exp(-((t - mu_k) / sigma_k)^2 / 2)."""
-    a0, pulses = PULSES[name]
+def pulse_signal(params: str | Pulses, t: np.ndarray) -> np.ndarray:
+    """a(t) = a0 + sum_k c_k exp(-((t - mu_k) / sigma_k)^2 / 2) for ``params`` = (a0, [(c_k,
+    mu_k, sigma_k), ...]) or the name of one of the paper's pulses (A, B, C). Unclipped."""
+    a0, pulses = PULSES[params] if isinstance(params, str) else params
     t = np.asarray(t, dtype=np.float64)
     return a0 + sum(c * np.exp(-0.5 * ((t - mu) / s) ** 2) for c, mu, s in pulses)
+
+
+def random_index(spec: str) -> int | None:
+    """K for a spec ``random:K``; None for a spec that does not start with ``random:``; a
+    ValueError naming the expected form for a malformed one (``random:``, ``random:x``,
+    ``random:-1``, K > 2**31-1)."""
+    if not spec.startswith(RANDOM_PREFIX):
+        return None
+    text = spec[len(RANDOM_PREFIX):]
+    if not _RANDOM_RE.fullmatch(text) or int(text) > RANDOM_K_MAX:
+        raise ValueError(f"bad target {spec!r}: expected {_RANDOM_FORM}")
+    return int(text)
+
+
+def random_pulses(k: int) -> Pulses:
+    """Member K of the random:K family: (a0, [(c_k, mu_k, sigma_k), ...]) ordered by centre,
+    drawn from ``np.random.default_rng([RANDOM_FAMILY_SEED, K])`` alone (module docstring)."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= RANDOM_K_MAX:
+        raise ValueError(f"random family index must be an integer in 0..2**31-1, got {k!r}")
+    rng = np.random.default_rng([RANDOM_FAMILY_SEED, int(k)])
+    a0 = float(rng.uniform(*RANDOM_BASELINE))
+    n = int(rng.integers(RANDOM_N_PULSES[0], RANDOM_N_PULSES[1] + 1))
+    sign = rng.choice([-1.0, 1.0], n)
+    c = sign * rng.uniform(*RANDOM_AMPLITUDE, n)
+    mu = rng.uniform(*RANDOM_CENTRE, n)
+    sigma = rng.uniform(*RANDOM_WIDTH, n)
+    order = np.argsort(mu, kind="stable")
+    return a0, [(float(c[i]), float(mu[i]), float(sigma[i])) for i in order]
+
+
+def random_signal(k: int, t: np.ndarray) -> np.ndarray:
+    """Member K of the random:K family at times ``t``, clipped to the action range [0, 4]."""
+    return np.clip(pulse_signal(random_pulses(k), t), ACTION_LOW, ACTION_HIGH)
 
 
 def linear_signal(t: np.ndarray) -> np.ndarray:
@@ -47,14 +114,19 @@ def linear_signal(t: np.ndarray) -> np.ndarray:
 
 
 def schedule(name: str, cfg: NSConfig = DEFAULT_CONFIG) -> tuple[float, np.ndarray]:
-    """(initial lid value a(0), actions a_k = a(t_{k+1}) for k = 0..T-1) of a named target."""
+    """(initial lid value a(0), actions a_k = a(t_{k+1}) for k = 0..T-1) of a named target
+    (linear, A, B, C or random:K)."""
     t = np.arange(cfg.n_frames) * cfg.dt
-    if name == "linear":
+    k = random_index(name)
+    if k is not None:
+        sig = random_signal(k, t)
+    elif name == "linear":
         sig = linear_signal(t)
     elif name in PULSES:
         sig = pulse_signal(name, t)
     else:
-        raise ValueError(f"unknown target {name!r}; expected one of {TARGET_NAMES} or a .npy file")
+        raise ValueError(f"unknown target {name!r}; expected one of {TARGET_NAMES}, {_RANDOM_FORM}, "
+                         "or a .npy file")
     return float(sig[0]), sig[1:]
 
 
@@ -89,17 +161,27 @@ def target_from_actions(actions: np.ndarray, initial_lid: float | None = None, n
 
 @functools.lru_cache(maxsize=16)
 def named_target(name: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
+    """A named target (linear, A, B, C or random:K), rolled out once per name and config."""
     lid, acts = schedule(name, cfg)
     return target_from_actions(acts, lid, name, cfg)
 
 
 def load_target(spec: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
-    """A target from a name (linear, A, B, C) or a path to a .npy action schedule."""
+    """A target from a name (linear, A, B, C), ``random:K`` or a path to a .npy action schedule.
+
+    ``random:K`` (K an integer in 0..2**31-1) is the K-th member of the seeded random
+    Gaussian-pulse family described in the module docstring (``random_pulses(K)`` gives its
+    parameters); it depends on K alone. K < 100 may be used for tuning, K >= 100 is held out
+    for reporting. A malformed ``random:`` spec raises a ValueError naming the form."""
+    k = random_index(spec)
+    if k is not None:
+        return named_target(f"{RANDOM_PREFIX}{k}", cfg)  # random:007 and random:7 are one target
     if spec in TARGET_NAMES:
         return named_target(spec, cfg)
     path = Path(spec)
     if path.suffix != ".npy" or not path.is_file():
-        raise ValueError(f"target must be one of {TARGET_NAMES} or an existing .npy file, got {spec!r}")
+        raise ValueError(f"target must be one of {TARGET_NAMES} or an existing .npy file, got {spec!r} "
+                         f"(or {_RANDOM_FORM})")
     try:
         acts = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError):  # pickled, truncated or not a .npy file at all
