@@ -24,7 +24,8 @@ import torch
 from pdejepa.envs.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OPERATING_POINTS
+from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, Readouts
+from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
 DEFAULT_CKPT = Path(__file__).resolve().parents[1] / "src" / "pdejepa" / "checkpoints" / "cpu"
@@ -36,17 +37,31 @@ def load_model(path: str | None) -> tuple[WorldModel, str]:
     return WorldModel(MODEL_PRESETS["cpu"]).eval(), "random init, cpu preset size"
 
 
-def controller(model, n_episodes: int, precision: str, point: str):
+def random_readouts(point: OperatingPoint, latent_dim: int, field_shape=(21, 21, 2)) -> Readouts:
+    """Per-step readouts of the right shapes with random weights: the time of a step does not
+    depend on the values."""
+    h, d, m = MPPIConfig.horizon, latent_dim, int(np.prod(field_shape))
+    needs = point.objective.needs("readout")
+    field = None
+    if "field" in needs:
+        info = ProbeInfo("field", "bench", [0.0] * h, 0.0, per_step=True, out_shape=list(field_shape))
+        field = LinearProbe(torch.randn(h, d, m) / d, torch.zeros(h, m), info)
+    probes = {name: LinearProbe(torch.randn(h, d) / d, torch.zeros(h), ProbeInfo(name, "bench", [0.0] * h, 0.0,
+                                                                                  per_step=True))
+              for name in needs - {"field"}}
+    return Readouts(field, field_shape, probes)
+
+
+def controller(model, n_episodes: int, precision: str, point: OperatingPoint):
     """A latent-MPPI controller reset on the linear target, and a measurement for it."""
-    d = model.config.latent_dim
-    probe = LinearProbe(torch.randn(d) / d, torch.zeros(()), ProbeInfo("ke", "bench", 0.0, 0.0))
-    ctrl = LatentMPPIController(model, OPERATING_POINTS[point], point, probe, precision=precision)
+    readouts = random_readouts(point, model.config.latent_dim)
+    ctrl = LatentMPPIController(model, point, point.cost, readouts, precision=precision)
     target = load_target("linear")
     ctrl.reset(target, n_episodes)
     return ctrl, np.repeat(target.fields[None, 20], n_episodes, axis=0)
 
 
-def time_step(model, n_episodes: int, precision: str, repeats: int, point: str) -> float:
+def time_step(model, n_episodes: int, precision: str, repeats: int, point: OperatingPoint) -> float:
     """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up)."""
     ctrl, fields = controller(model, n_episodes, precision, point)
     times = []
@@ -64,26 +79,28 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--point", default="ke-reward", choices=sorted(OPERATING_POINTS))
+    ap.add_argument("--cost", default=None, help='time this cost string instead, e.g. "field:1 + action:0.05"')
     ap.add_argument("--profile", action="store_true", help="also print the operator table of 10 fp32 steps")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     model, source = load_model(args.checkpoint)
+    point = OperatingPoint(args.cost) if args.cost else OPERATING_POINTS[args.point]
     rows = {}
     for precision in ("fp32", "bf16"):
-        one = time_step(model, 1, precision, args.repeats, args.point)
-        many = time_step(model, args.episodes, precision, args.repeats, args.point)
+        one = time_step(model, 1, precision, args.repeats, point)
+        many = time_step(model, args.episodes, precision, args.repeats, point)
         rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
                            f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many}
     ratio = {k: rows["bf16"][k] / rows["fp32"][k] for k in rows["fp32"] if not k.endswith("_batched")
              or "episode_step" in k}  # one episode, and per episode-step batched
-    print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point,
+    print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
                       "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
                       "cpu_has_amx_bf16": cpu_has_amx_bf16(),
                       "auto_precision": resolve_precision("auto", torch.device("cpu"))}, indent=2))
     if args.profile:
-        ctrl, fields = controller(model, 1, "fp32", args.point)
+        ctrl, fields = controller(model, 1, "fp32", point)
         for i in range(3):
             ctrl.act(fields, 2 * i)
         with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:

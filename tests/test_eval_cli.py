@@ -104,23 +104,30 @@ def test_regulation_reports_steady_state_metrics(tiny, tmp_path):
 def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     out = tmp_path / "adjusted"
     cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0", "--samples", "16",
-        "--weights", "30,0.02", "--cost-steps", "3,5", "--temperature", "0.5", "--setpoint", "0.2",
+        "--cost", "ke:30@3,5 + action:0.02", "--temperature", "0.5", "--setpoint", "0.2",
         "--out", out, "--no-plots")
     res = json.loads((out / "results.json").read_text())
     point = res["operating_point"]
-    assert point["weights"] == {"scale": 30.0, "action_weight": 0.02, "a_ref": 2.0, "steps": [3, 5]}
+    assert point["cost"] == "ke:30@3,5 + action:0.02"  # verbatim, and every weight named
+    assert res["cost_terms"] == [{"name": "ke", "weight": 30.0, "steps": [3, 5]},
+                                 {"name": "action", "weight": 0.02, "steps": None}]
+    assert res["readouts"]["ke"]["variant"] == "clean"
     assert point["temperature"] == 0.5 and point["setpoint"] == 0.2 and point["fixed"]
     ke = np.array(res["episodes"][0]["kinetic_energy"][-50:])  # the error is to the adjusted setpoint
     assert res["episodes"][0]["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.2) / 0.2))
-    for bad, msg in ((("--controller", "constant-2.5", "--weights", "1,0"), "apply to latent-MPPI"),
-                     (("--controller", "ke-reward", "--setpoint", "0.2"), "only to observable regulation"),
+    for bad, msg in ((("--controller", "constant-2.5", "--cost", "latent:1"), "apply to latent-MPPI"),
+                     (("--controller", "latent-regulate", "--setpoint", "0.2"), "goal of one observable"),
                      (("--controller", "ke-reward", "--temperature", "0"), "temperature must be a finite number > 0"),
-                     (("--controller", "ke-reward", "--cost-steps", "0,2"), "must lie in 1..5"),
-                     (("--controller", "ke-reward", "--weights=-1,0"), "cost weights must be >= 0")):
+                     (("--controller", "ke-reward", "--cost", "ke:1@0,2"), "distinct steps from 1 up"),
+                     (("--controller", "ke-reward", "--cost", "ke:1@6"), "must lie in 1..5"),
+                     (("--controller", "ke-reward", "--cost", "ke:-1"), "finite number >= 0"),
+                     (("--controller", "latent-mppi",), "needs --cost"),
+                     (("--controller", "latent-mppi", "--cost", "field:1"), "no clean 'field' readout"),
+                     (("--controller", "ke-reward", "--readout", "robust"), "no robust 'ke' readout")):
         r = cli("evaluate", *bad, "--checkpoint", tiny / "run", "--seeds", "0", "--out", tmp_path / "x", check=False)
         assert r.returncode == 2 and msg in r.stderr, r.stderr
     with pytest.raises(SystemExit) as usage:  # argparse's own usage error
-        cli("evaluate", "--controller", "ke-reward", "--weights", "1", "--seeds", "0", "--out", tmp_path / "x")
+        cli("evaluate", "--controller", "ke-reward", "--readout", "dirty", "--seeds", "0", "--out", tmp_path / "x")
     assert usage.value.code == 2
 
 
@@ -282,7 +289,7 @@ def test_bad_evaluation_inputs_are_one_line_errors(tmp_path, args, msg):
 
 
 def test_bad_cost_numbers_are_refused_before_running(tiny, tmp_path):
-    for bad, msg in ((("--weights", "nan,0"), "cost weights must be finite"),
+    for bad, msg in ((("--cost", "ke:nan"), "finite number >= 0"),
                      (("--temperature", "nan"), "temperature must be a finite number > 0"),
                      (("--setpoint", "inf"), "setpoint must be a finite number")):
         r = cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0",

@@ -10,7 +10,7 @@ import torch
 from pdejepa.envs.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OPERATING_POINTS, adjust_point
+from pdejepa.plan.costs import OPERATING_POINTS, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
@@ -33,12 +33,16 @@ class SpyModel(WorldModel):
         return super().pad_history(z_seen, a_seen)
 
 
+def ke_readouts(probe):
+    return Readouts(probes={"ke": probe})
+
+
 def controller(name="latent-reward", model=None, seed=0):
     model = model or SpyModel()
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
-    return LatentMPPIController(model, OPERATING_POINTS[name], name, probe, mppi=MPPIConfig(n_samples=32), seed=seed,
-                                precision="fp32")  # the same arithmetic on every machine
+    return LatentMPPIController(model, OPERATING_POINTS[name], name, ke_readouts(probe), mppi=MPPIConfig(n_samples=32),
+                                seed=seed, precision="fp32")  # the same arithmetic on every machine
 
 
 def run(ctrl, n_steps=6, b=2):
@@ -67,26 +71,28 @@ def test_target_is_encoded_once_per_episode_and_goals_are_two_native_steps_apart
     assert ctrl.model.encoded.count((200, 21, 21, 2)) == 1 and len(ctrl.model.encoded) == 3
     with torch.inference_mode():
         z_star = WorldModel.encode(ctrl.model, torch.tensor(TARGET.fields, dtype=torch.float32))
-    torch.testing.assert_close(ctrl._cost(10).goal, z_star[[12, 14, 16, 18, 20]])
-    torch.testing.assert_close(ctrl._cost(196).goal, z_star[[198, 199, 199, 199, 199]])
+    torch.testing.assert_close(ctrl._goal(10).latents, z_star[[12, 14, 16, 18, 20]])
+    torch.testing.assert_close(ctrl._goal(196).latents, z_star[[198, 199, 199, 199, 199]])
 
 
 def test_observable_goals_and_the_setpoint():
     ctrl = controller("ke-reward")
     ctrl.reset(TARGET, 1)
     ke = (TARGET.fields ** 2).sum(axis=(1, 2, 3)) / (2 * 21 * 21)
-    np.testing.assert_allclose(ctrl._cost(0).goal.numpy(), ke[[2, 4, 6, 8, 10]], rtol=1e-6)
+    np.testing.assert_allclose(ctrl._goal(0).values["ke"].numpy(), ke[[2, 4, 6, 8, 10]], rtol=1e-6)
     reg = controller("ke-regulate")
     reg.reset(TARGET, 1)
-    assert reg._cost(40).goal.item() == pytest.approx(0.232)
+    assert reg._goal(40).values["ke"].item() == pytest.approx(0.232)
 
 
 def test_deterministic_under_a_seed_and_observable_costs_need_a_probe():
     a1, a2, a3 = (run(controller(seed=s))[1] for s in (5, 5, 6))
     np.testing.assert_array_equal(np.stack(a1), np.stack(a2))
     assert not np.array_equal(np.stack(a1), np.stack(a3))
-    with pytest.raises(ValueError, match="needs a probe"):
+    with pytest.raises(ValueError, match=r"needs the readouts \['ke'\]"):
         LatentMPPIController(SpyModel(), OPERATING_POINTS["ke-reward"], "ke-reward")
+    with pytest.raises(ValueError, match=r"needs the readouts \['field'\]"):
+        LatentMPPIController(SpyModel(), OPERATING_POINTS["field-reward"], "field-reward")
 
 
 def test_a_per_step_probe_must_match_the_planner_horizon():
@@ -94,8 +100,9 @@ def test_a_per_step_probe_must_match_the_planner_horizon():
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(3, d) / d, torch.zeros(3), ProbeInfo("ke", "x", [0.0] * 3, 0.0, per_step=True))
     with pytest.raises(ValueError, match="fitted per step for H = 3"):
-        LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe, mppi=MPPIConfig(horizon=5))
-    ctrl = LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe,
+        LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe),
+                             mppi=MPPIConfig(horizon=5))
+    ctrl = LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe),
                                 mppi=MPPIConfig(n_samples=8, horizon=3))
     _, acts = run(ctrl, n_steps=2)
     assert all(np.isfinite(a).all() for a in acts)
@@ -129,8 +136,9 @@ def test_the_planner_follows_its_cost(goal_action, precision):
         z = model.encode(fields)[:, None]
         z_hist, a_hist = model.pad_history(z, torch.zeros(2, 0))
         reach = probe(model.rollout(z_hist, a_hist, torch.full((2, 5), goal_action)))[:, -1]
-    point = adjust_point(OPERATING_POINTS["ke-regulate"], steps=(5,), setpoint=float(reach[0]))
-    ctrl = LatentMPPIController(model, point, "ke-regulate", probe, mppi=MPPIConfig(n_samples=256), precision=precision)
+    point = adjust_point(OPERATING_POINTS["ke-regulate"], cost="ke:100@5", setpoint=float(reach[0]))
+    ctrl = LatentMPPIController(model, point, "ke-regulate", ke_readouts(probe), mppi=MPPIConfig(n_samples=256),
+                                precision=precision)
     ctrl.reset(TARGET, 2)
     action = ctrl.act(fields.numpy(), 0)
     planned, nominal = _executed_plan_cost(ctrl, 0)
@@ -181,4 +189,4 @@ def controller_with_precision(precision):
     model = SpyModel()
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
-    return LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", probe, precision=precision)
+    return LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe), precision=precision)

@@ -8,11 +8,18 @@ import pytest
 import torch
 
 from pdejepa import metrics
-from pdejepa.plan.costs import OPERATING_POINTS, CostWeights, LatentTracking, ObservableTracking
+from pdejepa.plan.costs import OPERATING_POINTS, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
+from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES, enstrophy, get, kinetic_energy, upper_mean_u
 
 rng = np.random.default_rng(0)
 B, N, H, D = 2, 3, 5, 4
+NY, NX = 21, 21
+M = NY * NX * 2
+
+
+def cost_of(spec, z, a, goal=Goal(), readouts=Readouts(), stride=2):
+    return Objective(spec).bind(goal, readouts, stride)(torch.tensor(z), torch.tensor(a)).numpy()
 
 
 def plain_latent_cost(z, goal, a, alpha, lam, steps, a_ref=2.0):
@@ -24,56 +31,134 @@ def plain_latent_cost(z, goal, a, alpha, lam, steps, a_ref=2.0):
     return out
 
 
-def test_latent_tracking_is_the_papers_formula_with_a_step_subset():
-    z, goal, a = rng.normal(size=(B, N, H, D)), rng.normal(size=(B, H, D)), rng.uniform(0, 4, (B, N, H))
-    for steps, alpha, lam in [(None, 1.0, 0.0), ((3, 4, 5), 0.05, 0.05), ((5,), 2.0, 1.0)]:
-        cost = LatentTracking(CostWeights(alpha, lam, steps=steps), torch.tensor(goal)[:, None])
-        got = cost(torch.tensor(z), torch.tensor(a)).numpy()
-        np.testing.assert_allclose(got, plain_latent_cost(z, goal, a, alpha, lam, steps or range(1, H + 1)))
+def test_latent_term_is_the_papers_formula_with_a_step_subset():
+    z, goal, a = rng.normal(size=(B, N, H, D)), rng.normal(size=(H, D)), rng.uniform(0, 4, (B, N, H))
+    goals = np.broadcast_to(goal, (B, H, D))
+    for spec, alpha, lam, steps in [("latent:1", 1.0, 0.0, None), ("latent:0.05@3-5 + action:0.05", 0.05, 0.05, (3, 4, 5)),
+                                    ("latent:2@5 + action:1", 2.0, 1.0, (5,))]:
+        got = cost_of(spec, z, a, Goal(latents=torch.tensor(goal)))
+        np.testing.assert_allclose(got, plain_latent_cost(z, goals, a, alpha, lam, steps or range(1, H + 1)))
 
 
 def test_fixed_latent_goal_broadcasts_over_the_horizon():
     z, a = rng.normal(size=(B, N, H, D)), rng.uniform(0, 4, (B, N, H))
     star = rng.normal(size=D)
-    got = LatentTracking(CostWeights(1.0, 0.1), torch.tensor(star))(torch.tensor(z), torch.tensor(a)).numpy()
-    ref = plain_latent_cost(z, np.broadcast_to(star, (B, H, D)), a, 1.0, 0.1, range(1, H + 1))
-    np.testing.assert_allclose(got, ref)
+    got = cost_of("latent:1 + action:0.1", z, a, Goal(latents=torch.tensor(star)))
+    np.testing.assert_allclose(got, plain_latent_cost(z, np.broadcast_to(star, (B, H, D)), a, 1.0, 0.1, range(1, H + 1)))
 
 
-def test_observable_tracking_is_the_papers_formula():
+def test_probe_term_is_the_papers_observable_formula():
     z, a = rng.normal(size=(B, N, H, D)), rng.uniform(0, 4, (B, N, H))
     w = rng.normal(size=D)
-    q_star = rng.normal(size=(B, H))
-    readout = lambda zz: zz @ torch.tensor(w)  # noqa: E731
-    for goal, qs in [(torch.tensor(q_star)[:, None], q_star), (torch.tensor(0.232), np.full((B, H), 0.232))]:
-        got = ObservableTracking(CostWeights(100.0, 0.05, steps=(2, 5)), readout, goal)(torch.tensor(z), torch.tensor(a))
+    q_star = rng.normal(size=H)
+    readouts = Readouts(probes={"ke": lambda zz: zz @ torch.tensor(w)})
+    for goal, qs in [(torch.tensor(q_star), np.broadcast_to(q_star, (B, H))), (torch.tensor(0.232), np.full((B, H), 0.232))]:
+        got = cost_of("ke:100@2,5 + action:0.05", z, a, Goal(values={"ke": goal}), readouts)
         ref = np.zeros((B, N))
         for b in range(B):
             for n in range(N):
                 ref[b, n] = 100 * sum((z[b, n, h - 1] @ w - qs[b, h - 1]) ** 2 for h in (2, 5))
                 ref[b, n] += 0.05 * np.sum((a[b, n] - 2.0) ** 2)
-        np.testing.assert_allclose(got.numpy(), ref)
+        np.testing.assert_allclose(got, ref)
+
+
+def field_setup():
+    z, a = rng.normal(size=(B, N, H, D)), rng.uniform(0, 4, (B, N, H))
+    w, bias = rng.normal(size=(D, M)) * 0.1, rng.normal(size=M) * 0.1
+    goal = rng.normal(size=(H, M)) * 0.1
+    readouts = Readouts(field=lambda zz: zz @ torch.tensor(w) + torch.tensor(bias), field_shape=(NY, NX, 2))
+    return z, a, w, bias, goal, readouts
+
+
+def test_field_and_reward_terms_against_plain_formulas():
+    z, a, w, bias, goal, readouts = field_setup()
+    g = Goal(fields=torch.tensor(goal))
+    field_ref, reward_ref, smooth_ref = np.zeros((B, N)), np.zeros((B, N)), np.zeros((B, N))
+    last = np.array([1.0, 3.0])
+    for b in range(B):
+        for n in range(N):
+            for h in range(H):
+                sq = np.sum((z[b, n, h] @ w + bias - goal[h]) ** 2)
+                field_ref[b, n] += sq / (NY * NX)
+                # the Gym's step reward r = -|U - U*|^2 / (2 ny nx) - 0.05 (a - 2)^2, held 2 native steps
+                reward_ref[b, n] -= 2 * (-sq / (2 * NY * NX) - 0.05 * (a[b, n, h] - 2) ** 2)
+                prev = last[b] if h == 0 else a[b, n, h - 1]
+                smooth_ref[b, n] += (a[b, n, h] - prev) ** 2
+    np.testing.assert_allclose(cost_of("field:3", z, a, g, readouts), 3 * field_ref)
+    np.testing.assert_allclose(cost_of("reward", z, a, g, readouts), reward_ref)
+    np.testing.assert_allclose(cost_of("field:1 + reward:2", z, a, g, readouts), field_ref + 2 * reward_ref)
+    got = cost_of("smooth:0.5", z, a, Goal(last_action=torch.tensor(last)))
+    np.testing.assert_allclose(got, 0.5 * smooth_ref)
+    first = cost_of("smooth", z, a)  # no action executed yet: differences within the plan only
+    np.testing.assert_allclose(first, np.square(np.diff(a, axis=-1)).sum(axis=-1))
+
+
+def test_observables_of_the_decoded_field():
+    z, a, w, bias, goal, readouts = field_setup()
+    q_star = rng.normal(size=H)
+    got = cost_of("field-ke:10 + field-upper-u:2@1", z, a, Goal(values={"ke": torch.tensor(q_star),
+                                                                       "upper-u": torch.tensor(0.3)}), readouts)
+    dec = (z @ w + bias).reshape(B, N, H, NY, NX, 2)
+    ref = 10 * ((kinetic_energy(dec) - q_star) ** 2).sum(-1) + 2 * (upper_mean_u(dec)[..., 0] - 0.3) ** 2
+    np.testing.assert_allclose(got, ref)
+
+
+def test_the_field_is_decoded_once_per_cost_call():
+    z, a, w, bias, goal, _ = field_setup()
+    calls = []
+    readouts = Readouts(field=lambda zz: calls.append(1) or zz @ torch.tensor(w), field_shape=(NY, NX, 2))
+    cost_of("field:1 + reward + field-ke:1", z, a, Goal(fields=torch.tensor(goal), values={"ke": torch.tensor(0.1)}),
+            readouts)
+    assert len(calls) == 1
+
+
+@pytest.mark.parametrize("spec, msg", [
+    ("", "at least one term"), ("latent:", "bad cost term"), ("latent:-1", "finite number >= 0"),
+    ("latent:nan", "finite number >= 0"), ("velocity:1", "unknown cost term 'velocity'"),
+    ("latent:1@0", "distinct steps from 1 up"), ("latent:1@5,5", "distinct steps"), ("latent:1@x", "bad cost term"),
+    ("latent:1 + ", "bad cost term"), ("ke:1:2", "bad cost term"),
+])
+def test_bad_cost_strings_are_clear_errors(spec, msg):
+    with pytest.raises(ValueError, match=msg):
+        parse_cost(spec)
+
+
+def test_parse_reads_weights_and_steps():
+    assert parse_cost("latent:1@5 + action:0.01") == (WeightedTerm("latent", 1.0, (5,)), WeightedTerm("action", 0.01, None))
+    assert parse_cost(" reward ") == (WeightedTerm("reward", 1.0, None),)
+    assert parse_cost("ke:1e2@3-5") == (WeightedTerm("ke", 100.0, (3, 4, 5)),)
+    assert Objective("field:1 + ke:2 + field-enstrophy + latent").needs("readout") == {"field", "ke"}
+    assert Objective("field:1 + ke:2 + field-enstrophy + latent").needs("goal") == {"field", "ke", "enstrophy", "latent"}
 
 
 def test_step_subset_out_of_range_is_an_error():
     with pytest.raises(ValueError, match="1..5"):
-        LatentTracking(CostWeights(1.0, 0.0, steps=(0, 6)), torch.zeros(D))(torch.zeros(B, N, H, D), torch.zeros(B, N, H))
-    with pytest.raises(ValueError, match="at least one rollout step"):
-        CostWeights(1.0, 0.0, steps=())
-    with pytest.raises(ValueError, match="must be >= 0"):
-        CostWeights(1.0, -0.05)
+        Objective("latent:1@6").check_horizon(5)
+    with pytest.raises(ValueError, match="1..5"):
+        cost_of("latent:1@2,6", rng.normal(size=(B, N, H, D)), np.zeros((B, N, H)), Goal(latents=torch.zeros(D)))
 
 
-def test_the_papers_operating_points():
+def test_setpoints_need_a_fixed_goal_of_one_observable():
+    with pytest.raises(ValueError, match="only to regulation"):
+        OperatingPoint("ke:1", setpoint=0.2)
+    with pytest.raises(ValueError, match="goal of one observable"):
+        OperatingPoint("latent:1", fixed=True, setpoint=0.2)
+    with pytest.raises(ValueError, match="temperature"):
+        OperatingPoint("ke:1", temperature=0.0)
+    assert OperatingPoint("ke:1 + action:0.1", fixed=True, setpoint=0.2).setpoint == 0.2
+
+
+def test_the_papers_operating_points_are_cost_strings():
     p = OPERATING_POINTS
-    assert (p["latent-tracking"].weights.scale, p["latent-tracking"].weights.action_weight) == (1.0, 0.0)
-    assert (p["latent-reward"].weights.scale, p["latent-reward"].weights.action_weight) == (0.05, 0.05)
-    assert (p["ke-reward"].weights.scale, p["ke-reward"].weights.action_weight, p["ke-reward"].temperature) == (1.0, 0.05, 0.1)
-    assert (p["ke-tracking"].weights.scale, p["ke-tracking"].weights.action_weight) == (100.0, 0.05)
-    assert (p["ke-aperiodic"].weights.scale, p["ke-aperiodic"].weights.action_weight, p["ke-aperiodic"].temperature) == (1.0, 0.0, 0.004)
+    assert p["latent-tracking"].cost == "latent:1" and p["latent-reward"].cost == "latent:0.05 + action:0.05"
+    assert (p["ke-reward"].cost, p["ke-reward"].temperature) == ("ke:1 + action:0.05", 0.1)
+    assert p["ke-tracking"].cost == "ke:100 + action:0.05"
+    assert (p["ke-aperiodic"].cost, p["ke-aperiodic"].temperature) == ("ke:1", 0.004)
     assert p["ke-regulate"].setpoint == 0.232 and p["ke-regulate"].fixed and p["latent-regulate"].fixed
     # our choice (docs/planning.md): score the last rollout step only
-    assert p["latent-regulate"].weights.steps == (5,)
+    assert p["latent-regulate"].cost == "latent:1@5 + action:0.01"
+    assert p["field-reward"].cost == "reward"
+    assert MPPIConfig.temperature == 0.1  # the one default temperature
 
 
 def test_kinetic_energy_is_the_paper_formula_on_numpy_and_torch():
@@ -94,7 +179,9 @@ def test_enstrophy_of_solid_body_rotation_and_upper_mean_u():
     g[10:, :, 0] = 3.0
     g[:10, :, 0] = -1.0
     assert upper_mean_u(g) == pytest.approx(3.0)
-    assert set(OBSERVABLES) >= {"ke", "enstrophy", "upper-u"}
+    assert set(OBSERVABLES) >= {"ke", "enstrophy", "upper-u", "centre-u", "centre-v"}
+    g[10, 10] = (0.7, -0.2)
+    assert (get("centre-u")(g), get("centre-v")(g)) == (0.7, -0.2)
     with pytest.raises(ValueError, match="unknown observable"):
         get("vorticity")
 

@@ -18,9 +18,10 @@ from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import CONTROLLERS, load_model
-from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, adjust_point
+from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.plan.probe import VARIANTS
 
 
 def resolve_target(spec: str) -> Target:
@@ -35,32 +36,22 @@ def resolve_target(spec: str) -> Target:
     return load_target(spec)
 
 
-def _floats(text: str) -> tuple[float, float]:
-    try:
-        scale, action_weight = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected SCALE,LAMBDA_A (two numbers), got {text!r}") from None
-    return scale, action_weight
-
-
-def _ints(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated step numbers, got {text!r}") from None
-
-
 def operating_point(args) -> OperatingPoint | None:
-    """The named operating point with the command line's cost options applied (None: a baseline)."""
+    """The named operating point with the command line's cost options applied (None: a
+    baseline); ``latent-mppi`` is built from them alone."""
+    fixed = True if (args.fixed or args.setpoint is not None) else None
+    overrides = (args.cost, args.temperature, args.setpoint, fixed)
+    if args.controller == GENERIC:
+        if args.cost is None:
+            raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
+        return adjust_point(OperatingPoint(args.cost), None, args.temperature, args.setpoint, fixed)
     point = OPERATING_POINTS.get(args.controller)
-    overrides = (args.weights, args.cost_steps, args.temperature, args.setpoint)
     if point is None:
-        if any(v is not None for v in overrides):
-            raise ValueError(f"--weights/--cost-steps/--temperature/--setpoint apply to latent-MPPI "
+        if any(v is not None for v in overrides) or args.readout != "clean":
+            raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--readout apply to latent-MPPI "
                              f"controllers, not {args.controller}")
         return None
-    scale, action_weight = args.weights or (None, None)
-    return adjust_point(point, scale, action_weight, args.cost_steps, args.temperature, args.setpoint)
+    return adjust_point(point, *overrides)
 
 
 def add_parser(sub) -> None:
@@ -84,16 +75,20 @@ def add_parser(sub) -> None:
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="predictor precision; auto (default): bf16 autocast where the CPU has AMX-BF16 (or on a "
                    "bf16 GPU), else fp32; results.json records the choice")
-    p.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES), help="probe of observable costs")
+    p.add_argument("--readout", default="clean", choices=VARIANTS,
+                   help="which fitted readouts the cost reads: clean (default) or robust (fitted on corrupted "
+                   "measurements too: `probe fit --corruption`)")
     p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
                    help="projected-gradient iterations of `optimal`")
     cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
-    cost.add_argument("--weights", type=_floats, default=None, metavar="SCALE,LAMBDA_A",
-                      help="alpha (latent) or beta (observable), and the action weight lambda_a")
-    cost.add_argument("--cost-steps", type=_ints, default=None, metavar="H1,H2,...",
-                      help="scored rollout steps, 1-based (default all of 1..H)")
+    cost.add_argument("--cost", default=None, metavar="SPEC",
+                      help='a weighted sum of terms, e.g. "field:1 + action:0.05", "ke:100 + action:0.05", '
+                      '"latent:1@5 + action:0.01", "reward" (docs/planning.md); required by latent-mppi')
     cost.add_argument("--temperature", type=float, default=None, help="MPPI temperature lambda_T")
-    cost.add_argument("--setpoint", type=float, default=None, help="the scalar q* of observable regulation")
+    cost.add_argument("--fixed", action="store_true",
+                      help="hold the target's final field as the goal of every rollout step (regulation)")
+    cost.add_argument("--setpoint", type=float, default=None,
+                      help="a scalar q* as the goal of the cost's observable term (regulation)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--force", action="store_true", help="replace the results of an earlier evaluation in --out")
@@ -113,7 +108,13 @@ def add_parser(sub) -> None:
                         "the val split, and save the probe beside the checkpoint.")
     f.add_argument("--checkpoint", required=True)
     f.add_argument("--data", required=True, help="trajectory HDF5 file")
-    f.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
+    f.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES) + ["field"],
+                   help="what the readout reads: an observable (a scalar probe) or the whole velocity field")
+    f.add_argument("--corruption", default=None, metavar="MIX",
+                   help="also fit on latents of corrupted measurements, e.g. noise:0.05-0.15,missing:0.05-0.25 "
+                   "(per trajectory one of clean or a listed model, its level drawn from the range); saved as "
+                   "the robust readout (probe-NAME-robust), used by `evaluate --readout robust`")
+    f.add_argument("--seed", type=int, default=0, help="seed of the corruption draws (default 0)")
     f.add_argument("--horizon", type=int, default=MPPIConfig.horizon, help="predictor rollout steps (default 5)")
     f.add_argument("--max-trajectories", type=int, default=600, help="cap on train trajectories used")
     f.add_argument("--shared", action="store_true",
@@ -128,6 +129,16 @@ def add_parser(sub) -> None:
     k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
     k.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
     k.set_defaults(func=run_probe_check)
+    g = psub.add_parser("figure", help="decoded fields beside the true ones (the field readout)",
+                        description="Replay the target's schedule (held as the planner holds actions) from one "
+                        "seeded initial state and draw, at a few frames, the target's field, the true one, and "
+                        "the field readout of the predictor's rollout latents at h = 1 and 5.")
+    g.add_argument("--checkpoint", required=True)
+    g.add_argument("--target", default="linear", help="linear, A, B, C, random:K, FILE.npy or constant:X")
+    g.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    g.add_argument("--readout", default="clean", choices=VARIANTS)
+    g.add_argument("--out", type=Path, default=Path("docs/figures/decoded_fields.png"))
+    g.set_defaults(func=run_probe_figure)
 
 
 def run_evaluate(args) -> int:
@@ -141,7 +152,7 @@ def run_evaluate(args) -> int:
         target=resolve_target(args.target or ("constant:2.5" if regulating else "linear")),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
         zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
-        precision=args.precision, observable=args.observable,
+        precision=args.precision, readout=args.readout,
         optimal=OptimalConfig(iterations=args.optimal_iterations), optimum=args.optimum)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
     print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
@@ -154,14 +165,16 @@ def run_compare(args) -> int:
 
 
 def run_probe_fit(args) -> int:
+    from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
-    from pdejepa.plan.observables import get
-    from pdejepa.plan.probe import LinearProbe, r2_score
+    from pdejepa.eval.readout_study import observable_errors, readout_targets
+    from pdejepa.plan.probe import LinearProbe
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
     if args.horizon < 1 or args.max_trajectories < 2:
         raise ValueError(f"probe fit needs --horizon >= 1 and --max-trajectories >= 2, got {args.horizon} "
                          f"and {args.max_trajectories}")
+    mix = parse_corruption_mix(args.corruption) if args.corruption else None
     model, ckpt = load_model(args.checkpoint)
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
@@ -169,19 +182,30 @@ def run_probe_fit(args) -> int:
     n_fit = max(1, int(round(0.8 * len(train))))
     if n_fit >= len(train) or not test:
         raise ValueError("the probe needs at least 2 train and 1 val trajectories")
-    obs = get(args.observable)
-    sets = [dataset_rollout_latents(model, data, idx, obs, args.horizon)
-            for idx in (train[:n_fit], train[n_fit:], test)]
-    probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id,
-                            per_step=not args.shared).with_test_score(*sets[2])
+    target = readout_targets(args.observable)
+
+    def latents(idx, corruption=mix):
+        return dataset_rollout_latents(model, data, idx, target, args.horizon, corruption=corruption, seed=args.seed)
+
+    sets = [latents(train[:n_fit]), latents(train[n_fit:])]
+    probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id, per_step=not args.shared,
+                            corruption=None if mix is None else mix.spec)
+    z_test, y_test = latents(test, None)  # held out, clean measurements
+    probe = probe.with_test_score(z_test, y_test)
     stem = probe.save(ckpt)
-    z_test, y_test = sets[2]
-    by_step = [r2_score(probe(z_test.float())[:, h], y_test[:, h]) for h in range(y_test.shape[1])]
-    print(json.dumps({"probe": str(stem), "observable": args.observable, "per_step": probe.info.per_step,
-                      "ridge": probe.info.ridge, "r2_validation": probe.info.r2_validation,
-                      "r2_heldout": probe.info.r2_test, "r2_heldout_by_step": by_step,
-                      "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}},
-                     indent=2))
+    report = {"probe": str(stem), "observable": args.observable, "variant": probe.info.variant,
+              "corruption": probe.info.corruption, "per_step": probe.info.per_step, "ridge": probe.info.ridge,
+              "r2_validation": probe.info.r2_validation, "r2_heldout": probe.info.r2_test,
+              "r2_heldout_by_step": [probe.score(z_test[:, h], y_test[:, h]) for h in range(y_test.shape[1])],
+              "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}}
+    if mix is not None:
+        z_bad, y_bad = latents(test)
+        report["r2_heldout_corrupted"] = probe.score(z_bad, y_bad)
+    if args.observable == "field":
+        report["heldout_field_rmse_by_step"] = (probe(z_test.float()).reshape(y_test.shape) - y_test) \
+            .square().mean(dim=(0, 2, 3, 4)).sqrt().tolist()
+        report["observables"] = observable_errors(probe, *sets[0], *sets[1], z_test, y_test)
+    print(json.dumps(report, indent=2))
     return 0
 
 
@@ -197,4 +221,18 @@ def run_probe_check(args) -> int:
     errors, truths = replay_probe_errors(model, probe, target, seeds, get(args.observable), horizon)
     print(json.dumps({"probe": str(ckpt), "observable": args.observable, "target": target.name, "seeds": len(seeds),
                       **summarise_errors(errors, truths, model.config.stride)}, indent=2))
+    return 0
+
+
+def run_probe_figure(args) -> int:
+    from pdejepa.eval.probe_check import replay_fields
+    from pdejepa.eval.readout_study import plot_decoded_fields
+    from pdejepa.plan.probe import LinearProbe
+
+    model, ckpt = load_model(args.checkpoint)
+    probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
+    target = resolve_target(args.target)
+    fields, actions = replay_fields(target, [args.seed], model.config.stride)
+    path = plot_decoded_fields(model, probe, target.fields, fields[0].numpy(), actions[0].numpy(), args.out)
+    print(path)
     return 0

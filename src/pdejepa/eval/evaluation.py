@@ -40,7 +40,7 @@ class Evaluation:
     mppi: MPPIConfig = MPPIConfig()
     mppi_seed: int = 0
     precision: str = "auto"
-    observable: str = "ke"
+    readout: str = "clean"  # which fitted readouts an observable or field cost reads
     optimal: OptimalConfig = field(default_factory=OptimalConfig)
     optimum: str | None = None  # results of `optimal` on the same task, for regret
 
@@ -67,7 +67,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
     with files.exclusive(out, "evaluation output"):
         check_output(out, force)  # again under the lock: another writer may have finished meanwhile
         controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
-                                      mppi=ev.mppi, observable=ev.observable, optimal=ev.optimal, point=ev.point)
+                                      mppi=ev.mppi, optimal=ev.optimal, point=ev.point, readout=ev.readout)
         optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
         if optimum is not None and set(ev.seeds) - set(optimum):
             raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
@@ -91,6 +91,8 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "mppi_seed": ev.mppi_seed, "mppi_samples": ev.mppi.n_samples,
                    "precision": getattr(controller, "precision", None),
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
+                   "cost_terms": None if ev.point is None else ev.point.objective.describe(),
+                   "readouts": None if ev.point is None else dict(controller.readouts.record),
                    "optimal": dataclasses.asdict(ev.optimal) if ev.controller == "optimal" else None,
                    "optimum": ev.optimum}
         report.write_results(out, results, records, summary)

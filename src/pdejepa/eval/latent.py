@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from pdejepa.eval.controllers import Controller
-from pdejepa.plan.costs import LatentTracking, ObservableTracking, OperatingPoint
+from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.plan.observables import get as get_observable
 
@@ -45,24 +45,28 @@ def resolve_precision(precision: str, device: torch.device) -> str:
 class LatentMPPIController(Controller):
     """MPPI in the latent space of ``model`` (a WorldModel) for an operating point.
 
-    Observable costs need ``readout`` (a probe of the point's observable for this checkpoint).
-    ``precision`` "bf16" runs the predictor's layers in bfloat16 (the latents stay float32);
-    "auto" picks it where the hardware makes it faster (:func:`resolve_precision`).
+    ``readouts`` (:class:`pdejepa.plan.costs.Readouts`) holds what the point's cost reads: the
+    field readout and the scalar probes of its observable terms, fitted for this checkpoint.
+    ``precision`` "bf16" runs the predictor's layers in bfloat16 (the latents and readouts stay
+    float32); "auto" picks it where the hardware makes it faster (:func:`resolve_precision`).
     """
 
-    def __init__(self, model, point: OperatingPoint, name: str, readout=None, observable: str = "ke",
+    def __init__(self, model, point: OperatingPoint, name: str, readouts: Readouts = Readouts(),
                  mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "auto") -> None:
-        if point.interface == "observable" and readout is None:
-            raise ValueError(f"{name} needs a probe of the {observable!r} observable")
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-        steps = getattr(readout, "steps", None)
-        if point.interface == "observable" and steps is not None and steps != mppi.horizon:
-            raise ValueError(f"the {observable!r} probe was fitted per step for H = {steps}, "
-                             f"but the planner's horizon is {mppi.horizon}")
-        point.weights.step_mask(mppi.horizon, torch.zeros(()))  # scored steps within 1..H, checked before any episode
-        self.model, self.point, self.name, self.readout = model, point, name, readout
-        self.observable = get_observable(observable)
+        self.objective = point.objective
+        needed = self.objective.needs("readout")
+        missing = sorted(n for n in needed if (readouts.field is None if n == "field" else n not in readouts.probes))
+        if missing:
+            raise ValueError(f"{name} (cost {point.cost!r}) needs the readouts {missing} of this checkpoint")
+        for readout in [readouts.field, *readouts.probes.values()]:
+            steps = getattr(readout, "steps", None)
+            if readout is not None and steps is not None and steps != mppi.horizon:
+                raise ValueError(f"a readout was fitted per step for H = {steps}, but the planner's horizon "
+                                 f"is {mppi.horizon}")
+        self.objective.check_horizon(mppi.horizon)  # scored steps within 1..H, checked before any episode
+        self.model, self.point, self.name, self.readouts = model, point, name, readouts
         self.mppi = dataclasses.replace(mppi, temperature=point.temperature)
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
@@ -75,23 +79,33 @@ class LatentMPPIController(Controller):
         self.plan = initial_plan(n_episodes, self.mppi, device=self.device)
         self.z_seen = self.a_seen = self.last_action = None
         fields = torch.as_tensor(np.array(target.fields), dtype=torch.float32, device=self.device)
-        if self.point.interface == "latent":
-            # fixed-field stabilisation holds the target's final field
-            self.goals = self.model.encode(fields[-1:] if self.point.fixed else fields).float()
-        elif self.point.fixed:
-            self.goals = torch.tensor([self.point.setpoint], device=self.device)
-        else:
-            self.goals = torch.as_tensor(self.observable(fields.double()), dtype=torch.float32, device=self.device)
+        if self.point.fixed:  # fixed-field stabilisation holds the target's final field
+            fields = fields[-1:]
+        self.goals = {}
+        for part in self.objective.needs("goal"):
+            if part == "latent":
+                self.goals[part] = self.model.encode(fields).float()
+            elif part == "field":
+                self.goals[part] = fields.reshape(fields.shape[0], -1)
+            elif self.point.setpoint is not None:
+                self.goals[part] = torch.tensor([self.point.setpoint], device=self.device)
+            else:
+                self.goals[part] = torch.as_tensor(get_observable(part)(fields.double()), dtype=torch.float32,
+                                                   device=self.device)
+
+    def _goal(self, t: int) -> Goal:
+        """The goal of control step t: frames t + stride * h, h = 1..H (clamped to the episode)."""
+        h = torch.arange(1, self.mppi.horizon + 1, device=self.device)
+        goal = {}
+        for part, values in self.goals.items():
+            idx = (t + self.stride * h).clamp(max=values.shape[0] - 1)
+            goal[part] = values[0] if self.point.fixed else values[idx]
+        latents, fields = goal.pop("latent", None), goal.pop("field", None)
+        return Goal(latents, fields, goal, self.last_action)
 
     def _cost(self, t: int):
-        """The cost of control step t: goals at frames t + stride * h, h = 1..H (clamped to the episode)."""
-        h = torch.arange(1, self.mppi.horizon + 1, device=self.device)
-        idx = (t + self.stride * h).clamp(max=self.goals.shape[0] - 1)
-        goal = self.goals[0] if self.point.fixed else self.goals[idx]
-        if self.point.interface == "latent":
-            return LatentTracking(self.point.weights, goal)
-        return ObservableTracking(self.point.weights, self.readout, goal)
-
+        """The planner's cost of control step t."""
+        return self.objective.bind(self._goal(t), self.readouts, self.stride)
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
         fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)

@@ -8,12 +8,12 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalConfig, OptimalController
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint
+from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 
 BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
-CONTROLLERS = BASELINES + tuple(OPERATING_POINTS)
+CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 
 
 def load_model(checkpoint: str | Path):
@@ -27,12 +27,29 @@ def load_model(checkpoint: str | Path):
     return WorldModel.load(ckpt), ckpt
 
 
+def load_readouts(ckpt: Path, model, point: OperatingPoint, variant: str = "clean") -> Readouts:
+    """The readouts ``point``'s cost reads (the field readout, scalar probes), in ``variant``
+    (clean or robust), with a JSON record of each fit."""
+    probes, record, field = {}, {}, None
+    for name in sorted(point.objective.needs("readout")):
+        probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
+        record[name] = {"variant": variant, "corruption": probe.info.corruption, "per_step": probe.info.per_step,
+                        "r2_test": probe.info.r2_test, "ridge": probe.info.ridge}
+        if name == "field":
+            field = probe
+        else:
+            probes[name] = probe
+    shape = tuple(field.info.out_shape) if field is not None else Readouts.field_shape
+    return Readouts(field, shape, probes, record)
+
+
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "auto",
                      mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
-                     observable: str = "ke", point: OperatingPoint | None = None) -> Controller:
+                     point: OperatingPoint | None = None, readout: str = "clean") -> Controller:
     """A controller by name. ``constant-X`` accepts any X in [0, 4]; latent-MPPI points load the
-    checkpoint (and, for observable costs, its probe of ``observable``); ``point`` replaces the
-    named operating point's weights (see :func:`pdejepa.plan.costs.adjust_point`)."""
+    checkpoint and the readouts their cost reads (``readout``: the clean or robust ones);
+    ``point`` replaces the named operating point (see :func:`pdejepa.plan.costs.adjust_point`);
+    ``latent-mppi`` needs one."""
     if name.startswith("constant-"):
         try:
             value = float(name.split("-", 1)[1])
@@ -45,13 +62,12 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return TrueModelMPPI(mppi, seed=seed)
     if name == "optimal":
         return OptimalController(optimal)
-    if name not in OPERATING_POINTS:
+    if name not in OPERATING_POINTS and name != GENERIC:
         raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)} (or constant-X)")
+    if name == GENERIC and point is None:
+        raise ValueError(f"controller {GENERIC} needs its cost: pass --cost, e.g. --cost \"field:1 + action:0.05\"")
     if checkpoint is None:
         raise ValueError(f"controller {name} plans with a world model: pass --checkpoint")
     model, ckpt = load_model(checkpoint)
     point = point or OPERATING_POINTS[name]
-    probe = None
-    if point.interface == "observable":
-        probe = LinearProbe.load(ckpt, observable, model.checkpoint_id, model.config.latent_dim)
-    return LatentMPPIController(model, point, name, probe, observable, mppi, seed, precision)
+    return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)

@@ -1,139 +1,329 @@
-"""Planner costs: the only thing a control task changes (paper, eqs. latent-cost and
-observable-cost).
+"""Planner objectives: a weighted sum of cost terms, written as a string, the only thing a
+control task changes (paper, eqs. latent-cost and observable-cost, generalised).
 
-A cost is a callable ``(predictions, actions (B, N, H)) -> (B, N)``, lower is better. The
-goal (target latents, target observable values, a fixed latent or a scalar setpoint) is
-bound into the cost object; the planner and the world model never see it. Goals broadcast
-against the predictions, so a fixed target is just a goal without a horizon axis.
+    "latent:1"                   alpha ||z_hat - z*||^2 (the paper's latent-L2 cost)
+    "ke:100 + action:0.05"       beta (q_hat(z_hat) - q*)^2 + lambda_a (a - a_ref)^2
+    "field:1 + action:0.05"      the decoded field's squared error to the goal field
+    "latent:1@5 + action:0.01"   @ selects the scored rollout steps (1-based; 5, 3,4,5 or 3-5)
+    "reward"                     the Gym's reward itself, on decoded fields
+
+Grammar: ``TERM [+ TERM ...]``, ``TERM = NAME[:WEIGHT][@STEPS]`` (weight >= 0, default 1;
+steps default all of 1..H). Terms (:data:`TERMS`; each value is (B, N, H) per rollout step,
+summed over the scored steps and weighted):
+
+* ``latent``: ||z_hat_h - z*_h||^2 (L2 to the encoded goal latents);
+* ``field``: ||U_hat_h - U*_h||^2 / (ny nx), the decoded field's squared velocity error per
+  grid point, in physical units (velocity^2); the Gym's reward scores the same sum / 2;
+* any registered observable, e.g. ``ke``: (q_hat(z_hat_h) - q*_h)^2 read by its scalar probe;
+* ``field-OBS``, e.g. ``field-ke``: the same, with q computed from the decoded field;
+* ``action``: (a_h - a_ref)^2, a_ref = 2 (the Gym's);
+* ``smooth``: (a_h - a_{h-1})^2, a_0 the action executed last (none before the first);
+* ``reward``: minus the Gym's reward of the held native steps on decoded fields,
+  stride * (||U_hat_h - U*_h||^2 / (2 ny nx) + (lambda_a / 2) (a_h - a_ref)^2).
+
+A cost is a callable ``(predictions (B, N, H, D), actions (B, N, H)) -> (B, N)``, lower is
+better, bound to one control step's :class:`Goal` and the readouts it needs. The planner and
+the world model never see the goal; a new goal is a new cost, and a new term one small class
+and a registry line.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from dataclasses import dataclass, field
-from typing import Callable
+import re
+from dataclasses import dataclass
+from typing import Callable, Mapping
 
 import torch
 
-Readout = Callable[[torch.Tensor], torch.Tensor]  # latents (..., D) -> observable (...)
+from pdejepa.metrics import A_REF, LAMBDA_A
+from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.observables import OBSERVABLES
+
+Readout = Callable[[torch.Tensor], torch.Tensor]  # latents (..., H, D) -> (..., H[, M])
 
 
 @dataclass(frozen=True)
-class CostWeights:
-    """Weights of a tracking cost: ``scale`` is alpha (latent) or beta (observable);
-    ``steps`` is the scored subset of rollout steps (1-based, None = all of 1..H)."""
+class Goal:
+    """One control step's goal, each part broadcastable against (B, N, H, ...) predictions:
+    (H, ...) for a tracked sequence, without the H axis for a fixed goal (a 0-d setpoint)."""
 
-    scale: float
-    action_weight: float  # lambda_a
-    a_ref: float = 2.0
-    steps: tuple[int, ...] | None = None
-
-    def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (self.scale, self.action_weight, self.a_ref)):
-            raise ValueError(f"cost weights must be finite numbers, got {self}")
-        if self.scale < 0 or self.action_weight < 0:
-            raise ValueError(f"cost weights must be >= 0, got {self}")
-        if self.steps is not None and not self.steps:
-            raise ValueError("cost steps must name at least one rollout step (None = all)")
-
-    def step_mask(self, horizon: int, like: torch.Tensor) -> torch.Tensor:
-        """(H,) 0/1 selector of the scored rollout steps."""
-        if self.steps is None:
-            return torch.ones(horizon, dtype=like.dtype, device=like.device)
-        if any(not 1 <= s <= horizon for s in self.steps):
-            raise ValueError(f"cost steps {self.steps} must lie in 1..{horizon}")
-        mask = torch.zeros(horizon, dtype=like.dtype, device=like.device)
-        mask[[s - 1 for s in self.steps]] = 1.0
-        return mask
-
-
-def action_penalty(actions: torch.Tensor, w: CostWeights) -> torch.Tensor:
-    """lambda_a * sum_h (a_h - a_ref)^2 over all H actions: (B, N, H) -> (B, N)."""
-    return w.action_weight * (actions - w.a_ref).square().sum(dim=-1)
+    latents: torch.Tensor | None = None  # (H, D) or (D,)
+    fields: torch.Tensor | None = None  # (H, ny * nx * 2) or (ny * nx * 2,), flattened
+    values: Mapping[str, torch.Tensor] = dataclasses.field(default_factory=dict)  # observable -> (H,) or ()
+    last_action: torch.Tensor | None = None  # (B,) executed at the previous control step
 
 
 @dataclass(frozen=True)
-class LatentTracking:
-    """alpha * sum_{h in H} ||z_hat_{t+h} - z*_{t+h}||^2 + action penalty.
+class Readouts:
+    """How predictions are read: ``field`` decodes latents to flattened fields of
+    ``field_shape``; ``probes`` maps an observable to its scalar probe; ``record`` describes
+    them (for results.json)."""
 
-    predictions (B, N, H, D); goal broadcastable to them: (B, 1, H, D) for a tracked
-    sequence, (D,) for a fixed encoded field.
-    """
+    field: Readout | None = None
+    field_shape: tuple[int, int, int] = (21, 21, 2)
+    probes: Mapping[str, Readout] = dataclasses.field(default_factory=dict)
+    record: Mapping[str, dict] = dataclasses.field(default_factory=dict)
 
-    weights: CostWeights
-    goal: torch.Tensor
 
-    def __call__(self, predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        err = (predictions - self.goal).square().sum(dim=-1)  # (B, N, H)
-        mask = self.weights.step_mask(err.shape[-1], err)
-        return self.weights.scale * (err * mask).sum(dim=-1) + action_penalty(actions, self.weights).to(err.dtype)
+class Scored:
+    """One batch of candidate predictions with each readout applied at most once."""
+
+    def __init__(self, latents: torch.Tensor, actions: torch.Tensor, goal: Goal, readouts: Readouts,
+                 stride: int) -> None:
+        self.latents, self.actions, self.goal, self.readouts, self.stride = latents, actions, goal, readouts, stride
+
+    @functools.cached_property
+    def fields(self) -> torch.Tensor:
+        """Decoded fields (B, N, H, ny * nx * 2)."""
+        return self.readouts.field(self.latents)
+
+    def field_error(self) -> torch.Tensor:
+        """||U_hat_h - U*_h||^2 / (ny nx): (B, N, H)."""
+        ny, nx, _ = self.readouts.field_shape
+        return (self.fields - self.goal.fields).square().sum(dim=-1) / (ny * nx)
+
+    def probe(self, name: str) -> torch.Tensor:
+        return self.readouts.probes[name](self.latents)
+
+
+class Term:
+    """A cost term: ``per_step`` maps :class:`Scored` to (B, N, H). ``goal`` names the goal
+    part it compares with, ``readout`` what it reads ("field", "probe" or None)."""
+
+    goal: str | None = None
+    readout: str | None = None
+
+    def per_step(self, s: Scored) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class LatentTerm(Term):
+    goal = "latent"
+
+    def per_step(self, s):
+        return (s.latents - s.goal.latents).square().sum(dim=-1)
+
+
+class FieldTerm(Term):
+    goal, readout = "field", "field"
+
+    def per_step(self, s):
+        return s.field_error()
+
+
+class ProbeTerm(Term):
+    readout = "probe"
+
+    def __init__(self, observable: str) -> None:
+        self.goal = self.observable = observable
+
+    def per_step(self, s):
+        return (s.probe(self.observable) - s.goal.values[self.observable]).square()
+
+
+class FieldObservableTerm(Term):
+    readout = "field"
+
+    def __init__(self, observable: str) -> None:
+        self.goal = self.observable = observable
+
+    def per_step(self, s):
+        fields = s.fields.reshape(*s.fields.shape[:-1], *s.readouts.field_shape)
+        return (OBSERVABLES[self.observable](fields) - s.goal.values[self.observable]).square()
+
+
+class ActionTerm(Term):
+    def per_step(self, s):
+        return (s.actions - A_REF).square()
+
+
+class SmoothTerm(Term):
+    def per_step(self, s):
+        a = s.actions
+        if s.goal.last_action is None:
+            return torch.cat((torch.zeros_like(a[..., :1]), a.diff(dim=-1).square()), dim=-1)
+        previous = s.goal.last_action.to(a.dtype)[:, None, None].expand(*a.shape[:2], 1)
+        return torch.cat((previous, a), dim=-1).diff(dim=-1).square()
+
+
+class RewardTerm(Term):
+    goal, readout = "field", "field"
+
+    def per_step(self, s):
+        return s.stride * (s.field_error() / 2 + LAMBDA_A / 2 * (s.actions - A_REF).square())
+
+
+TERMS: dict[str, Callable[[], Term]] = {
+    "latent": LatentTerm, "field": FieldTerm, "action": ActionTerm, "smooth": SmoothTerm, "reward": RewardTerm,
+    **{name: functools.partial(ProbeTerm, name) for name in OBSERVABLES},
+    **{f"field-{name}": functools.partial(FieldObservableTerm, name) for name in OBSERVABLES},
+}
+
+_TERM = re.compile(r"^(?P<name>[a-z][a-z0-9-]*)(?::(?P<weight>[^@:]+))?(?:@(?P<steps>[0-9,\- ]+))?$")
 
 
 @dataclass(frozen=True)
-class ObservableTracking:
-    """beta * sum_{h in H} (q(z_hat_{t+h}) - q*_{t+h})^2 + action penalty.
+class WeightedTerm:
+    name: str
+    weight: float
+    steps: tuple[int, ...] | None  # scored rollout steps, 1-based (None: all)
 
-    ``readout`` maps predictions (B, N, H, D) to (B, N, H); goal broadcastable to that:
-    (B, 1, H) for a tracked sequence, a 0-d tensor for a scalar setpoint.
-    """
+    @property
+    def term(self) -> Term:
+        return TERMS[self.name]()
 
-    weights: CostWeights
-    readout: Readout = field(repr=False)
-    goal: torch.Tensor
 
-    def __call__(self, predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        err = (self.readout(predictions) - self.goal).square()  # (B, N, H)
-        mask = self.weights.step_mask(err.shape[-1], err)
-        return self.weights.scale * (err * mask).sum(dim=-1) + action_penalty(actions, self.weights).to(err.dtype)
+def _steps(text: str, spec: str) -> tuple[int, ...]:
+    steps = []
+    for part in text.replace(" ", "").split(","):
+        lo, _, hi = part.partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: expected e.g. @5, @3,4,5 or @3-5")
+        steps.extend(range(int(lo), int(hi or lo) + 1))
+    if not steps or min(steps) < 1 or len(set(steps)) != len(steps):
+        raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: distinct steps from 1 up")
+    return tuple(sorted(steps))
+
+
+@functools.lru_cache(maxsize=64)
+def parse_cost(spec: str) -> tuple[WeightedTerm, ...]:
+    """The terms of a cost string (see the module docstring), checked: known names, finite
+    weights >= 0, at least one term."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError("a cost must name at least one term, e.g. \"field:1 + action:0.05\"")
+    terms = []
+    for text in spec.split("+"):
+        m = _TERM.match(text.strip())
+        if m is None:
+            raise ValueError(f"bad cost term {text.strip()!r} in {spec!r}: expected NAME[:WEIGHT][@STEPS], "
+                             "e.g. ke:100 or latent:1@5")
+        name = m["name"]
+        if name not in TERMS:
+            raise ValueError(f"unknown cost term {name!r} in {spec!r}; known: {', '.join(sorted(TERMS))}")
+        try:
+            weight = 1.0 if m["weight"] is None else float(m["weight"])
+        except ValueError:
+            raise ValueError(f"bad weight {m['weight']!r} of term {name!r} in cost {spec!r}") from None
+        if not (math.isfinite(weight) and weight >= 0):
+            raise ValueError(f"the weight of term {name!r} in cost {spec!r} must be a finite number >= 0")
+        terms.append(WeightedTerm(name, weight, None if m["steps"] is None else _steps(m["steps"], spec)))
+    return tuple(terms)
+
+
+def step_mask(steps: tuple[int, ...], horizon: int, like: torch.Tensor) -> torch.Tensor:
+    """(H,) 0/1 selector of the scored rollout steps."""
+    if any(not 1 <= s <= horizon for s in steps):
+        raise ValueError(f"cost steps {steps} must lie in 1..{horizon}")
+    mask = torch.zeros(horizon, dtype=like.dtype, device=like.device)
+    mask[[s - 1 for s in steps]] = 1.0
+    return mask
+
+
+@dataclass(frozen=True)
+class Objective:
+    """A parsed cost string; :meth:`bind` makes the planner's cost for one control step."""
+
+    spec: str
+
+    @property
+    def terms(self) -> tuple[WeightedTerm, ...]:
+        return parse_cost(self.spec)
+
+    def needs(self, part: str) -> set[str]:
+        """The goal parts ("goal") or readouts ("readout": "field", probe names) the terms use."""
+        out = set()
+        for wt in self.terms:
+            term = wt.term
+            if part == "goal" and term.goal is not None:
+                out.add(term.goal)
+            elif part == "readout" and term.readout == "field":
+                out.add("field")
+            elif part == "readout" and term.readout == "probe":
+                out.add(term.observable)
+        return out
+
+    def check_horizon(self, horizon: int) -> None:
+        for wt in self.terms:
+            if wt.steps is not None:
+                step_mask(wt.steps, horizon, torch.zeros(()))
+
+    def bind(self, goal: Goal, readouts: Readouts, stride: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        terms = [(wt, wt.term) for wt in self.terms]
+
+        def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+            s = Scored(predictions, actions, goal, readouts, stride)
+            total = None
+            for wt, term in terms:
+                per_step = term.per_step(s)
+                if wt.steps is not None:
+                    per_step = per_step * step_mask(wt.steps, per_step.shape[-1], per_step)
+                value = wt.weight * per_step.sum(dim=-1)
+                total = value if total is None else total + value.to(total.dtype)
+            return total
+
+        return cost
+
+    def describe(self) -> list[dict]:
+        """The terms as JSON records (results.json names every weight)."""
+        return [dataclasses.asdict(wt) for wt in self.terms]
 
 
 @dataclass(frozen=True)
 class OperatingPoint:
-    """A named task configuration: which cost interface, its weights, the MPPI temperature,
-    and, for fixed-target regulation, the kind of fixed goal."""
+    """A named task configuration: its cost string, the MPPI temperature that fits the cost's
+    scale (the solver's default unless the point needs its own), and the kind of goal: the
+    target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
+    for the observable terms) at every rollout step."""
 
-    interface: str  # "latent" or "observable"
-    weights: CostWeights
-    temperature: float = 0.1
-    fixed: bool = False  # True: a single goal (encoded field or scalar setpoint) for all h
-    setpoint: float | None = None  # the scalar q* of observable regulation
+    cost: str
+    temperature: float = MPPIConfig.temperature
+    fixed: bool = False
+    setpoint: float | None = None
 
     def __post_init__(self) -> None:
-        if self.interface not in ("latent", "observable"):
-            raise ValueError(f"interface must be 'latent' or 'observable', got {self.interface!r}")
+        objective = Objective(self.cost)
+        objective.terms  # parse now: a bad cost string fails before anything runs
         if not (math.isfinite(self.temperature) and self.temperature > 0):
             raise ValueError(f"the MPPI temperature must be a finite number > 0, got {self.temperature}")
-        if self.setpoint is not None and not math.isfinite(self.setpoint):
-            raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
-        if self.setpoint is not None and not (self.fixed and self.interface == "observable"):
-            raise ValueError("a setpoint applies only to observable regulation (e.g. ke-regulate)")
+        if self.setpoint is not None:
+            if not math.isfinite(self.setpoint):
+                raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
+            if not self.fixed:
+                raise ValueError("a setpoint applies only to regulation (a fixed goal, e.g. ke-regulate)")
+            goals = objective.needs("goal")
+            if len(goals) != 1 or goals & {"latent", "field"}:
+                raise ValueError(f"a setpoint is the goal of one observable; the cost {self.cost!r} compares "
+                                 f"with {sorted(goals) or 'nothing'}")
+
+    @property
+    def objective(self) -> Objective:
+        return Objective(self.cost)
 
 
-def adjust_point(point: OperatingPoint, scale: float | None = None, action_weight: float | None = None,
-                 steps: tuple[int, ...] | None = None, temperature: float | None = None,
-                 setpoint: float | None = None) -> OperatingPoint:
-    """A named operating point with some of its numbers replaced (None keeps the named value).
-
-    Checked where each number is used: the weights and setpoint here (the dataclasses), the
-    steps against the horizon by the cost, the temperature by ``MPPIConfig``.
-    """
-    def given(**values):
-        return {k: v for k, v in values.items() if v is not None}
-
-    weights = dataclasses.replace(point.weights, **given(scale=scale, action_weight=action_weight, steps=steps))
-    return dataclasses.replace(point, weights=weights, **given(temperature=temperature, setpoint=setpoint))
+def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
+                 setpoint: float | None = None, fixed: bool | None = None) -> OperatingPoint:
+    """A named operating point with some of its settings replaced (None keeps the named one)."""
+    given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed).items()
+             if v is not None}
+    return dataclasses.replace(point, **given)
 
 
-# The paper's operating points ("Latent MPPI", "Fixed kinetic-energy regulation").
-# The two regulation weights are not given in the paper; chosen here so that the cost spread
-# is O(lambda_T) and documented in docs/planning.md.
+# The paper's operating points ("Latent MPPI", "Fixed kinetic-energy regulation") as cost
+# strings, and ours on decoded fields. The two regulation weights are not given in the paper;
+# chosen so that the cost spread is O(lambda_T) and documented in docs/planning.md.
 OPERATING_POINTS: dict[str, OperatingPoint] = {
-    "latent-tracking": OperatingPoint("latent", CostWeights(1.0, 0.0)),
-    "latent-reward": OperatingPoint("latent", CostWeights(0.05, 0.05)),
-    "ke-reward": OperatingPoint("observable", CostWeights(1.0, 0.05)),
-    "ke-tracking": OperatingPoint("observable", CostWeights(100.0, 0.05)),
-    "ke-aperiodic": OperatingPoint("observable", CostWeights(1.0, 0.0), temperature=0.004),
-    "ke-regulate": OperatingPoint("observable", CostWeights(100.0, 0.0), fixed=True, setpoint=0.232),
-    "latent-regulate": OperatingPoint("latent", CostWeights(1.0, 0.01, steps=(5,)), fixed=True),
+    "latent-tracking": OperatingPoint("latent:1"),
+    "latent-reward": OperatingPoint("latent:0.05 + action:0.05"),
+    "ke-reward": OperatingPoint("ke:1 + action:0.05"),
+    "ke-tracking": OperatingPoint("ke:100 + action:0.05"),
+    "ke-aperiodic": OperatingPoint("ke:1", temperature=0.004),
+    "ke-regulate": OperatingPoint("ke:100", fixed=True, setpoint=0.232),
+    "latent-regulate": OperatingPoint("latent:1@5 + action:0.01", fixed=True),
+    "field-tracking": OperatingPoint("field:4"),
+    "field-reward": OperatingPoint("reward"),
+    "field-regulate": OperatingPoint("field:4@5 + action:0.01", fixed=True),
 }
+GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)

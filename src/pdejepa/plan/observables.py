@@ -29,10 +29,22 @@ def upper_mean_u(fields):
     return fields[..., ny // 2:, :, 0].mean(axis=(-2, -1))
 
 
+def centre_u(fields):
+    """Horizontal velocity at the cavity's centre point (row ny//2, column nx//2)."""
+    return fields[..., fields.shape[-3] // 2, fields.shape[-2] // 2, 0]
+
+
+def centre_v(fields):
+    """Vertical velocity at the cavity's centre point."""
+    return fields[..., fields.shape[-3] // 2, fields.shape[-2] // 2, 1]
+
+
 OBSERVABLES: dict[str, Observable] = {
     "ke": kinetic_energy,
     "enstrophy": enstrophy,
-    "upper-u": upper_mean_u,
+    "upper-u": upper_mean_u,  # a region's mean
+    "centre-u": centre_u,  # a velocity at a point
+    "centre-v": centre_v,
 }
 
 

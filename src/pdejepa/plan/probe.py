@@ -1,6 +1,8 @@
-"""Linear observable probes q_hat(z) = w^T z + b, fitted in closed form by ridge regression.
+"""Linear readouts of the latent, q_hat(z) = W^T z + b, fitted in closed form by ridge regression.
 
-The probe is the readout of an observable cost. It is fitted on frozen predictor-rollout
+A readout maps a latent to an observable: a scalar (KE, enstrophy, ...: a *probe*) or a whole
+field (``field``: the 21 x 21 x 2 velocity field, read as 882 outputs at once). It is the
+readout of an observable or field cost. It is fitted on frozen predictor-rollout
 latents (see :mod:`pdejepa.plan.probe_data`), so it is calibrated on the latents the planner
 actually scores, and it belongs to one checkpoint: its JSON names that checkpoint's id and
 loading it against another one fails.
@@ -9,12 +11,17 @@ Two kinds: the paper's *shared* probe, one (w, b) for every rollout step, and th
 probe, one linear (w_h, b_h) for each rollout step h = 1..H. Rollout latents drift with h, and
 one shared map reads them with an h-dependent bias (about +2.5 % at h = 1 and -1.6 % at h = 3
 near k* for the cpu checkpoint); the per-step probe removes it (docs/planning.md).
+
+A readout fitted on latents of corrupted measurements (``corruption``, see
+:mod:`pdejepa.corruption`) is the *robust* variant of its observable, saved beside the clean one
+(``probe-ke-robust``); the planner picks one by name (``--readout clean|robust``).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
@@ -24,6 +31,7 @@ from pdejepa import files
 from pdejepa.checkpoint import load_tensors
 
 RIDGE_GRID = (0.0, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+VARIANTS = ("clean", "robust")  # fitted on clean measurements' latents, or on corrupted ones too
 
 
 @dataclass(frozen=True)
@@ -35,25 +43,36 @@ class ProbeInfo:
     ridge: float | list[float]  # the chosen lambda of mean (y - w^T z - b)^2 + lambda ||w||^2 (per step)
     r2_validation: float  # on the data that chose lambda
     r2_test: float | None = None  # on held-out trajectories, if measured
-    per_step: bool = False  # one (w_h, b_h) per rollout step: weight (H, D), bias (H,)
+    per_step: bool = False  # one (w_h, b_h) per rollout step: weight (H, D[, M]), bias (H[, M])
+    out_shape: list[int] = field(default_factory=list)  # [] a scalar; e.g. [21, 21, 2] a field
+    corruption: str | None = None  # the corruption mix of its training latents (None: clean only)
+
+    @property
+    def variant(self) -> str:
+        return "clean" if self.corruption is None else "robust"
 
 
-def r2_score(pred: torch.Tensor, y: torch.Tensor) -> float:
-    """Coefficient of determination 1 - SS_res / SS_tot."""
+def r2_score(pred: torch.Tensor, y: torch.Tensor, outputs: int = 1) -> float:
+    """Coefficient of determination 1 - SS_res / SS_tot. With ``outputs`` > 1 the trailing
+    ``outputs`` values of a sample are separate outputs (a field's pixels and channels): SS_tot
+    is then about each output's own mean, pooled over outputs, so the spatial pattern of the
+    mean field earns no credit."""
     y = y.double()
     ss_res = (y - pred.double()).square().sum()
-    ss_tot = (y - y.mean()).square().sum()
+    yc = y.reshape(-1, outputs) if outputs > 1 else y.reshape(-1)
+    ss_tot = (yc - yc.mean(dim=0)).square().sum()
     return float(1.0 - ss_res / ss_tot)
 
 
 def ridge_path(z: torch.Tensor, y: torch.Tensor, ridges) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(w, b) for each lambda, minimising mean (y - z w - b)^2 + lambda ||w||^2 (b unpenalised).
 
-    One eigendecomposition of the centred Gram matrix serves the whole grid; lambda = 0 is
-    the minimum-norm least-squares solution (eigenvalues below round-off are dropped).
+    y is (n,) or (n, M) (M outputs fitted at once: w (D, M), b (M,)). One eigendecomposition
+    of the centred Gram matrix serves the whole grid and every output; lambda = 0 is the
+    minimum-norm least-squares solution (eigenvalues below round-off are dropped).
     """
     z, y = z.double(), y.double()
-    z_mean, y_mean = z.mean(dim=0), y.mean()
+    z_mean, y_mean = z.mean(dim=0), y.mean(dim=0)
     zc, yc = z - z_mean, y - y_mean
     n = z.shape[0]
     evals, evecs = torch.linalg.eigh(zc.T @ zc / n)
@@ -63,32 +82,40 @@ def ridge_path(z: torch.Tensor, y: torch.Tensor, ridges) -> list[tuple[torch.Ten
     for lam in ridges:
         denom = evals + lam
         inv = torch.where(denom > tol, 1.0 / denom.clamp_min(tol), torch.zeros_like(denom))
-        w = evecs @ (inv * proj)
+        w = evecs @ (inv.reshape(-1, *[1] * (proj.ndim - 1)) * proj)
         out.append((w, y_mean - z_mean @ w))
     return out
 
 
 def _fit_one(z_train, y_train, z_val, y_val, ridges):
     """(r2 on validation, lambda, w, b) of the best ridge weight on (z_val, y_val)."""
-    scores = [(r2_score(z_val.double() @ w + b, y_val), lam, w, b)
+    outputs = y_val.shape[-1] if y_val.ndim > 1 else 1
+    scores = [(r2_score(z_val.double() @ w + b, y_val, outputs), lam, w, b)
               for lam, (w, b) in zip(ridges, ridge_path(z_train, y_train, ridges))]
     return max(scores, key=lambda s: s[0])
 
 
-class LinearProbe(torch.nn.Module):
-    """q_hat(z) = w^T z + b over the last axis of z; a readout for observable costs.
+def _shapes(info: ProbeInfo, latent_dim: int, steps: int = -1) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(weight shape, bias shape) of a readout: (H?, D, M?) and (H?, M?); -1 = any H."""
+    m = math.prod(info.out_shape) if info.out_shape else None
+    pre = (steps,) if info.per_step else ()
+    return pre + (latent_dim,) + ((m,) if m else ()), pre + ((m,) if m else ())
 
-    A per-step probe (weight (H, D)) reads predictions (..., H, D), step h with (w_h, b_h).
+
+class LinearProbe(torch.nn.Module):
+    """q_hat(z) = W^T z + b over the last axis of z; the readout of observable and field costs.
+
+    A per-step readout (weight (H, D[, M])) reads predictions (..., H, D), step h with its own
+    (W_h, b_h). A field readout (``out_shape`` [ny, nx, 2]) returns (..., ny * nx * 2): the
+    flattened field, which :attr:`out_shape` reshapes.
     """
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor, info: ProbeInfo) -> None:
         super().__init__()
-        shape = (-1, weight.shape[-1]) if info.per_step else (-1,)
-        self.register_buffer("weight", weight.detach().float().reshape(shape))
-        self.register_buffer("bias", bias.detach().float().reshape(-1 if info.per_step else ()))
-        if info.per_step and self.bias.shape != self.weight.shape[:1]:
-            raise ValueError(f"a per-step probe needs one bias per step: weight {tuple(self.weight.shape)}, "
-                             f"bias {tuple(self.bias.shape)}")
+        steps = weight.shape[0] if info.per_step else -1
+        w_shape, b_shape = _shapes(info, weight.shape[-2 if info.out_shape else -1], steps)
+        self.register_buffer("weight", weight.detach().float().reshape(w_shape))
+        self.register_buffer("bias", bias.detach().float().reshape(b_shape))
         self.info = info
 
     @property
@@ -96,47 +123,75 @@ class LinearProbe(torch.nn.Module):
         """The rollout steps H a per-step probe reads (None: any number)."""
         return self.weight.shape[0] if self.info.per_step else None
 
+    @property
+    def outputs(self) -> int:
+        """Values per latent: 1 for a scalar probe, ny * nx * 2 for a field readout."""
+        return math.prod(self.info.out_shape) if self.info.out_shape else 1
+
     def forward(self, z: torch.Tensor) -> torch.Tensor:
+        w, b = self.weight.to(z.dtype), self.bias.to(z.dtype)
         if not self.info.per_step:
-            return z @ self.weight.to(z.dtype) + self.bias.to(z.dtype)
+            return z @ w + b
         if z.ndim < 2 or z.shape[-2] != self.steps:
             raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
                              f"got {tuple(z.shape)}")
-        return (z * self.weight.to(z.dtype)).sum(dim=-1) + self.bias.to(z.dtype)
+        if not self.info.out_shape:
+            return (z * w).sum(dim=-1) + b
+        # (..., H, D) x (H, D, M): one GEMM per rollout step
+        flat = z.reshape(-1, *z.shape[-2:]).transpose(0, 1)  # (H, n, D)
+        out = torch.baddbmm(b[:, None], flat, w)  # (H, n, M)
+        return out.transpose(0, 1).reshape(*z.shape[:-1], -1)
 
     @classmethod
     def fit(cls, z_train: torch.Tensor, y_train: torch.Tensor, z_val: torch.Tensor, y_val: torch.Tensor,
-            observable: str, checkpoint_id: str, ridges=RIDGE_GRID, per_step: bool = False) -> "LinearProbe":
+            observable: str, checkpoint_id: str, ridges=RIDGE_GRID, per_step: bool = False,
+            corruption: str | None = None) -> "LinearProbe":
         """Fit on (z_train, y_train) for every ridge weight; keep the best R^2 on (z_val, y_val).
 
-        z (n, H, D) and y (n, H) rollout latents and truths ((n, D) and (n,) for a shared probe
-        too). A shared probe pools all steps; a per-step one fits and chooses lambda per step.
+        z (n, H, D) and y (n, H, *out_shape) rollout latents and truths ((n, D) and (n, *out)
+        for a shared probe too; out_shape () for a scalar). A shared probe pools all steps; a
+        per-step one fits and chooses lambda per step.
         """
-        if z_train.ndim not in (2, 3) or y_train.shape != z_train.shape[:-1]:
-            raise ValueError(f"expected z (n, [H,] D) and y (n, [H]), got {tuple(z_train.shape)} and "
+        steps_axes = z_train.ndim - 1
+        if z_train.ndim not in (2, 3) or y_train.shape[:steps_axes] != z_train.shape[:-1]:
+            raise ValueError(f"expected z (n, [H,] D) and y (n, [H,] ...), got {tuple(z_train.shape)} and "
                              f"{tuple(y_train.shape)}")
+        out_shape = list(y_train.shape[steps_axes:])
+        m = math.prod(out_shape) if out_shape else None
+        flat = (lambda y, lead: y.reshape(*lead, m)) if m else (lambda y, lead: y.reshape(*lead))
+        d = z_train.shape[-1]
         if not per_step:
-            d = z_train.shape[-1]
-            r2, lam, w, b = _fit_one(z_train.reshape(-1, d), y_train.reshape(-1), z_val.reshape(-1, d),
-                                     y_val.reshape(-1), ridges)
-            return cls(w, b, ProbeInfo(observable, checkpoint_id, float(lam), r2))
+            r2, lam, w, b = _fit_one(z_train.reshape(-1, d), flat(y_train, (-1,)), z_val.reshape(-1, d),
+                                     flat(y_val, (-1,)), ridges)
+            return cls(w, b, ProbeInfo(observable, checkpoint_id, float(lam), r2, out_shape=out_shape,
+                                       corruption=corruption))
         if z_train.ndim != 3:
             raise ValueError(f"a per-step probe needs z (n, H, D), got {tuple(z_train.shape)}")
-        fits = [_fit_one(z_train[:, h], y_train[:, h], z_val[:, h], y_val[:, h], ridges)
-                for h in range(z_train.shape[1])]
+        h_steps = z_train.shape[1]
+        yt, yv = flat(y_train, y_train.shape[:2]), flat(y_val, y_val.shape[:2])
+        fits = [_fit_one(z_train[:, h], yt[:, h], z_val[:, h], yv[:, h], ridges) for h in range(h_steps)]
         w, b = torch.stack([f[2] for f in fits]), torch.stack([f[3] for f in fits])
-        r2 = r2_score((z_val.double() * w).sum(dim=-1) + b, y_val)
-        return cls(w, b, ProbeInfo(observable, checkpoint_id, [float(f[1]) for f in fits], r2, per_step=True))
+        probe = cls(w, b, ProbeInfo(observable, checkpoint_id, [float(f[1]) for f in fits], 0.0, per_step=True,
+                                    out_shape=out_shape, corruption=corruption))
+        if m:
+            r2 = r2_score(probe(z_val.double()), yv, m)
+        else:
+            r2 = r2_score((z_val.double() * w).sum(dim=-1) + b, y_val)
+        return cls(w, b, ProbeInfo(**{**asdict(probe.info), "r2_validation": r2}))
+
+    def score(self, z: torch.Tensor, y: torch.Tensor) -> float:
+        """R^2 of this readout on latents z and truths y (a field's pooled per-value R^2)."""
+        return r2_score(self(z.float()).reshape(y.shape), y, self.outputs)
 
     def with_test_score(self, z_test: torch.Tensor, y_test: torch.Tensor) -> "LinearProbe":
-        info = ProbeInfo(**{**asdict(self.info), "r2_test": r2_score(self(z_test.float()), y_test)})
+        info = ProbeInfo(**{**asdict(self.info), "r2_test": self.score(z_test, y_test)})
         return LinearProbe(self.weight, self.bias, info)
 
     def save(self, directory: str | Path) -> Path:
-        """Write ``probe-<observable>.safetensors``, then ``.json`` naming its SHA-256, each
-        atomically: a crash between the two leaves a pair that :meth:`load` refuses, never a
+        """Write ``probe-<observable>[-robust].safetensors``, then ``.json`` naming its SHA-256,
+        each atomically: a crash between the two leaves a pair that :meth:`load` refuses, never a
         mismatched probe that it reads."""
-        stem = probe_path(directory, self.info.observable)
+        stem = probe_path(directory, self.info.observable, self.info.variant)
         weights = stem.with_suffix(".safetensors")
         with files.atomic_write(weights) as tmp:
             save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, str(tmp))
@@ -144,15 +199,18 @@ class LinearProbe(torch.nn.Module):
         return stem
 
     @classmethod
-    def load(cls, directory: str | Path, observable: str, checkpoint_id: str, latent_dim: int) -> "LinearProbe":
-        """Load the probe of ``observable`` from ``directory``, refusing a probe fitted on
-        another checkpoint than ``checkpoint_id``, weights that are not the ones its JSON names,
-        and weights that do not read ``latent_dim``-dimensional latents."""
-        stem = probe_path(directory, observable)
+    def load(cls, directory: str | Path, observable: str, checkpoint_id: str, latent_dim: int,
+             variant: str = "clean") -> "LinearProbe":
+        """Load the ``variant`` readout of ``observable`` from ``directory``, refusing a readout
+        fitted on another checkpoint than ``checkpoint_id``, weights that are not the ones its
+        JSON names, and weights that do not read ``latent_dim``-dimensional latents."""
+        stem = probe_path(directory, observable, variant)
         meta, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
         if not meta.is_file() or not weights.is_file():
-            raise FileNotFoundError(f"no {observable!r} probe at {stem}.{{json,safetensors}}; "
-                                    f"fit one with `pdejepa probe fit --checkpoint {directory}`")
+            how = " --corruption noise:0.05-0.15,missing:0.05-0.25" if variant == "robust" else ""
+            raise FileNotFoundError(f"no {variant} {observable!r} readout at {stem}.{{json,safetensors}}; "
+                                    f"fit one with `pdejepa probe fit --checkpoint {directory} "
+                                    f"--observable {observable}{how} --data F.h5`")
         try:
             record = json.loads(meta.read_text())
             digest = record.pop("weights_sha256")
@@ -166,15 +224,21 @@ class LinearProbe(torch.nn.Module):
         if files.sha256_file(weights) != digest:
             raise ValueError(f"{weights} is not the file {meta.name} describes (corrupt, or an interrupted save); "
                              "refit the probe")
+        if info.observable != observable or info.variant != variant:
+            raise ValueError(f"{meta} describes the {info.variant} {info.observable!r} readout, not the "
+                             f"{variant} {observable!r} one; refit the probe")
         tensors = load_tensors(weights)
         w, b = tensors.get("weight"), tensors.get("bias")
-        shape = (-1, latent_dim) if info.per_step else (latent_dim,)
-        if w is None or b is None or w.shape[-1:] != (latent_dim,) or w.ndim != len(shape) or \
-                b.numel() != (w.shape[0] if info.per_step else 1):
+        steps = w.shape[0] if (w is not None and info.per_step and w.ndim) else -1
+        w_shape, b_shape = _shapes(info, latent_dim, steps)
+        if w is None or b is None or tuple(w.shape) != w_shape or b.numel() != math.prod(b_shape):
             raise ValueError(f"{weights} holds no {'per-step ' if info.per_step else ''}probe of "
                              f"{latent_dim}-dimensional latents (weight {None if w is None else tuple(w.shape)})")
         return cls(w, b, info)
 
 
-def probe_path(directory: str | Path, observable: str) -> Path:
-    return Path(directory) / f"probe-{observable}"
+def probe_path(directory: str | Path, observable: str, variant: str = "clean") -> Path:
+    """``probe-<observable>`` (clean) or ``probe-<observable>-robust`` in ``directory``."""
+    if variant not in VARIANTS:
+        raise ValueError(f"readout variant must be one of {VARIANTS}, got {variant!r}")
+    return Path(directory) / (f"probe-{observable}" + ("" if variant == "clean" else f"-{variant}"))

@@ -1,0 +1,88 @@
+"""How well the field readout reads the fields, and every observable, from rollout latents.
+
+A field readout makes every observable computable twice: by the observable's own scalar probe,
+and as the observable of the decoded field. :func:`observable_errors` measures both on the same
+held-out rollouts; :func:`plot_decoded_fields` draws decoded fields beside the true ones.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pdejepa import files
+from pdejepa.plan.observables import OBSERVABLES, get
+from pdejepa.plan.probe import LinearProbe
+
+
+def _identity(fields):
+    return fields
+
+
+def readout_targets(name: str):
+    """What a readout of ``name`` is fitted to predict from the true fields: the observable, or
+    (``field``) the fields themselves."""
+    return _identity if name == "field" else get(name)
+
+
+def _by_step(err: torch.Tensor) -> dict:
+    return {"bias_by_step": err.mean(dim=0).tolist(), "rmse_by_step": err.square().mean(dim=0).sqrt().tolist()}
+
+
+def observable_errors(field_probe: LinearProbe, z_fit, f_fit, z_val, f_val, z_test, f_test) -> dict:
+    """Per observable, on the test rollouts (z (n, H, D), true fields (n, H, ny, nx, 2)): the
+    error by rollout step of a per-step scalar probe fitted on (z_fit, f_fit) (ridge chosen on
+    the val rollouts, as ``probe fit`` does) and of the observable of the decoded field."""
+    decoded = field_probe(z_test.float()).reshape(f_test.shape).double()
+    out = {}
+    for name, observable in OBSERVABLES.items():
+        truth = observable(f_test.double())
+        probe = LinearProbe.fit(z_fit, observable(f_fit.double()), z_val, observable(f_val.double()), name,
+                                field_probe.info.checkpoint_id, per_step=True)
+        out[name] = {"truth_std": float(truth.std()),
+                     "scalar_probe": _by_step(probe(z_test.float()).double() - truth),
+                     "decoded_field": _by_step(observable(decoded) - truth)}
+    return out
+
+
+def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarray, fields: np.ndarray,
+                        actions: np.ndarray, out: Path, frames=(20, 60, 120), horizons=(1, 5)) -> Path:
+    """Speed |U| at native ``frames``: the target's field, the true field of one episode
+    (fields (T+1, ny, nx, 2) under native actions (T,)), and that field read from the
+    predictor's rollout latents h control steps earlier for each h in ``horizons``, with the
+    readout's error at the longest h."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pdejepa.plan.probe_data import rollout_latents
+
+    stride = model.config.stride
+    horizon = field_probe.steps or max(horizons)
+    z, y = rollout_latents(model, torch.as_tensor(fields)[None], torch.as_tensor(actions)[None], _identity, horizon)
+    decoded = field_probe(z.float()).reshape(y.shape).numpy()  # (starts, H, ny, nx, 2)
+    speed = lambda f: np.sqrt((np.asarray(f) ** 2).sum(axis=-1))  # noqa: E731
+    cols = 3 + len(horizons)
+    fig, axes = plt.subplots(len(frames), cols, figsize=(2.1 * cols, 2.2 * len(frames)), squeeze=False)
+    vmax = float(speed(fields[list(frames)]).max())
+    for row, frame in zip(axes, frames):
+        j, truth = frame // stride, fields[frame]  # j: the frame's latent step
+        panels = [(speed(target_fields[frame]), f"target, frame {frame}", "viridis", vmax),
+                  (speed(truth), "true", "viridis", vmax)]
+        for h in horizons:
+            panels.append((speed(decoded[j - h, h - 1]), f"decoded, h = {h}", "viridis", vmax))
+        err = decoded[j - horizons[-1], horizons[-1] - 1] - truth
+        panels.append((speed(err), f"|error|, h = {horizons[-1]}\nRMSE {np.sqrt(np.mean(err ** 2)):.4f}", "magma", 0.05))
+        for ax, (img, title, cmap, hi) in zip(row, panels):
+            ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=hi)
+            ax.set_title(title, fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle("field readout of predictor-rollout latents: speed |U| (lid at the top)", fontsize=9)
+    fig.tight_layout()
+    path = files.save_figure(fig, Path(out), dpi=110)
+    plt.close(fig)
+    return path
