@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from pdejepa.data import storage
+from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.config import SPLITS
 
 DEFAULT_MEMORY_BUDGET = 8 * 2**30  # bytes of float32 fields loaded when in_memory is None
@@ -99,8 +100,9 @@ class WindowSampler:
 
     A window is ``L = history + horizon`` frames of one trajectory, frame j being native frame
     ``start + stride*j``, and its ``L - 1`` actions, action j the mean of the native actions
-    between window frames j and j+1 (the held action when ``stride`` is the corpus's
-    controller stride, since starts are multiples of it). A sample picks trajectories
+    between window frames j and j+1 (:func:`~pdejepa.data.actions.latent_step_actions`, the
+    rule the probes use too; the held action when ``stride`` is the corpus's controller
+    stride, since starts are multiples of it). A sample picks trajectories
     uniformly from the split, then a start uniformly among the valid aligned starts.
     ``in_memory=True`` loads this split's fields when the dataset reads its file lazily (e.g.
     the small validation split); otherwise windows come from wherever the dataset keeps them
@@ -132,8 +134,8 @@ class WindowSampler:
 
     def _window_actions(self, traj: np.ndarray, starts: np.ndarray) -> np.ndarray:
         steps = starts[:, None] + np.arange(self.stride * (self.length - 1))
-        native = self.dataset.actions[traj[:, None], steps]
-        return native.reshape(len(traj), self.length - 1, self.stride).mean(axis=2, dtype=np.float64)
+        native = self.dataset.actions[traj[:, None], steps].astype(np.float64)
+        return latent_step_actions(native, self.stride)
 
     def windows(self, traj, starts) -> tuple[torch.Tensor, torch.Tensor]:
         """The windows of trajectories ``traj`` at native start frames ``starts``."""
