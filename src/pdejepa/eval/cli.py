@@ -168,7 +168,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
     from pdejepa.eval.readout_study import observable_errors, readout_targets
-    from pdejepa.plan.probe import LinearProbe
+    from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
     if args.horizon < 1 or args.max_trajectories < 2:
@@ -193,17 +193,17 @@ def run_probe_fit(args) -> int:
     z_test, y_test = latents(test, None)  # held out, clean measurements
     probe = probe.with_test_score(z_test, y_test)
     stem = probe.save(ckpt)
+    pred = probe(z_test.float()).reshape(y_test.shape)
     report = {"probe": str(stem), "observable": args.observable, "variant": probe.info.variant,
               "corruption": probe.info.corruption, "per_step": probe.info.per_step, "ridge": probe.info.ridge,
               "r2_validation": probe.info.r2_validation, "r2_heldout": probe.info.r2_test,
-              "r2_heldout_by_step": [probe.score(z_test[:, h], y_test[:, h]) for h in range(y_test.shape[1])],
+              "r2_heldout_by_step": [r2_score(pred[:, h], y_test[:, h], probe.outputs) for h in range(y_test.shape[1])],
               "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}}
     if mix is not None:
         z_bad, y_bad = latents(test)
         report["r2_heldout_corrupted"] = probe.score(z_bad, y_bad)
     if args.observable == "field":
-        report["heldout_field_rmse_by_step"] = (probe(z_test.float()).reshape(y_test.shape) - y_test) \
-            .square().mean(dim=(0, 2, 3, 4)).sqrt().tolist()
+        report["heldout_field_rmse_by_step"] = (pred - y_test).square().mean(dim=(0, 2, 3, 4)).sqrt().tolist()
         report["observables"] = observable_errors(probe, *sets[0], *sets[1], z_test, y_test)
     print(json.dumps(report, indent=2))
     return 0

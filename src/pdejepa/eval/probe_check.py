@@ -22,15 +22,20 @@ from pdejepa.plan.probe import r2_score
 from pdejepa.plan.probe_data import rollout_latents
 
 
+def replay_fields(target: Target, seeds, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(fields (B, T+1, ny, nx, 2), native actions (B, T)) of the target's schedule held
+    ``stride`` native steps, as a planner acts, from each seed's Gym initial state."""
+    fields0, pressure0 = gym_initial_conditions(seeds)
+    n_steps = target.actions.shape[0]
+    actions = hold(torch.tensor(target.actions[::stride]), stride, n_steps).expand(len(seeds), n_steps)
+    return rollout(torch.as_tensor(fields0), actions.double(), torch.as_tensor(pressure0)), actions
+
+
 def replay_probe_errors(model, probe, target: Target, seeds, observable: Observable,
                         horizon: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
     """(errors q_hat - q, truths q), both (J, B, H): start j (native frame j * stride), episode
     b, rollout step h, for the held target schedule replayed from each seed's initial state."""
-    stride = model.config.stride
-    fields0, pressure0 = gym_initial_conditions(seeds)
-    n_steps = target.actions.shape[0]
-    actions = hold(torch.tensor(target.actions[::stride]), stride, n_steps).expand(len(seeds), n_steps)
-    fields = rollout(torch.as_tensor(fields0), actions.double(), torch.as_tensor(pressure0))
+    fields, actions = replay_fields(target, seeds, model.config.stride)
     z, q = rollout_latents(model, fields, actions, observable, horizon)  # rows start-major
     errors = probe(z) - q
     return errors.reshape(-1, len(seeds), horizon), q.reshape(-1, len(seeds), horizon)
