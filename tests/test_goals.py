@@ -152,3 +152,26 @@ def test_the_decoded_field_figure(ckpt, tmp_path):
     out = tmp_path / "decoded.png"
     cli("probe", "figure", "--checkpoint", ckpt, "--out", out)
     assert out.stat().st_size > 10_000
+
+
+def test_the_field_error_without_decoding_equals_the_decoded_one():
+    """square_error's quadratic form against ||readout(z) - y||^2 computed plainly in float64,
+    and the field term uses it unless the fields were decoded anyway."""
+    from pdejepa.plan.costs import Goal, Objective, Readouts
+
+    h, d, shape = 5, 8, (4, 4, 2)
+    z = torch.tensor(rng.normal(size=(60, h, d)))
+    y = torch.tensor(rng.normal(size=(60, h, *shape)))
+    probe = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
+    cand = torch.tensor(rng.normal(size=(2, 7, h, d))).float()
+    goal = torch.tensor(rng.normal(size=(h, 32))).float()
+    plain = (probe(cand.double()).double() - goal.double()).square().sum(dim=-1)
+    torch.testing.assert_close(probe.square_error(cand, goal).double(), plain, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(probe.square_error(cand, goal[0]).double(),
+                               (probe(cand.double()).double() - goal[0].double()).square().sum(dim=-1), rtol=1e-5, atol=1e-5)
+    readouts = Readouts(field=probe, field_shape=shape)
+    acts = torch.full((2, 7, h), 2.0)
+    fast = Objective("field").bind(Goal(fields=goal), readouts, 2)(cand, acts)
+    torch.testing.assert_close(fast.double(), plain.sum(-1) / 16, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="per-step multi-output"):
+        LinearProbe.fit(z, y[..., 0, 0, 0], z, y[..., 0, 0, 0], "ke", "sha", per_step=True).square_error(cand, goal)

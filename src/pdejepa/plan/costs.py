@@ -80,10 +80,19 @@ class Scored:
         """Decoded fields (B, N, H, ny * nx * 2)."""
         return self.readouts.field(self.latents)
 
+    @functools.cached_property
+    def _field_square_error(self) -> torch.Tensor:
+        """||U_hat_h - U*_h||^2: (B, N, H); without decoding when the readout offers it and no
+        term has decoded the fields already."""
+        fast = getattr(self.readouts.field, "square_error", None)
+        if fast is None or "fields" in self.__dict__:
+            return (self.fields - self.goal.fields).square().sum(dim=-1)
+        return fast(self.latents, self.goal.fields)
+
     def field_error(self) -> torch.Tensor:
         """||U_hat_h - U*_h||^2 / (ny nx): (B, N, H)."""
         ny, nx, _ = self.readouts.field_shape
-        return (self.fields - self.goal.fields).square().sum(dim=-1) / (ny * nx)
+        return self._field_square_error / (ny * nx)
 
     def probe(self, name: str) -> torch.Tensor:
         return self.readouts.probes[name](self.latents)

@@ -19,6 +19,7 @@ A readout fitted on latents of corrupted measurements (``corruption``, see
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -141,6 +142,33 @@ class LinearProbe(torch.nn.Module):
         flat = z.reshape(-1, *z.shape[-2:]).transpose(0, 1)  # (H, n, D)
         out = torch.baddbmm(b[:, None], flat, w)  # (H, n, M)
         return out.transpose(0, 1).reshape(*z.shape[:-1], -1)
+
+    def square_error(self, z: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """||readout(z) - y||^2 over the outputs without decoding every latent, for a per-step
+        multi-output readout: z (..., N, H, D) (N candidates), goals y (H, M) or (M,) -> (..., N, H).
+
+        With z_0 the candidates' mean latent, delta = z - z_0 and r = y - readout(z_0) (decoded
+        once per episode), ||readout(z) - y||^2 = ||S_h^T delta||^2 - 2 delta . (W_h r) + ||r||^2,
+        S_h S_h^T = W_h W_h^T: a D x D product per candidate instead of the D x M decoding
+        (M = 882 for the field), and every term is of the size of the candidates' spread.
+        """
+        if not (self.info.per_step and self.info.out_shape) or z.ndim < 3:
+            raise ValueError("square_error reads (..., N, H, D) latents with a per-step multi-output readout")
+        ref = z.mean(dim=-3, keepdim=True)  # (..., 1, H, D)
+        r = y.to(z.dtype) - self(ref)  # (..., 1, H, M)
+        wr = torch.einsum("...hm,hdm->...hd", r, self.weight.to(z.dtype))  # (..., 1, H, D)
+        delta = z - ref
+        h, d = z.shape[-2:]
+        quad = torch.bmm(delta.reshape(-1, h, d).transpose(0, 1), self._sqrt_gram.to(z.dtype))  # (H, n, D)
+        quad = quad.square().sum(dim=-1).transpose(0, 1).reshape(z.shape[:-1])
+        return quad - 2 * (delta * wr).sum(dim=-1) + r.square().sum(dim=-1)
+
+    @functools.cached_property
+    def _sqrt_gram(self) -> torch.Tensor:
+        """S (H, D, D) with S_h S_h^T = W_h W_h^T (from its eigendecomposition, in float64)."""
+        w = self.weight.double()  # (H, D, M)
+        evals, evecs = torch.linalg.eigh(w @ w.transpose(1, 2))
+        return (evecs * evals.clamp_min(0).sqrt()[:, None, :]).float()
 
     @classmethod
     def fit(cls, z_train: torch.Tensor, y_train: torch.Tensor, z_val: torch.Tensor, y_val: torch.Tensor,
