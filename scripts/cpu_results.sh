@@ -17,8 +17,7 @@ r = json.load(open(sys.argv[1] + "/results.json")); s = r["summary"]
 keys = ["native_reward", "late_field_rmse", "final_field_rmse", "late_ke_rmse", "regret_to_optimum",
         "ke_relative_error", "steady_action", "steady_field_rmse"]
 point = r.get("operating_point") or {}
-weights = point.get("weights") or {}
-print(r["controller"], weights and (weights["scale"], weights["action_weight"]) or "", r["target"], s["episodes"], "episodes:",
+print(r["controller"], point.get("cost", ""), r["target"], s["episodes"], "episodes:",
       {k: (round(s[k]["mean"], 5), round(s[k]["ci95"], 5)) for k in keys if k in s},
       "plan ms/episode-step", round(s["plan_ms_per_episode_step"], 1))
 PY
@@ -42,7 +41,7 @@ if [ "${WITH_TRUE_MPPI:-0}" = 1 ]; then  # about 8 minutes on 2 cores
 fi
 if [ "${WITH_KE_SCREEN:-0}" = 1 ]; then  # the paper's linear KE cost-scale screen (lambda_a 0.05), about 7 minutes
   for beta in 10 25 50 200 400; do
-    evaluate --checkpoint "$CKPT" --controller ke-tracking --weights $beta,0.05 --seeds 0-9 \
+    evaluate --checkpoint "$CKPT" --controller ke-tracking --cost "ke:$beta + action:0.05" --seeds 0-9 \
       --out $OUT/screen/ke-$beta --no-plots; summary $OUT/screen/ke-$beta
     pdejepa compare $OUT/screen/ke-$beta $OUT/quickstart/latent-tracking | python -c \
       "import json,sys; c=json.load(sys.stdin)['late_field_rmse']; print('late field RMSE: KE wins', c['a_wins'], 'of', c['a_wins']+c['b_wins']+c['ties'])"

@@ -333,6 +333,6 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
     "latent-regulate": OperatingPoint("latent:1@5 + action:0.01", fixed=True),
     "field-tracking": OperatingPoint("field:4"),
     "field-reward": OperatingPoint("reward"),
-    "field-regulate": OperatingPoint("field:4@5 + action:0.01", fixed=True),
+    "field-regulate": OperatingPoint("field:16@5 + smooth:0.05", fixed=True),
 }
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)
