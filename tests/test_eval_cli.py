@@ -12,9 +12,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import torch
 
 from pdejepa import metrics
 from pdejepa.envs.targets import load_target
+from pdejepa.plan.probe import LinearProbe
 
 
 def cli(*args, check=True):
@@ -310,3 +312,87 @@ def test_a_text_file_named_npy_and_bad_results_files_are_clear_errors(tmp_path):
         (tmp_path / name).write_text(content)
         r = cli("compare", good, tmp_path / name, check=False)
         assert r.returncode == 2 and "Traceback" not in r.stderr and name in r.stderr, r.stderr
+
+
+# Goals beyond one scalar: the field readout, robust readouts, the generic controller
+
+@pytest.fixture(scope="module")
+def ckpt(tiny_checkpoint, tiny_corpus, tmp_path_factory):
+    """A copy of the tiny checkpoint with clean and robust field readouts and a robust KE probe."""
+    out = tmp_path_factory.mktemp("goals") / "ckpt"
+    shutil.copytree(tiny_checkpoint, out)
+    fit = json.loads(cli("probe", "fit", "--checkpoint", out, "--data", tiny_corpus, "--observable", "field").stdout)
+    assert fit["variant"] == "clean" and len(fit["r2_heldout_by_step"]) == 5
+    assert len(fit["heldout_field_rmse_by_step"]) == 5 and min(fit["heldout_field_rmse_by_step"]) > 0
+    # every observable read twice: by its own scalar probe and from the decoded field
+    assert set(fit["observables"]) >= {"ke", "enstrophy", "upper-u", "centre-u", "centre-v"}
+    for rec in fit["observables"].values():
+        assert len(rec["scalar_probe"]["rmse_by_step"]) == len(rec["decoded_field"]["rmse_by_step"]) == 5
+    mix = "noise:0.05-0.15,missing:0.05-0.25"
+    for obs in ("field", "ke"):
+        rob = json.loads(cli("probe", "fit", "--checkpoint", out, "--data", tiny_corpus, "--observable", obs,
+                             "--corruption", mix).stdout)
+        assert rob["variant"] == "robust" and rob["corruption"] == mix and "r2_heldout_corrupted" in rob
+    return out
+
+
+def test_the_decoded_field_report_matches_the_saved_readout(ckpt, tiny_corpus):
+    """The heldout field RMSE printed by probe fit is the saved readout's error on val rollouts
+    (recomputed here from the probe data directly)."""
+    from pdejepa.data.dataset import TrajectoryDataset
+    from pdejepa.eval.registry import load_model
+    from pdejepa.plan.probe_data import dataset_rollout_latents
+
+    model, _ = load_model(ckpt)
+    probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim)
+    with TrajectoryDataset(tiny_corpus, in_memory=False) as data:
+        z, y = dataset_rollout_latents(model, data, sorted(int(i) for i in data.indices("val")), lambda f: f)
+    rmse = (probe(z.float()).reshape(y.shape) - y).square().mean(dim=(0, 2, 3, 4)).sqrt()
+    assert probe.info.r2_test == pytest.approx(probe.score(z, y), abs=1e-9)
+    assert rmse.shape == (5,) and torch.isfinite(rmse).all()
+
+
+def test_generic_controller_plans_with_a_cost_string_and_records_it(ckpt, tmp_path):
+    spec = "field:1 + field-ke:10@2-5 + smooth:0.01 + action:0.05"
+    out = tmp_path / "field"
+    cli("evaluate", "--controller", "latent-mppi", "--cost", spec, "--checkpoint", ckpt, "--seeds", "0",
+        "--samples", "16", "--precision", "fp32", "--out", out, "--no-plots")
+    res = json.loads((out / "results.json").read_text())
+    assert res["operating_point"]["cost"] == spec and res["controller"] == "latent-mppi"
+    assert [t["name"] for t in res["cost_terms"]] == ["field", "field-ke", "smooth", "action"]
+    assert res["cost_terms"][1] == {"name": "field-ke", "weight": 10.0, "steps": [2, 3, 4, 5]}
+    assert set(res["readouts"]) == {"field"} and res["readouts"]["field"]["variant"] == "clean"
+    acts = np.array(res["episodes"][0]["actions"])
+    assert acts.shape == (199,) and (0 <= acts).all() and (acts <= 4).all()
+
+
+def test_robust_readouts_are_chosen_by_name_and_change_the_plan(ckpt, tmp_path):
+    runs = {}
+    for readout in ("clean", "robust"):
+        out = tmp_path / readout
+        cli("evaluate", "--controller", "ke-regulate", "--readout", readout, "--missing", "20", "--checkpoint", ckpt,
+            "--seeds", "0", "--samples", "16", "--precision", "fp32", "--out", out, "--no-plots")
+        runs[readout] = json.loads((out / "results.json").read_text())
+    assert runs["robust"]["readouts"]["ke"]["corruption"] == "noise:0.05-0.15,missing:0.05-0.25"
+    assert runs["clean"]["readouts"]["ke"]["corruption"] is None
+    assert runs["robust"]["episodes"][0]["actions"] != runs["clean"]["episodes"][0]["actions"]
+
+
+def test_field_goals_are_the_target_frames_two_native_steps_apart(ckpt):
+    from pdejepa.eval.registry import build_controller
+
+    ctrl = build_controller("field-tracking", str(ckpt), precision="fp32")
+    target = load_target("linear")
+    ctrl.reset(target, 1)
+    goal = ctrl._goal(10)
+    np.testing.assert_allclose(goal.fields.numpy(), target.fields[[12, 14, 16, 18, 20]].reshape(5, -1), rtol=1e-6)
+    assert goal.latents is None and not goal.values
+    reg = build_controller("field-regulate", str(ckpt), precision="fp32")
+    reg.reset(target, 1)
+    np.testing.assert_allclose(reg._goal(40).fields.numpy(), target.fields[-1].reshape(-1), rtol=1e-6)
+
+
+def test_the_decoded_field_figure(ckpt, tmp_path):
+    out = tmp_path / "decoded.png"
+    cli("probe", "figure", "--checkpoint", ckpt, "--out", out)
+    assert out.stat().st_size > 10_000

@@ -2,6 +2,7 @@
 predictor-rollout pairing."""
 
 import json
+import shutil
 from types import SimpleNamespace
 
 import numpy as np
@@ -180,3 +181,68 @@ def test_rollout_latents_with_a_real_world_model():
     z, q = rollout_latents(model, fields, torch.rand(2, 20) * 4, kinetic_energy, horizon=5)
     assert z.shape == (2 * (11 - 5), 5, model.config.latent_dim) and q.shape == z.shape[:2]
     assert torch.isfinite(z).all()
+
+
+def test_a_field_readout_is_least_squares_per_output_and_step():
+    n, h, d, shape = 200, 2, 6, (3, 2, 2)
+    z = rng.normal(size=(n, h, d))
+    w = rng.normal(size=(h, d, 12))
+    y = (np.einsum("nhd,hdm->nhm", z, w) + 0.01 * rng.normal(size=(n, h, 12))).reshape(n, h, *shape)
+    zt, yt = torch.tensor(z), torch.tensor(y)
+    probe = LinearProbe.fit(zt[:150], yt[:150], zt[150:], yt[150:], "field", "sha", ridges=(0.0,), per_step=True)
+    assert probe.info.out_shape == list(shape) and probe.outputs == 12 and probe.steps == h
+    for k in range(h):  # each step and output: plain least squares with an intercept
+        a = np.c_[z[:150, k], np.ones(150)]
+        ref, *_ = np.linalg.lstsq(a, y[:150, k].reshape(150, -1), rcond=None)
+        pred = probe(zt[150:].float())[:, k].double().numpy()
+        np.testing.assert_allclose(pred, np.c_[z[150:, k], np.ones(50)] @ ref, atol=2e-5)
+    # the field R^2 is about each output's own mean (a plain formula)
+    pred = probe(zt[150:].float()).reshape(50, h, 12).double().numpy()
+    truth = y[150:].reshape(50, h, 12)
+    plain = 1 - ((truth - pred) ** 2).sum() / ((truth.reshape(-1, 12) - truth.reshape(-1, 12).mean(0)) ** 2).sum()
+    assert probe.score(zt[150:], yt[150:]) == pytest.approx(plain, abs=1e-6)
+    assert r2_score(torch.tensor(pred), torch.tensor(truth), 12) == pytest.approx(plain, abs=1e-12)
+
+
+def test_field_and_robust_readouts_save_apart_and_are_refused_when_mismatched(tmp_path):
+    z, y = torch.tensor(rng.normal(size=(40, 5, 4))), torch.tensor(rng.normal(size=(40, 5, 3, 3, 2)))
+    clean = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
+    robust = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True, corruption="missing:0.1")
+    clean.save(tmp_path), robust.save(tmp_path)
+    assert {p.name for p in tmp_path.iterdir()} == {"probe-field.json", "probe-field.safetensors",
+                                                    "probe-field-robust.json", "probe-field-robust.safetensors"}
+    back = LinearProbe.load(tmp_path, "field", "sha", 4, "robust")
+    assert back.info.corruption == "missing:0.1" and torch.equal(back(z.float()), robust(z.float()))
+    assert torch.equal(LinearProbe.load(tmp_path, "field", "sha", 4)(z.float()), clean(z.float()))
+    with pytest.raises(FileNotFoundError, match="no robust 'ke' readout.*--corruption"):
+        LinearProbe.load(tmp_path, "ke", "sha", 4, "robust")
+    # a clean description saved under the robust name is not taken for the robust readout
+    shutil.copy(tmp_path / "probe-field.json", tmp_path / "probe-field-robust.json")
+    shutil.copy(tmp_path / "probe-field.safetensors", tmp_path / "probe-field-robust.safetensors")
+    with pytest.raises(ValueError, match="describes the clean 'field' readout"):
+        LinearProbe.load(tmp_path, "field", "sha", 4, "robust")
+    with pytest.raises(ValueError, match="latent"):
+        LinearProbe.load(tmp_path, "field", "sha", 5)
+
+
+def test_the_field_error_without_decoding_equals_the_decoded_one():
+    """square_error's quadratic form against ||readout(z) - y||^2 computed plainly in float64,
+    and the field term uses it unless the fields were decoded anyway."""
+    from pdejepa.plan.costs import Goal, Objective, Readouts
+
+    h, d, shape = 5, 8, (4, 4, 2)
+    z = torch.tensor(rng.normal(size=(60, h, d)))
+    y = torch.tensor(rng.normal(size=(60, h, *shape)))
+    probe = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
+    cand = torch.tensor(rng.normal(size=(2, 7, h, d))).float()
+    goal = torch.tensor(rng.normal(size=(h, 32))).float()
+    plain = (probe(cand.double()).double() - goal.double()).square().sum(dim=-1)
+    torch.testing.assert_close(probe.square_error(cand, goal).double(), plain, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(probe.square_error(cand, goal[0]).double(),
+                               (probe(cand.double()).double() - goal[0].double()).square().sum(dim=-1), rtol=1e-5, atol=1e-5)
+    readouts = Readouts(field=probe, field_shape=shape)
+    acts = torch.full((2, 7, h), 2.0)
+    fast = Objective("field").bind(Goal(fields=goal), readouts, 2)(cand, acts)
+    torch.testing.assert_close(fast.double(), plain.sum(-1) / 16, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="per-step multi-output"):
+        LinearProbe.fit(z, y[..., 0, 0, 0], z, y[..., 0, 0, 0], "ke", "sha", per_step=True).square_error(cand, goal)
