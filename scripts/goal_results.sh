@@ -31,7 +31,11 @@ print('$1 vs $2: late field RMSE difference', round(c['mean_difference'], 5), '+
 # readouts: the clean field readout, and the corruption-fitted KE probe and field readout
 [ -f "$CKPT/probe-ke.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA"
 [ -f "$CKPT/probe-field.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable field
-[ -f "$CKPT/probe-ke-robust.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --corruption $MIX
+# the robust KE probe on 1,800 train trajectories (a third each clean, noisy, masked): with the
+# default 600, KE regulation at 25% missing pixels erred 4.7% (steady action 2.444) on seeds
+# 100..103; with 1,800, 3.3% (2.468)
+[ -f "$CKPT/probe-ke-robust.json" ] || \
+  pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --corruption $MIX --max-trajectories 1800
 [ -f "$CKPT/probe-field-robust.json" ] || \
   pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable field --corruption $MIX
 pdejepa probe figure --checkpoint "$CKPT" --out docs/figures/decoded_fields.png
