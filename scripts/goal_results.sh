@@ -40,15 +40,25 @@ print('$1 vs $2: late field RMSE difference', round(c['mean_difference'], 5), '+
   pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable field --corruption $MIX
 pdejepa probe figure --checkpoint "$CKPT" --out docs/figures/decoded_fields.png
 
-if [ "${WITH_SCREEN:-0}" = 1 ]; then  # tuning: seeds 100..104, never the reported ones
-  for w in 1 4 16; do
-    evaluate --controller latent-mppi --cost "field:$w" --seeds 100-104 --out $OUT/screen/field-$w; late $OUT/screen/field-$w
-    for k in 0 1 2; do
-      evaluate --controller latent-mppi --cost "field:$w" --target random:$k --seeds 100-102 \
-        --out $OUT/screen/field-$w-random-$k; late $OUT/screen/field-$w-random-$k
+if [ "${WITH_SCREEN:-0}" = 1 ]; then  # tuning: seeds >= 100 and goals random:K, K < 100; never the reported ones
+  S=$OUT/screen
+  for w in 1 4 16; do  # field-tracking's weight
+    evaluate --controller latent-mppi --cost "field:$w" --seeds 100-104 --out $S/field-$w; late $S/field-$w
+    for k in 0 1; do
+      evaluate --controller latent-mppi --cost "field:$w" --target random:$k --seeds 100-104 --out $S/field-$w-r$k
+      late $S/field-$w-r$k
     done
-    evaluate --controller latent-mppi --cost "field:$w@5 + action:0.01" --fixed --target constant:2.5 \
-      --seeds 100-103 --noise 10 --readout robust --out $OUT/screen/regulate-$w; late $OUT/screen/regulate-$w
+  done
+  for c in "field:4 + latent:0.5" "field:8 + smooth:0.05"; do  # no better than field:4
+    evaluate --controller latent-mppi --cost "$c" --seeds 100-104 --out "$S/t-$c"; late "$S/t-$c"
+  done
+  for T in 0.03 0.1 0.3; do  # the reward cost's temperature
+    evaluate --controller latent-mppi --cost reward --temperature $T --seeds 100-104 --out $S/reward-$T; late $S/reward-$T
+  done
+  for c in "field:4@5 + action:0.01" "field:16@5 + action:0.01" "field:16@5" "field:16@5 + smooth:0.05" \
+           "field:64@5 + smooth:0.05"; do  # field-regulate (an action term pulls the lid towards 2)
+    evaluate --controller latent-mppi --cost "$c" --fixed --target constant:2.5 --seeds 100-103 --noise 10 \
+      --readout robust --out "$S/regulate-$c"; late "$S/regulate-$c"
   done
 fi
 
