@@ -23,6 +23,8 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from pdejepa.envs.affine import affine_power
+
 Array = np.ndarray | torch.Tensor
 
 
@@ -104,17 +106,7 @@ def pressure_map(cfg: NSConfig = DEFAULT_CONFIG) -> tuple[np.ndarray, np.ndarray
     one_m = _jacobi_sweep(eye_p, np.zeros((1, cfg.ny - 2, cfg.nx - 2)), cfg).reshape(n, n).T
     one_n = _jacobi_sweep(np.zeros((m, cfg.ny, cfg.nx)), eye_r, cfg).reshape(m, n).T
 
-    # Binary powering of the affine map f(p, r) = (A p + B r); composing f_a after f_b gives
-    # (A_a A_b, A_a B_b + B_a). Powers of one map commute, so the order is immaterial.
-    acc_m, acc_n = np.eye(n), np.zeros((n, m))
-    pow_m, pow_n = one_m, one_n
-    k = cfg.pressure_iters
-    while k:
-        if k & 1:
-            acc_m, acc_n = pow_m @ acc_m, pow_m @ acc_n + pow_n
-        k >>= 1
-        if k:
-            pow_m, pow_n = pow_m @ pow_m, pow_m @ pow_n + pow_n
+    acc_m, acc_n = affine_power(one_m, one_n, cfg.pressure_iters)  # the sweeps' affine map, powered
     acc_m.setflags(write=False)
     acc_n.setflags(write=False)
     return acc_m, acc_n

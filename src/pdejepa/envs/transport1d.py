@@ -60,6 +60,8 @@ from typing import Callable, Iterable, NamedTuple
 import numpy as np
 import torch
 
+from pdejepa.envs.affine import affine_power
+
 Array = np.ndarray | torch.Tensor
 
 
@@ -299,25 +301,12 @@ def substep_map(cfg: TransportConfig = DEFAULT_CONFIG) -> tuple[np.ndarray, np.n
     return m, e
 
 
-def _affine_power(m: np.ndarray, e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(M^n, sum_{k<n} M^k e) by binary powering of the affine map u -> M u + e U."""
-    acc_a, acc_b = np.eye(len(e)), np.zeros(len(e))
-    pow_a, pow_b = m, e
-    while n:
-        if n & 1:
-            acc_a, acc_b = pow_a @ acc_a, pow_a @ acc_b + pow_b
-        n >>= 1
-        if n:
-            pow_a, pow_b = pow_a @ pow_a, pow_a @ pow_b + pow_b
-    return acc_a, acc_b
-
-
 @functools.lru_cache(maxsize=16)
 def affine_map(cfg: TransportConfig = DEFAULT_CONFIG, n_substeps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(A, b), float64, read-only: ``n_substeps`` (default: a control step) substeps with U
     held are ``u -> A u + b U``, A = M^n, b = sum_{k<n} M^k e."""
     m, e = substep_map(cfg)
-    a, b = _affine_power(m, e, cfg.n_substeps if n_substeps is None else n_substeps)
+    a, b = affine_power(m, e, cfg.n_substeps if n_substeps is None else n_substeps)
     out = tuple(np.ascontiguousarray(x) for x in (a, b))
     for x in out:
         x.setflags(write=False)
