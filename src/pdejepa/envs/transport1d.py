@@ -230,7 +230,7 @@ class ReferenceEpisode(NamedTuple):
     time_index: int
 
 
-def _tuned_reward(u, t, terminate, truncate, cfg: TransportConfig) -> float:
+def tuned_reward(u, t, terminate, truncate, cfg: TransportConfig) -> float:
     """TunedReward1D(int(round(T/dt)), -1e3, 3e2).reward(u, t, terminate, truncate) as coded."""
     if terminate and np.linalg.norm(u[t]) < cfg.terminal_norm_limit:
         return float(cfg.terminate_reward - np.sum(abs(u[:, -1])) / 1000 - np.linalg.norm(u[t]))
@@ -278,7 +278,7 @@ def gym_reference_episode(
         terminate = time_index >= cfg.nt - 1
         truncate = bool(np.linalg.norm(u[time_index], 2) >= cfg.max_state_value)
         applied.append(float(u[time_index][-1]))
-        rewards.append(_tuned_reward(u, time_index, terminate, truncate, cfg))
+        rewards.append(tuned_reward(u, time_index, terminate, truncate, cfg))
         k += 1
     return ReferenceEpisode(u, np.array(applied), np.array(rewards), terminate, truncate, time_index)
 

@@ -20,7 +20,7 @@ class _History:
 
     ``u[t]`` is the current state, ``u[t - window]`` the state ``window`` substeps earlier and
     ``u[:, -1]`` the boundary column, given as ``|c|`` and one ``held * |U_k|`` per step (its
-    absolute sum is that of the full column), so :func:`transport1d._tuned_reward` applies as is.
+    absolute sum is that of the full column), so :func:`transport1d.tuned_reward` applies as is.
     """
 
     def __init__(self, t: int, window: int, u_t: np.ndarray, u_win: np.ndarray, boundary: list[float]) -> None:
@@ -100,7 +100,7 @@ class Transport1DEnv(gym.Env):
         terminated = self._t >= cfg.nt - 1
         truncated = bool(np.linalg.norm(u) >= cfg.max_state_value)
         history = _History(self._t, cfg.reward_window, u, u_win, self._boundary)
-        reward = t1d._tuned_reward(history, self._t, terminated, truncated, cfg)
+        reward = t1d.tuned_reward(history, self._t, terminated, truncated, cfg)
         self._k = k + 1
         self._u = None if (terminated or truncated) else u  # the episode has ended: reset()
         info = {
