@@ -1,10 +1,14 @@
-"""Native Navier-Stokes steps per second, side by side in one run.
+"""Simulator throughput, side by side in one run: native Navier-Stokes steps per second, or
+(``--problem transport1d``) transport-PDE episodes per second.
 
-    python benchmarks/sim_throughput.py [--quick]
+    python benchmarks/sim_throughput.py [--problem ns2d|transport1d] [--quick]
 
-Rows: the plain transcription of the Gym's loop (one env, 2000 Jacobi sweeps per step),
+ns2d rows: the plain transcription of the Gym's loop (one env, 2000 Jacobi sweeps per step),
 our gymnasium env stepping one env (NumPy), and our batched torch rollout at B = 64 and 512
-in float64 (and float32, and CUDA when present). Ratios are to the plain loop.
+in float64 (and float32, and CUDA when present). transport1d rows: the plain transcription of
+the Gym's substep loop (1,000 upwind substeps per action, float32 storage) against our batched
+exact affine map at B = 1, 64 and 1,000, all under backstepping feedback. Ratios are to the
+plain loop.
 """
 
 from __future__ import annotations
@@ -31,12 +35,23 @@ def timed(fn, repeats: int = 3) -> float:
     return best
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="fewer steps (for a smoke test)")
-    args = parser.parse_args()
+def transport_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
+    """Episodes per second of the transport PDE under backstepping feedback."""
+    from pdejepa.envs import transport1d as t1d
+
+    u0 = t1d.gym_initial_states(range(1000))
+    policy = t1d.backstepping_policy()
+    rows = [("plain Gym loop, 1 episode (NumPy)",
+             1 / timed(lambda: t1d.gym_reference_episode(u0[0], policy), repeats=1))]
+    for b in (1, 64) if quick else (1, 64, 1000):
+        rows.append((f"pdejepa affine map, B={b}, float64", b / timed(lambda: t1d.rollout(u0[:b], policy), repeats=2)))
+    return "episodes/s", rows
+
+
+def ns2d_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
+    """Native Navier-Stokes steps per second."""
     rs = np.random.RandomState(0)
-    n_ref, n_env, n_batch = (5, 50, 20) if args.quick else (40, 199, 100)
+    n_ref, n_env, n_batch = (5, 50, 20) if quick else (40, 199, 100)
     f1 = rs.uniform(-5, 5, (21, 21, 2))
 
     rows = []
@@ -59,9 +74,17 @@ def main() -> None:
                 ab = rs.uniform(0, 4, (b, n_batch))
                 t = timed(lambda: rollout(fb, ab, dtype=dtype, device=device), repeats=2)
                 rows.append((f"pdejepa rollout, B={b}, {str(dtype)[6:]}, {device}", b * n_batch / t))
+    return "steps/s", rows
 
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--problem", choices=("ns2d", "transport1d"), default="ns2d")
+    parser.add_argument("--quick", action="store_true", help="fewer steps (for a smoke test)")
+    args = parser.parse_args()
+    unit, rows = (transport_rows if args.problem == "transport1d" else ns2d_rows)(args.quick)
     base = rows[0][1]
-    print(f"{'configuration':44s} {'steps/s':>12s} {'speed-up':>10s}")
+    print(f"{'configuration':44s} {unit:>12s} {'speed-up':>10s}")
     for name, sps in rows:
         print(f"{name:44s} {sps:12.0f} {sps / base:9.0f}x")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")

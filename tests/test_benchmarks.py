@@ -29,6 +29,8 @@ def test_plan_latency():
 def test_sim_throughput():
     lines = run("sim_throughput.py", "--quick").splitlines()
     assert "speed-up" in lines[0] and sum("x" == ln.rstrip()[-1:] for ln in lines) == 6
+    lines = run("sim_throughput.py", "--problem", "transport1d", "--quick").splitlines()
+    assert "episodes/s" in lines[0] and sum("x" == ln.rstrip()[-1:] for ln in lines) == 3
 
 def test_train_throughput():
     out = run("train_throughput.py", "--steps", "1", "--batch", "4", "--presets", "tiny")
