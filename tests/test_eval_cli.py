@@ -321,7 +321,9 @@ def ckpt(tiny_checkpoint, tiny_corpus, tmp_path_factory):
     """A copy of the tiny checkpoint with clean and robust field readouts and a robust KE probe."""
     out = tmp_path_factory.mktemp("goals") / "ckpt"
     shutil.copytree(tiny_checkpoint, out)
-    fit = json.loads(cli("probe", "fit", "--checkpoint", out, "--data", tiny_corpus, "--observable", "field").stdout)
+    report = cli("probe", "fit", "--checkpoint", out, "--data", tiny_corpus, "--observable", "field").stdout
+    (out.parent / "field-fit.json").write_text(report)
+    fit = json.loads(report)
     assert fit["variant"] == "clean" and len(fit["r2_heldout_by_step"]) == 5
     assert len(fit["heldout_field_rmse_by_step"]) == 5 and min(fit["heldout_field_rmse_by_step"]) > 0
     # every observable read twice: by its own scalar probe and from the decoded field
@@ -337,19 +339,33 @@ def ckpt(tiny_checkpoint, tiny_corpus, tmp_path_factory):
 
 
 def test_the_decoded_field_report_matches_the_saved_readout(ckpt, tiny_corpus):
-    """The heldout field RMSE printed by probe fit is the saved readout's error on val rollouts
-    (recomputed here from the probe data directly)."""
+    """What probe fit prints for the field readout (held-out R^2 and RMSE by step, and KE of the
+    decoded field) against plain NumPy formulas applied to the saved weights and the val split's
+    rollout latents and true fields."""
+    from safetensors.numpy import load_file
+
     from pdejepa.data.dataset import TrajectoryDataset
     from pdejepa.eval.registry import load_model
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
+    fit = json.loads((ckpt.parent / "field-fit.json").read_text())
     model, _ = load_model(ckpt)
-    probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim)
     with TrajectoryDataset(tiny_corpus, in_memory=False) as data:
         z, y = dataset_rollout_latents(model, data, sorted(int(i) for i in data.indices("val")), lambda f: f)
-    rmse = (probe(z.float()).reshape(y.shape) - y).square().mean(dim=(0, 2, 3, 4)).sqrt()
-    assert probe.info.r2_test == pytest.approx(probe.score(z, y), abs=1e-9)
-    assert rmse.shape == (5,) and torch.isfinite(rmse).all()
+    z, y = z.double().numpy(), y.double().numpy()  # (n, H, D), (n, H, 21, 21, 2)
+    wb = load_file(str(ckpt / "probe-field.safetensors"))
+    w = wb["weight"].astype(np.float64)  # (H, D, 882)
+    b = wb["bias"].astype(np.float64).reshape(w.shape[0], -1)  # stored flat: (H * 882,)
+    n, h = y.shape[:2]
+    pred = (np.einsum("nhd,hdm->nhm", z, w) + b).reshape(y.shape)
+    flat_y, flat_p = y.reshape(n, h, -1), pred.reshape(n, h, -1)
+    rmse = np.sqrt(((flat_p - flat_y) ** 2).mean(axis=(0, 2)))
+    r2 = 1 - ((flat_p - flat_y) ** 2).sum(axis=(0, 2)) / ((flat_y - flat_y.mean(axis=0)) ** 2).sum(axis=(0, 2))
+    np.testing.assert_allclose(fit["heldout_field_rmse_by_step"], rmse, rtol=1e-4)
+    np.testing.assert_allclose(fit["r2_heldout_by_step"], r2, rtol=1e-4, atol=1e-6)
+    ke = lambda f: (f ** 2).sum(axis=(-3, -2, -1)) / (2 * 21 * 21)  # noqa: E731
+    ke_rmse = np.sqrt(((ke(pred) - ke(y)) ** 2).mean(axis=0))
+    np.testing.assert_allclose(fit["observables"]["ke"]["decoded_field"]["rmse_by_step"], ke_rmse, rtol=1e-4)
 
 
 def test_generic_controller_plans_with_a_cost_string_and_records_it(ckpt, tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pdejepa.cli import main
-from pdejepa.data.audit import audit, expand_schedules, nearest_rmse
+from pdejepa.data.audit import audit, expand_schedules
 from pdejepa.envs import targets
 from pdejepa.envs.targets import (PULSES, RANDOM_FAMILY_SEED, load_target, pulse_signal, random_pulses,
                                   schedule)
@@ -139,10 +139,8 @@ def test_audit_range_writes_one_json_and_no_figure(tiny_corpus, tmp_path, capsys
         assert printed["results"][s]["nn_rmse"] == pytest.approx(plain[s], abs=1e-9)
         assert isinstance(printed["results"][s]["nn_family"], str)
     assert printed["nn_rmse_min"] == pytest.approx(min(plain.values()), abs=1e-9)
-    nn = nearest_rmse(tiny_corpus, specs + ["A"])
-    assert list(nn) == specs + ["A"]
-    assert all(nn[s] == pytest.approx(plain[s], abs=1e-9) for s in specs)
-    assert nn["A"] == pytest.approx(np.sqrt(((train - schedule("A")[1]) ** 2).mean(axis=1)).min(), abs=1e-9)
+    named = audit(tiny_corpus, "A", tmp_path)  # a named schedule's distance by the same rule
+    assert named["nn_rmse"] == pytest.approx(np.sqrt(((train - schedule("A")[1]) ** 2).mean(axis=1)).min(), abs=1e-9)
 
     assert main(["data", "audit", str(tiny_corpus), "--schedule", "random:9-3", "--out", str(tmp_path)]) == 2
     assert "expected random:LO-HI with 0 <= LO <= HI" in capsys.readouterr().err

@@ -8,9 +8,9 @@ distances for the schedule and for a period-0.1 cosine comparator, 2 + 1.5 cos(2
 at each one's nearest-trace distance.
 
 A range of the seeded random pulse family, ``random:LO-HI`` (LO..HI inclusive, see
-``pdejepa.envs.targets``), is audited without figures: ``nearest_rmse`` reads the training
-traces once and gives each member's nearest-trace distance, and ``audit_range`` writes them,
-with each nearest trace's family, to ``audit_random-LO-HI.json``. Output files never carry
+``pdejepa.envs.targets``), is audited without figures: ``audit_range`` reads the training
+traces once and writes each member's nearest-trace distance and that trace's family to
+``audit_random-LO-HI.json``. Output files never carry
 the spec's ``:`` (``random:7`` writes ``audit_random-7.*``).
 """
 
@@ -85,12 +85,6 @@ def _nearest(path: str | Path, specs) -> tuple[int, dict[str, dict]]:
         nn = int(np.argmin(d))
         out[spec] = {"nn_rmse": float(d[nn]), "nn_family": FAMILIES[family[nn]], "nn_index": int(train[nn])}
     return len(train), out
-
-
-def nearest_rmse(path: str | Path, specs) -> dict[str, float]:
-    """{spec: action RMSE to the nearest training trace of corpus ``path``} for each schedule
-    spec (linear, A, B, C, random:K or a .npy file), reading the training traces once."""
-    return {spec: r["nn_rmse"] for spec, r in _nearest(path, list(specs))[1].items()}
 
 
 def audit_range(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dict:

@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pdejepa import metrics
+from pdejepa.envs.env_action import one_action
 from pdejepa.envs.initial_conditions import gym_initial_condition
 from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, require_finite_frames, solver
 from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target, load_target, target_from_actions
@@ -95,12 +96,7 @@ class NavierStokes2DEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._k >= self.config.n_steps:
             raise RuntimeError("the episode has ended: call reset()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"the action is one lid speed, got shape {np.shape(action)}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"the action must be finite, got {a[0]}")
-        applied = float(np.clip(a[0], ACTION_LOW, ACTION_HIGH))
+        given, applied = one_action(action, ACTION_LOW, ACTION_HIGH, "lid speed")
         state = self._sim.step(self._state, np.asarray(applied))
         obs = state.fields
         try:
@@ -110,5 +106,5 @@ class NavierStokes2DEnv(gym.Env):
             raise
         self._state, self._k = state, self._k + 1
         reward = float(metrics.frame_reward(obs, self.target.fields[self._k], applied))
-        info = {"time_index": self._k, "applied_action": applied, "action_clipped": applied != a[0]}
+        info = {"time_index": self._k, "applied_action": applied, "action_clipped": applied != given}
         return obs.copy(), reward, self._k >= self.config.n_steps, False, info

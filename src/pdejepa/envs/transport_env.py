@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pdejepa.envs import transport1d as t1d
+from pdejepa.envs.env_action import one_action
 from pdejepa.envs.transport1d import DEFAULT_CONFIG, TransportConfig
 
 
@@ -81,13 +82,8 @@ class Transport1DEnv(gym.Env):
     def step(self, action):
         if self._u is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.size != 1:
-            raise ValueError(f"the action is one boundary value, got shape {np.shape(action)}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"the action must be finite, got {a[0]}")
-        low, high = float(self.action_space.low[0]), float(self.action_space.high[0])
-        clipped = float(np.clip(a[0], low, high))
+        given, clipped = one_action(action, float(self.action_space.low[0]), float(self.action_space.high[0]),
+                                    "boundary value")
         # The action space's float32, as the Gym's agents pass it (the normalisation runs in it).
         a32 = np.float32(clipped)
         control = t1d.normalize_action(a32, self.config) if self.normalize else a32
@@ -106,6 +102,6 @@ class Transport1DEnv(gym.Env):
         info = {
             "time_index": self._t,
             "applied_action": float(control),
-            "action_clipped": clipped != a[0],
+            "action_clipped": clipped != given,
         }
         return u.astype(np.float32), reward, terminated, truncated, info

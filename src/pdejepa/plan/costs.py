@@ -69,11 +69,14 @@ class Readouts:
 
 
 class Scored:
-    """One batch of candidate predictions with each readout applied at most once."""
+    """One batch of candidate predictions with each readout applied at most once. ``decode``:
+    some term reads the decoded fields themselves, so the field error is taken from them too
+    (otherwise it comes from the readout's quadratic form, without decoding)."""
 
     def __init__(self, latents: torch.Tensor, actions: torch.Tensor, goal: Goal, readouts: Readouts,
-                 stride: int) -> None:
+                 stride: int, decode: bool) -> None:
         self.latents, self.actions, self.goal, self.readouts, self.stride = latents, actions, goal, readouts, stride
+        self.decode = decode
 
     @functools.cached_property
     def fields(self) -> torch.Tensor:
@@ -82,10 +85,9 @@ class Scored:
 
     @functools.cached_property
     def _field_square_error(self) -> torch.Tensor:
-        """||U_hat_h - U*_h||^2: (B, N, H); without decoding when the readout offers it and no
-        term has decoded the fields already."""
+        """||U_hat_h - U*_h||^2: (B, N, H)."""
         fast = getattr(self.readouts.field, "square_error", None)
-        if fast is None or "fields" in self.__dict__:
+        if fast is None or self.decode:
             return (self.fields - self.goal.fields).square().sum(dim=-1)
         return fast(self.latents, self.goal.fields)
 
@@ -261,9 +263,10 @@ class Objective:
 
     def bind(self, goal: Goal, readouts: Readouts, stride: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         terms = [(wt, wt.term) for wt in self.terms]
+        decode = any(isinstance(term, FieldObservableTerm) for _, term in terms)
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-            s = Scored(predictions, actions, goal, readouts, stride)
+            s = Scored(predictions, actions, goal, readouts, stride, decode)
             total = None
             for wt, term in terms:
                 per_step = term.per_step(s)

@@ -199,13 +199,12 @@ class LinearProbe(torch.nn.Module):
         yt, yv = flat(y_train, y_train.shape[:2]), flat(y_val, y_val.shape[:2])
         fits = [_fit_one(z_train[:, h], yt[:, h], z_val[:, h], yv[:, h], ridges) for h in range(h_steps)]
         w, b = torch.stack([f[2] for f in fits]), torch.stack([f[3] for f in fits])
-        probe = cls(w, b, ProbeInfo(observable, checkpoint_id, [float(f[1]) for f in fits], 0.0, per_step=True,
-                                    out_shape=out_shape, corruption=corruption))
-        if m:
-            r2 = r2_score(probe(z_val.double()), yv, m)
+        if m:  # the validation R^2 of the float64 fit, before the weights are stored in float32
+            r2 = r2_score(torch.einsum("nhd,hdm->nhm", z_val.double(), w) + b, yv, m)
         else:
             r2 = r2_score((z_val.double() * w).sum(dim=-1) + b, y_val)
-        return cls(w, b, ProbeInfo(**{**asdict(probe.info), "r2_validation": r2}))
+        return cls(w, b, ProbeInfo(observable, checkpoint_id, [float(f[1]) for f in fits], r2, per_step=True,
+                                   out_shape=out_shape, corruption=corruption))
 
     def score(self, z: torch.Tensor, y: torch.Tensor) -> float:
         """R^2 of this readout on latents z and truths y (a field's pooled per-value R^2)."""
