@@ -15,6 +15,7 @@ from pdejepa.eval.optimal import OptimalConfig, optimise_schedule
 from pdejepa.eval.runner import run_episodes
 from pdejepa.eval.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.problems.ns2d import NS2D
 
 
 LINEAR = load_target("linear")
@@ -31,13 +32,13 @@ def reward(ep, target):
 
 def test_constant_and_replay_reproduce_the_known_values():
     seeds = range(10)
-    assert reward(run_episodes(ConstantController(2.5), LINEAR, seeds), LINEAR).mean() == pytest.approx(-11.497, abs=5e-4)
-    assert reward(run_episodes(ReplayController(), LINEAR, seeds), LINEAR).mean() == pytest.approx(-18.587, abs=5e-4)
+    assert reward(run_episodes(ConstantController(2.5, NS2D), LINEAR, seeds), LINEAR).mean() == pytest.approx(-11.497, abs=5e-4)
+    assert reward(run_episodes(ReplayController(NS2D), LINEAR, seeds), LINEAR).mean() == pytest.approx(-18.587, abs=5e-4)
 
 
 def test_runner_holds_each_action_for_the_stride_and_matches_an_open_loop_rollout():
     class Ramp(Controller):
-        name = "ramp"
+        name, problem, stride = "ramp", NS2D, 2
 
         def act(self, measurement, t, mask=None):
             return np.full(self.n_episodes, 1.0 + t / 100)
@@ -54,13 +55,15 @@ def test_privileged_controllers_see_the_true_state_and_invalid_actions_fail():
     seen = []
 
     class Spy(PrivilegedController):
+        problem, stride = NS2D, 2
+
         def observe_state(self, state, t):
             seen.append((t, state.fields.numpy().copy()))
 
         def act(self, measurement, t, mask=None):
             return np.full(self.n_episodes, 9.0 if t == 4 else 2.0)
 
-    with pytest.raises(ValueError, match="invalid actions"):
+    with pytest.raises(ValueError, match=r"must be finite and in \[0, 4\]"):
         run_episodes(Spy(), short(LINEAR, 9), [0])
     f0, p0 = gym_initial_conditions([0])
     ref = rollout(f0, np.full((1, 4), 2.0), p0)
@@ -100,7 +103,7 @@ def test_true_model_mppi_beats_the_constant_baselines_on_a_short_episode():
     target, seeds = short(LINEAR, 20), [0, 1]
     mppi = reward(run_episodes(TrueModelMPPI(MPPIConfig(n_samples=64)), target, seeds), target)
     for a in (2.0, 2.5, 3.5):
-        assert (mppi > reward(run_episodes(ConstantController(a), target, seeds), target)).all()
+        assert (mppi > reward(run_episodes(ConstantController(a, NS2D), target, seeds), target)).all()
 
 
 def test_optimal_control_matches_a_grid_search_on_a_short_episode():

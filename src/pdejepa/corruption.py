@@ -16,10 +16,10 @@ import numpy as np
 
 
 def recent_rms(history: np.ndarray, window: int) -> np.ndarray:
-    """Each velocity channel's RMS over the last ``window`` frames of ``history`` (B, t+1, ny,
-    nx, 2), or over all of them when there are fewer: (B, 2). The scale of :class:`Corruption`'s noise."""
+    """Each channel's RMS over the last ``window`` frames of ``history`` (B, t+1, *grid, C), or
+    over all of them when there are fewer: (B, C). The scale of :class:`Corruption`'s noise."""
     recent = history[:, -window:]
-    return np.sqrt(np.mean(np.square(recent), axis=(1, 2, 3)))
+    return np.sqrt(np.mean(np.square(recent), axis=tuple(range(1, recent.ndim - 1))))
 
 
 @dataclass(frozen=True)
@@ -46,30 +46,32 @@ class Sensor:
     """Measures a batch of episodes; per-episode random streams keyed by the episode seed, so a
     seed sees the same mask and noise whatever else is in the batch."""
 
-    def __init__(self, corruption: Corruption, seeds, field_shape: tuple[int, int, int]) -> None:
+    def __init__(self, corruption: Corruption, seeds, field_shape: tuple[int, ...]) -> None:
         self._setup(corruption, [np.random.default_rng([corruption.seed, int(s)]) for s in seeds], field_shape)
 
     @classmethod
-    def from_streams(cls, corruption: Corruption, rngs, field_shape: tuple[int, int, int]) -> "Sensor":
+    def from_streams(cls, corruption: Corruption, rngs, field_shape: tuple[int, ...]) -> "Sensor":
         """A sensor drawing each episode's mask and noise from the given streams (one
         ``np.random.Generator`` per episode) instead of streams keyed by seeds."""
         sensor = cls.__new__(cls)
         sensor._setup(corruption, list(rngs), field_shape)
         return sensor
 
-    def _setup(self, corruption: Corruption, rngs: list, field_shape: tuple[int, int, int]) -> None:
+    def _setup(self, corruption: Corruption, rngs: list, field_shape: tuple[int, ...]) -> None:
+        """``field_shape``: one frame, (*grid, C); the mask hides points of the grid."""
         self.corruption = corruption
         self.rngs = rngs
-        ny, nx, _ = field_shape
+        grid = tuple(field_shape[:-1])
+        n_points = int(np.prod(grid))
         self.mask = None
         if corruption.missing > 0:
-            n_hidden = int(round(corruption.missing * ny * nx))
-            self.mask = np.ones((len(self.rngs), ny, nx))
+            n_hidden = int(round(corruption.missing * n_points))
+            self.mask = np.ones((len(self.rngs),) + grid)
             for m, rng in zip(self.mask, self.rngs):
-                m.reshape(-1)[rng.choice(ny * nx, n_hidden, replace=False)] = 0.0
+                m.reshape(-1)[rng.choice(n_points, n_hidden, replace=False)] = 0.0
 
     def measure(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """(measurement (B, ny, nx, 2), mask or None) from the clean frames so far (B, t+1, ny, nx, 2)."""
+        """(measurement (B, *grid, C), mask (B, *grid) or None) from the clean frames so far (B, t+1, *grid, C)."""
         current = history[:, -1]
         if self.corruption.clean:
             return current, None
@@ -77,7 +79,7 @@ class Sensor:
         if self.corruption.noise > 0:
             rms = recent_rms(history, self.corruption.window)  # (B, 2)
             noise = np.stack([rng.standard_normal(current.shape[1:]) for rng in self.rngs])
-            out += self.corruption.noise * rms[:, None, None, :] * noise
+            out += self.corruption.noise * rms.reshape(rms.shape[0], *[1] * (current.ndim - 2), -1) * noise
         if self.mask is not None:
             out *= self.mask[..., None]
         return out, self.mask

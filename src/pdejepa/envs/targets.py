@@ -58,12 +58,12 @@ Pulses = tuple[float, list[tuple[float, float, float]]]
 
 @dataclass(frozen=True)
 class Target:
-    """A target: its generating actions (T,) and its fields (T+1, ny, nx, 2)."""
+    """A target: its generating actions (T,) and its frames (T+1, *state_shape)."""
 
     name: str
     actions: np.ndarray
     fields: np.ndarray
-    initial_lid: float
+    initial_lid: float | None = None  # the cavity's: the lid speed its quiescent start holds
 
 
 def pulse_signal(params: str | Pulses, t: np.ndarray) -> np.ndarray:

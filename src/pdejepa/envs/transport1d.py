@@ -417,25 +417,43 @@ def rollout(
     is_t = isinstance(u0, torch.Tensor)
     lib = torch if is_t else np
     u = u0 if is_t else np.asarray(u0, dtype=np.float64)
-    batch = u.shape[0]
-    c_abs = lib.abs(sim.prepare(u, u[:, -1])[1])  # the history's row 0 enters the boundary sum
-    states, acts, rews = [u], [], []
-    alive = torch.ones(batch, dtype=torch.bool, device=u.device) if is_t else np.ones(batch, dtype=bool)
-    truncated = lib.zeros_like(alive)
-    steps = lib.zeros(batch, dtype=lib.int64) if not is_t else torch.zeros(batch, dtype=torch.int64, device=u.device)
-    K = cfg.n_steps
-    for k in range(K):
+    states, acts = [u], []
+    for k in range(cfg.n_steps):
         a = policy(u) if callable(policy) else policy[:, k]
         if normalize:
             a = normalize_action(a, cfg)
         _, a = sim.prepare(u, a)
-        u_win, u = sim.step_with_window(u, a, k)
+        u = sim.step(u, a, k)
+        states.append(u)
+        acts.append(a)
+    states, actions = lib.stack(states, 1), lib.stack(acts, 1)
+    rewards, truncated, steps = step_rewards(states, actions, cfg)
+    return Episodes(states, actions, rewards, rewards.sum(1), truncated, steps)
+
+
+def step_rewards(states: Array, actions: Array, cfg: TransportConfig = DEFAULT_CONFIG) -> tuple[Array, Array, Array]:
+    """TunedReward1D of every control step of episodes ``states`` (B, K+1, nx) under applied
+    boundary values ``actions`` (B, K) (float32-rounded, as the Gym stores them): (rewards (B,
+    K), zero after a truncation; truncated (B,) bool; steps taken (B,)). The shaping term reads
+    the state ``reward_window`` substeps before each step's end, recomputed exactly from the
+    step's start and its action."""
+    sim = solver(cfg)
+    is_t = isinstance(states, torch.Tensor)
+    lib = torch if is_t else np
+    batch, K = actions.shape
+    c_abs = lib.abs(sim.prepare(states[:, 0], states[:, 0, -1])[1])  # the history's row 0 enters the boundary sum
+    alive = torch.ones(batch, dtype=torch.bool, device=states.device) if is_t else np.ones(batch, dtype=bool)
+    truncated = lib.zeros_like(alive)
+    steps = torch.zeros(batch, dtype=torch.int64, device=states.device) if is_t else np.zeros(batch, dtype=np.int64)
+    rews = []
+    for k in range(K):
+        a, u = actions[:, k], states[:, k + 1]
+        u_win = sim.substeps(states[:, k], a, cfg.step_substeps(k) - cfg.reward_window)
         n = _norm(u)
         trunc_now = n >= cfg.max_state_value
         shaping = _norm(u_win) - n
         if k == K - 1:  # terminate
-            held = [cfg.step_substeps(j) for j in range(K)]
-            boundary_sum = c_abs + sum(h * lib.abs(x) for h, x in zip(held, acts + [a]))
+            boundary_sum = c_abs + sum(cfg.step_substeps(j) * lib.abs(actions[:, j]) for j in range(K))
             final = cfg.terminate_reward - boundary_sum / 1000 - n
             ok = n < cfg.terminal_norm_limit
             r = lib.where(ok, final, lib.where(trunc_now, final * 0, shaping))
@@ -446,10 +464,7 @@ def rollout(
         steps = steps + alive
         truncated = truncated | (alive & trunc_now)
         alive = alive & ~trunc_now
-        states.append(u)
-        acts.append(a)
-    rewards = lib.stack(rews, 1)
-    return Episodes(lib.stack(states, 1), lib.stack(acts, 1), rewards, rewards.sum(1), truncated, steps)
+    return lib.stack(rews, 1), truncated, steps
 
 
 def backstepping_policy(cfg: TransportConfig = DEFAULT_CONFIG) -> Callable[[Array], Array]:

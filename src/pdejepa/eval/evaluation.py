@@ -72,10 +72,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
         if optimum is not None and set(ev.seeds) - set(optimum):
             raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
                              f"{sorted(set(ev.seeds) - set(optimum))}")
-        initial = None
-        if ev.zero_initial:
-            shape = ev.target.fields.shape[1:]
-            initial = (np.zeros((len(ev.seeds),) + shape), np.zeros((len(ev.seeds),) + shape[:2]))
+        initial = np.zeros((len(ev.seeds),) + ev.target.fields.shape[1:]) if ev.zero_initial else None
         episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress)
         regulating = ev.point is not None and ev.point.fixed
         setpoint = None  # regulation reports the KE error to the setpoint, or to the goal field's KE

@@ -17,6 +17,7 @@ from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.plan.observables import get as get_observable
+from pdejepa.problems import get_problem
 
 
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -67,7 +68,8 @@ class LatentMPPIController(Controller):
                                  f"is {mppi.horizon}")
         self.objective.check_horizon(mppi.horizon)  # scored steps within 1..H, checked before any episode
         self.model, self.point, self.name, self.readouts = model, point, name, readouts
-        self.mppi = dataclasses.replace(mppi, temperature=point.temperature)
+        self.problem = get_problem(model.config.problem)
+        self.mppi = dataclasses.replace(mppi.within(self.problem), temperature=point.temperature)
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
         self.seed, self.precision = seed, resolve_precision(precision, self.device)

@@ -11,10 +11,11 @@ import numpy as np
 import torch
 
 from pdejepa.envs.ns2d import NSState, rollout
-from pdejepa.envs.targets import ACTION_HIGH, ACTION_LOW, Target
+from pdejepa.envs.targets import Target
 from pdejepa.eval.controllers import PrivilegedController
 from pdejepa.eval.native import hold
 from pdejepa.metrics import frame_reward
+from pdejepa.problems.ns2d import NS2D
 
 
 @dataclass(frozen=True)
@@ -24,14 +25,14 @@ class OptimalConfig:
     iterations: int = 100
     lr: float = 0.1
     init: float = 2.5
-    stride: int = 2
+    stride: int = NS2D.hold
 
     def __post_init__(self) -> None:
         # zero iterations would return the initial schedule labelled "optimal"
         if self.iterations < 1 or self.stride < 1:
             raise ValueError(f"the optimiser needs iterations >= 1 and stride >= 1, got {self}")
-        if not (math.isfinite(self.lr) and self.lr > 0 and ACTION_LOW <= self.init <= ACTION_HIGH):
-            raise ValueError(f"the optimiser needs a finite lr > 0 and init in [{ACTION_LOW}, {ACTION_HIGH}], got {self}")
+        if not (math.isfinite(self.lr) and self.lr > 0 and NS2D.action_low <= self.init <= NS2D.action_high):
+            raise ValueError(f"the optimiser needs a finite lr > 0 and init in [{NS2D.action_low}, {NS2D.action_high}], got {self}")
 
 
 def optimise_schedule(fields0: torch.Tensor, pressure0: torch.Tensor, target: Target,
@@ -57,7 +58,7 @@ def optimise_schedule(fields0: torch.Tensor, pressure0: torch.Tensor, target: Ta
         opt.step()
         sched.step()
         with torch.no_grad():
-            a.clamp_(ACTION_LOW, ACTION_HIGH)
+            a.clamp_(NS2D.action_low, NS2D.action_high)
     with torch.no_grad():
         return a.detach().numpy().copy(), rewards(a).numpy()
 
@@ -67,6 +68,7 @@ class OptimalController(PrivilegedController):
     simulator is deterministic, so open loop is closed loop)."""
 
     name = "optimal"
+    problem = NS2D  # the cavity's baseline: it differentiates through the cavity's solver
 
     def __init__(self, config: OptimalConfig = OptimalConfig()) -> None:
         self.config = config

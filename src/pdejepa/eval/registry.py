@@ -11,9 +11,12 @@ from pdejepa.eval.true_model import TrueModelMPPI
 from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
+from pdejepa.problems import DEFAULT, Problem, get_problem
 
 BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
+# Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
+PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS, "transport1d": ("backstepping", "constant-0")}
 
 
 def load_model(checkpoint: str | Path):
@@ -45,19 +48,28 @@ def load_readouts(ckpt: Path, model, point: OperatingPoint, variant: str = "clea
 
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "auto",
                      mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
-                     point: OperatingPoint | None = None, readout: str = "clean") -> Controller:
-    """A controller by name. ``constant-X`` accepts any X in [0, 4]; latent-MPPI points load the
-    checkpoint and the readouts their cost reads (``readout``: the clean or robust ones);
-    ``point`` replaces the named operating point (see :func:`pdejepa.plan.costs.adjust_point`);
-    ``latent-mppi`` needs one."""
+                     point: OperatingPoint | None = None, readout: str = "clean",
+                     problem: str | Problem = DEFAULT) -> Controller:
+    """A controller of ``problem`` by name. ``constant-X`` accepts any X in the problem's action
+    box; latent-MPPI points load the checkpoint and the readouts their cost reads (``readout``:
+    the clean or robust ones); ``point`` replaces the named operating point (see
+    :func:`pdejepa.plan.costs.adjust_point`); ``latent-mppi`` needs one."""
+    problem = get_problem(problem)
     if name.startswith("constant-"):
         try:
-            value = float(name.split("-", 1)[1])
+            value = float(name[len("constant-"):])
         except ValueError:
-            raise ValueError(f"bad constant controller {name!r}; e.g. constant-2.5") from None
-        return ConstantController(value)
+            raise ValueError(f"bad constant controller {name!r}; e.g. constant-{problem.a_ref:g}") from None
+        return ConstantController(value, problem)
+    known = PROBLEM_CONTROLLERS[problem.name]
+    if name not in known:
+        raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(known)} (or constant-X)")
+    if name == "backstepping":
+        from pdejepa.eval.backstepping import BacksteppingController
+
+        return BacksteppingController()
     if name == "replay":
-        return ReplayController()
+        return ReplayController(problem)
     if name == "true-mppi":
         return TrueModelMPPI(mppi, seed=seed)
     if name == "optimal":

@@ -14,6 +14,7 @@ from pdejepa.eval.controllers import PrivilegedController
 from pdejepa.eval.native import hold
 from pdejepa.metrics import frame_reward
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
+from pdejepa.problems.ns2d import NS2D
 
 
 def simulator_rollout(state: NSState, stride: int, dtype: torch.dtype):
@@ -54,8 +55,9 @@ class TrueModelMPPI(PrivilegedController):
     bound memory (512 candidates x 10 frames each)."""
 
     name = "true-mppi"
+    problem = NS2D  # the cavity's baseline: it plans on the cavity's solver
 
-    def __init__(self, config: MPPIConfig = MPPIConfig(), seed: int = 0, stride: int = 2,
+    def __init__(self, config: MPPIConfig = MPPIConfig(), seed: int = 0, stride: int = NS2D.hold,
                  dtype: torch.dtype = torch.float32, chunk: int = 10) -> None:
         self.config, self.seed, self.stride, self.dtype, self.chunk = config, seed, stride, dtype, chunk
 

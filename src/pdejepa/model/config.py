@@ -6,20 +6,36 @@ import dataclasses
 from dataclasses import dataclass
 
 from pdejepa import typed_config
+from pdejepa.problems import DEFAULT, Problem, get_problem
+
+
+def problem_fields(problem: str | Problem) -> dict:
+    """The fields of a ModelConfig that its problem decides: the input's shape (a square grid of
+    ``grid`` points along each of ``dims`` axes, ``channels`` per point), the patch, the latent
+    stride, the action scaling and padding, and the field scale."""
+    p = get_problem(problem)
+    return dict(problem=p.name, grid=p.grid[0], dims=len(p.grid), channels=p.state_shape[-1], patch=p.patch,
+                stride=p.stride, pad_action=p.a_ref, field_scale=p.field_scale, action_center=p.action_center,
+                action_half_range=p.action_half_range)
+
+
+_DEFAULT = problem_fields(DEFAULT)
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Encoder E (ViT on the 21x21x2 field), residual predictor g and action decoder d.
+    """Encoder E (a ViT on one state of ``problem``), residual predictor g and action decoder d.
 
     ``history`` (K) latents and their actions condition g; one latent step is ``stride``
     native solver steps. Histories shorter than K (an episode's start) are left-padded by
-    repeating the earliest latent, with ``pad_action`` as the missing actions.
+    repeating the earliest latent, with ``pad_action`` as the missing actions. The problem's
+    fields default to the default problem's (:func:`problem_fields`; checkpoints written before
+    problems existed lack ``problem`` and ``dims`` and are the cavity's).
     """
 
-    grid: int = 21
-    channels: int = 2
-    patch: int = 3
+    grid: int = _DEFAULT["grid"]
+    channels: int = _DEFAULT["channels"]
+    patch: int = _DEFAULT["patch"]
     width: int = 256
     depth: int = 4
     heads: int = 4
@@ -28,11 +44,13 @@ class ModelConfig:
     predictor_hidden: tuple[int, ...] = (512, 512)
     decoder_hidden: int = 128
     history: int = 4
-    stride: int = 2
-    pad_action: float = 2.0
-    field_scale: float = 2.5  # fields are divided by this before encoding
-    action_center: float = 2.0  # actions enter the networks as (a - center) / half_range
-    action_half_range: float = 2.0
+    stride: int = _DEFAULT["stride"]
+    pad_action: float = _DEFAULT["pad_action"]
+    field_scale: float = _DEFAULT["field_scale"]  # fields are divided by this before encoding
+    action_center: float = _DEFAULT["action_center"]  # actions enter the networks as (a - center) / half_range
+    action_half_range: float = _DEFAULT["action_half_range"]
+    problem: str = _DEFAULT["problem"]
+    dims: int = _DEFAULT["dims"]  # spatial axes of a state (1 or 2)
 
     def __post_init__(self) -> None:
         typed_config.check_range(self, "grid channels patch width depth heads latent_dim decoder_hidden "
@@ -40,14 +58,24 @@ class ModelConfig:
         typed_config.check_range(self, "mlp_ratio field_scale action_half_range", above=0)
         if not all(n >= 1 for n in self.predictor_hidden):
             raise ValueError(f"predictor_hidden sizes must be >= 1, got {self.predictor_hidden}")
+        if self.dims not in (1, 2):
+            raise ValueError(f"dims must be 1 or 2, got {self.dims}")
         if self.grid % self.patch:
-            raise ValueError(f"patch {self.patch} does not tile the {self.grid}x{self.grid} grid")
+            raise ValueError(f"patch {self.patch} does not tile the grid of {self.grid} points per axis")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        shape = get_problem(self.problem).state_shape
+        if self.state_shape != shape:
+            raise ValueError(f"a model of problem {self.problem} takes states {shape}, this config {self.state_shape} "
+                             "(a checkpoint or config of another problem?)")
+
+    @property
+    def state_shape(self) -> tuple[int, ...]:
+        return (self.grid,) * self.dims + (self.channels,)
 
     @property
     def n_tokens(self) -> int:
-        return (self.grid // self.patch) ** 2
+        return (self.grid // self.patch) ** self.dims
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -56,6 +84,13 @@ class ModelConfig:
     def from_dict(cls, d: dict) -> "ModelConfig":
         """From JSON (a checkpoint's meta.json), every field type-checked: ValueError otherwise."""
         return typed_config.from_dict(cls, d)
+
+
+def model_preset(name: str, problem: str | Problem = DEFAULT) -> ModelConfig:
+    """A size preset for ``problem``: the preset's widths and depths, the problem's fields."""
+    if name not in MODEL_PRESETS:
+        raise ValueError(f"unknown model preset {name!r}; expected one of {tuple(MODEL_PRESETS)}")
+    return dataclasses.replace(MODEL_PRESETS[name], **problem_fields(problem))
 
 
 MODEL_PRESETS: dict[str, ModelConfig] = {

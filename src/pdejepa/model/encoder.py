@@ -1,9 +1,12 @@
-"""E_theta: a small 2D ViT that maps a (possibly masked) velocity field to one latent vector.
+"""E_theta: a small ViT that maps a (possibly masked) state to one latent vector.
+
+A state is a square grid of ``grid`` points along each of ``dims`` axes (2 for the cavity's
+21 x 21 field, 1 for the transport PDE's 100 nodes), cut into patches of ``patch`` points per axis.
 
 How the mask enters (our choice; the paper leaves it open): both ways at once.
- * Every pixel carries a third channel, the mask itself, and hidden pixels are zeroed, so a
-   partially hidden 3x3 patch tells the encoder which of its values are real.
- * A patch whose nine pixels are all hidden carries no information, so its embedding is
+ * Every point carries one more channel, the mask itself, and hidden points are zeroed, so a
+   partially hidden patch tells the encoder which of its values are real.
+ * A patch whose points are all hidden carries no information, so its embedding is
    replaced by a learned mask token (as in MAE / I-JEPA), rather than the embedding of zeros.
 A field with no mask and a field with a mask of all ones therefore encode identically, and
 the values under hidden pixels never reach the network.
@@ -39,7 +42,7 @@ class ViTEncoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         p = cfg.patch
-        self.patch_embed = nn.Linear((cfg.channels + 1) * p * p, cfg.width)
+        self.patch_embed = nn.Linear((cfg.channels + 1) * p ** cfg.dims, cfg.width)
         self.mask_token = nn.Parameter(torch.zeros(cfg.width))
         self.pos = nn.Parameter(torch.randn(cfg.n_tokens, cfg.width) * 0.02)
         self.blocks = nn.ModuleList(Block(cfg.width, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
@@ -48,22 +51,26 @@ class ViTEncoder(nn.Module):
         nn.init.normal_(self.mask_token, std=0.02)
 
     def patches(self, fields: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, g, g, C) fields and (N, g, g) mask -> (N, T, (C+1)*p*p) patch vectors and
+        """(N, g[, g], C) fields and (N, g[, g]) mask -> (N, T, (C+1)*p^dims) patch vectors and
         (N, T) flags of fully hidden patches."""
         cfg = self.cfg
         n, g, p = fields.shape[0], cfg.grid, cfg.patch
-        x = torch.cat([fields * mask[..., None], mask[..., None]], dim=-1)  # (N, g, g, C+1)
+        x = torch.cat([fields * mask[..., None], mask[..., None]], dim=-1)  # (N, g[, g], C+1)
+        if cfg.dims == 1:
+            hidden = mask.reshape(n, g // p, p).sum(dim=2) == 0
+            return x.reshape(n, g // p, p * (cfg.channels + 1)), hidden
         x = x.reshape(n, g // p, p, g // p, p, cfg.channels + 1).permute(0, 1, 3, 2, 4, 5)
         x = x.reshape(n, cfg.n_tokens, p * p * (cfg.channels + 1))
         hidden = mask.reshape(n, g // p, p, g // p, p).sum(dim=(2, 4)).reshape(n, cfg.n_tokens) == 0
         return x, hidden
 
     def forward(self, fields: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """fields (..., g, g, C) already scaled; mask (..., g, g), 1 = observed -> (..., latent_dim)."""
-        lead = fields.shape[:-3]
-        f = fields.reshape(-1, *fields.shape[-3:])
+        """fields (..., g[, g], C) already scaled; mask (..., g[, g]), 1 = observed -> (..., latent_dim)."""
+        d = self.cfg.dims
+        lead = fields.shape[:-(d + 1)]
+        f = fields.reshape(-1, *fields.shape[-(d + 1):])
         m = torch.ones(f.shape[:-1], dtype=f.dtype, device=f.device) if mask is None else \
-            mask.reshape(-1, *mask.shape[-2:]).to(f.dtype)
+            mask.reshape(-1, *mask.shape[-d:]).to(f.dtype)
         x, hidden = self.patches(f, m)
         tok = self.patch_embed(x)
         tok = torch.where(hidden[..., None], self.mask_token.to(tok.dtype), tok) + self.pos

@@ -43,10 +43,11 @@ class WorldModel(nn.Module):
         return (a - self.config.action_center) / self.config.action_half_range
 
     def encode(self, fields: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Raw velocity fields (..., 21, 21, 2); mask (..., 21, 21), 1 = observed -> (..., D)."""
-        if fields.shape[-3:] != (self.config.grid, self.config.grid, self.config.channels):
-            raise ValueError(f"fields must end in {(self.config.grid, self.config.grid, self.config.channels)}, "
-                             f"got {tuple(fields.shape)}")
+        """Raw states (..., *state_shape) (the cavity's: velocity fields (..., 21, 21, 2)); mask
+        (..., *grid), 1 = observed -> (..., D)."""
+        shape = self.config.state_shape
+        if tuple(fields.shape[-len(shape):]) != shape:
+            raise ValueError(f"fields must end in {shape}, got {tuple(fields.shape)}")
         if mask is not None and mask.shape != fields.shape[:-1]:
             raise ValueError(f"mask must have shape {tuple(fields.shape[:-1])}, got {tuple(mask.shape)}")
         return self.encoder(fields / self.config.field_scale, mask)

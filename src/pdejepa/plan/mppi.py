@@ -8,11 +8,16 @@ of ``rollout`` and one of ``cost`` per refinement iteration.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
 
 import torch
+
+from pdejepa.problems import DEFAULT, Problem, get_problem
+
+_BOX = get_problem(DEFAULT)
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)
@@ -27,9 +32,9 @@ class MPPIConfig:
     sigma: float = 0.6
     horizon: int = 5  # H, in control steps
     temperature: float = 0.1  # lambda_T
-    a_min: float = 0.0
-    a_max: float = 4.0
-    a_init: float = 2.0  # the nominal plan starts at a_ref
+    a_min: float = _BOX.action_low  # the action box and the nominal plan's start (a_ref) are the
+    a_max: float = _BOX.action_high  # problem's: see :meth:`within`; these defaults are the
+    a_init: float = _BOX.a_ref  # default problem's
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init)):
@@ -40,6 +45,11 @@ class MPPIConfig:
             raise ValueError(f"sigma and temperature must be > 0: {self}")
         if not self.a_min <= self.a_init <= self.a_max:
             raise ValueError(f"a_init must lie in [a_min, a_max]: {self}")
+
+
+    def within(self, problem: Problem) -> "MPPIConfig":
+        """These settings in ``problem``'s action box, the plan starting at its a_ref."""
+        return dataclasses.replace(self, a_min=problem.action_low, a_max=problem.action_high, a_init=problem.a_ref)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,42 @@
+"""The simulator side of a problem: what evaluation, data generation and ``simulate`` run.
+
+A plant steps a batch of episodes exactly, in float64, one native step at a time; its state is
+its own (the cavity's carries the pressure warm start), and only :meth:`frames` leaves it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from pdejepa.problems import Problem
+
+
+class Plant(ABC):
+    problem: Problem
+
+    @abstractmethod
+    def start(self, seeds, frames: np.ndarray | None = None):
+        """The state of episodes ``seeds`` at frame 0: the benchmark's seeded draw, or the given
+        ``frames`` (B, *state_shape) (with the problem's neutral hidden state, e.g. zero pressure)."""
+
+    @abstractmethod
+    def step(self, state, actions: np.ndarray, k: int):
+        """The state after native step ``k`` under ``actions`` (B,) float64 (already checked)."""
+
+    @abstractmethod
+    def frames(self, state) -> np.ndarray:
+        """The observable frames (B, *state_shape) float64 of ``state``."""
+
+    @abstractmethod
+    def check_frames(self, frames: np.ndarray, first_step: int) -> None:
+        """Raise a ValueError naming the step when frames (B, n, *state_shape) blew up."""
+
+    @abstractmethod
+    def target(self, spec: str):
+        """A :class:`pdejepa.envs.targets.Target` by name (or file) of this problem's goals."""
+
+    @abstractmethod
+    def native_returns(self, frames: np.ndarray, target, actions: np.ndarray) -> np.ndarray:
+        """The benchmark's episode return (B,) of frames (B, T+1, ...) under actions (B, T)."""

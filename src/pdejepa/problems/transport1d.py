@@ -1,0 +1,28 @@
+"""PDE Control Gym's 1D transport PDE with recirculation (``TransportPDE1D``), boundary control.
+
+One native step of the pipeline is one control step of the Gym (0.1 s, 1,000 substeps folded
+into one exact affine map), so an episode is 50 steps. The pipeline's action is the raw
+boundary value U in [-20, 20], as the Gym's backstepping example applies it; the gymnasium env
+exposes the normalised a = U / 20 by default, as its RL examples do (docs/transport1d.md).
+"""
+
+from pdejepa.problems import Problem
+
+# The corpus's action families (docs/problems.md): open-loop signals, and feedback around the
+# backstepping law, which keeps the unstable plant's states in the range closed loops visit.
+FAMILIES = (
+    "piecewise_constant", "ramp", "noise_burst", "feedback_gain", "stabilise_destabilise",
+)
+
+TRANSPORT1D = Problem(
+    name="transport1d",
+    summary="1D transport PDE u_t = u_x + beta(x) u(0, t), Dirichlet control at x = 1 (the Gym's TransportPDE1D)",
+    state_shape=(100, 1), channels=("u",),
+    dt=0.1, n_steps=50,
+    hold=1, stride=1,
+    action_low=-20.0, action_high=20.0, a_ref=0.0,
+    field_scale=10.0, patch=5,
+    default_target="zero",
+    plant="pdejepa.envs.transport_plant",
+    families=FAMILIES,
+)
