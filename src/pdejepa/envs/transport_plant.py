@@ -15,6 +15,10 @@ TARGETS = ("zero",)
 
 class TransportPlant(Plant):
     problem = TRANSPORT1D
+    # The Gym's HyperbolicPDEExample notebook, 50 episodes (its PPO and SAC policies are trained
+    # there; ours are issue 12's): mean episode reward.
+    published_returns = {"backstepping": 243.06, "ppo": 189.98, "sac": 179.90}
+    published_source = "PDE Control Gym, HyperbolicPDEExample.ipynb (50 episodes; gym_version 2025-01)"
 
     def __init__(self, config: tp.TransportConfig = tp.DEFAULT_CONFIG) -> None:
         if (config.nx, 1) != TRANSPORT1D.state_shape or config.n_steps != TRANSPORT1D.n_steps:
