@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pdejepa.cli import main
-from pdejepa.data import generate as gen_mod
+from pdejepa.data import simulate as simulate_mod
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate, partial_path
 from pdejepa.envs.ns2d import pressure_map
@@ -174,7 +174,7 @@ def test_a_foreign_partial_is_replaced_and_said_so(partial, tmp_path, tiny_corpu
 def no_simulation(monkeypatch):
     def fail(*args):
         raise AssertionError("simulated before refusing")
-    monkeypatch.setattr(gen_mod, "branching_rollout", fail)
+    monkeypatch.setattr(simulate_mod, "branching_rollout", fail)
 
 
 def test_an_out_that_is_a_directory_is_refused_before_simulating(tmp_path, capsys, no_simulation):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from pdejepa.data.config import PRESETS, preset
+from pdejepa.problems import DEFAULT, PROBLEMS
 
 
 def add_parser(sub) -> None:
@@ -15,6 +16,7 @@ def add_parser(sub) -> None:
     g = data.add_parser("generate", help="simulate a corpus preset into an HDF5 file (resumable)",
                         description="Simulate a corpus preset into FILE.h5. An interrupted run leaves "
                         "FILE.h5.partial, which a rerun with the same settings continues.")
+    g.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
     g.add_argument("--preset", choices=tuple(PRESETS), default="paper", help="corpus preset (default paper)")
     g.add_argument("--out", required=True, help="output .h5 file")
     g.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
@@ -46,7 +48,7 @@ def add_parser(sub) -> None:
 def _generate(args) -> int:
     from pdejepa.data.generate import generate
 
-    cfg = preset(args.preset, **({} if args.seed is None else {"seed": args.seed}))
+    cfg = preset(args.preset, args.problem, **({} if args.seed is None else {"seed": args.seed}))
     path = generate(cfg, args.out, force=args.force, progress=not args.quiet, threads=args.threads)
     print(f"wrote {cfg.n_trajectories} trajectories ({cfg.n_train} train / {cfg.n_val} val) to {path}")
     return 0

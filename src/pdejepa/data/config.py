@@ -1,6 +1,6 @@
 """The one typed configuration of the offline corpus; stored in every file it produces.
 
-Everything that decides a file's content lives here (and in the simulator's ``NSConfig``,
+Everything that decides a file's content lives here (and in the problem's simulator config,
 stored beside it), so a stored config plus the package regenerates the file bit for bit, under
 the same arithmetic (BLAS and torch threads, recorded beside it: see ``numerics.py``).
 """
@@ -11,11 +11,11 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-FAMILIES = (
-    "constant", "ramp", "piecewise_constant", "bang_bang",
-    "smooth_random", "pulses", "periodic", "random_walk",
-)
-INIT_KINDS = ("zero", "random_constant", "near_target")
+from pdejepa.problems import DEFAULT, get_problem
+from pdejepa.problems.ns2d import NS2D
+
+FAMILIES = NS2D.families  # the cavity's (its corpus modules: families, plan, audit, describe)
+INIT_KINDS = NS2D.init_kinds
 SPLITS = ("train", "val")
 TARGET_NAMES = ("linear", "A", "B", "C")
 
@@ -43,8 +43,10 @@ class DataConfig:
     exclusion_rmse: float = 0.3  # a drawn schedule this close (action RMSE) to a target is redrawn
     exclusion_targets: tuple[str, ...] = TARGET_NAMES
     chunk_size: int = 512  # trajectories simulated and written together (the unit of resume)
+    problem: str = DEFAULT  # whose trajectories (family and init-kind names are the problem's)
 
     def __post_init__(self) -> None:
+        problem = get_problem(self.problem)
         n_train = self.n_trajectories - self.n_val
         if self.n_trajectories < 1 or not 0 <= self.n_val < self.n_trajectories:
             raise ValueError(f"need 0 <= n_val < n_trajectories, got {self.n_val} and {self.n_trajectories}")
@@ -52,8 +54,8 @@ class DataConfig:
             raise ValueError(f"seed must be >= 0 (NumPy's seeds are non-negative), got {self.seed}")
         if self.stride < 1:
             raise ValueError(f"stride must be >= 1, got {self.stride}")
-        for name, weights, keys in (("family_weights", self.family_weights, FAMILIES),
-                                    ("init_weights", self.init_weights, INIT_KINDS)):
+        for name, weights, keys in (("family_weights", self.family_weights, problem.families),
+                                    ("init_weights", self.init_weights, problem.init_kinds)):
             if set(weights) != set(keys) or min(weights.values()) < 0 or sum(weights.values()) <= 0:
                 raise ValueError(f"{name} needs non-negative weights for exactly {keys}, got {weights}")
         if not 0 <= self.branch_fraction < 1 or self.branches_per_parent < 1:
@@ -63,7 +65,10 @@ class DataConfig:
             raise ValueError(f"branch_window must satisfy 0 < lo <= hi < 1, got {self.branch_window}")
         if self.chunk_size < self.branches_per_parent + 1:
             raise ValueError("chunk_size must hold at least one parent with all its branches")
-        if not set(self.exclusion_targets) <= set(TARGET_NAMES) or self.exclusion_rmse < 0:
+        if self.stride != problem.hold:
+            raise ValueError(f"stride must be {problem.name}'s control hold {problem.hold}, got {self.stride}")
+        if (self.exclusion_targets and problem.name != "ns2d") or not set(self.exclusion_targets) <= set(TARGET_NAMES) \
+                or self.exclusion_rmse < 0:
             raise ValueError(f"exclusion_targets must be among {TARGET_NAMES}, exclusion_rmse >= 0")
         if self.n_groups * (self.branches_per_parent + 1) > n_train:
             raise ValueError("too few training trajectories for the requested branches")
@@ -88,6 +93,19 @@ class DataConfig:
         return cls(**d)
 
 
+# The transport corpus: mostly feedback around backstepping (the states closed loops visit),
+# with open-loop signals that let the unstable plant grow (docs/problems.md).
+_TRANSPORT = dict(problem="transport1d", stride=1, exclusion_targets=(),
+                  family_weights={"piecewise_constant": 1.0, "ramp": 1.0, "noise_burst": 2.0, "feedback_gain": 2.0,
+                                  "stabilise_destabilise": 2.0},
+                  init_weights={"gym": 0.6, "profile": 0.4})
+TRANSPORT_PRESETS: dict[str, DataConfig] = {
+    "paper": DataConfig(preset="paper", n_trajectories=10_000, n_val=800, **_TRANSPORT),
+    "small": DataConfig(preset="small", n_trajectories=1000, n_val=80, **_TRANSPORT),
+    "tiny": DataConfig(preset="tiny", n_trajectories=14, n_val=2, branch_fraction=0.5, branches_per_parent=2,
+                       chunk_size=6, **_TRANSPORT),
+}
+
 PRESETS: dict[str, DataConfig] = {
     # the paper's corpus: 6,930 trajectories, 6,306 train / 624 validation
     "paper": DataConfig(preset="paper"),
@@ -99,7 +117,8 @@ PRESETS: dict[str, DataConfig] = {
 }
 
 
-def preset(name: str, **overrides) -> DataConfig:
-    if name not in PRESETS:
-        raise ValueError(f"unknown data preset {name!r}; expected one of {tuple(PRESETS)}")
-    return dataclasses.replace(PRESETS[name], **overrides)
+def preset(name: str, problem: str = DEFAULT, **overrides) -> DataConfig:
+    presets = TRANSPORT_PRESETS if get_problem(problem).name == "transport1d" else PRESETS
+    if name not in presets:
+        raise ValueError(f"unknown data preset {name!r}; expected one of {tuple(presets)}")
+    return dataclasses.replace(presets[name], **overrides)

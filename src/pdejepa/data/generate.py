@@ -19,15 +19,13 @@ import sys
 from pathlib import Path
 
 import h5py
-import numpy as np
 from tqdm import tqdm
 
 from pdejepa import files
-from pdejepa.data import numerics, storage
+from pdejepa.data import storage
 from pdejepa.data.config import DataConfig
-from pdejepa.data.plan import Layout, draw_chunk, layout
-from pdejepa.data.simulate import branching_rollout
-from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig
+from pdejepa.data.plan import Layout, layout
+from pdejepa.problems import get_problem
 from pdejepa.threads import torch_threads
 
 
@@ -37,10 +35,11 @@ def partial_path(out: str | Path) -> Path:
 
 
 def generate(config: DataConfig, out: str | Path, force: bool = False, progress: bool = True,
-             *, threads: int | None = 1, ns: NSConfig = DEFAULT_CONFIG) -> Path:
-    """Write the corpus described by ``config`` to ``out`` and return its path. One torch thread
-    by default: on a shared 2-core machine it was ~9x faster than two competing with other jobs
-    (17k vs 2k native steps/s at B=256)."""
+             *, threads: int | None = 1) -> Path:
+    """Write the corpus described by ``config`` (its problem's trajectories, simulated by the
+    problem's plant) to ``out`` and return its path. One torch thread by default: on a shared
+    2-core machine it was ~9x faster than two competing with other jobs (17k vs 2k native
+    steps/s at B=256, the cavity)."""
     out = Path(out)
     if threads is not None and threads < 1:
         raise ValueError(f"threads must be >= 1, got {threads}")
@@ -50,10 +49,10 @@ def generate(config: DataConfig, out: str | Path, force: bool = False, progress:
         if out.exists() and not force:
             raise FileExistsError(f"{out} already exists; pass --force (force=True) to overwrite it")
         with torch_threads(threads):
-            return _generate(config, out, progress, ns)
+            return _generate(config, out, progress)
 
 
-def _open_partial(partial: Path, config: DataConfig, lay: Layout, ns: NSConfig,
+def _open_partial(partial: Path, config: DataConfig, lay: Layout, ns,
                   fingerprint: dict) -> tuple[h5py.File, int]:
     """The partial file to write and its finished chunks: the existing one when it can be
     continued, a new one when it is not a partial of this config (said on stderr); any other
@@ -67,19 +66,19 @@ def _open_partial(partial: Path, config: DataConfig, lay: Layout, ns: NSConfig,
     return storage.create(partial, config, lay, ns, fingerprint), 0
 
 
-def _generate(config: DataConfig, out: Path, progress: bool, ns: NSConfig) -> Path:
+def _generate(config: DataConfig, out: Path, progress: bool) -> Path:
     partial = partial_path(out)
     lay = layout(config)
-    f, done = _open_partial(partial, config, lay, ns, numerics.fingerprint(ns))
+    plant = get_problem(config.problem).make_plant()
+    f, done = _open_partial(partial, config, lay, plant.config, plant.numerics())
     try:
         already = lay.chunks[done - 1][1] if done else 0
         with tqdm(total=config.n_trajectories, initial=already, unit="traj", desc=f"generating {out.name}",
                   disable=not progress, smoothing=0.1) as bar:
             for c in range(done, len(lay.chunks)):
-                plan = draw_chunk(config, c, lay, ns)
-                local_parent = np.where(plan.parent >= 0, plan.parent - plan.start, -1)
-                frames = branching_rollout(plan.fields0, plan.actions, local_parent, plan.branch_step, ns)
-                storage.write_chunk(f, c, plan, frames)
+                plan = plant.draw_chunk(config, c, lay)
+                frames, actions = plant.simulate_chunk(plan)
+                storage.write_chunk(f, c, plan, frames, actions)
                 bar.update(len(plan.actions))
         f.attrs["complete"] = True
         f.flush()

@@ -39,13 +39,14 @@ class ChunkPlan:
     """Everything about a chunk's trajectories except their simulated frames 1..T."""
 
     start: int
-    fields0: np.ndarray  # (n, ny, nx, 2) float64
-    actions: np.ndarray  # (n, T) float64, per native step
-    family: np.ndarray  # (n,) index into FAMILIES (a branch: its continuation's family)
-    init_kind: np.ndarray  # (n,) index into INIT_KINDS (a branch: its parent's)
+    fields0: np.ndarray  # (n, *state_shape) float64
+    actions: np.ndarray  # (n, T) float64, per native step: the schedule (with feedback: its open-loop part)
+    family: np.ndarray  # (n,) index into the problem's families (a branch: its continuation's family)
+    init_kind: np.ndarray  # (n,) index into the problem's init kinds (a branch: its parent's)
     parent: np.ndarray  # (n,) global index, -1 for roots
     branch_step: np.ndarray  # (n,) native steps shared with the parent, -1 for roots
     redraws: np.ndarray  # (n,) schedules rejected by the exclusion rule before this one
+    feedback: np.ndarray | None = None  # (n, T) gain on a feedback law per step (a problem that has one)
 
 
 def layout(cfg: DataConfig) -> Layout:

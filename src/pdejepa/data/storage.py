@@ -1,14 +1,14 @@
 """The corpus's HDF5 layout: creating, resuming, writing chunks, and reading and validating a file.
 
-One file, datasets indexed by trajectory: ``fields`` (N, 200, 21, 21, 2) float32 and
-``actions`` (N, 199) float32, chunked one trajectory per chunk and LZF-compressed (with the
+One file, datasets indexed by trajectory: ``fields`` (N, T+1, *state_shape) float32 (the
+cavity's: (N, 200, 21, 21, 2)) and ``actions`` (N, T) float32, chunked one trajectory per chunk and LZF-compressed (with the
 byte shuffle: 1.44x smaller, ~2.4x faster to write than gzip level 1); ``family``,
 ``init_kind``, ``split``, ``parent``, ``branch_step``, ``redraws`` (N,) ints; ``chunk_crc``
 (one CRC32 per generation chunk). Every dataset carries HDF5's fletcher32 filter, last in the
 pipeline, so each stored (compressed) chunk is checked whenever it is read: a flipped bit is a
 read error, which :func:`read` and :func:`read_rows` turn into a ``ValueError`` naming the file
-and the trajectory, never garbage values. Attributes: the ``DataConfig`` and ``NSConfig`` as
-JSON, the package version, the generating process's ``numerics`` (see ``numerics.py``), the
+and the trajectory, never garbage values. Attributes: the ``DataConfig`` and the problem's simulator config
+(the cavity's ``NSConfig``) as JSON, the package version, the generating process's ``numerics`` (see ``numerics.py``), the
 family / initial-condition / split names, ``chunks_done`` and ``complete``.
 """
 
@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import errno
 import hashlib
+import importlib
 import itertools
 import json
 import zlib
@@ -27,10 +28,10 @@ import numpy as np
 
 import pdejepa
 from pdejepa.data import numerics
-from pdejepa.data.config import FAMILIES, INIT_KINDS, SPLITS, DataConfig
+from pdejepa.data.config import SPLITS, DataConfig
 from pdejepa.data.plan import ChunkPlan, Layout, layout
-from pdejepa.envs.ns2d import NSConfig
 from pdejepa.files import Busy
+from pdejepa.problems import get_problem
 
 FORMAT = "pdejepa-trajectories"
 FORMAT_VERSION = 2  # 2: fletcher32 checksums on every dataset
@@ -42,7 +43,18 @@ class NotResumable(ValueError):
     """A partial file that is not one of this config (its message says why): start over."""
 
 
-def _identity(cfg: DataConfig, ns: NSConfig) -> dict[str, str | int]:
+def simulator_config_type(cfg: DataConfig) -> type:
+    """The dataclass of the simulator config a corpus of ``cfg``'s problem stores beside it."""
+    return importlib.import_module(get_problem(cfg.problem).plant).SimulatorConfig
+
+
+def _shapes(cfg: DataConfig) -> tuple[tuple[int, ...], int]:
+    """(one trajectory's frames (T+1, *state_shape), its native steps T)."""
+    p = get_problem(cfg.problem)
+    return (p.n_steps + 1,) + p.state_shape, p.n_steps
+
+
+def _identity(cfg: DataConfig, ns) -> dict[str, str | int]:
     """The attributes a partial file must carry to be continued by this config."""
     return {"format": FORMAT, "format_version": FORMAT_VERSION, "config": cfg.to_json(),
             "simulator": json.dumps(dataclasses.asdict(ns), sort_keys=True),
@@ -58,13 +70,15 @@ def _crc(arrays) -> int:
     return crc
 
 
-def create(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig, fingerprint: dict) -> h5py.File:
+def create(path: Path, cfg: DataConfig, lay: Layout, ns, fingerprint: dict) -> h5py.File:
     """A new partial file (``path`` must not exist: an existing file is never truncated)."""
     n = cfg.n_trajectories
+    frames, n_steps = _shapes(cfg)
+    problem = get_problem(cfg.problem)
     f = h5py.File(path, "x")
-    f.create_dataset("fields", (n, ns.n_frames) + ns.field_shape, np.float32,
-                     chunks=(1, ns.n_frames) + ns.field_shape, compression="lzf", shuffle=True, fletcher32=True)
-    f.create_dataset("actions", (n, ns.n_steps), np.float32, chunks=(1, ns.n_steps),
+    f.create_dataset("fields", (n,) + frames, np.float32,
+                     chunks=(1,) + frames, compression="lzf", shuffle=True, fletcher32=True)
+    f.create_dataset("actions", (n, n_steps), np.float32, chunks=(1, n_steps),
                      compression="lzf", shuffle=True, fletcher32=True)
     for name, dtype in zip(PER_TRAJECTORY, (np.int8, np.int8, np.int8, np.int64, np.int64, np.int32)):
         f.create_dataset(name, (n,), dtype, fletcher32=True)
@@ -73,13 +87,13 @@ def create(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig, fingerprint: 
     f.create_dataset("chunk_crc", (len(lay.chunks),), np.uint32, fletcher32=True)
     f.attrs.update(_identity(cfg, ns))
     f.attrs.update(numerics=json.dumps({**fingerprint, **numerics.settings()}, sort_keys=True),
-                   family_names=json.dumps(FAMILIES), init_kind_names=json.dumps(INIT_KINDS),
+                   family_names=json.dumps(problem.families), init_kind_names=json.dumps(problem.init_kinds),
                    split_names=json.dumps(SPLITS), chunks_done=0, complete=False)
     f.flush()
     return f
 
 
-def resume(path: Path, cfg: DataConfig, lay: Layout, ns: NSConfig, fingerprint: dict) -> tuple[h5py.File, int]:
+def resume(path: Path, cfg: DataConfig, lay: Layout, ns, fingerprint: dict) -> tuple[h5py.File, int]:
     """Reopen the partial file ``path`` to continue it; return it and its finished chunks.
 
     Raise :class:`NotResumable` when it is not a partial of exactly this config, simulator and
@@ -131,10 +145,11 @@ def _same_numerics(path: Path, f: h5py.File, fingerprint: dict) -> None:
             f"({used}, {stored.get('cpus')} CPUs, --threads {stored.get('torch_threads')}), or delete it to start over")
 
 
-def write_chunk(f: h5py.File, chunk: int, plan: ChunkPlan, frames: np.ndarray) -> None:
-    """Write one chunk, then (after its data is flushed) count it as done."""
+def write_chunk(f: h5py.File, chunk: int, plan: ChunkPlan, frames: np.ndarray, actions: np.ndarray) -> None:
+    """Write one chunk (its frames and executed actions), then (after its data is flushed)
+    count it as done."""
     lo, hi = plan.start, plan.start + len(plan.actions)
-    actions = plan.actions.astype(np.float32)
+    actions = actions.astype(np.float32)
     f["fields"][lo:hi] = frames
     f["actions"][lo:hi] = actions
     for name in PER_TRAJECTORY:
@@ -222,12 +237,14 @@ def _regenerate_hint(f: h5py.File, path: Path) -> str:
         return f"regenerate it (its stored config is unreadable: {e})"
     if cfg.preset == "custom":
         return "regenerate it with pdejepa.data.generate.generate(DataConfig.from_json(<its config attribute>), ...)"
-    return f"regenerate it with `pdejepa data generate --preset {cfg.preset} --seed {cfg.seed} --out {path} --force`"
+    problem = "" if cfg.problem == "ns2d" else f" --problem {cfg.problem}"
+    return f"regenerate it with `pdejepa data generate{problem} --preset {cfg.preset} --seed {cfg.seed} --out {path} --force`"
 
 
-def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, NSConfig]:
+def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, object]:
     out = []
-    for name, parse in (("config", DataConfig.from_json), ("simulator", lambda s: NSConfig(**json.loads(s)))):
+    for name, parse in (("config", DataConfig.from_json),
+                        ("simulator", lambda s: simulator_config_type(out[0])(**json.loads(s)))):
         if name not in f.attrs:
             raise ValueError(f"{path} has no {name!r} attribute (not written by pdejepa data generate?)")
         try:
@@ -237,8 +254,9 @@ def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, NSConfig]:
     return out[0], out[1]
 
 
-def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, NSConfig]:
-    """Open a finished corpus read-only and return it with its stored configs, or raise a
+def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, object]:
+    """Open a finished corpus read-only and return it with its stored configs (the corpus's
+    and its problem's simulator's), or raise a
     ``ValueError`` that names the file and says what is wrong with it."""
     path = Path(path)
     if not path.is_file():
@@ -262,7 +280,8 @@ def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, NSConfig]:
             raise ValueError(f"{path} lacks the dataset(s) {', '.join(missing)}")
         cfg, ns = _configs(f, path)
         n = f["actions"].shape[0]
-        expected = {"fields": (n, ns.n_frames) + ns.field_shape, "actions": (n, ns.n_steps)}
+        frames, n_steps = _shapes(cfg)
+        expected = {"fields": (n,) + frames, "actions": (n, n_steps)}
         expected.update({k: (n,) for k in PER_TRAJECTORY})
         bad = [f"{k} {f[k].shape} (expected {s})" for k, s in expected.items() if f[k].shape != s]
         if bad:

@@ -7,17 +7,21 @@ import torch
 
 from pdejepa import metrics
 from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import NSState, require_finite_frames, solver
+from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, NSState, require_finite_frames, solver
 from pdejepa.envs.targets import Target, load_target
 from pdejepa.problems.ns2d import NS2D
 from pdejepa.problems.plant import Plant
 
 
+SimulatorConfig = NSConfig
+
+
 class CavityPlant(Plant):
     problem = NS2D
 
-    def __init__(self) -> None:
-        self.sim = solver()
+    def __init__(self, config: NSConfig = DEFAULT_CONFIG) -> None:
+        self.config = config
+        self.sim = solver(config)
 
     def start(self, seeds, frames=None) -> NSState:
         """The Gym's seeded (u0, v0, p0) constants, or ``frames`` with zero pressure."""
@@ -42,6 +46,23 @@ class CavityPlant(Plant):
 
     def native_returns(self, frames, target, actions):
         return metrics.native_reward(frames, target.fields, actions)
+
+    def numerics(self):
+        from pdejepa.data import numerics
+
+        return numerics.fingerprint(self.config)
+
+    def draw_chunk(self, cfg, chunk, lay):
+        from pdejepa.data import plan
+
+        return plan.draw_chunk(cfg, chunk, lay, self.config)
+
+    def simulate_chunk(self, plan):
+        from pdejepa.data import simulate
+
+        local_parent = np.where(plan.parent >= 0, plan.parent - plan.start, -1)
+        return simulate.branching_rollout(plan.fields0, plan.actions, local_parent, plan.branch_step,
+                                          self.config), plan.actions
 
 
 def make_plant() -> CavityPlant:

@@ -3,7 +3,10 @@ stabilisation goal u = 0 and the Gym's TunedReward1D."""
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
+import torch
 
 from pdejepa.envs import transport1d as tp
 from pdejepa.envs.targets import Target
@@ -11,6 +14,7 @@ from pdejepa.problems.plant import Plant
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 TARGETS = ("zero",)
+SimulatorConfig = tp.TransportConfig
 
 
 class TransportPlant(Plant):
@@ -56,9 +60,27 @@ class TransportPlant(Plant):
         actions.setflags(write=False)
         return Target(spec, actions, fields)
 
+    def numerics(self):
+        """The affine step maps' SHA-256 (matrix powers: their last bits depend on the BLAS) and versions."""
+        h = hashlib.sha256()
+        for m in tp.step_maps(self.config):
+            h.update(np.ascontiguousarray(m).tobytes())
+        return {"step_maps_sha256": h.hexdigest(), "numpy": np.__version__, "torch": torch.__version__}
+
+    def draw_chunk(self, cfg, chunk, lay):
+        from pdejepa.data import transport_corpus
+
+        return transport_corpus.draw_chunk(cfg, chunk, lay, self.config)
+
+    def simulate_chunk(self, plan):
+        from pdejepa.data import transport_corpus
+
+        return transport_corpus.simulate_chunk(plan, self.config)
+
     def native_returns(self, frames, target, actions):
         return tp.step_rewards(frames[..., 0], self.sim.prepare(frames[:, 0, :, 0], actions)[1], self.config)[0].sum(axis=-1)
 
 
 def make_plant() -> TransportPlant:
     return TransportPlant()
+

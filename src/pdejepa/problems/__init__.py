@@ -41,6 +41,7 @@ class Problem:
     default_target: str  # what ``--target`` means when not given
     plant: str  # module with ``make_plant() -> Plant``: imported only where the simulator runs
     families: tuple[str, ...]  # the corpus's action families (drawn by the plant)
+    init_kinds: tuple[str, ...]  # the corpus's kinds of initial state (drawn by the plant)
 
     def __post_init__(self) -> None:
         if len(self.channels) != self.state_shape[-1] or len(self.state_shape) not in (2, 3):

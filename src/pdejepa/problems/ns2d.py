@@ -19,4 +19,5 @@ NS2D = Problem(
     default_target="linear",
     plant="pdejepa.envs.ns2d_plant",
     families=FAMILIES,
+    init_kinds=("zero", "random_constant", "near_target"),
 )

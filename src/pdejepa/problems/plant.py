@@ -15,6 +15,8 @@ from pdejepa.problems import Problem
 
 class Plant(ABC):
     problem: Problem
+    config: object  # the simulator's config dataclass (stored beside every corpus), of type
+    # ``SimulatorConfig``, which the plant's module names for the corpus reader
 
     @abstractmethod
     def start(self, seeds, frames: np.ndarray | None = None):
@@ -40,3 +42,18 @@ class Plant(ABC):
     @abstractmethod
     def native_returns(self, frames: np.ndarray, target, actions: np.ndarray) -> np.ndarray:
         """The benchmark's episode return (B,) of frames (B, T+1, ...) under actions (B, T)."""
+
+    # ------------------------------------------------------------------ the corpus
+    @abstractmethod
+    def numerics(self) -> dict:
+        """What must be equal for two processes to simulate a corpus bit for bit (data/numerics.py)."""
+
+    @abstractmethod
+    def draw_chunk(self, cfg, chunk: int, lay):
+        """Chunk ``chunk``'s :class:`pdejepa.data.plan.ChunkPlan` (no simulation), from the
+        random stream (cfg.seed, chunk) alone."""
+
+    @abstractmethod
+    def simulate_chunk(self, plan) -> tuple[np.ndarray, np.ndarray]:
+        """(frames (n, T+1, *state_shape) float32, executed actions (n, T)) of a chunk's plan,
+        each branch sharing its parent's first ``branch_step`` frames bit for bit."""

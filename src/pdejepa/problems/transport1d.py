@@ -25,4 +25,5 @@ TRANSPORT1D = Problem(
     default_target="zero",
     plant="pdejepa.envs.transport_plant",
     families=FAMILIES,
+    init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines
 )

@@ -1,0 +1,132 @@
+"""The transport PDE's corpus: what each trajectory's policy is, and its batched simulation.
+
+The plant is unstable (x140 over an episode open loop), so most families act through feedback:
+step k applies U_k = clip(g_k * (K . u_k) + o_k, -20, 20), K the backstepping gain, with a
+per-step gain g_k (0 = open loop) and an open-loop part o_k drawn per family:
+
+* ``piecewise_constant``: open loop, 1-5 levels ~ U(-20, 20) at random switch steps;
+* ``ramp``: open loop, linear from a0 to a1 ~ U(-20, 20);
+* ``noise_burst``: backstepping (g = 1) plus 1-3 bursts of 3-10 steps of N(0, s^2), s ~ U(2, 10);
+* ``feedback_gain``: a gain g ~ U(0.3, 1.5) around backstepping, plus N(0, 0.5^2) per step;
+* ``stabilise_destabilise``: segments of 5-15 steps, alternately feedback (g ~ U(0.8, 1.2)) and
+  open loop at a constant ~ U(-5, 5), starting with either.
+
+Initial states: ``gym`` u0 = c, c ~ U(1, 10) as the Gym draws it; ``profile`` u0 = c + sum of
+three cosines a_j cos(j pi x + phi_j), c ~ U(-10, 10), a_j ~ U(-3, 3). Branches share their
+parent's first ``branch_step`` steps (state and action) bit for bit, then follow a policy of
+their own family. Like the cavity's, a chunk depends on (seed, chunk index) alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pdejepa.data.config import DataConfig
+from pdejepa.data.plan import ChunkPlan, Layout
+from pdejepa.envs import transport1d as tp
+from pdejepa.problems.transport1d import TRANSPORT1D
+
+_CHUNK_STREAM = 2  # the cavity planner's chunk stream number: (seed, 2, chunk)
+U_MAX = TRANSPORT1D.action_high
+
+
+def _segments(rng: np.random.Generator, k: int, lo: int, hi: int) -> np.ndarray:
+    """Segment index of each of k steps, segment lengths ~ U{lo..hi}."""
+    lengths = rng.integers(lo, hi + 1, size=k)
+    return np.searchsorted(np.cumsum(lengths), np.arange(k), side="right")
+
+
+def draw_policy(family: str, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(gain g (k,), open-loop part o (k,)) of one trajectory of ``family``."""
+    g, o = np.zeros(k), np.zeros(k)
+    if family == "piecewise_constant":
+        n = int(rng.integers(1, 6))
+        switches = np.sort(rng.choice(np.arange(1, k), n - 1, replace=False))
+        o = rng.uniform(-U_MAX, U_MAX, n)[np.searchsorted(switches, np.arange(k), side="right")]
+    elif family == "ramp":
+        a0, a1 = rng.uniform(-U_MAX, U_MAX, 2)
+        o = np.linspace(a0, a1, k)
+    elif family == "noise_burst":
+        g[:] = 1.0
+        for _ in range(int(rng.integers(1, 4))):
+            length = int(rng.integers(3, 11))
+            start = int(rng.integers(0, k - length + 1))
+            o[start:start + length] += rng.uniform(2, 10) * rng.standard_normal(length)
+    elif family == "feedback_gain":
+        g[:] = rng.uniform(0.3, 1.5)
+        o = 0.5 * rng.standard_normal(k)
+    elif family == "stabilise_destabilise":
+        seg = _segments(rng, k, 5, 15)
+        first = int(rng.integers(2))
+        n_seg = int(seg.max()) + 1
+        gains, levels = rng.uniform(0.8, 1.2, n_seg), rng.uniform(-5, 5, n_seg)
+        closed = (np.arange(n_seg) + first) % 2 == 0
+        g = np.where(closed[seg], gains[seg], 0.0)
+        o = np.where(closed[seg], 0.0, levels[seg])
+    else:
+        raise ValueError(f"unknown transport family {family!r}; known: {TRANSPORT1D.families}")
+    return g, o
+
+
+def initial_state(kind: str, config: tp.TransportConfig, rng: np.random.Generator) -> np.ndarray:
+    x = np.linspace(0, 1, config.nx)
+    if kind == "gym":
+        return np.full(config.nx, rng.uniform(config.c_low, config.c_high))
+    if kind == "profile":
+        a, phi = rng.uniform(-3, 3, 3), rng.uniform(0, 2 * np.pi, 3)
+        return rng.uniform(-10, 10) + sum(a[j] * np.cos((j + 1) * np.pi * x + phi[j]) for j in range(3))
+    raise ValueError(f"unknown transport initial state {kind!r}; known: {TRANSPORT1D.init_kinds}")
+
+
+def draw_chunk(cfg: DataConfig, chunk: int, lay: Layout, config: tp.TransportConfig) -> ChunkPlan:
+    start, stop = lay.chunks[chunk]
+    rng = np.random.default_rng([cfg.seed, _CHUNK_STREAM, chunk])
+    fams, kinds = TRANSPORT1D.families, TRANSPORT1D.init_kinds
+    fam_p = np.array([cfg.family_weights[f] for f in fams], float)
+    init_p = np.array([cfg.init_weights[k] for k in kinds], float)
+    n, k = stop - start, TRANSPORT1D.n_steps
+    fields0 = np.empty((n,) + TRANSPORT1D.state_shape)
+    gains, opens = np.empty((n, k)), np.empty((n, k))
+    family, init_kind = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    branch_step = np.full(n, -1, np.int64)
+    parent = lay.parent[start:stop]
+    lo, hi = cfg.branch_window
+    group_step: dict[int, int] = {}
+    for i in range(n):
+        family[i] = rng.choice(len(fams), p=fam_p / fam_p.sum())
+        p = parent[i] - start
+        if parent[i] < 0:
+            init_kind[i] = rng.choice(len(kinds), p=init_p / init_p.sum())
+            fields0[i, :, 0] = initial_state(kinds[init_kind[i]], config, rng)
+        else:
+            init_kind[i], fields0[i] = init_kind[p], fields0[p]
+            if p not in group_step:
+                group_step[p] = int(rng.integers(round(lo * k), round(hi * k) + 1))
+            branch_step[i] = group_step[p]
+        gains[i], opens[i] = draw_policy(fams[family[i]], k, rng)
+    return ChunkPlan(start, fields0, opens, family, init_kind, parent.copy(), branch_step, np.zeros(n, np.int32),
+                     feedback=gains)
+
+
+def simulate_chunk(plan: ChunkPlan, config: tp.TransportConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (n, T+1, nx, 1) float32 and applied boundary values (n, T) (float32-rounded, as the
+    Gym stores them) of a chunk: the exact affine step map in float64, the whole chunk at once."""
+    sim = tp.solver(config)
+    gain = tp.backstepping_gain(config)
+    n, k = plan.actions.shape
+    own = np.arange(n)
+    src = np.where(plan.parent >= 0, plan.parent - plan.start, own)
+    u = np.ascontiguousarray(plan.fields0[..., 0], dtype=np.float64)
+    frames = np.empty((n, k + 1, config.nx, 1), np.float32)
+    actions = np.empty((n, k))
+    frames[:, 0, :, 0] = u
+    for j in range(k):
+        a = np.clip(plan.feedback[:, j] * (u @ gain) + plan.actions[:, j], -U_MAX, U_MAX)
+        shared = plan.branch_step >= j + 1
+        a = np.where(shared, a[src], a)
+        _, a = sim.prepare(u, a)
+        u = sim.step(u, a, j)
+        u = np.where(shared[:, None], u[src], u)
+        frames[:, j + 1, :, 0] = u
+        actions[:, j] = a
+    return frames, actions

@@ -1,0 +1,121 @@
+"""The problem interface: the registry, the walls, each plant against its simulator, the 1D
+encoder, and the transport corpus (branches, policies, reading it back)."""
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from pdejepa.cli import main
+from pdejepa.data.config import DataConfig, preset
+from pdejepa.data.dataset import TrajectoryDataset
+from pdejepa.data.generate import generate
+from pdejepa.envs import transport1d as tp
+from pdejepa.eval.registry import build_controller
+from pdejepa.eval.runner import run_episodes
+from pdejepa.model import WorldModel
+from pdejepa.model.config import MODEL_PRESETS, ModelConfig, model_preset
+from pdejepa.problems import PROBLEMS, get_problem
+
+TRANSPORT = get_problem("transport1d")
+
+
+def test_the_registry_names_both_problems_and_refuses_others():
+    assert set(PROBLEMS) == {"ns2d", "transport1d"}
+    assert get_problem("ns2d").state_shape == (21, 21, 2) and TRANSPORT.state_shape == (100, 1)
+    with pytest.raises(ValueError, match="unknown problem 'heat'; known: ns2d, transport1d"):
+        get_problem("heat")
+
+
+def test_model_and_planner_import_no_plant():
+    code = ("import sys, pdejepa.model, pdejepa.plan, pdejepa.problems; "
+            "bad = [m for m in sys.modules if m.startswith('pdejepa.envs') or m.startswith('pdejepa.data')]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_the_cavity_presets_are_the_problem_built_ones_and_old_checkpoint_configs_load():
+    for name in MODEL_PRESETS:
+        assert model_preset(name, "ns2d") == MODEL_PRESETS[name]
+    legacy = {k: v for k, v in MODEL_PRESETS["cpu"].to_dict().items() if k not in ("problem", "dims")}
+    assert ModelConfig.from_dict(legacy) == MODEL_PRESETS["cpu"]
+    with pytest.raises(ValueError, match="a model of problem transport1d takes states"):
+        ModelConfig.from_dict({**legacy, "problem": "transport1d"})
+
+
+def test_the_1d_encoder_patches_along_x_and_a_hidden_patch_is_the_mask_token():
+    torch.manual_seed(0)
+    model = WorldModel(model_preset("tiny", "transport1d")).eval()
+    cfg = model.config
+    assert (cfg.dims, cfg.grid, cfg.patch, cfg.n_tokens, cfg.stride) == (1, 100, 5, 20, 1)
+    u = torch.randn(3, 100, 1)
+    x, hidden = model.encoder.patches(u, torch.ones(3, 100))
+    np.testing.assert_array_equal(x[:, 2, 0::2].numpy(), u[:, 10:15, 0].numpy())  # patch 2 holds nodes 10..14
+    mask = torch.ones(3, 100)
+    mask[:, 10:15] = 0
+    other = u.clone()
+    other[:, 10:15] = 99.0  # values under a hidden patch never reach the network
+    assert torch.equal(model.encode(u, mask), model.encode(other, mask))
+    assert model.encoder.patches(u, mask)[1][:, 2].all()
+
+
+def test_transport_backstepping_through_the_runner_is_the_batched_rollout():
+    plant = TRANSPORT.make_plant()
+    target = plant.target("zero")
+    seeds = list(range(8))
+    ep = run_episodes(build_controller("backstepping", problem=TRANSPORT), target, seeds)
+    ref = tp.rollout(tp.gym_initial_states(seeds), tp.backstepping_policy())
+    np.testing.assert_array_equal(plant.native_returns(ep.fields, target, ep.actions), ref.returns)
+    np.testing.assert_array_equal(ep.fields[..., 0], ref.states)
+
+
+def test_transport_constant_controller_is_bounded_by_the_problem_box():
+    with pytest.raises(ValueError, match=r"constant action must be in \[-20, 20\] for transport1d"):
+        build_controller("constant-25", problem=TRANSPORT)
+    with pytest.raises(ValueError, match="unknown controller 'replay' for transport1d"):
+        build_controller("replay", problem=TRANSPORT)
+
+
+def test_simulate_prints_backstepping_beside_the_notebook(capsys):
+    assert main(["simulate", "--problem", "transport1d", "--controller", "backstepping", "--seeds", "0-4"]) == 0
+    out = capsys.readouterr().out
+    assert '"published": 243.06' in out and '"controller": "ppo"' in out
+
+
+@pytest.fixture(scope="module")
+def transport_corpus(tmp_path_factory):
+    return generate(preset("tiny", "transport1d"), tmp_path_factory.mktemp("tc") / "t.h5", progress=False)
+
+
+def test_the_transport_corpus_branches_share_their_prefix_and_actions_follow_the_policies(transport_corpus):
+    cfg = preset("tiny", "transport1d")
+    with h5py.File(transport_corpus, "r") as f:
+        frames, actions, parent, step = f["fields"][()], f["actions"][()], f["parent"][()], f["branch_step"][()]
+        assert frames.shape == (14, 51, 100, 1) and actions.shape == (14, 50)
+    branches = np.where(parent >= 0)[0]
+    assert len(branches) == cfg.n_groups * cfg.branches_per_parent
+    for i in branches:
+        n = step[i]
+        np.testing.assert_array_equal(frames[i, :n + 1], frames[parent[i], :n + 1])
+        np.testing.assert_array_equal(actions[i, :n], actions[parent[i], :n])
+    assert np.abs(actions).max() <= 20
+    # every stored step is the affine map of the stored state and action (float32 storage aside)
+    sim = tp.solver()
+    u = frames[:, :-1, :, 0].astype(np.float64).reshape(-1, 100)
+    nxt = sim.step(u, actions.reshape(-1).astype(np.float64)).reshape(14, 50, 100)
+    np.testing.assert_allclose(nxt, frames[:, 1:, :, 0], rtol=1e-5, atol=1e-4)
+
+
+def test_the_transport_corpus_reads_back_with_its_problem(transport_corpus):
+    ds = TrajectoryDataset(transport_corpus)
+    assert ds.config.problem == "transport1d"
+
+
+def test_a_corpus_config_with_another_problems_families_is_refused():
+    with pytest.raises(ValueError, match="family_weights needs non-negative weights for exactly"):
+        DataConfig(problem="transport1d", stride=1, exclusion_targets=())
+    with pytest.raises(ValueError, match="stride must be transport1d's control hold 1"):
+        DataConfig(**{**preset("tiny", "transport1d").__dict__, "stride": 2})
