@@ -10,7 +10,8 @@ import torch
 from pdejepa import metrics
 from pdejepa.plan.costs import OPERATING_POINTS, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.plan.observables import OBSERVABLES, enstrophy, get, kinetic_energy, upper_mean_u
+from pdejepa.plan.observables import OBSERVABLES, get
+from pdejepa.problems.ns2d import enstrophy, kinetic_energy, upper_mean_u
 
 rng = np.random.default_rng(0)
 B, N, H, D = 2, 3, 5, 4
@@ -19,7 +20,7 @@ M = NY * NX * 2
 
 
 def cost_of(spec, z, a, goal=Goal(), readouts=Readouts(), stride=2):
-    return Objective(spec).bind(goal, readouts, stride)(torch.tensor(z), torch.tensor(a)).numpy()
+    return Objective(spec).bind(goal, readouts, stride, a_ref=2.0)(torch.tensor(z), torch.tensor(a)).numpy()
 
 
 def plain_latent_cost(z, goal, a, alpha, lam, steps, a_ref=2.0):

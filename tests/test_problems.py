@@ -114,8 +114,9 @@ def test_the_transport_corpus_reads_back_with_its_problem(transport_corpus):
     assert ds.config.problem == "transport1d"
 
 
-def test_a_corpus_config_with_another_problems_families_is_refused():
+def test_a_corpus_config_with_another_problems_families_is_refused(tmp_path):
     with pytest.raises(ValueError, match="family_weights needs non-negative weights for exactly"):
         DataConfig(problem="transport1d", stride=1, exclusion_targets=())
-    with pytest.raises(ValueError, match="stride must be transport1d's control hold 1"):
-        DataConfig(**{**preset("tiny", "transport1d").__dict__, "stride": 2})
+    with pytest.raises(ValueError, match=r"the transport corpus acts every step \(stride 1\), got stride 2"):
+        generate(preset("tiny", "transport1d", stride=2), tmp_path / "t.h5", progress=False)
+    assert not (tmp_path / "t.h5").exists()

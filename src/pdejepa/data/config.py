@@ -65,8 +65,6 @@ class DataConfig:
             raise ValueError(f"branch_window must satisfy 0 < lo <= hi < 1, got {self.branch_window}")
         if self.chunk_size < self.branches_per_parent + 1:
             raise ValueError("chunk_size must hold at least one parent with all its branches")
-        if self.stride != problem.hold:
-            raise ValueError(f"stride must be {problem.name}'s control hold {problem.hold}, got {self.stride}")
         if (self.exclusion_targets and problem.name != "ns2d") or not set(self.exclusion_targets) <= set(TARGET_NAMES) \
                 or self.exclusion_rmse < 0:
             raise ValueError(f"exclusion_targets must be among {TARGET_NAMES}, exclusion_rmse >= 0")

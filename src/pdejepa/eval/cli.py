@@ -22,6 +22,7 @@ from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, adjust
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
+from pdejepa.problems import get_problem
 
 
 def resolve_target(spec: str) -> Target:
@@ -176,13 +177,16 @@ def run_probe_fit(args) -> int:
                          f"and {args.max_trajectories}")
     mix = parse_corruption_mix(args.corruption) if args.corruption else None
     model, ckpt = load_model(args.checkpoint)
+    problem = get_problem(model.config.problem)
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
+    if data.config.problem != problem.name:
+        raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
     train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
     test = sorted(int(i) for i in data.indices("val"))
     n_fit = max(1, int(round(0.8 * len(train))))
     if n_fit >= len(train) or not test:
         raise ValueError("the probe needs at least 2 train and 1 val trajectories")
-    target = readout_targets(args.observable)
+    target = readout_targets(args.observable, problem)
 
     def latents(idx, corruption=mix):
         return dataset_rollout_latents(model, data, idx, target, args.horizon, corruption=corruption, seed=args.seed)
@@ -203,18 +207,19 @@ def run_probe_fit(args) -> int:
         z_bad, y_bad = latents(test)
         report["r2_heldout_corrupted"] = probe.score(z_bad, y_bad)
     if args.observable == "field":
-        report["heldout_field_rmse_by_step"] = (pred - y_test).square().mean(dim=(0, 2, 3, 4)).sqrt().tolist()
-        report["observables"] = observable_errors(probe, *sets[0], *sets[1], z_test, y_test)
+        state_axes = (0,) + tuple(range(2, y_test.ndim))
+        report["heldout_field_rmse_by_step"] = (pred - y_test).square().mean(dim=state_axes).sqrt().tolist()
+        report["observables"] = observable_errors(probe, problem.observables, *sets[0], *sets[1], z_test, y_test)
     print(json.dumps(report, indent=2))
     return 0
 
 
 def run_probe_check(args) -> int:
     from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
-    from pdejepa.plan.observables import get
     from pdejepa.plan.probe import LinearProbe
 
     model, ckpt = load_model(args.checkpoint)
+    get = get_problem(model.config.problem).observable
     probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id, model.config.latent_dim)
     horizon = probe.steps or MPPIConfig.horizon
     target, seeds = resolve_target(args.target), parse_seeds(args.seeds)

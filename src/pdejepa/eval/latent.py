@@ -16,7 +16,6 @@ import torch
 from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
-from pdejepa.plan.observables import get as get_observable
 from pdejepa.problems import get_problem
 
 
@@ -57,6 +56,7 @@ class LatentMPPIController(Controller):
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.objective = point.objective
+        self.objective.check_problem(get_problem(model.config.problem))
         needed = self.objective.needs("readout")
         missing = sorted(n for n in needed if (readouts.field is None if n == "field" else n not in readouts.probes))
         if missing:
@@ -92,7 +92,7 @@ class LatentMPPIController(Controller):
             elif self.point.setpoint is not None:
                 self.goals[part] = torch.tensor([self.point.setpoint], device=self.device)
             else:
-                self.goals[part] = torch.as_tensor(get_observable(part)(fields.double()), dtype=torch.float32,
+                self.goals[part] = torch.as_tensor(self.problem.observable(part)(fields.double()), dtype=torch.float32,
                                                    device=self.device)
 
     def _goal(self, t: int) -> Goal:
@@ -107,7 +107,7 @@ class LatentMPPIController(Controller):
 
     def _cost(self, t: int):
         """The planner's cost of control step t."""
-        return self.objective.bind(self._goal(t), self.readouts, self.stride)
+        return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
         fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)

@@ -17,7 +17,7 @@ from pdejepa.envs.initial_conditions import gym_initial_conditions
 from pdejepa.envs.ns2d import rollout
 from pdejepa.envs.targets import Target
 from pdejepa.eval.native import hold
-from pdejepa.plan.observables import Observable
+from pdejepa.problems import Observable
 from pdejepa.plan.probe import r2_score
 from pdejepa.plan.probe_data import rollout_latents
 

@@ -7,13 +7,15 @@ held-out rollouts; :func:`plot_decoded_fields` draws decoded fields beside the t
 
 from __future__ import annotations
 
+from typing import Mapping
+
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from pdejepa import files
-from pdejepa.plan.observables import OBSERVABLES, get
+from pdejepa.problems import Observable, Problem
 from pdejepa.plan.probe import LinearProbe
 
 
@@ -21,23 +23,24 @@ def _identity(fields):
     return fields
 
 
-def readout_targets(name: str):
-    """What a readout of ``name`` is fitted to predict from the true fields: the observable, or
-    (``field``) the fields themselves."""
-    return _identity if name == "field" else get(name)
+def readout_targets(name: str, problem: Problem):
+    """What a readout of ``name`` is fitted to predict from the true fields: ``problem``'s
+    observable, or (``field``) the fields themselves."""
+    return _identity if name == "field" else problem.observable(name)
 
 
 def _by_step(err: torch.Tensor) -> dict:
     return {"bias_by_step": err.mean(dim=0).tolist(), "rmse_by_step": err.square().mean(dim=0).sqrt().tolist()}
 
 
-def observable_errors(field_probe: LinearProbe, z_fit, f_fit, z_val, f_val, z_test, f_test) -> dict:
-    """Per observable, on the test rollouts (z (n, H, D), true fields (n, H, ny, nx, 2)): the
+def observable_errors(field_probe: LinearProbe, observables: Mapping[str, Observable],
+                      z_fit, f_fit, z_val, f_val, z_test, f_test) -> dict:
+    """Per observable, on the test rollouts (z (n, H, D), true fields (n, H, *state_shape)): the
     error by rollout step of a per-step scalar probe fitted on (z_fit, f_fit) (ridge chosen on
     the val rollouts, as ``probe fit`` does) and of the observable of the decoded field."""
     decoded = field_probe(z_test.float()).reshape(f_test.shape).double()
     out = {}
-    for name, observable in OBSERVABLES.items():
+    for name, observable in observables.items():
         truth = observable(f_test.double())
         probe = LinearProbe.fit(z_fit, observable(f_fit.double()), z_val, observable(f_val.double()), name,
                                 field_probe.info.checkpoint_id, per_step=True)

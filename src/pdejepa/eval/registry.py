@@ -42,7 +42,7 @@ def load_readouts(ckpt: Path, model, point: OperatingPoint, variant: str = "clea
             field = probe
         else:
             probes[name] = probe
-    shape = tuple(field.info.out_shape) if field is not None else Readouts.field_shape
+    shape = tuple(field.info.out_shape) if field is not None else model.config.state_shape
     return Readouts(field, shape, probes, record)
 
 

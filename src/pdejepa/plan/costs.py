@@ -12,13 +12,13 @@ steps default all of 1..H). Terms (:data:`TERMS`; each value is (B, N, H) per ro
 summed over the scored steps and weighted):
 
 * ``latent``: ||z_hat_h - z*_h||^2 (L2 to the encoded goal latents);
-* ``field``: ||U_hat_h - U*_h||^2 / (ny nx), the decoded field's squared velocity error per
-  grid point, in physical units (velocity^2); the Gym's reward scores the same sum / 2;
-* any registered observable, e.g. ``ke``: (q_hat(z_hat_h) - q*_h)^2 read by its scalar probe;
+* ``field``: ||U_hat_h - U*_h||^2 / (grid points), the decoded state's squared error per grid
+  point, in physical units (the cavity's: velocity^2; the Gym's reward scores the same sum / 2);
+* any problem's observable, e.g. ``ke``: (q_hat(z_hat_h) - q*_h)^2 read by its scalar probe;
 * ``field-OBS``, e.g. ``field-ke``: the same, with q computed from the decoded field;
-* ``action``: (a_h - a_ref)^2, a_ref = 2 (the Gym's);
+* ``action``: (a_h - a_ref)^2, a_ref the problem's (the cavity's 2, the Gym's);
 * ``smooth``: (a_h - a_{h-1})^2, a_0 the action executed last (none before the first);
-* ``reward``: minus the Gym's reward of the held native steps on decoded fields,
+* ``reward`` (the cavity's): minus the Gym's reward of the held native steps on decoded fields,
   stride * (||U_hat_h - U*_h||^2 / (2 ny nx) + (lambda_a / 2) (a_h - a_ref)^2).
 
 A cost is a callable ``(predictions (B, N, H, D), actions (B, N, H)) -> (B, N)``, lower is
@@ -38,9 +38,10 @@ from typing import Callable, Mapping
 
 import torch
 
-from pdejepa.metrics import A_REF, LAMBDA_A
+from pdejepa.metrics import LAMBDA_A
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.problems import PROBLEMS, Problem
 
 Readout = Callable[[torch.Tensor], torch.Tensor]  # latents (..., H, D) -> (..., H[, M])
 
@@ -63,7 +64,7 @@ class Readouts:
     them (for results.json)."""
 
     field: Readout | None = None
-    field_shape: tuple[int, int, int] = (21, 21, 2)
+    field_shape: tuple[int, ...] = ()  # one state, (*grid, C): the field readout's out_shape
     probes: Mapping[str, Readout] = dataclasses.field(default_factory=dict)
     record: Mapping[str, dict] = dataclasses.field(default_factory=dict)
 
@@ -74,9 +75,9 @@ class Scored:
     (otherwise it comes from the readout's quadratic form, without decoding)."""
 
     def __init__(self, latents: torch.Tensor, actions: torch.Tensor, goal: Goal, readouts: Readouts,
-                 stride: int, decode: bool) -> None:
+                 stride: int, decode: bool, a_ref: float) -> None:
         self.latents, self.actions, self.goal, self.readouts, self.stride = latents, actions, goal, readouts, stride
-        self.decode = decode
+        self.decode, self.a_ref = decode, a_ref
 
     @functools.cached_property
     def fields(self) -> torch.Tensor:
@@ -92,9 +93,8 @@ class Scored:
         return fast(self.latents, self.goal.fields)
 
     def field_error(self) -> torch.Tensor:
-        """||U_hat_h - U*_h||^2 / (ny nx): (B, N, H)."""
-        ny, nx, _ = self.readouts.field_shape
-        return self._field_square_error / (ny * nx)
+        """||U_hat_h - U*_h||^2 / (grid points) (the cavity's: / (ny nx)): (B, N, H)."""
+        return self._field_square_error / math.prod(self.readouts.field_shape[:-1])
 
     def probe(self, name: str) -> torch.Tensor:
         return self.readouts.probes[name](self.latents)
@@ -102,10 +102,12 @@ class Scored:
 
 class Term:
     """A cost term: ``per_step`` maps :class:`Scored` to (B, N, H). ``goal`` names the goal
-    part it compares with, ``readout`` what it reads ("field", "probe" or None)."""
+    part it compares with, ``readout`` what it reads ("field", "probe" or None), ``problems``
+    the problems it means something for (None: every one)."""
 
     goal: str | None = None
     readout: str | None = None
+    problems: tuple[str, ...] | None = None
 
     def per_step(self, s: Scored) -> torch.Tensor:
         raise NotImplementedError
@@ -125,11 +127,16 @@ class FieldTerm(Term):
         return s.field_error()
 
 
+def _owners(observable: str) -> tuple[str, ...]:
+    return tuple(p.name for p in PROBLEMS.values() if observable in p.observables)
+
+
 class ProbeTerm(Term):
     readout = "probe"
 
     def __init__(self, observable: str) -> None:
         self.goal = self.observable = observable
+        self.problems = _owners(observable)
 
     def per_step(self, s):
         return (s.probe(self.observable) - s.goal.values[self.observable]).square()
@@ -140,6 +147,7 @@ class FieldObservableTerm(Term):
 
     def __init__(self, observable: str) -> None:
         self.goal = self.observable = observable
+        self.problems = _owners(observable)
 
     def per_step(self, s):
         fields = s.fields.reshape(*s.fields.shape[:-1], *s.readouts.field_shape)
@@ -148,7 +156,7 @@ class FieldObservableTerm(Term):
 
 class ActionTerm(Term):
     def per_step(self, s):
-        return (s.actions - A_REF).square()
+        return (s.actions - s.a_ref).square()
 
 
 class SmoothTerm(Term):
@@ -161,10 +169,10 @@ class SmoothTerm(Term):
 
 
 class RewardTerm(Term):
-    goal, readout = "field", "field"
+    goal, readout, problems = "field", "field", ("ns2d",)  # the cavity's Gym reward
 
     def per_step(self, s):
-        return s.stride * (s.field_error() / 2 + LAMBDA_A / 2 * (s.actions - A_REF).square())
+        return s.stride * (s.field_error() / 2 + LAMBDA_A / 2 * (s.actions - s.a_ref).square())
 
 
 TERMS: dict[str, Callable[[], Term]] = {
@@ -256,17 +264,28 @@ class Objective:
                 out.add(term.observable)
         return out
 
+    def check_problem(self, problem: Problem) -> None:
+        """A ValueError naming the first term that means nothing for ``problem``."""
+        for wt in self.terms:
+            allowed = wt.term.problems
+            if allowed is not None and problem.name not in allowed:
+                raise ValueError(f"the cost term {wt.name!r} of {self.spec!r} is {', '.join(allowed)}'s, not "
+                                 f"{problem.name}'s (its observables: {', '.join(sorted(problem.observables))})")
+
     def check_horizon(self, horizon: int) -> None:
         for wt in self.terms:
             if wt.steps is not None:
                 step_mask(wt.steps, horizon, torch.zeros(()))
 
-    def bind(self, goal: Goal, readouts: Readouts, stride: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    def bind(self, goal: Goal, readouts: Readouts, stride: int,
+             a_ref: float) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """The cost of one control step: ``goal``, read through ``readouts``, one rollout step
+        being ``stride`` native steps; ``a_ref`` the problem's reference action."""
         terms = [(wt, wt.term) for wt in self.terms]
         decode = any(isinstance(term, FieldObservableTerm) for _, term in terms)
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-            s = Scored(predictions, actions, goal, readouts, stride, decode)
+            s = Scored(predictions, actions, goal, readouts, stride, decode, a_ref)
             total = None
             for wt, term in terms:
                 per_step = term.per_step(s)

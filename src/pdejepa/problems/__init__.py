@@ -2,7 +2,7 @@
 
 A :class:`Problem` is data: the shape of one state, its native step, how long an action is
 held, the action box and reference action, the world model's input scale and patch, its
-corpus's action families and its plant. Everything else in the pipeline takes
+observables, its corpus's action families and its plant. Everything else in the pipeline takes
 a problem by name (``--problem ns2d``, the default, or ``--problem transport1d``) and reads
 these fields instead of constants of its own.
 
@@ -16,9 +16,12 @@ the true state. Adding a problem: docs/problems.md.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
 
 import numpy as np
+
+Observable = Callable[[object], object]  # frames (..., *state_shape) -> (...), NumPy or torch
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class Problem:
     plant: str  # module with ``make_plant() -> Plant``: imported only where the simulator runs
     families: tuple[str, ...]  # the corpus's action families (drawn by the plant)
     init_kinds: tuple[str, ...]  # the corpus's kinds of initial state (drawn by the plant)
+    observables: Mapping[str, Observable] = field(default_factory=dict)  # what probes read, costs track
 
     def __post_init__(self) -> None:
         if len(self.channels) != self.state_shape[-1] or len(self.state_shape) not in (2, 3):
@@ -72,6 +76,12 @@ class Problem:
             raise ValueError(f"{what} must be finite and in [{self.action_low:g}, {self.action_high:g}] "
                              f"for {self.name}, got {a!r}")
         return a
+
+    def observable(self, name: str) -> Observable:
+        try:
+            return self.observables[name]
+        except KeyError:
+            raise ValueError(f"unknown observable {name!r} of {self.name}; known: {sorted(self.observables)}") from None
 
     def make_plant(self):
         """The simulator side (imports the simulator: evaluation, data and ``simulate`` only)."""

@@ -1,5 +1,11 @@
-"""PDE Control Gym's 2D Navier-Stokes lid-driven cavity (the paper's problem)."""
+"""PDE Control Gym's 2D Navier-Stokes lid-driven cavity (the paper's problem), and its observables.
 
+Each observable maps fields (..., ny, nx, 2) to (...) and works unchanged on NumPy arrays and
+torch tensors (only operators and ``.sum``/``.mean`` with ``axis``). Adding one is a function
+and a line in ``OBSERVABLES``.
+"""
+
+from pdejepa.metrics import kinetic_energy  # the evaluation metric itself: k(U), the paper's eq. (ke)
 from pdejepa.problems import Problem
 
 # The corpus's eight action families (docs/data.md says why these eight).
@@ -7,6 +13,39 @@ FAMILIES = (
     "constant", "ramp", "piecewise_constant", "bang_bang",
     "smooth_random", "pulses", "periodic", "random_walk",
 )
+
+def enstrophy(fields, spacing: float = 0.05):
+    """Mean of omega^2 / 2 over interior cells, omega = dv/dx - du/dy by central differences
+    (``spacing`` is the grid step, 1/(n-1) on the unit square)."""
+    u, v = fields[..., 0], fields[..., 1]
+    dv_dx = (v[..., 1:-1, 2:] - v[..., 1:-1, :-2]) / (2 * spacing)
+    du_dy = (u[..., 2:, 1:-1] - u[..., :-2, 1:-1]) / (2 * spacing)
+    return ((dv_dx - du_dy) ** 2).mean(axis=(-2, -1)) / 2
+
+
+def upper_mean_u(fields):
+    """Mean horizontal velocity over the upper half of the cavity (rows ny//2.., the lid side)."""
+    ny = fields.shape[-3]
+    return fields[..., ny // 2:, :, 0].mean(axis=(-2, -1))
+
+
+def centre_u(fields):
+    """Horizontal velocity at the cavity's centre point (row ny//2, column nx//2)."""
+    return fields[..., fields.shape[-3] // 2, fields.shape[-2] // 2, 0]
+
+
+def centre_v(fields):
+    """Vertical velocity at the cavity's centre point."""
+    return fields[..., fields.shape[-3] // 2, fields.shape[-2] // 2, 1]
+
+
+OBSERVABLES = {
+    "ke": kinetic_energy,
+    "enstrophy": enstrophy,
+    "upper-u": upper_mean_u,  # a region's mean
+    "centre-u": centre_u,  # a velocity at a point
+    "centre-v": centre_v,
+}
 
 NS2D = Problem(
     name="ns2d",
@@ -20,4 +59,5 @@ NS2D = Problem(
     plant="pdejepa.envs.ns2d_plant",
     families=FAMILIES,
     init_kinds=("zero", "random_constant", "near_target"),
+    observables=OBSERVABLES,
 )

@@ -8,6 +8,19 @@ exposes the normalised a = U / 20 by default, as its RL examples do (docs/transp
 
 from pdejepa.problems import Problem
 
+
+def l2_norm(states):
+    """||u||_2 over the nodes (the norm the Gym's reward shapes with): (..., nx, 1) -> (...)."""
+    return ((states ** 2).sum(axis=(-2, -1))) ** 0.5
+
+
+def recirculation(states):
+    """u(0, t), the value the non-local term beta(x) u(0, t) feeds back everywhere."""
+    return states[..., 0, 0]
+
+
+OBSERVABLES = {"l2": l2_norm, "u0": recirculation}
+
 # The corpus's action families (docs/problems.md): open-loop signals, and feedback around the
 # backstepping law, which keeps the unstable plant's states in the range closed loops visit.
 FAMILIES = (
@@ -26,4 +39,5 @@ TRANSPORT1D = Problem(
     plant="pdejepa.envs.transport_plant",
     families=FAMILIES,
     init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines
+    observables=OBSERVABLES,
 )

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import torch
 
-from pdejepa.train.config import TRAIN_PRESETS, TrainConfig
+from pdejepa.problems import DEFAULT, PROBLEMS
+from pdejepa.train.config import TRAIN_PRESETS, TrainConfig, train_preset
 
 
 def apply_overrides(cfg: TrainConfig, pairs: list[str]) -> TrainConfig:
@@ -51,8 +52,14 @@ def resolve_device(name: str) -> str:
     return name
 
 
-def ensure_data(path: str | None, data_preset: str) -> Path:
-    """The --data file, or ``data/<preset>.h5``, generated (once) when missing."""
+def default_name(preset: str, problem: str) -> str:
+    """``preset`` for the default problem, ``problem-preset`` for another (files, run directories)."""
+    return preset if problem == DEFAULT else f"{problem}-{preset}"
+
+
+def ensure_data(path: str | None, data_preset: str, problem: str = DEFAULT) -> Path:
+    """The --data file, or ``data/<preset>.h5`` (``data/<problem>-<preset>.h5`` for a problem
+    other than the default), generated (once) when missing."""
     if path:
         p = Path(path)
         if not p.is_file():
@@ -61,10 +68,10 @@ def ensure_data(path: str | None, data_preset: str) -> Path:
     from pdejepa.data.config import preset
     from pdejepa.data.generate import generate
 
-    p = Path("data") / f"{data_preset}.h5"
+    p = Path("data") / f"{default_name(data_preset, problem)}.h5"
     if not p.is_file():
-        print(f"generating the {data_preset!r} corpus at {p} (once)")
-        generate(preset(data_preset), p)
+        print(f"generating the {data_preset!r} {problem} corpus at {p} (once)")
+        generate(preset(data_preset, problem), p)
     return p
 
 
@@ -75,9 +82,12 @@ def add_parser(sub) -> None:
         "one run. Rerunning with the same --out resumes from its newest intact checkpoint; "
         "a second run into an --out in use is refused. "
         "Multi-GPU/CPU: torchrun --nproc_per_node=N -m pdejepa.train --preset paper.")
+    p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT,
+                   help=f"the PDE: the model's input shape, patch, stride and action scaling (default {DEFAULT})")
     p.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="cpu")
-    p.add_argument("--out", default=None, help="run directory (default runs/<preset>)")
-    p.add_argument("--data", default=None, help="HDF5 corpus (default data/<data_preset>.h5, generated if missing)")
+    p.add_argument("--out", default=None, help="run directory (default runs/<preset>, runs/<problem>-<preset>)")
+    p.add_argument("--data", default=None, help="HDF5 corpus (default data/<data_preset>.h5, data/<problem>-"
+                   "<data_preset>.h5 for another problem; generated if missing)")
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:1 or auto")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many more steps (resume later)")
@@ -101,15 +111,15 @@ def add_parser(sub) -> None:
 def run_train(args) -> int:
     from pdejepa.train.loop import train
 
-    cfg = apply_overrides(TRAIN_PRESETS[args.preset], args.set)
+    cfg = apply_overrides(train_preset(args.preset, args.problem), args.set)
     if args.print_config:
         print(json.dumps(dataclasses.asdict(cfg), indent=2))
         return 0
     device = resolve_device(args.device)  # (--threads was applied, and checked, by pdejepa.cli)
     if args.max_steps is not None and args.max_steps < 1:
         raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
-    data = ensure_data(args.data, cfg.data_preset)
-    out = Path(args.out or f"runs/{args.preset}")
+    data = ensure_data(args.data, cfg.data_preset, cfg.model.problem)
+    out = Path(args.out or f"runs/{default_name(args.preset, cfg.model.problem)}")
     train(cfg, out, data, device=device, max_steps=args.max_steps, progress=not args.no_progress)
     print(f"run directory: {out}")
     return 0

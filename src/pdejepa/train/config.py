@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from pdejepa import typed_config
-from pdejepa.model.config import MODEL_PRESETS, ModelConfig
+from pdejepa.model.config import MODEL_PRESETS, ModelConfig, problem_fields
 from pdejepa.train.masks import MaskConfig
 
 
@@ -89,3 +89,11 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
         ckpt_every=8, keep_periodic=2),
 }
+
+
+def train_preset(name: str, problem: str) -> TrainConfig:
+    """A training preset for ``problem``: its model's problem-decided fields replaced."""
+    if name not in TRAIN_PRESETS:
+        raise ValueError(f"unknown training preset {name!r}; expected one of {tuple(TRAIN_PRESETS)}")
+    cfg = TRAIN_PRESETS[name]
+    return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **problem_fields(problem)))

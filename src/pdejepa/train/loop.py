@@ -94,8 +94,8 @@ class Batches:
         cfg, k = self.cfg, self.cfg.model.history
         self.gen.manual_seed(((self.seed * 1_000_003 + step) * 1024 + self.rank) % (2**63))
         fields, actions = self.sampler.sample(batch_size, self.gen)
-        masks = sample_masks(batch_size * k, cfg.model.grid, cfg.mask, self.gen)[0]
-        masks = masks.reshape(batch_size, k, cfg.model.grid, cfg.model.grid)
+        masks = sample_masks(batch_size * k, cfg.model.grid, cfg.mask, self.gen, dims=cfg.model.dims)[0]
+        masks = masks.reshape(batch_size, k, *cfg.model.state_shape[:-1])
         u = torch.rand(batch_size, 2, generator=self.gen)
         n_pad = torch.where(u[:, 0] < cfg.pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0) \
             if k > 1 else torch.zeros(batch_size, dtype=torch.long)
@@ -236,6 +236,9 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
                              {"params": [p for n, p in model.named_parameters() if not decays[n]],
                               "weight_decay": 0.0}], lr=cfg.lr)
     dataset = TrajectoryDataset(data_path)
+    if dataset.config.problem != cfg.model.problem:
+        raise ValueError(f"{data_path} holds {dataset.config.problem} trajectories, the model is of {cfg.model.problem}; "
+                         f"pass --problem {dataset.config.problem} (or the {cfg.model.problem} corpus)")
     k, h = cfg.model.history, cfg.horizon
     train_sampler = WindowSampler(dataset, "train", history=k, horizon=h, stride=cfg.model.stride)
     val_sampler = WindowSampler(dataset, "val", history=k, horizon=h, stride=cfg.model.stride)

@@ -1,6 +1,9 @@
 """The paper's training masks: fully observed with probability 0.15, else a fraction
 ~ U[0.3, 0.9] hidden by one pattern: contiguous rectangle (0.5), random pixels (0.3) or
-row strips (0.2). Vectorised over the batch and driven by a torch.Generator."""
+row strips (0.2). Vectorised over the batch and driven by a torch.Generator.
+
+On a 1D state (our choice; the paper's problem is 2D) the rectangle is one contiguous interval
+and, a line having no rows, the row-strip share hides random points like the pixel pattern."""
 
 from __future__ import annotations
 
@@ -37,13 +40,16 @@ def _rank(scores: torch.Tensor) -> torch.Tensor:
     return scores.argsort(dim=-1).argsort(dim=-1)
 
 
-def sample_masks(n: int, grid: int, cfg: MaskConfig, gen: torch.Generator, device="cpu"):
-    """(mask (n, grid, grid) float, 1 = observed; kind (n,) int; hidden fraction asked (n,))."""
+def sample_masks(n: int, grid: int, cfg: MaskConfig, gen: torch.Generator, device="cpu", dims: int = 2):
+    """(mask (n, grid[, grid]) float, 1 = observed; kind (n,) int; hidden fraction asked (n,)) for
+    states of ``dims`` (1 or 2) axes of ``grid`` points."""
     u = torch.rand(n, 3, generator=gen, device=device)
     frac = cfg.frac_low + (cfg.frac_high - cfg.frac_low) * u[:, 0]
     cum = torch.tensor([cfg.p_rect, cfg.p_rect + cfg.p_pixels], device=device)
     kind = torch.bucketize(u[:, 1] * (cfg.p_rect + cfg.p_pixels + cfg.p_rows), cum, right=True)
     kind = torch.where(u[:, 2] < cfg.p_full, torch.full_like(kind, FULL), kind)
+    if dims == 1:
+        return (~_line_hidden(n, grid, kind, frac, gen, device)).float(), kind, frac
     g2 = grid * grid
 
     # random pixels: hide the round(frac * g^2) lowest-scored pixels
@@ -73,3 +79,15 @@ def sample_masks(n: int, grid: int, cfg: MaskConfig, gen: torch.Generator, devic
     hidden = torch.where(k == RECT, rect_hidden, torch.where(k == PIXELS, pix_hidden,
                          torch.where(k == ROWS, row_hidden, torch.zeros_like(pix_hidden))))
     return (~hidden).float(), kind, frac
+
+
+def _line_hidden(n: int, grid: int, kind: torch.Tensor, frac: torch.Tensor, gen: torch.Generator, device):
+    """(n, grid) hidden flags on a line: one interval of round(frac * grid) points (RECT), or
+    that many random points (PIXELS and ROWS)."""
+    count = torch.round(frac * grid).long().clamp(1, grid)
+    points = _rank(torch.rand(n, grid, generator=gen, device=device)) < count[:, None]
+    left = torch.floor(torch.rand(n, generator=gen, device=device) * (grid - count + 1))
+    idx = torch.arange(grid, device=device)
+    interval = (idx[None] >= left[:, None]) & (idx[None] < (left + count)[:, None])
+    k = kind[:, None]
+    return torch.where(k == RECT, interval, torch.where(k == FULL, torch.zeros_like(points), points))
