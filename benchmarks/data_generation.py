@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 
 from pdejepa.data.audit import audit
-from pdejepa.data.config import PRESETS, preset
+from pdejepa.data.config import PRESET_NAMES, preset
 from pdejepa.data.generate import generate
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", choices=tuple(PRESETS), default="paper")
+    p.add_argument("--preset", choices=PRESET_NAMES, default="paper")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--keep", default=None, help="move the generated file here instead of deleting it")
     args = p.parse_args()

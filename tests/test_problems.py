@@ -116,7 +116,10 @@ def test_the_transport_corpus_reads_back_with_its_problem(transport_corpus):
 
 def test_a_corpus_config_with_another_problems_families_is_refused(tmp_path):
     with pytest.raises(ValueError, match="family_weights needs non-negative weights for exactly"):
-        DataConfig(problem="transport1d", stride=1, exclusion_targets=())
+        DataConfig(problem="transport1d", family_weights=preset("tiny").family_weights)
+    with pytest.raises(ValueError, match=r"exclusion_targets must be among transport1d's targets \('zero',\)"):
+        DataConfig(problem="transport1d", exclusion_targets=("linear",))
+    assert DataConfig(problem="transport1d").family_weights == {f: 1.0 for f in TRANSPORT.families}
     with pytest.raises(ValueError, match=r"the transport corpus acts every step \(stride 1\), got stride 2"):
         generate(preset("tiny", "transport1d", stride=2), tmp_path / "t.h5", progress=False)
     assert not (tmp_path / "t.h5").exists()

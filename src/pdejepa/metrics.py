@@ -1,6 +1,8 @@
 """The evaluation metrics every result in pdejepa is reported in (one definition, used everywhere).
 
-Fields are (..., T, ny, nx, 2) arrays of velocity frames; actions (..., T-1) per native step.
+Fields are (..., T, *state) arrays of frames, ``ndim`` state axes (the cavity's velocity frames
+(..., T, ny, nx, 2): 3, the default; the transport PDE's (..., T, nx, 1): 2); actions (..., T-1)
+per native step. The reward and kinetic energy are the cavity's.
 ``kinetic_energy`` and ``frame_reward`` use only operators and ``.sum(axis=...)``, so they work
 unchanged on torch tensors (the planner's observable, the privileged baselines' cost).
 """
@@ -19,9 +21,9 @@ def kinetic_energy(fields: np.ndarray) -> np.ndarray:
     return (fields ** 2).sum(axis=(-3, -2, -1)) / (2 * ny * nx)
 
 
-def field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Per-frame RMSE over the ny*nx*2 values."""
-    return np.sqrt(np.mean(np.square(fields - target), axis=(-3, -2, -1)))
+def field_rmse(fields: np.ndarray, target: np.ndarray, ndim: int = 3) -> np.ndarray:
+    """Per-frame RMSE over the values of a state (the cavity's ny*nx*2)."""
+    return np.sqrt(np.mean(np.square(fields - target), axis=tuple(range(-ndim, 0))))
 
 
 def late_mean(per_frame: np.ndarray) -> np.ndarray:
@@ -30,17 +32,18 @@ def late_mean(per_frame: np.ndarray) -> np.ndarray:
     return per_frame[..., n - n // 4:].mean(axis=-1)
 
 
-def late_field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
-    return late_mean(field_rmse(fields, target))
+def late_field_rmse(fields: np.ndarray, target: np.ndarray, ndim: int = 3) -> np.ndarray:
+    return late_mean(field_rmse(fields, target, ndim))
 
 
-def final_field_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
-    return field_rmse(fields[..., -1, :, :, :], target[..., -1, :, :, :])
+def final_field_rmse(fields: np.ndarray, target: np.ndarray, ndim: int = 3) -> np.ndarray:
+    last = (Ellipsis, -1) + (slice(None),) * ndim
+    return field_rmse(fields[last], target[last], ndim)
 
 
-def late_ke_rmse(fields: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """RMSE between achieved and target kinetic energy over the last quarter."""
-    err = np.square(kinetic_energy(fields) - kinetic_energy(target))
+def late_observable_rmse(observable, fields: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """RMSE between the achieved and the target's ``observable`` over the last quarter."""
+    err = np.square(observable(fields) - observable(target))
     return np.sqrt(late_mean(err))
 
 

@@ -63,6 +63,9 @@ def expand_schedules(spec: str) -> list[str] | None:
 def _train_traces(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(train indices, their actions (N, T), family codes, parents) of corpus ``path``."""
     with TrajectoryDataset(path, in_memory=False) as ds:
+        if ds.config.problem != "ns2d":
+            raise ValueError(f"{path} is a {ds.config.problem} corpus; data audit compares the cavity's target "
+                             "schedules with its corpus's actions")
         train = ds.indices("train")
         traces, family, parent = ds.actions[train], ds.family[train], ds.parent[train]
     if len(train) == 0:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from pdejepa.data.config import PRESETS, preset
+from pdejepa.data.config import PRESET_NAMES, preset
 from pdejepa.problems import DEFAULT, PROBLEMS
 
 
@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
                         description="Simulate a corpus preset into FILE.h5. An interrupted run leaves "
                         "FILE.h5.partial, which a rerun with the same settings continues.")
     g.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
-    g.add_argument("--preset", choices=tuple(PRESETS), default="paper", help="corpus preset (default paper)")
+    g.add_argument("--preset", choices=PRESET_NAMES, default="paper", help="corpus preset (default paper)")
     g.add_argument("--out", required=True, help="output .h5 file")
     g.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")

@@ -81,6 +81,8 @@ def initial_state(kind: str, config: tp.TransportConfig, rng: np.random.Generato
 def draw_chunk(cfg: DataConfig, chunk: int, lay: Layout, config: tp.TransportConfig) -> ChunkPlan:
     if cfg.stride != TRANSPORT1D.hold:
         raise ValueError(f"the transport corpus acts every step (stride {TRANSPORT1D.hold}), got stride {cfg.stride}")
+    if cfg.exclusion_targets:
+        raise ValueError("the transport corpus has no target schedules to exclude: exclusion_targets must be ()")
     start, stop = lay.chunks[chunk]
     rng = np.random.default_rng([cfg.seed, _CHUNK_STREAM, chunk])
     fams, kinds = TRANSPORT1D.families, TRANSPORT1D.init_kinds

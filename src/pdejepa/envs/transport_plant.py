@@ -13,7 +13,6 @@ from pdejepa.envs.targets import Target
 from pdejepa.problems.plant import Plant
 from pdejepa.problems.transport1d import TRANSPORT1D
 
-TARGETS = ("zero",)
 SimulatorConfig = tp.TransportConfig
 
 
@@ -52,8 +51,8 @@ class TransportPlant(Plant):
                              "where the Gym truncates the episode")
 
     def target(self, spec: str) -> Target:
-        if spec not in TARGETS:
-            raise ValueError(f"the transport problem's goal is one of {TARGETS}, got {spec!r}")
+        if spec not in TRANSPORT1D.targets:
+            raise ValueError(f"the transport problem's goal is one of {TRANSPORT1D.targets}, got {spec!r}")
         n = TRANSPORT1D.n_steps
         fields, actions = np.zeros((n + 1,) + TRANSPORT1D.state_shape), np.zeros(n)
         fields.setflags(write=False)

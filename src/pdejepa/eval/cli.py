@@ -17,16 +17,19 @@ from pdejepa.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.eval.registry import CONTROLLERS, load_model
+from pdejepa.eval.registry import CONTROLLERS, PROBLEM_CONTROLLERS, load_model
 from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
-from pdejepa.problems import get_problem
+from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
 
 
-def resolve_target(spec: str) -> Target:
-    """linear, A, B, C, a .npy schedule, or ``constant:X`` (the field held at lid speed X)."""
+def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
+    """The cavity's: linear, A, B, C, a .npy schedule, or ``constant:X`` (the field held at lid
+    speed X); another problem's: one of its plant's targets."""
+    if get_problem(problem).name != "ns2d":
+        return get_problem(problem).make_plant().target(spec)
     if spec.startswith("constant:"):
         try:
             value = float(spec.split(":", 1)[1])
@@ -59,7 +62,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="run a controller in closed loop on the simulator",
                        description="Run a controller on the Gym's seeded episodes with the exact simulator "
                        "in the loop; write DIR/results.json and the KE and action figures.")
-    p.add_argument("--controller", required=True, help=f"one of {', '.join(CONTROLLERS)} or constant-X")
+    p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
+    p.add_argument("--controller", required=True,
+                   help=f"the cavity's: one of {', '.join(CONTROLLERS)} or constant-X; transport1d's: "
+                   f"{', '.join(PROBLEM_CONTROLLERS['transport1d'])} or constant-X")
     p.add_argument("--checkpoint", default=None, help="world-model checkpoint (latent-MPPI controllers only)")
     p.add_argument("--target", default=None,
                    help="linear, A, B, C, FILE.npy or constant:X (default linear; constant:2.5 for *-regulate)")
@@ -150,7 +156,9 @@ def run_evaluate(args) -> int:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
     ev = Evaluation(
         controller=args.controller, checkpoint=args.checkpoint, point=point,
-        target=resolve_target(args.target or ("constant:2.5" if regulating else "linear")),
+        problem=args.problem,
+        target=resolve_target(args.target or ("constant:2.5" if regulating else get_problem(args.problem).default_target),
+                              args.problem),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
         zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdejepa import files, metrics
+from pdejepa import files
 from pdejepa.corruption import Corruption
 from pdejepa.envs.targets import Target
 from pdejepa.eval import report
@@ -24,6 +24,7 @@ from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.problems import DEFAULT
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,7 @@ class Evaluation:
     controller: str
     target: Target
     seeds: tuple[int, ...]
+    problem: str = DEFAULT
     checkpoint: str | None = None
     point: OperatingPoint | None = None  # latent-MPPI controllers: the (adjusted) operating point
     corruption: Corruption = Corruption()
@@ -67,21 +69,25 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
     with files.exclusive(out, "evaluation output"):
         check_output(out, force)  # again under the lock: another writer may have finished meanwhile
         controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
-                                      mppi=ev.mppi, optimal=ev.optimal, point=ev.point, readout=ev.readout)
+                                      mppi=ev.mppi, optimal=ev.optimal, point=ev.point, readout=ev.readout,
+                                      problem=ev.problem)
         optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
         if optimum is not None and set(ev.seeds) - set(optimum):
             raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
                              f"{sorted(set(ev.seeds) - set(optimum))}")
         initial = np.zeros((len(ev.seeds),) + ev.target.fields.shape[1:]) if ev.zero_initial else None
         episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress)
+        problem = controller.problem
         regulating = ev.point is not None and ev.point.fixed
-        setpoint = None  # regulation reports the KE error to the setpoint, or to the goal field's KE
+        setpoint = None  # regulation reports the tracked observable's error to the setpoint, or to the goal field's
         if regulating:
             setpoint = ev.point.setpoint if ev.point.setpoint is not None else \
-                float(metrics.kinetic_energy(ev.target.fields[-1]))
-        records = report.episode_records(episodes, ev.target, setpoint)
+                float(problem.observable(problem.tracked)(ev.target.fields[-1]))
+        returns = problem.make_plant().native_returns(episodes.fields, ev.target, episodes.actions)
+        records = report.episode_records(episodes, ev.target, problem, returns, setpoint)
         summary = report.summarise(records, optimum)
-        results = {"controller": ev.controller, "target": ev.target.name, "checkpoint": ev.checkpoint,
+        results = {"problem": problem.name, "controller": ev.controller, "target": ev.target.name,
+                   "checkpoint": ev.checkpoint,
                    "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
                    "corruption": {"noise": ev.corruption.noise, "missing": ev.corruption.missing},
                    "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
@@ -93,7 +99,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "optimal": dataclasses.asdict(ev.optimal) if ev.controller == "optimal" else None,
                    "optimum": ev.optimum}
         report.write_results(out, results, records, summary)
-        written = report.plot(out, records, ev.target, label or ev.controller) if plots else []
-        for stale in set(report.FIGURES) - {p.name for p in written}:  # figures of the replaced results
+        written = report.plot(out, records, ev.target, label or ev.controller, problem) if plots else []
+        for stale in report.stale_figures() - {p.name for p in written}:  # figures of the replaced results
             (out / stale).unlink(missing_ok=True)
     return {**results, "summary": summary, "results": str(out / report.RESULTS)}

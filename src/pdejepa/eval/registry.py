@@ -16,7 +16,7 @@ from pdejepa.problems import DEFAULT, Problem, get_problem
 BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
-PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS, "transport1d": ("backstepping", "constant-0")}
+PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS, "transport1d": ("backstepping", "constant-0", GENERIC)}
 
 
 def load_model(checkpoint: str | Path):
@@ -81,5 +81,8 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if checkpoint is None:
         raise ValueError(f"controller {name} plans with a world model: pass --checkpoint")
     model, ckpt = load_model(checkpoint)
+    if model.config.problem != problem.name:
+        raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "
+                         f"(pass --problem {model.config.problem})")
     point = point or OPERATING_POINTS[name]
     return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)

@@ -11,40 +11,74 @@ import numpy as np
 from pdejepa import files, metrics
 from pdejepa.envs.targets import Target
 from pdejepa.eval.runner import Episodes
+from pdejepa.problems import PROBLEMS, Problem
 
-# metric -> True when higher is better (for paired win counts)
+# metric -> True when higher is better (for paired win counts); the tracked observable's
+# (``late_OBS_rmse``, ``OBS_relative_error``: lower is better; ``final_OBS``: no direction) join them
 SCALARS = {"native_reward": True, "late_field_rmse": False, "final_field_rmse": False,
-           "late_ke_rmse": False, "action_total_variation": False}
-REGULATION = {"ke_relative_error": False, "steady_action": None, "steady_field_rmse": False}
-STEADY_STEPS = 50  # regulation metrics average the last 50 native frames
-KE_SKIP_FRAMES = 10  # the KE figure starts after the first ten native steps
+           "action_total_variation": False}
+REGULATION = {"steady_action": None, "steady_field_rmse": False}
+STEADY_FRACTION = 4  # regulation metrics average the last quarter of the episode (the cavity's 50 frames)
 RESULTS = "results.json"
-FIGURES = ("kinetic_energy.png", "actions.png")  # what :func:`plot` writes
+ACTIONS_FIGURE = "actions.png"
 
 
-def episode_records(ep: Episodes, target: Target, setpoint: float | None = None) -> list[dict]:
-    """One JSON-ready dict per episode. With a KE ``setpoint`` (regulation), also the mean
-    relative KE error, the mean action and the field RMSE to the target's final field, each
-    over the last 50 native steps."""
-    tf = target.fields
-    per_frame = metrics.field_rmse(ep.fields, tf)
+def _metric_directions(records: list[dict]) -> dict[str, bool | None]:
+    """Every scalar metric of these records with its direction (True: higher is better)."""
+    out = {**SCALARS, **REGULATION}
+    for key in records[0]:
+        if key.startswith("late_") and key.endswith("_rmse") or key.endswith("_relative_error"):
+            out.setdefault(key, False)
+        elif key.startswith("final_") and key != "final_field_rmse":
+            out.setdefault(key, None)
+    return out
+
+
+def tracked_key(problem: Problem) -> str:
+    """The per-frame record of the tracked observable: the cavity's ``kinetic_energy`` (as results
+    have always named it), otherwise the observable's name."""
+    return "kinetic_energy" if problem.tracked == "ke" else problem.tracked
+
+
+def figures(problem: Problem) -> tuple[str, str]:
+    """What :func:`plot` writes: the tracked observable's figure (the cavity's kinetic_energy.png)
+    and the actions'."""
+    return f"{tracked_key(problem)}.png", ACTIONS_FIGURE
+
+
+def stale_figures() -> set[str]:
+    """Every figure an evaluation of any problem may have left in its directory."""
+    return {name for p in PROBLEMS.values() for name in figures(p)}
+
+
+def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.ndarray,
+                    setpoint: float | None = None) -> list[dict]:
+    """One JSON-ready dict per episode (``returns``: the plant's native return of each). With a
+    ``setpoint`` of the tracked observable (regulation), also its mean relative error, the mean
+    action and the field RMSE to the target's final field, each over the last quarter of the
+    episode."""
+    tf, nd, obs = target.fields, len(problem.state_shape), problem.observable(problem.tracked)
+    per_frame = metrics.field_rmse(ep.fields, tf, nd)
+    tracked = obs(ep.fields)
     columns = {
-        "native_reward": metrics.native_reward(ep.fields, tf, ep.actions),
-        "late_field_rmse": metrics.late_field_rmse(ep.fields, tf),
-        "final_field_rmse": metrics.final_field_rmse(ep.fields, tf),
-        "late_ke_rmse": metrics.late_ke_rmse(ep.fields, tf),
+        "native_reward": returns,
+        "late_field_rmse": metrics.late_field_rmse(ep.fields, tf, nd),
+        "final_field_rmse": metrics.final_field_rmse(ep.fields, tf, nd),
+        f"late_{problem.tracked}_rmse": metrics.late_observable_rmse(obs, ep.fields, tf),
+        f"final_{problem.tracked}": tracked[:, -1],
         "action_total_variation": metrics.action_total_variation(ep.actions),
     }
     if setpoint is not None:
-        ke = metrics.kinetic_energy(ep.fields[:, -STEADY_STEPS:])
-        columns["ke_relative_error"] = np.mean(np.abs(ke - setpoint) / setpoint, axis=-1)
-        columns["steady_action"] = ep.actions[:, -STEADY_STEPS:].mean(axis=-1)
-        columns["steady_field_rmse"] = metrics.field_rmse(ep.fields[:, -STEADY_STEPS:], tf[-1]).mean(axis=-1)
+        steady = ep.fields.shape[1] // STEADY_FRACTION
+        q = tracked[:, -steady:]
+        columns[f"{problem.tracked}_relative_error"] = np.mean(np.abs(q - setpoint) / abs(setpoint), axis=-1)
+        columns["steady_action"] = ep.actions[:, -steady:].mean(axis=-1)
+        columns["steady_field_rmse"] = metrics.field_rmse(ep.fields[:, -steady:], tf[-1], nd).mean(axis=-1)
     records = []
     for i, seed in enumerate(ep.seeds):
         rec = {"seed": seed, **{k: float(v[i]) for k, v in columns.items()}}
         rec["field_rmse"] = per_frame[i].tolist()
-        rec["kinetic_energy"] = metrics.kinetic_energy(ep.fields[i]).tolist()
+        rec[tracked_key(problem)] = tracked[i].tolist()
         rec["actions"] = ep.actions[i].tolist()
         rec["plan_seconds"] = ep.plan_seconds[i].tolist()
         records.append(rec)
@@ -55,7 +89,7 @@ def summarise(records: list[dict], optimum: dict[int, float] | None = None) -> d
     """Mean and 95% CI half-width of every scalar metric; regret to ``optimum`` (seed -> its
     native reward) when given for every seed."""
     summary = {"episodes": len(records)}
-    for key in list(SCALARS) + list(REGULATION):
+    for key in _metric_directions(records):
         if key in records[0]:
             mean, ci = metrics.mean_ci95(np.array([r[key] for r in records]))
             summary[key] = {"mean": mean, "ci95": ci}
@@ -115,36 +149,38 @@ def _band(ax, x, rows, label, color):
     ax.fill_between(x, mean - ci, mean + ci, color=color, alpha=0.25, linewidth=0)
 
 
-def plot(out: Path, records: list[dict], target: Target, label: str, dt: float = 1e-3) -> list[Path]:
-    """The paper's panels: target vs achieved KE (after the first ten native steps), executed
-    vs target-generating actions (episode mean with a 95% band)."""
+def plot(out: Path, records: list[dict], target: Target, label: str, problem: Problem) -> list[Path]:
+    """The paper's panels: target vs achieved tracked observable (the cavity's KE, after its
+    first ten native steps), executed vs target-generating actions (episode mean with a 95% band)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ke = np.array([r["kinetic_energy"] for r in records])
+    ke = np.array([r[tracked_key(problem)] for r in records])
     acts = np.array([r["actions"] for r in records])
-    t = np.arange(ke.shape[1]) * dt
+    t = np.arange(ke.shape[1]) * problem.dt
     paths = []
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    skip = KE_SKIP_FRAMES  # as the paper's figure: the initial transient is off scale
-    target_ke = metrics.kinetic_energy(target.fields)[skip:]
+    skip, name = problem.skip_frames, problem.tracked_label
+    target_ke = problem.observable(problem.tracked)(target.fields)[skip:]
     ax.plot(t[skip:], target_ke, "k--", label=f"target {target.name}")
     _band(ax, t[skip:], ke[:, skip:], label, "C0")
-    ax.set(xlabel="t", ylabel="kinetic energy", title=f"{label}: kinetic energy ({len(records)} episodes)")
+    ax.set(xlabel="t", ylabel=name, title=f"{label}: {name} ({len(records)} episodes)")
     ax.set_ylim(0, 1.15 * max(target_ke.max(), float(np.percentile(ke[:, skip:], 99))))
     ax.legend()
     fig.tight_layout()
-    paths.append(files.save_figure(fig, out / FIGURES[0], dpi=120))
+    paths.append(files.save_figure(fig, out / figures(problem)[0], dpi=120))
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t[1:], target.actions, "k--", label="target-generating")
     _band(ax, t[1:], acts, f"{label} (executed)", "C1")
-    ax.set(xlabel="t", ylabel="lid speed a", ylim=(-0.1, 4.1), title=f"{label}: actions")
+    margin = 0.025 * (problem.action_high - problem.action_low)
+    ax.set(xlabel="t", ylabel=problem.action_label, ylim=(problem.action_low - margin, problem.action_high + margin),
+           title=f"{label}: actions")
     ax.legend()
     fig.tight_layout()
-    paths.append(files.save_figure(fig, out / FIGURES[1], dpi=120))
+    paths.append(files.save_figure(fig, out / figures(problem)[1], dpi=120))
     plt.close(fig)
     return paths
 
@@ -161,7 +197,7 @@ def compare(a: dict, b: dict) -> dict:
     if not seeds:
         raise ValueError("the two runs share no seed")
     out = {"a": a.get("controller"), "b": b.get("controller"), "matched_episodes": len(seeds)}
-    for key, higher_better in {**SCALARS, **REGULATION}.items():
+    for key, higher_better in _metric_directions(a["episodes"]).items():
         if key not in ea[seeds[0]] or key not in eb[seeds[0]]:
             continue
         d = np.array([ea[s][key] - eb[s][key] for s in seeds])

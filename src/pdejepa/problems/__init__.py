@@ -41,11 +41,16 @@ class Problem:
     a_ref: float  # the reference action: plan start, history padding, the action cost's centre
     field_scale: float  # states are divided by this before encoding (a typical magnitude)
     patch: int  # encoder patch side along every spatial axis (must tile the grid)
-    default_target: str  # what ``--target`` means when not given
+    targets: tuple[str, ...]  # its named goals (the plant makes them); the first is the default ``--target``
     plant: str  # module with ``make_plant() -> Plant``: imported only where the simulator runs
     families: tuple[str, ...]  # the corpus's action families (drawn by the plant)
     init_kinds: tuple[str, ...]  # the corpus's kinds of initial state (drawn by the plant)
     observables: Mapping[str, Observable] = field(default_factory=dict)  # what probes read, costs track
+    tracked: str = ""  # the observable results follow frame by frame (their figure, late RMSE, regulation)
+    tracked_label: str = ""  # its name in figures
+    action_label: str = "action"  # the action's name in figures
+    skip_frames: int = 0  # frames the tracked-observable figure leaves out (an off-scale transient)
+    corpus: Mapping[str, Mapping] = field(default_factory=dict)  # data preset -> its DataConfig settings
 
     def __post_init__(self) -> None:
         if len(self.channels) != self.state_shape[-1] or len(self.state_shape) not in (2, 3):
@@ -55,6 +60,12 @@ class Problem:
             raise ValueError(f"problem {self.name}: a_ref {self.a_ref} outside [{self.action_low}, {self.action_high}]")
         if any(n % self.patch for n in self.grid):
             raise ValueError(f"problem {self.name}: patch {self.patch} does not tile the grid {self.grid}")
+        if self.tracked not in self.observables:
+            raise ValueError(f"problem {self.name}: the tracked observable {self.tracked!r} is not one of its observables")
+
+    @property
+    def default_target(self) -> str:
+        return self.targets[0]
 
     @property
     def grid(self) -> tuple[int, ...]:

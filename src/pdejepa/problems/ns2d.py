@@ -47,6 +47,19 @@ OBSERVABLES = {
     "centre-v": centre_v,
 }
 
+# The corpus presets (DataConfig settings): the paper's mix of initial conditions, the named
+# targets excluded from the training schedules.
+_CORPUS = dict(init_weights={"zero": 0.2, "random_constant": 0.5, "near_target": 0.3},
+               exclusion_targets=("linear", "A", "B", "C"))
+CORPUS = {
+    # the paper's corpus: 6,930 trajectories, 6,306 train / 624 validation
+    "paper": dict(n_trajectories=6930, n_val=624, **_CORPUS),
+    # the same mix at about 1/7 of the size, for CPU work
+    "small": dict(n_trajectories=1000, n_val=80, **_CORPUS),
+    # a handful, several chunks and branch groups, for tests (about a second to generate)
+    "tiny": dict(n_trajectories=14, n_val=2, branch_fraction=0.5, branches_per_parent=2, chunk_size=6, **_CORPUS),
+}
+
 NS2D = Problem(
     name="ns2d",
     summary="2D Navier-Stokes lid-driven cavity (the Gym's NavierStokes2D, 21x21 grid, Re = 10)",
@@ -55,9 +68,12 @@ NS2D = Problem(
     hold=2, stride=2,  # the paper's controller acts every 2 native steps; one latent step is 2 steps
     action_low=0.0, action_high=4.0, a_ref=2.0,  # the lid speed; the Gym's reward centres it on 2
     field_scale=2.5, patch=3,
-    default_target="linear",
+    targets=("linear", "A", "B", "C"),  # and the random:K family (envs/targets.py)
     plant="pdejepa.envs.ns2d_plant",
     families=FAMILIES,
     init_kinds=("zero", "random_constant", "near_target"),
     observables=OBSERVABLES,
+    tracked="ke", tracked_label="kinetic energy", action_label="lid speed a",
+    skip_frames=10,  # as the paper's figure: the initial transient is off scale
+    corpus=CORPUS,
 )

@@ -27,6 +27,17 @@ FAMILIES = (
     "piecewise_constant", "ramp", "noise_burst", "feedback_gain", "stabilise_destabilise",
 )
 
+# The corpus presets (DataConfig settings): mostly feedback around backstepping (the states
+# closed loops visit), with open-loop signals that let the unstable plant grow.
+_CORPUS = dict(family_weights={"piecewise_constant": 1.0, "ramp": 1.0, "noise_burst": 2.0, "feedback_gain": 2.0,
+                               "stabilise_destabilise": 2.0},
+               init_weights={"gym": 0.6, "profile": 0.4})
+CORPUS = {
+    "paper": dict(n_trajectories=10_000, n_val=800, **_CORPUS),  # 9,200 train windows-rich trajectories
+    "small": dict(n_trajectories=1000, n_val=80, **_CORPUS),
+    "tiny": dict(n_trajectories=14, n_val=2, branch_fraction=0.5, branches_per_parent=2, chunk_size=6, **_CORPUS),
+}
+
 TRANSPORT1D = Problem(
     name="transport1d",
     summary="1D transport PDE u_t = u_x + beta(x) u(0, t), Dirichlet control at x = 1 (the Gym's TransportPDE1D)",
@@ -35,9 +46,11 @@ TRANSPORT1D = Problem(
     hold=1, stride=1,
     action_low=-20.0, action_high=20.0, a_ref=0.0,
     field_scale=10.0, patch=5,
-    default_target="zero",
+    targets=("zero",),  # the Gym's: stabilise u to 0
     plant="pdejepa.envs.transport_plant",
     families=FAMILIES,
     init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines
     observables=OBSERVABLES,
+    tracked="l2", tracked_label="L2 norm ||u||", action_label="boundary value U(1, t)",
+    corpus=CORPUS,
 )
