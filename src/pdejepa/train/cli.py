@@ -82,8 +82,9 @@ def add_parser(sub) -> None:
         "one run. Rerunning with the same --out resumes from its newest intact checkpoint; "
         "a second run into an --out in use is refused. "
         "Multi-GPU/CPU: torchrun --nproc_per_node=N -m pdejepa.train --preset paper.")
-    p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT,
-                   help=f"the PDE: the model's input shape, patch, stride and action scaling (default {DEFAULT})")
+    p.add_argument("--problem", choices=sorted(PROBLEMS), default=None,
+                   help="the PDE: the model's input shape, patch, stride and action scaling (default: the preset's, "
+                   f"{DEFAULT} but for transport-cpu)")
     p.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="cpu")
     p.add_argument("--out", default=None, help="run directory (default runs/<preset>, runs/<problem>-<preset>)")
     p.add_argument("--data", default=None, help="HDF5 corpus (default data/<data_preset>.h5, data/<problem>-"

@@ -84,6 +84,12 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         model=MODEL_PRESETS["cpu"], data_preset="paper", steps=5_600,
         continuation_steps=1_400, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
         w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
+    # The transport PDE's CPU preset: the cpu model on 20 tokens of 5 nodes, windows long enough
+    # for the 10-step boundary-to-x=0 delay (horizon 15), the transport paper corpus.
+    "transport-cpu": TrainConfig(
+        model=dataclasses.replace(MODEL_PRESETS["cpu"], **problem_fields("transport1d")), data_preset="paper",
+        steps=6_000, continuation_steps=1_500, batch_size=48, horizon=15, warmup_steps=500, grad_clip=1.0,
+        w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
     "tiny": TrainConfig(
         model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
         batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
@@ -91,9 +97,12 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
 }
 
 
-def train_preset(name: str, problem: str) -> TrainConfig:
-    """A training preset for ``problem``: its model's problem-decided fields replaced."""
+def train_preset(name: str, problem: str | None = None) -> TrainConfig:
+    """A training preset, for ``problem`` (None: the preset's own) with its model's
+    problem-decided fields replaced."""
     if name not in TRAIN_PRESETS:
         raise ValueError(f"unknown training preset {name!r}; expected one of {tuple(TRAIN_PRESETS)}")
     cfg = TRAIN_PRESETS[name]
+    if problem is None:
+        return cfg
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **problem_fields(problem)))
