@@ -1,13 +1,13 @@
 """The gymnasium env ``pdejepa/Transport1D-v0`` against the exact simulator's references.
 
-gymnasium's ``check_env`` is run; stable-baselines3 is not installed, so its ``check_env``
-is not run here.
+gymnasium's and stable-baselines3's ``check_env`` are run (both envs).
 """
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import pdejepa.envs  # noqa: F401  (registers the env)
 from pdejepa.envs import transport1d as t1d
@@ -37,6 +37,29 @@ def test_check_env(normalize):
     assert env.action_space.low[0] == -bound and env.action_space.high[0] == bound
     assert env.observation_space.shape == (CFG.nx,) and env.observation_space.dtype == np.float32
     assert env.observation_space.high[0] == np.float32(CFG.max_state_value)
+
+
+# stable-baselines3's advice, not failures: the raw transport env's box is [-20, 20] (its RL
+# examples use the normalised one), the cavity's [0, 4] (the Gym's lid speed), and a (21, 21, 2)
+# float field is shaped like an image.
+NORMALISE = "We recommend you to use a symmetric and normalized Box action space"
+SB3_ADVICE = {"pdejepa/Transport1D-v0": {(): set(), (("normalize", False),): {NORMALISE}},
+              "pdejepa/NavierStokes2D-v0": {(): {"is an image but its `dtype` is (float64)", "is an image but the upper",
+                                                 "minimal resolution for an image", NORMALISE}}}
+
+
+@pytest.mark.parametrize("env_id, kwargs", [("pdejepa/Transport1D-v0", {}), ("pdejepa/Transport1D-v0", {"normalize": False}),
+                                            ("pdejepa/NavierStokes2D-v0", {})])
+def test_stable_baselines3_check_env(env_id, kwargs):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(gym.make(env_id, **kwargs).unwrapped, warn=True)  # raises on a failure
+    said = [str(w.message) for w in caught if "stable_baselines3" in str(w.filename)]
+    expected = SB3_ADVICE[env_id][tuple(sorted(kwargs.items()))]
+    assert all(any(e in m for e in expected) for m in said), said
+    assert all(any(e in m for m in said) for e in expected), said
 
 
 @pytest.mark.parametrize("normalize", [True, False])
