@@ -8,7 +8,7 @@ import torch
 from pdejepa import metrics
 from pdejepa.envs.initial_conditions import gym_initial_conditions
 from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, NSState, require_finite_frames, solver
-from pdejepa.envs.targets import Target, load_target
+from pdejepa.envs.targets import Target, load_target, target_from_actions
 from pdejepa.problems.ns2d import NS2D
 from pdejepa.problems.plant import Plant
 
@@ -42,7 +42,15 @@ class CavityPlant(Plant):
         require_finite_frames(frames, first_step=first_step)
 
     def target(self, spec: str) -> Target:
-        return load_target(spec)
+        """linear, A, B, C, random:K, a .npy schedule, or ``constant:X`` (the field held at lid speed X)."""
+        if spec.startswith("constant:"):
+            try:
+                value = float(spec.split(":", 1)[1])
+            except ValueError:
+                raise ValueError(f"bad target {spec!r}: constant:X needs a lid speed X in [0, 4], e.g. constant:2.5") \
+                    from None
+            return target_from_actions(np.full(self.config.n_steps, value), name=spec, cfg=self.config)
+        return load_target(spec, self.config)
 
     def native_returns(self, frames, target, actions):
         return metrics.native_reward(frames, target.fields, actions)

@@ -8,17 +8,16 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 
 from pdejepa.envs.cli import parse_seeds
-from pdejepa.envs.targets import Target, load_target, target_from_actions
+from pdejepa.envs.targets import Target
 from pdejepa.eval import report
 from pdejepa.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import CONTROLLERS, PROBLEM_CONTROLLERS, load_model
-from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, adjust_point
+from pdejepa.plan.costs import GENERIC, POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
@@ -26,34 +25,25 @@ from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
 
 
 def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
-    """The cavity's: linear, A, B, C, a .npy schedule, or ``constant:X`` (the field held at lid
-    speed X); another problem's: one of its plant's targets."""
-    if get_problem(problem).name != "ns2d":
-        return get_problem(problem).make_plant().target(spec)
-    if spec.startswith("constant:"):
-        try:
-            value = float(spec.split(":", 1)[1])
-        except ValueError:
-            raise ValueError(f"bad target {spec!r}: constant:X needs a lid speed X in [0, 4], e.g. constant:2.5") from None
-        n_steps = load_target("linear").actions.shape[0]
-        return target_from_actions(np.full(n_steps, value), name=spec)
-    return load_target(spec)
+    """One of ``problem``'s targets (the cavity's: linear, A, B, C, random:K, a .npy schedule or
+    constant:X), made by its plant."""
+    return get_problem(problem).make_plant().target(spec)
 
 
 def operating_point(args) -> OperatingPoint | None:
     """The named operating point with the command line's cost options applied (None: a
     baseline); ``latent-mppi`` is built from them alone."""
     fixed = True if (args.fixed or args.setpoint is not None) else None
-    overrides = (args.cost, args.temperature, args.setpoint, fixed)
+    overrides = (args.cost, args.temperature, args.setpoint, fixed, args.sigma, args.horizon)
     if args.controller == GENERIC:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
-        return adjust_point(OperatingPoint(args.cost), None, args.temperature, args.setpoint, fixed)
-    point = OPERATING_POINTS.get(args.controller)
+        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:])
+    point = POINTS[get_problem(args.problem).name].get(args.controller)
     if point is None:
         if any(v is not None for v in overrides) or args.readout != "clean":
-            raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--readout apply to latent-MPPI "
-                             f"controllers, not {args.controller}")
+            raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--readout apply to "
+                             f"latent-MPPI controllers, not {args.controller}")
         return None
     return adjust_point(point, *overrides)
 
@@ -92,6 +82,9 @@ def add_parser(sub) -> None:
                       help='a weighted sum of terms, e.g. "field:1 + action:0.05", "ke:100 + action:0.05", '
                       '"latent:1@5 + action:0.01", "reward" (docs/planning.md); required by latent-mppi')
     cost.add_argument("--temperature", type=float, default=None, help="MPPI temperature lambda_T")
+    cost.add_argument("--sigma", type=float, default=None, help="MPPI sampling std (default: the point's, else 0.6)")
+    cost.add_argument("--horizon", type=int, default=None, help="MPPI horizon in control steps (default: the point's, "
+                      "else 5; a per-step readout must be fitted for it)")
     cost.add_argument("--fixed", action="store_true",
                       help="hold the target's final field as the goal of every rollout step (regulation)")
     cost.add_argument("--setpoint", type=float, default=None,
@@ -106,6 +99,18 @@ def add_parser(sub) -> None:
     c.add_argument("a", help="results directory (or results.json) A")
     c.add_argument("b", help="results directory (or results.json) B")
     c.set_defaults(func=run_compare)
+
+    rl = sub.add_parser("rl", help="train the PPO / SAC baselines (stable-baselines3) on the transport PDE")
+    rsub = rl.add_subparsers(dest="rl_command", metavar="ACTION", required=True)
+    t = rsub.add_parser("train", help="train a policy on pdejepa/Transport1D-v0 as the Gym's examples do",
+                        description="MlpPolicy with stable-baselines3's defaults on the normalised env (the Gym's "
+                        "examples: 1e6 timesteps); saved as safetensors weights + JSON, evaluated with "
+                        "`pdejepa evaluate --problem transport1d --controller ppo --checkpoint DIR`.")
+    t.add_argument("--algo", required=True, choices=("ppo", "sac"))
+    t.add_argument("--timesteps", type=float, default=1e6, help="env steps (default 1e6, the Gym's examples')")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", required=True, type=Path, help="policy directory")
+    t.set_defaults(func=run_rl_train)
 
     probe = sub.add_parser("probe", help="fit observable probes for a checkpoint")
     psub = probe.add_subparsers(dest="probe_command", metavar="ACTION", required=True)
@@ -149,6 +154,7 @@ def add_parser(sub) -> None:
 
 
 def run_evaluate(args) -> int:
+    problem = get_problem(args.problem)
     point = operating_point(args)
     regulating = point is not None and point.fixed
     for flag in ("noise", "missing"):
@@ -157,7 +163,7 @@ def run_evaluate(args) -> int:
     ev = Evaluation(
         controller=args.controller, checkpoint=args.checkpoint, point=point,
         problem=args.problem,
-        target=resolve_target(args.target or ("constant:2.5" if regulating else get_problem(args.problem).default_target),
+        target=resolve_target(args.target or (problem.regulation_target if regulating else problem.default_target),
                               args.problem),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
         zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
@@ -165,6 +171,16 @@ def run_evaluate(args) -> int:
         optimal=OptimalConfig(iterations=args.optimal_iterations), optimum=args.optimum)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
     print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
+    return 0
+
+
+def run_rl_train(args) -> int:
+    from pdejepa.eval.rl import train_policy
+
+    if not float(args.timesteps).is_integer():
+        raise ValueError(f"--timesteps must be a whole number, got {args.timesteps}")
+    out = train_policy(args.algo, int(args.timesteps), args.seed, args.out)
+    print(json.dumps(json.loads((out / "policy.json").read_text()), indent=2))
     return 0
 
 
@@ -230,7 +246,7 @@ def run_probe_check(args) -> int:
     get = get_problem(model.config.problem).observable
     probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id, model.config.latent_dim)
     horizon = probe.steps or MPPIConfig.horizon
-    target, seeds = resolve_target(args.target), parse_seeds(args.seeds)
+    target, seeds = resolve_target(args.target, model.config.problem), parse_seeds(args.seeds)
     errors, truths = replay_probe_errors(model, probe, target, seeds, get(args.observable), horizon)
     print(json.dumps({"probe": str(ckpt), "observable": args.observable, "target": target.name, "seeds": len(seeds),
                       **summarise_errors(errors, truths, model.config.stride)}, indent=2))
@@ -244,7 +260,7 @@ def run_probe_figure(args) -> int:
 
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
-    target = resolve_target(args.target)
+    target = resolve_target(args.target, model.config.problem)
     fields, actions = replay_fields(target, [args.seed], model.config.stride)
     path = plot_decoded_fields(model, probe, target.fields, fields[0].numpy(), actions[0].numpy(), args.out)
     print(path)

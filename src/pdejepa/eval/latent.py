@@ -55,8 +55,10 @@ class LatentMPPIController(Controller):
                  mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "auto") -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        self.problem = get_problem(model.config.problem)
         self.objective = point.objective
-        self.objective.check_problem(get_problem(model.config.problem))
+        self.objective.check_problem(self.problem)
+        mppi = point.solver(mppi.within(self.problem))
         needed = self.objective.needs("readout")
         missing = sorted(n for n in needed if (readouts.field is None if n == "field" else n not in readouts.probes))
         if missing:
@@ -67,9 +69,7 @@ class LatentMPPIController(Controller):
                 raise ValueError(f"a readout was fitted per step for H = {steps}, but the planner's horizon "
                                  f"is {mppi.horizon}")
         self.objective.check_horizon(mppi.horizon)  # scored steps within 1..H, checked before any episode
-        self.model, self.point, self.name, self.readouts = model, point, name, readouts
-        self.problem = get_problem(model.config.problem)
-        self.mppi = dataclasses.replace(mppi.within(self.problem), temperature=point.temperature)
+        self.model, self.point, self.name, self.readouts, self.mppi = model, point, name, readouts, mppi
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
         self.seed, self.precision = seed, resolve_precision(precision, self.device)

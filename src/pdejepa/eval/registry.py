@@ -8,7 +8,7 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalConfig, OptimalController
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, OperatingPoint, Readouts
+from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, POINTS, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.problems import DEFAULT, Problem, get_problem
@@ -16,7 +16,9 @@ from pdejepa.problems import DEFAULT, Problem, get_problem
 BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
-PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS, "transport1d": ("backstepping", "constant-0", GENERIC)}
+PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
+                       "transport1d": ("backstepping", "constant-0", "ppo", "sac") + tuple(POINTS["transport1d"])
+                       + (GENERIC,)}
 
 
 def load_model(checkpoint: str | Path):
@@ -68,14 +70,21 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         from pdejepa.eval.backstepping import BacksteppingController
 
         return BacksteppingController()
+    if name in ("ppo", "sac"):
+        from pdejepa.eval.rl import PolicyController
+
+        if checkpoint is None:
+            raise ValueError(f"controller {name} needs its trained policy: pass --checkpoint DIR (`pdejepa rl train`)")
+        controller = PolicyController(checkpoint)
+        if controller.name != name:
+            raise ValueError(f"{checkpoint} holds a {controller.name} policy, not {name}")
+        return controller
     if name == "replay":
         return ReplayController(problem)
     if name == "true-mppi":
         return TrueModelMPPI(mppi, seed=seed)
     if name == "optimal":
         return OptimalController(optimal)
-    if name not in OPERATING_POINTS and name != GENERIC:
-        raise ValueError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)} (or constant-X)")
     if name == GENERIC and point is None:
         raise ValueError(f"controller {GENERIC} needs its cost: pass --cost, e.g. --cost \"field:1 + action:0.05\"")
     if checkpoint is None:
@@ -84,5 +93,5 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if model.config.problem != problem.name:
         raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "
                          f"(pass --problem {model.config.problem})")
-    point = point or OPERATING_POINTS[name]
+    point = point or POINTS[problem.name][name]
     return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)

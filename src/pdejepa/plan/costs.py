@@ -17,6 +17,7 @@ summed over the scored steps and weighted):
 * any problem's observable, e.g. ``ke``: (q_hat(z_hat_h) - q*_h)^2 read by its scalar probe;
 * ``field-OBS``, e.g. ``field-ke``: the same, with q computed from the decoded field;
 * ``action``: (a_h - a_ref)^2, a_ref the problem's (the cavity's 2, the Gym's);
+* ``effort``: |a_h - a_ref| (the transport reward's control cost is the sum of |U|);
 * ``smooth``: (a_h - a_{h-1})^2, a_0 the action executed last (none before the first);
 * ``reward`` (the cavity's): minus the Gym's reward of the held native steps on decoded fields,
   stride * (||U_hat_h - U*_h||^2 / (2 ny nx) + (lambda_a / 2) (a_h - a_ref)^2).
@@ -159,6 +160,11 @@ class ActionTerm(Term):
         return (s.actions - s.a_ref).square()
 
 
+class EffortTerm(Term):
+    def per_step(self, s):
+        return (s.actions - s.a_ref).abs()
+
+
 class SmoothTerm(Term):
     def per_step(self, s):
         a = s.actions
@@ -176,7 +182,8 @@ class RewardTerm(Term):
 
 
 TERMS: dict[str, Callable[[], Term]] = {
-    "latent": LatentTerm, "field": FieldTerm, "action": ActionTerm, "smooth": SmoothTerm, "reward": RewardTerm,
+    "latent": LatentTerm, "field": FieldTerm, "action": ActionTerm, "effort": EffortTerm, "smooth": SmoothTerm,
+    "reward": RewardTerm,
     **{name: functools.partial(ProbeTerm, name) for name in OBSERVABLES},
     **{f"field-{name}": functools.partial(FieldObservableTerm, name) for name in OBSERVABLES},
 }
@@ -307,18 +314,26 @@ class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
-    for the observable terms) at every rollout step."""
+    for the observable terms) at every rollout step. ``sigma`` and ``horizon`` replace the
+    solver's sampling spread and horizon where the problem needs its own (a wider action box,
+    a longer delay)."""
 
     cost: str
     temperature: float = MPPIConfig.temperature
     fixed: bool = False
     setpoint: float | None = None
+    sigma: float | None = None
+    horizon: int | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
         objective.terms  # parse now: a bad cost string fails before anything runs
         if not (math.isfinite(self.temperature) and self.temperature > 0):
             raise ValueError(f"the MPPI temperature must be a finite number > 0, got {self.temperature}")
+        if self.sigma is not None and not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
+        if self.horizon is not None and self.horizon < 1:
+            raise ValueError(f"the MPPI horizon must be >= 1, got {self.horizon}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
@@ -333,12 +348,18 @@ class OperatingPoint:
     def objective(self) -> Objective:
         return Objective(self.cost)
 
+    def solver(self, mppi: MPPIConfig) -> MPPIConfig:
+        """``mppi`` with this point's temperature (and sigma and horizon, where it has them)."""
+        own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon).items() if v is not None}
+        return dataclasses.replace(mppi, temperature=self.temperature, **own)
+
 
 def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
-                 setpoint: float | None = None, fixed: bool | None = None) -> OperatingPoint:
+                 setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
+                 horizon: int | None = None) -> OperatingPoint:
     """A named operating point with some of its settings replaced (None keeps the named one)."""
-    given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed).items()
-             if v is not None}
+    given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
+                                   horizon=horizon).items() if v is not None}
     return dataclasses.replace(point, **given)
 
 
@@ -357,4 +378,15 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
     "field-reward": OperatingPoint("reward"),
     "field-regulate": OperatingPoint("field:16@5 + smooth:0.05", fixed=True),
 }
+# The transport PDE's points (issue 12; weights tuned on seeds 100+, docs/transport_control.md):
+# the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
+# reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
+TRANSPORT_POINTS: dict[str, OperatingPoint] = {
+    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=4.0, horizon=12),
+    "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=1.0, fixed=True, setpoint=0.0, sigma=4.0,
+                                   horizon=12),
+    "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=4.0,
+                                    horizon=12),
+}
+POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)

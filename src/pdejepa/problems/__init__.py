@@ -42,6 +42,7 @@ class Problem:
     field_scale: float  # states are divided by this before encoding (a typical magnitude)
     patch: int  # encoder patch side along every spatial axis (must tile the grid)
     targets: tuple[str, ...]  # its named goals (the plant makes them); the first is the default ``--target``
+    regulation_target: str  # the default goal of a regulation (a fixed goal), e.g. the cavity's constant:2.5
     plant: str  # module with ``make_plant() -> Plant``: imported only where the simulator runs
     families: tuple[str, ...]  # the corpus's action families (drawn by the plant)
     init_kinds: tuple[str, ...]  # the corpus's kinds of initial state (drawn by the plant)

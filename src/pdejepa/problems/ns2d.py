@@ -69,6 +69,7 @@ NS2D = Problem(
     action_low=0.0, action_high=4.0, a_ref=2.0,  # the lid speed; the Gym's reward centres it on 2
     field_scale=2.5, patch=3,
     targets=("linear", "A", "B", "C"),  # and the random:K family (envs/targets.py)
+    regulation_target="constant:2.5",  # the field the lid holds at 2.5 (the paper's k* = 0.232)
     plant="pdejepa.envs.ns2d_plant",
     families=FAMILIES,
     init_kinds=("zero", "random_constant", "near_target"),

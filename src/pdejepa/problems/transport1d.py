@@ -19,7 +19,12 @@ def recirculation(states):
     return states[..., 0, 0]
 
 
-OBSERVABLES = {"l2": l2_norm, "u0": recirculation}
+def spatial_mean(states):
+    """The mean of u over the nodes (the integral of u over [0, 1], by the nodes' mean)."""
+    return states[..., 0].mean(axis=-1)
+
+
+OBSERVABLES = {"l2": l2_norm, "u0": recirculation, "mean": spatial_mean}
 
 # The corpus's action families (docs/problems.md): open-loop signals, and feedback around the
 # backstepping law, which keeps the unstable plant's states in the range closed loops visit.
@@ -47,6 +52,7 @@ TRANSPORT1D = Problem(
     action_low=-20.0, action_high=20.0, a_ref=0.0,
     field_scale=10.0, patch=5,
     targets=("zero",),  # the Gym's: stabilise u to 0
+    regulation_target="zero",
     plant="pdejepa.envs.transport_plant",
     families=FAMILIES,
     init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines

@@ -1,0 +1,100 @@
+"""Controlling the transport PDE: its cost terms and operating points, and the PPO / SAC
+baselines run as evaluation controllers against the gymnasium env they were trained on."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pdejepa.envs  # noqa: F401  (registers the envs)
+from pdejepa.eval.registry import build_controller
+from pdejepa.eval.rl import WEIGHTS, train_policy
+from pdejepa.eval.runner import run_episodes
+from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts
+from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.problems import get_problem
+from pdejepa.problems.transport1d import l2_norm, recirculation, spatial_mean
+
+TRANSPORT, NS2D = get_problem("transport1d"), get_problem("ns2d")
+
+
+def test_transport_observables_are_their_formulas():
+    u = np.random.default_rng(0).normal(size=(3, 7, 100, 1))
+    np.testing.assert_allclose(l2_norm(u), np.linalg.norm(u[..., 0], axis=-1))
+    np.testing.assert_array_equal(recirculation(u), u[..., 0, 0])
+    np.testing.assert_allclose(spatial_mean(u), u[..., 0].mean(axis=-1))
+    t = torch.as_tensor(u)
+    np.testing.assert_allclose(l2_norm(t).numpy(), l2_norm(u))
+
+
+def test_the_effort_term_is_the_absolute_deviation_from_the_problems_a_ref():
+    a = torch.tensor(np.random.default_rng(1).uniform(-20, 20, size=(2, 3, 4)))
+    z = torch.zeros(2, 3, 4, 5)
+    cost = Objective("effort:0.5").bind(Goal(), Readouts(), 1, a_ref=0.0)(z, a)
+    np.testing.assert_allclose(cost.numpy(), 0.5 * np.abs(a.numpy()).sum(axis=-1))
+    shifted = Objective("effort").bind(Goal(), Readouts(), 1, a_ref=2.0)(z, a)
+    np.testing.assert_allclose(shifted.numpy(), np.abs(a.numpy() - 2.0).sum(axis=-1))
+
+
+def test_terms_of_another_problem_are_refused():
+    with pytest.raises(ValueError, match="the cost term 'reward' of 'reward' is ns2d's, not transport1d's"):
+        Objective("reward").check_problem(TRANSPORT)
+    with pytest.raises(ValueError, match="the cost term 'ke' of 'ke:1' is ns2d's"):
+        Objective("ke:1").check_problem(TRANSPORT)
+    with pytest.raises(ValueError, match="the cost term 'l2' of 'l2:1' is transport1d's, not ns2d's"):
+        Objective("l2:1").check_problem(NS2D)
+    for point in POINTS["transport1d"].values():
+        point.objective.check_problem(TRANSPORT)
+    for point in POINTS["ns2d"].values():
+        point.objective.check_problem(NS2D)
+
+
+def test_a_point_replaces_only_the_solver_settings_it_has():
+    base = MPPIConfig().within(TRANSPORT)
+    assert (base.a_min, base.a_max, base.a_init) == (-20.0, 20.0, 0.0)
+    assert OperatingPoint("l2:1", temperature=2.0, sigma=4.0, horizon=12).solver(base) == \
+        MPPIConfig(temperature=2.0, sigma=4.0, horizon=12, a_min=-20.0, a_max=20.0, a_init=0.0)
+    assert OperatingPoint("latent:1").solver(MPPIConfig()) == MPPIConfig()
+    with pytest.raises(ValueError, match="sigma must be a finite number > 0"):
+        OperatingPoint("l2:1", sigma=0.0)
+
+
+@pytest.fixture(scope="module")
+def ppo(tmp_path_factory):
+    return train_policy("ppo", 2048, 0, tmp_path_factory.mktemp("ppo") / "policy")
+
+
+def test_a_trained_policy_scores_in_our_runner_what_it_scores_in_the_gym_env(ppo):
+    """The policy through the runner and the plant's reward against the same policy stepping
+    the gymnasium env itself (float32 observations and actions, the env's TunedReward1D)."""
+    controller = build_controller("ppo", str(ppo), problem=TRANSPORT)
+    plant = TRANSPORT.make_plant()
+    target = plant.target("zero")
+    seeds = [0, 1, 2]
+    ep = run_episodes(controller, target, seeds)
+    ours = plant.native_returns(ep.fields, target, ep.actions)
+    env = gym.make("pdejepa/Transport1D-v0")
+    for i, seed in enumerate(seeds):
+        obs, _ = env.reset(seed=seed)
+        total, done = 0.0, False
+        while not done:
+            a, _ = controller.policy.predict(obs, deterministic=True)
+            obs, r, term, trunc, _ = env.step(a)
+            total, done = total + r, term or trunc
+        assert ours[i] == pytest.approx(total, rel=1e-4, abs=1e-3)
+
+
+def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, tmp_path):
+    with pytest.raises(ValueError, match="holds a ppo policy, not sac"):
+        build_controller("sac", str(ppo), problem=TRANSPORT)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for f in ppo.iterdir():
+        (bad / f.name).write_bytes(f.read_bytes())
+    data = bytearray((bad / WEIGHTS).read_bytes())
+    data[-1] ^= 1
+    (bad / WEIGHTS).write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="does not match the hash"):
+        build_controller("ppo", str(bad), problem=TRANSPORT)
+    with pytest.raises(FileNotFoundError, match="no trained RL policy"):
+        build_controller("ppo", str(tmp_path / "none"), problem=TRANSPORT)
