@@ -3,10 +3,12 @@
 checkpoint, an open-loop rollout, the targets and the ``tiny`` corpus. A refactor for the
 cavity must move none of them.
 
-Recorded with ``python tests/test_cavity_unchanged.py`` (it rewrites the JSON; do that only
-on purpose, and say why in the commit). Float equality is exact where the CPU's torch kernel
-family (``torch.backends.cpu.get_cpu_capability()``) is the recording machine's; on another
-family fp32 kernels may round differently, and the comparison is to 1e-5.
+Recorded with ``python tests/test_cavity_unchanged.py`` run on a checkout of a3f9ad6 (it
+rewrites the JSON; do that only on purpose, and say why in the commit). Equality is exact
+(bit for bit, by SHA-256) where this machine's arithmetic is the recording machine's: the same
+torch CPU kernel family (``torch.backends.cpu.get_cpu_capability()``) and the same pressure
+map (whose last bits depend on the BLAS build and its thread count, ``data/numerics.py``).
+Elsewhere the values are compared to within what a different rounding can move them.
 """
 
 import dataclasses
@@ -23,7 +25,7 @@ import torch
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate
 from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import rollout
+from pdejepa.envs.ns2d import pressure_map, rollout
 from pdejepa.envs.targets import load_target
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
 from pdejepa.eval.registry import build_controller
@@ -45,24 +47,34 @@ def closed_loop_actions(controller: str) -> list[float]:
     return run_episodes(ctrl, short_target(), [0, 1]).actions.ravel().tolist()
 
 
+def sha(*arrays) -> str:
+    return hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)).hexdigest()
+
+
+def summary(a) -> list[float]:
+    """Sum and sum of squares: what is compared where the arithmetic differs."""
+    a = np.asarray(a, dtype=np.float64)
+    return [float(a.sum()), float(np.square(a).sum())]
+
+
 def measure() -> dict:
     torch.set_num_threads(1)
     f0, p0 = gym_initial_conditions([3])
     fields = rollout(f0, np.full((1, 20), 2.5), p0)
-    out = {"cpu_capability": torch.backends.cpu.get_cpu_capability(),
+    out = {"cpu_capability": torch.backends.cpu.get_cpu_capability(), "pressure_map_sha": sha(*pressure_map()),
            "latent-tracking": closed_loop_actions("latent-tracking"),
            "ke-tracking": closed_loop_actions("ke-tracking"),
-           "rollout_last_frame_sum": float(fields[0, -1].sum()),
-           "rollout_sha": hashlib.sha256(np.ascontiguousarray(fields).tobytes()).hexdigest()}
+           "rollout_sha": sha(fields), "rollout_summary": summary(fields)}
     for name in ("linear", "A", "B", "C", "random:100"):
         t = load_target(name)
-        out[f"target_{name}_sha"] = hashlib.sha256(t.fields.tobytes() + t.actions.tobytes()).hexdigest()
+        out[f"target_{name}_sha"], out[f"target_{name}_summary"] = sha(t.fields, t.actions), summary(t.fields)
     return out
 
 
-def corpus_sha(path) -> str:
+def corpus(path) -> tuple[str, list[float]]:
     with h5py.File(path, "r") as f:
-        return hashlib.sha256(f["fields"][()].tobytes() + f["actions"][()].tobytes()).hexdigest()
+        fields, actions = f["fields"][()], f["actions"][()]
+    return sha(fields, actions), summary(fields) + summary(actions)
 
 
 @pytest.fixture(scope="module")
@@ -75,27 +87,36 @@ def measured():
     return measure()
 
 
-def same_kernels(recorded) -> bool:
-    return torch.backends.cpu.get_cpu_capability() == recorded["cpu_capability"]
+def same_arithmetic(recorded, measured) -> bool:
+    return all(measured[k] == recorded[k] for k in ("cpu_capability", "pressure_map_sha"))
 
 
 @pytest.mark.parametrize("controller", ["latent-tracking", "ke-tracking"])
 def test_closed_loop_actions_are_the_recorded_ones(recorded, measured, controller):
     got, want = np.array(measured[controller]), np.array(recorded[controller])
     assert got.shape == want.shape == (2 * N_STEPS,)
-    if same_kernels(recorded):
+    if same_arithmetic(recorded, measured):
         assert got.tolist() == want.tolist()
     else:
         np.testing.assert_allclose(got, want, atol=1e-5)
 
 
 def test_simulator_and_targets_are_the_recorded_ones(recorded, measured):
-    for key in [k for k in recorded if k.startswith("target_")] + ["rollout_sha"]:
-        assert measured[key] == recorded[key], key
+    names = [k[:-len("_sha")] for k in recorded if k.endswith("_sha") and k not in ("pressure_map_sha", "tiny_corpus_sha")]
+    assert len(names) == 6
+    for name in names:
+        if same_arithmetic(recorded, measured):
+            assert measured[f"{name}_sha"] == recorded[f"{name}_sha"], name
+        else:
+            np.testing.assert_allclose(measured[f"{name}_summary"], recorded[f"{name}_summary"], rtol=1e-10)
 
 
-def test_tiny_corpus_is_the_recorded_one(recorded, tiny_corpus):
-    assert corpus_sha(tiny_corpus) == recorded["tiny_corpus_sha"]
+def test_tiny_corpus_is_the_recorded_one(recorded, measured, tiny_corpus):
+    digest, values = corpus(tiny_corpus)
+    if same_arithmetic(recorded, measured):
+        assert digest == recorded["tiny_corpus_sha"]
+    else:
+        np.testing.assert_allclose(values, recorded["tiny_corpus_summary"], rtol=1e-6)
 
 
 if __name__ == "__main__":
@@ -103,6 +124,7 @@ if __name__ == "__main__":
 
     values = measure()
     with tempfile.TemporaryDirectory() as d:
-        values["tiny_corpus_sha"] = corpus_sha(generate(preset("tiny"), Path(d) / "tiny.h5", progress=False, threads=1))
+        values["tiny_corpus_sha"], values["tiny_corpus_summary"] = corpus(
+            generate(preset("tiny"), Path(d) / "tiny.h5", progress=False, threads=1))
     RECORD.write_text(json.dumps(values, indent=1) + "\n")
     sys.exit(0)

@@ -79,7 +79,7 @@ def _min_target_rmse(actions: np.ndarray, cfg: DataConfig, ns: NSConfig) -> floa
     return float(np.sqrt(((targets - actions) ** 2).mean(axis=1)).min()) if len(targets) else np.inf
 
 
-def _initial_fields(kind: str, cfg: DataConfig, ns: NSConfig, rng: np.random.Generator) -> np.ndarray:
+def _initial_fields(kind: str, rng: np.random.Generator, cfg: DataConfig, ns: NSConfig) -> np.ndarray:
     if kind == "zero":
         return np.zeros(ns.field_shape)
     if kind == "random_constant":  # the Gym's draw; its constant pressure offset is inert
@@ -88,43 +88,66 @@ def _initial_fields(kind: str, cfg: DataConfig, ns: NSConfig, rng: np.random.Gen
     return frames[rng.integers(len(frames))] + cfg.near_target_noise * rng.standard_normal(ns.field_shape)
 
 
+class ChunkDraws:
+    """The draws every corpus makes per trajectory, in trajectory order from the stream (seed,
+    chunk): its family, and for a root its initial-state kind and state, for a branch its
+    parent's and the group's split step. :meth:`members` yields each trajectory once these are
+    drawn, so the caller draws its actions next from the same stream."""
+
+    def __init__(self, cfg: DataConfig, chunk: int, lay: Layout, state_shape: tuple[int, ...]) -> None:
+        self.cfg = cfg
+        self.start, stop = lay.chunks[chunk]
+        self.rng = np.random.default_rng([cfg.seed, _CHUNK_STREAM, chunk])
+        n = stop - self.start
+        self.fields0 = np.empty((n,) + tuple(state_shape))
+        self.family, self.init_kind = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        self.branch_step = np.full(n, -1, np.int64)
+        self.parent = lay.parent[self.start:stop].copy()
+
+    def members(self, families_: tuple[str, ...], kinds: tuple[str, ...], initial, decisions: int, unit: int):
+        """Yield (i, its parent's index in the chunk or -1, native steps shared with it) per
+        trajectory; ``initial(kind, rng)`` draws a root's state, a branch splits after one of
+        the ``decisions`` decisions of ``unit`` native steps in ``branch_window``."""
+        cfg, rng = self.cfg, self.rng
+        fam_p = np.array([cfg.family_weights[f] for f in families_], float)
+        init_p = np.array([cfg.init_weights[k] for k in kinds], float)
+        lo, hi = cfg.branch_window
+        group_step: dict[int, int] = {}
+        for i in range(len(self.parent)):
+            self.family[i] = rng.choice(len(families_), p=fam_p / fam_p.sum())
+            p = self.parent[i] - self.start
+            if self.parent[i] < 0:
+                self.init_kind[i] = rng.choice(len(kinds), p=init_p / init_p.sum())
+                self.fields0[i] = initial(kinds[self.init_kind[i]], rng)
+                yield i, -1, 0
+            else:
+                self.init_kind[i], self.fields0[i] = self.init_kind[p], self.fields0[p]
+                if p not in group_step:  # one split point per group, on a decision boundary
+                    group_step[p] = unit * int(rng.integers(round(lo * decisions), round(hi * decisions) + 1))
+                self.branch_step[i] = group_step[p]
+                yield i, p, group_step[p]
+
+
 def draw_chunk(cfg: DataConfig, chunk: int, lay: Layout | None = None, ns: NSConfig = DEFAULT_CONFIG) -> ChunkPlan:
-    """Draw chunk ``chunk``: families, schedules (with the exclusion rule), initial fields and
-    branch points, in trajectory order from the stream (seed, chunk)."""
+    """Draw chunk ``chunk`` of the cavity's corpus: families, schedules (with the exclusion
+    rule), initial fields and branch points, in trajectory order from the stream (seed, chunk)."""
     lay = lay or layout(cfg)
-    start, stop = lay.chunks[chunk]
-    rng = np.random.default_rng([cfg.seed, _CHUNK_STREAM, chunk])
+    draws = ChunkDraws(cfg, chunk, lay, ns.field_shape)
     t = families.decision_times(cfg.stride, ns.n_steps, ns.dt)
-    fam_p = np.array([cfg.family_weights[f] for f in FAMILIES], float)
-    init_p = np.array([cfg.init_weights[k] for k in INIT_KINDS], float)
-    n = stop - start
-    fields0 = np.empty((n,) + ns.field_shape)
-    actions = np.empty((n, ns.n_steps))
-    family, init_kind, redraws = (np.zeros(n, np.int64) for _ in range(3))
-    branch_step = np.full(n, -1, np.int64)
-    parent = lay.parent[start:stop]
-    lo, hi = cfg.branch_window
-    group_step: dict[int, int] = {}
-    for i in range(n):
-        family[i] = rng.choice(len(FAMILIES), p=fam_p / fam_p.sum())
-        p = parent[i] - start
-        if parent[i] < 0:
-            init_kind[i] = rng.choice(len(INIT_KINDS), p=init_p / init_p.sum())
-            fields0[i] = _initial_fields(INIT_KINDS[init_kind[i]], cfg, ns, rng)
-            prefix = 0
-        else:
-            init_kind[i], fields0[i] = init_kind[p], fields0[p]
-            if p not in group_step:  # one split point per group, on a decision boundary
-                group_step[p] = cfg.stride * int(rng.integers(round(lo * len(t)), round(hi * len(t)) + 1))
-            prefix = branch_step[i] = group_step[p]
+    actions = np.empty((len(draws.parent), ns.n_steps))
+    redraws = np.zeros(len(draws.parent), np.int64)
+    initial = functools.partial(_initial_fields, cfg=cfg, ns=ns)
+    for i, p, prefix in draws.members(FAMILIES, INIT_KINDS, initial, len(t), cfg.stride):
+        family = FAMILIES[draws.family[i]]
         for attempt in range(MAX_REDRAWS):
-            a = families.hold(families.draw(FAMILIES[family[i]], t, rng), cfg.stride, ns.n_steps)
+            a = families.hold(families.draw(family, t, draws.rng), cfg.stride, ns.n_steps)
             if prefix:
                 a[:prefix] = actions[p, :prefix]
             if _min_target_rmse(a, cfg, ns) >= cfg.exclusion_rmse:
                 break
         else:
-            raise ValueError(f"family {FAMILIES[family[i]]} keeps drawing schedules within "
+            raise ValueError(f"family {family} keeps drawing schedules within "
                              f"exclusion_rmse={cfg.exclusion_rmse} of a target; lower the threshold")
         actions[i], redraws[i] = a, attempt
-    return ChunkPlan(start, fields0, actions, family, init_kind, parent.copy(), branch_step, redraws)
+    return ChunkPlan(draws.start, draws.fields0, actions, draws.family, draws.init_kind, draws.parent,
+                     draws.branch_step, redraws)

@@ -22,11 +22,10 @@ from __future__ import annotations
 import numpy as np
 
 from pdejepa.data.config import DataConfig
-from pdejepa.data.plan import ChunkPlan, Layout
+from pdejepa.data.plan import ChunkDraws, ChunkPlan, Layout
 from pdejepa.envs import transport1d as tp
 from pdejepa.problems.transport1d import TRANSPORT1D
 
-_CHUNK_STREAM = 2  # the cavity planner's chunk stream number: (seed, 2, chunk)
 U_MAX = TRANSPORT1D.action_high
 
 
@@ -83,33 +82,17 @@ def draw_chunk(cfg: DataConfig, chunk: int, lay: Layout, config: tp.TransportCon
         raise ValueError(f"the transport corpus acts every step (stride {TRANSPORT1D.hold}), got stride {cfg.stride}")
     if cfg.exclusion_targets:
         raise ValueError("the transport corpus has no target schedules to exclude: exclusion_targets must be ()")
-    start, stop = lay.chunks[chunk]
-    rng = np.random.default_rng([cfg.seed, _CHUNK_STREAM, chunk])
-    fams, kinds = TRANSPORT1D.families, TRANSPORT1D.init_kinds
-    fam_p = np.array([cfg.family_weights[f] for f in fams], float)
-    init_p = np.array([cfg.init_weights[k] for k in kinds], float)
-    n, k = stop - start, TRANSPORT1D.n_steps
-    fields0 = np.empty((n,) + TRANSPORT1D.state_shape)
-    gains, opens = np.empty((n, k)), np.empty((n, k))
-    family, init_kind = np.zeros(n, np.int64), np.zeros(n, np.int64)
-    branch_step = np.full(n, -1, np.int64)
-    parent = lay.parent[start:stop]
-    lo, hi = cfg.branch_window
-    group_step: dict[int, int] = {}
-    for i in range(n):
-        family[i] = rng.choice(len(fams), p=fam_p / fam_p.sum())
-        p = parent[i] - start
-        if parent[i] < 0:
-            init_kind[i] = rng.choice(len(kinds), p=init_p / init_p.sum())
-            fields0[i, :, 0] = initial_state(kinds[init_kind[i]], config, rng)
-        else:
-            init_kind[i], fields0[i] = init_kind[p], fields0[p]
-            if p not in group_step:
-                group_step[p] = int(rng.integers(round(lo * k), round(hi * k) + 1))
-            branch_step[i] = group_step[p]
-        gains[i], opens[i] = draw_policy(fams[family[i]], k, rng)
-    return ChunkPlan(start, fields0, opens, family, init_kind, parent.copy(), branch_step, np.zeros(n, np.int32),
-                     feedback=gains)
+    draws = ChunkDraws(cfg, chunk, lay, TRANSPORT1D.state_shape)
+    k = TRANSPORT1D.n_steps
+    gains, opens = np.empty((len(draws.parent), k)), np.empty((len(draws.parent), k))
+
+    def initial(kind, rng):
+        return initial_state(kind, config, rng)[:, None]
+
+    for i, _, _ in draws.members(TRANSPORT1D.families, TRANSPORT1D.init_kinds, initial, k, 1):
+        gains[i], opens[i] = draw_policy(TRANSPORT1D.families[draws.family[i]], k, draws.rng)
+    return ChunkPlan(draws.start, draws.fields0, opens, draws.family, draws.init_kind, draws.parent,
+                     draws.branch_step, np.zeros(len(draws.parent), np.int32), feedback=gains)
 
 
 def simulate_chunk(plan: ChunkPlan, config: tp.TransportConfig) -> tuple[np.ndarray, np.ndarray]:
