@@ -134,13 +134,11 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
 
 
 def test_probe_check_reads_the_replayed_target_as_a_plain_rollout_does(tiny):
-    import torch
 
     from pdejepa.envs.initial_conditions import gym_initial_conditions
     from pdejepa.envs.ns2d import rollout
     from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
     from pdejepa.model import WorldModel
-    from pdejepa.plan.probe import LinearProbe
 
     model = WorldModel.load(tiny / "run")
     probe = LinearProbe.load(tiny / "run" / "best", "ke", model.checkpoint_id, model.config.latent_dim)

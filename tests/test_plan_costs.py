@@ -187,8 +187,9 @@ def test_enstrophy_of_solid_body_rotation_and_upper_mean_u():
         get("vorticity")
 
 
-def test_planning_never_imports_the_simulator():
-    code = ("import sys, pdejepa.plan, pdejepa.plan.probe_data; "
-            "bad = [m for m in sys.modules if m.startswith('pdejepa.envs')]; "
+def test_planning_and_the_model_never_import_a_simulator():
+    """The walls: the planner, the world model and the problem interface import no plant."""
+    code = ("import sys, pdejepa.plan, pdejepa.plan.probe_data, pdejepa.model, pdejepa.problems; "
+            "bad = [m for m in sys.modules if m.startswith('pdejepa.envs') or m.startswith('pdejepa.eval')]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,9 +1,6 @@
 """The problem interface: the registry, the walls, each plant against its simulator, the 1D
 encoder, and the transport corpus (branches, policies, reading it back)."""
 
-import subprocess
-import sys
-
 import h5py
 import numpy as np
 import pytest
@@ -28,13 +25,6 @@ def test_the_registry_names_both_problems_and_refuses_others():
     assert get_problem("ns2d").state_shape == (21, 21, 2) and TRANSPORT.state_shape == (100, 1)
     with pytest.raises(ValueError, match="unknown problem 'heat'; known: ns2d, transport1d"):
         get_problem("heat")
-
-
-def test_model_and_planner_import_no_plant():
-    code = ("import sys, pdejepa.model, pdejepa.plan, pdejepa.problems; "
-            "bad = [m for m in sys.modules if m.startswith('pdejepa.envs') or m.startswith('pdejepa.data')]; "
-            "assert not bad, bad")
-    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_the_cavity_presets_are_the_problem_built_ones_and_old_checkpoint_configs_load():

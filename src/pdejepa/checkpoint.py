@@ -10,7 +10,6 @@ the previous one as ``.NAME.old`` (which a training run recovers from).
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -21,7 +20,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from pdejepa import typed_config
-from pdejepa.files import sha256_file, write_json
+from pdejepa.files import read_json, sha256_file, write_json
 
 FORMAT = "pdejepa-checkpoint"
 FORMAT_VERSION = 1
@@ -66,10 +65,7 @@ def read_meta(path: Path) -> dict:
     meta_path = path / META_FILE
     if not path.is_dir() or not meta_path.is_file():
         raise ValueError(f"{path} is not a pdejepa checkpoint directory (no {META_FILE})")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{meta_path} is not valid JSON: {e}") from e
+    meta = read_json(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
     if meta.get("format_version") != FORMAT_VERSION:

@@ -87,6 +87,14 @@ def write_json(path: str | Path, obj, indent: int | None = 2, sort_keys: bool = 
     return write_text(path, json.dumps(json_safe(obj), indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n")
 
 
+def read_json(path: str | Path):
+    """The JSON value in ``path``; a ValueError naming the file when it is not valid JSON."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path} is not valid JSON: {e}") from None
+
+
 def save_figure(fig, path: str | Path, **kwargs) -> Path:
     """``fig.savefig`` through :func:`atomic_write` (the temporary name keeps the suffix, which
     matplotlib reads the format from)."""

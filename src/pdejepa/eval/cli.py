@@ -4,7 +4,6 @@ and ``pdejepa probe check`` (that probe's error along a target's replay)."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 

@@ -3,7 +3,6 @@ optimum, the paper-style figures, and paired comparisons of two runs on matched 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -117,10 +116,7 @@ def load_results(path: str | Path) -> dict:
         path = path / RESULTS
     if not path.is_file():
         raise FileNotFoundError(f"no results at {path}")
-    try:
-        res = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path} is not valid JSON: {e}") from None
+    res = files.read_json(path)
     episodes = res.get("episodes") if isinstance(res, dict) else None
     if not isinstance(episodes, list) or not episodes or not all(
             isinstance(e, dict) and isinstance(e.get("seed"), int) for e in episodes):

@@ -9,7 +9,6 @@ Loading rebuilds the same default policy and loads the weights into it.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -75,10 +74,7 @@ def load_policy(path: str | Path):
     meta_path = path / META
     if not meta_path.is_file():
         raise FileNotFoundError(f"no trained RL policy at {path} (no {META}); train one with `pdejepa rl train`")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{meta_path} is not valid JSON: {e}") from None
+    meta = files.read_json(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ValueError(f"{path} is not a pdejepa RL policy (format tag missing or foreign)")
     if files.sha256_file(path / WEIGHTS) != meta.get("weights_sha256"):
