@@ -98,3 +98,26 @@ def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, t
         build_controller("ppo", str(bad), problem=TRANSPORT)
     with pytest.raises(FileNotFoundError, match="no trained RL policy"):
         build_controller("ppo", str(tmp_path / "none"), problem=TRANSPORT)
+
+
+def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
+    from pdejepa.envs import transport1d as tp
+
+    controller = build_controller("true-mppi", problem=TRANSPORT, mppi=MPPIConfig(n_samples=64))
+    plant = TRANSPORT.make_plant()
+    target = plant.target("zero")
+    controller.reset(target, 2)
+    u0 = tp.gym_initial_states([0, 1])
+    controller.observe_state(u0, 0)
+    cand = torch.tensor(np.random.default_rng(0).uniform(-20, 20, (2, 3, 4)))
+    states = controller._rollout(cand)[..., 0]
+    u = np.repeat(u0[:, None].astype(np.float64), 3, axis=1)
+    for h in range(4):
+        u = tp.solver().step(u, cand[..., h].numpy(), h)
+        np.testing.assert_allclose(states[:, :, h].numpy(), u, rtol=1e-12, atol=1e-9)
+    seeds = [100, 101]
+    returns = {}
+    for name, ctrl in (("mppi", controller), ("zero", build_controller("constant-0", problem=TRANSPORT))):
+        ep = run_episodes(ctrl, target, seeds)
+        returns[name] = plant.native_returns(ep.fields, target, ep.actions)
+    assert (returns["mppi"] > returns["zero"]).all()

@@ -15,7 +15,7 @@ from pdejepa.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.eval.registry import CONTROLLERS, PROBLEM_CONTROLLERS, load_model
+from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, load_model
 from pdejepa.plan.costs import GENERIC, POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
@@ -38,7 +38,10 @@ def operating_point(args) -> OperatingPoint | None:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
         return adjust_point(OperatingPoint(args.cost), None, *overrides[1:])
-    point = POINTS[get_problem(args.problem).name].get(args.controller)
+    problem = get_problem(args.problem).name
+    point = POINTS[problem].get(args.controller)
+    if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
+        point = POINTS[problem][EXACT_POINT[problem]]
     if point is None:
         if any(v is not None for v in overrides) or args.readout != "clean":
             raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--readout apply to "

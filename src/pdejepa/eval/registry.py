@@ -17,8 +17,11 @@ BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
 PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
-                       "transport1d": ("backstepping", "constant-0", "ppo", "sac") + tuple(POINTS["transport1d"])
-                       + (GENERIC,)}
+                       "transport1d": ("backstepping", "constant-0", "ppo", "sac", "true-mppi")
+                       + tuple(POINTS["transport1d"]) + (GENERIC,)}
+# The operating point whose cost the transport PDE's true-model MPPI optimises by default
+# (the JEPA controller's cost on the exact plant; --cost replaces it).
+EXACT_POINT = {"transport1d": "stabilise-l2"}
 
 
 def load_model(checkpoint: str | Path):
@@ -81,6 +84,10 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return controller
     if name == "replay":
         return ReplayController(problem)
+    if name == "true-mppi" and problem.name in EXACT_POINT:
+        from pdejepa.eval.exact_mppi import ExactMPPI
+
+        return ExactMPPI(point or POINTS[problem.name][EXACT_POINT[problem.name]], mppi, seed)
     if name == "true-mppi":
         return TrueModelMPPI(mppi, seed=seed)
     if name == "optimal":

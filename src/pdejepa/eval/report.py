@@ -26,7 +26,7 @@ def _metric_directions(records: list[dict]) -> dict[str, bool | None]:
     """Every scalar metric of these records with its direction (True: higher is better)."""
     out = {**SCALARS, **REGULATION}
     for key in records[0]:
-        if key.startswith("late_") and key.endswith("_rmse") or key.endswith("_relative_error"):
+        if key.startswith("late_") and key.endswith("_rmse") or key.endswith(("_relative_error", "_steady_error")):
             out.setdefault(key, False)
         elif key.startswith("final_") and key != "final_field_rmse":
             out.setdefault(key, None)
@@ -70,7 +70,10 @@ def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.
     if setpoint is not None:
         steady = ep.fields.shape[1] // STEADY_FRACTION
         q = tracked[:, -steady:]
-        columns[f"{problem.tracked}_relative_error"] = np.mean(np.abs(q - setpoint) / abs(setpoint), axis=-1)
+        if setpoint != 0:
+            columns[f"{problem.tracked}_relative_error"] = np.mean(np.abs(q - setpoint) / abs(setpoint), axis=-1)
+        else:  # a zero setpoint (u -> 0) has no relative error: the steady absolute one
+            columns[f"{problem.tracked}_steady_error"] = np.mean(np.abs(q), axis=-1)
         columns["steady_action"] = ep.actions[:, -steady:].mean(axis=-1)
         columns["steady_field_rmse"] = metrics.field_rmse(ep.fields[:, -steady:], tf[-1], nd).mean(axis=-1)
     records = []

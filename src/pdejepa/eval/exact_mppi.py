@@ -1,0 +1,67 @@
+"""True-model MPPI for the transport PDE: the JEPA controller's solver and cost string, with the
+exact plant in place of the world model.
+
+The candidates are rolled out by the plant's exact affine step from the true state, and the
+cost's observable terms read the true observables of the simulated states (its ``field`` term
+their values), so the only difference from the learned controller is the model. A baseline
+with full model knowledge: it sees the true state (a :class:`PrivilegedController`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pdejepa.envs import transport1d as tp
+from pdejepa.eval.controllers import PrivilegedController
+from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
+from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
+from pdejepa.problems.transport1d import TRANSPORT1D
+
+
+class ExactMPPI(PrivilegedController):
+    name = "true-mppi"
+    problem = TRANSPORT1D
+    stride = TRANSPORT1D.hold
+
+    def __init__(self, point: OperatingPoint, mppi: MPPIConfig = MPPIConfig(), seed: int = 0,
+                 config: tp.TransportConfig = tp.DEFAULT_CONFIG) -> None:
+        self.objective = point.objective
+        self.objective.check_problem(self.problem)
+        if "latent" in self.objective.needs("goal"):
+            raise ValueError(f"true-model MPPI scores true states: its cost {point.cost!r} cannot compare latents")
+        self.point, self.mppi, self.seed = point, point.solver(mppi.within(self.problem)), seed
+        self.sim, self.config = tp.solver(config), config
+        # exact readouts: the "latents" this planner scores are the simulated states themselves
+        self.readouts = Readouts(field=lambda s: s.flatten(-2), field_shape=self.problem.state_shape,
+                                 probes={n: f for n, f in self.problem.observables.items()})
+
+    def reset(self, target, n_episodes):
+        super().reset(target, n_episodes)
+        self.generator = torch.Generator().manual_seed(self.seed)
+        self.plan = initial_plan(n_episodes, self.mppi, dtype=torch.float64)
+        fields = torch.as_tensor(np.array(target.fields[-1:]))  # a fixed goal: the target's final state
+        values = {}
+        for part in self.objective.needs("goal") - {"field"}:
+            setpoint = self.point.setpoint
+            values[part] = torch.tensor([setpoint]) if setpoint is not None else \
+                torch.as_tensor(self.problem.observable(part)(fields.double()))
+        self.goal = Goal(fields=fields.reshape(1, -1)[0].double(), values={k: v.double()[0] for k, v in values.items()})
+
+    def observe_state(self, state, t):
+        self.state, self.t = torch.as_tensor(np.asarray(state, dtype=np.float64)), t
+
+    def _rollout(self, candidates: torch.Tensor) -> torch.Tensor:
+        """Candidates (B, N, H) -> the exact states after each step, (B, N, H, nx, 1)."""
+        u = self.state[:, None].expand(*candidates.shape[:2], -1)
+        out = []
+        for h in range(candidates.shape[2]):
+            u = self.sim.step(u, candidates[..., h], min(self.t + h, self.config.n_steps - 1))
+            out.append(u)
+        return torch.stack(out, dim=2)[..., None]
+
+    def act(self, measurement, t, mask=None):
+        cost = self.objective.bind(self.goal, self.readouts, self.stride, self.problem.a_ref)
+        result = solve(self._rollout, cost, self.plan, self.mppi, self.generator)
+        self.plan = result.warm_start
+        return result.action.numpy()
