@@ -382,10 +382,10 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
 # the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
 # reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
 TRANSPORT_POINTS: dict[str, OperatingPoint] = {
-    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=4.0, horizon=12),
-    "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=1.0, fixed=True, setpoint=0.0, sigma=4.0,
+    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=12),
+    "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=3.0, fixed=True, setpoint=0.0, sigma=1.0,
                                    horizon=12),
-    "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=4.0,
+    "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
                                     horizon=12),
 }
 POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
