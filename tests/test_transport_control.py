@@ -121,3 +121,16 @@ def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
         ep = run_episodes(ctrl, target, seeds)
         returns[name] = plant.native_returns(ep.fields, target, ep.actions)
     assert (returns["mppi"] > returns["zero"]).all()
+
+
+def test_the_steady_state_is_the_schemes_fixed_point_and_the_continuous_formula():
+    from pdejepa.envs import transport1d as tp
+
+    m, e = tp.substep_map()
+    s = tp.steady_state()
+    np.testing.assert_allclose(m @ s + e, s, atol=1e-13)  # held by U = 1, substep after substep
+    x = np.linspace(0, 1, s.size)
+    beta = tp.gym_beta().astype(np.float64)
+    tail = np.array([np.trapezoid(beta[i:], x[i:]) for i in range(s.size)])  # int_x^1 beta
+    np.testing.assert_allclose(s, 1 + tail / (1 - tail[0]), atol=0.04)  # u_ss(x) / U, to the grid's error
+    assert tp.equilibrium_action(2.0) * s.mean() == pytest.approx(2.0)

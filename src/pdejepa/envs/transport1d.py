@@ -319,6 +319,19 @@ def step_maps(cfg: TransportConfig = DEFAULT_CONFIG) -> tuple[np.ndarray, np.nda
     return affine_map(cfg) + affine_map(cfg, cfg.n_substeps - cfg.reward_window)
 
 
+def steady_state(cfg: TransportConfig = DEFAULT_CONFIG) -> np.ndarray:
+    """The state held by a unit boundary value, u* = (I - M)^{-1} e (nx,): the scheme's
+    equilibrium, u*(U) = U u*, the discrete u_ss(x) = U [1 + int_x^1 beta / (1 - int_0^1 beta)].
+    Open loop it is unstable; holding it takes feedback."""
+    m, e = substep_map(cfg)
+    return np.linalg.solve(np.eye(len(e)) - m, e)
+
+
+def equilibrium_action(mean: float, cfg: TransportConfig = DEFAULT_CONFIG) -> float:
+    """The boundary value U whose equilibrium has spatial mean ``mean`` (the nodes' mean)."""
+    return float(mean / steady_state(cfg).mean())
+
+
 def open_loop_rates(cfg: TransportConfig = DEFAULT_CONFIG) -> np.ndarray:
     """Continuous-time rates log(mu)/control_sample_rate (s^-1) of the eigenvalues mu of A,
     sorted by decreasing real part."""
