@@ -79,12 +79,14 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
         episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress)
         problem = controller.problem
         regulating = ev.point is not None and ev.point.fixed
-        setpoint = None  # regulation reports the tracked observable's error to the setpoint, or to the goal field's
-        if regulating:
-            setpoint = ev.point.setpoint if ev.point.setpoint is not None else \
-                float(problem.observable(problem.tracked)(ev.target.fields[-1]))
+        # regulation reports the error of the setpoint's observable, or of the tracked one to the goal field's
+        setpoint = regulated = None
+        if regulating and ev.point.setpoint is not None:
+            setpoint, regulated = ev.point.setpoint, next(iter(ev.point.objective.needs("goal")))
+        elif regulating:
+            setpoint = float(problem.observable(problem.tracked)(ev.target.fields[-1]))
         returns = problem.make_plant().native_returns(episodes.fields, ev.target, episodes.actions)
-        records = report.episode_records(episodes, ev.target, problem, returns, setpoint)
+        records = report.episode_records(episodes, ev.target, problem, returns, setpoint, regulated)
         summary = report.summarise(records, optimum)
         results = {"problem": problem.name, "controller": ev.controller, "target": ev.target.name,
                    "checkpoint": ev.checkpoint,

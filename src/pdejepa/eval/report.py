@@ -51,11 +51,11 @@ def stale_figures() -> set[str]:
 
 
 def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.ndarray,
-                    setpoint: float | None = None) -> list[dict]:
+                    setpoint: float | None = None, regulated: str | None = None) -> list[dict]:
     """One JSON-ready dict per episode (``returns``: the plant's native return of each). With a
-    ``setpoint`` of the tracked observable (regulation), also its mean relative error, the mean
-    action and the field RMSE to the target's final field, each over the last quarter of the
-    episode."""
+    ``setpoint`` of observable ``regulated`` (default: the tracked one; regulation), also its
+    mean relative error, the mean action and the field RMSE to the target's final field, each
+    over the last quarter of the episode."""
     tf, nd, obs = target.fields, len(problem.state_shape), problem.observable(problem.tracked)
     per_frame = metrics.field_rmse(ep.fields, tf, nd)
     tracked = obs(ep.fields)
@@ -69,11 +69,12 @@ def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.
     }
     if setpoint is not None:
         steady = ep.fields.shape[1] // STEADY_FRACTION
-        q = tracked[:, -steady:]
+        name = regulated or problem.tracked
+        q = problem.observable(name)(ep.fields[:, -steady:])
         if setpoint != 0:
-            columns[f"{problem.tracked}_relative_error"] = np.mean(np.abs(q - setpoint) / abs(setpoint), axis=-1)
+            columns[f"{name}_relative_error"] = np.mean(np.abs(q - setpoint) / abs(setpoint), axis=-1)
         else:  # a zero setpoint (u -> 0) has no relative error: the steady absolute one
-            columns[f"{problem.tracked}_steady_error"] = np.mean(np.abs(q), axis=-1)
+            columns[f"{name}_steady_error"] = np.mean(np.abs(q), axis=-1)
         columns["steady_action"] = ep.actions[:, -steady:].mean(axis=-1)
         columns["steady_field_rmse"] = metrics.field_rmse(ep.fields[:, -steady:], tf[-1], nd).mean(axis=-1)
     records = []
