@@ -8,6 +8,7 @@ import torch
 
 import pdejepa.envs  # noqa: F401  (registers the envs)
 from pdejepa.eval.registry import build_controller
+from pdejepa.cli import main
 from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts
@@ -61,7 +62,10 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
 
 @pytest.fixture(scope="module")
 def ppo(tmp_path_factory):
-    return train_policy("ppo", 2048, 0, tmp_path_factory.mktemp("ppo") / "policy")
+    """A PPO policy trained 2,048 steps (one rollout) through the command line."""
+    out = tmp_path_factory.mktemp("ppo") / "policy"
+    assert main(["rl", "train", "--algo", "ppo", "--timesteps", "2048", "--out", str(out)]) == 0
+    return out
 
 
 def test_a_trained_policy_scores_in_our_runner_what_it_scores_in_the_gym_env(ppo):
@@ -98,6 +102,8 @@ def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, t
         build_controller("ppo", str(bad), problem=TRANSPORT)
     with pytest.raises(FileNotFoundError, match="no trained RL policy"):
         build_controller("ppo", str(tmp_path / "none"), problem=TRANSPORT)
+    with pytest.raises(FileExistsError, match="holds a trained policy already"):
+        train_policy("ppo", 2048, 0, ppo)
 
 
 def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
