@@ -2,19 +2,26 @@
 
 The plant is unstable (x140 over an episode open loop), so most families act through feedback:
 step k applies U_k = clip(g_k * (K . u_k) + o_k, -20, 20), K the backstepping gain, with a
-per-step gain g_k (0 = open loop) and an open-loop part o_k drawn per family:
+per-step gain g_k (0 = open loop) and an open-loop part o_k drawn per family. Every family's
+o_k carries i.i.d. exploration noise, so that an action is never a function of the state: a
+world model trained on state-determined actions can predict the future without reading them,
+and then cannot plan (a first corpus, whose feedback families had little noise, gave such a
+model: docs/transport_control.md).
 
-* ``piecewise_constant``: open loop, 1-5 levels ~ U(-20, 20) at random switch steps;
-* ``ramp``: open loop, linear from a0 to a1 ~ U(-20, 20);
+* ``piecewise_constant``: open loop for the first L ~ U{5..15} steps, 1-5 levels ~ U(-20, 20),
+  then backstepping (open loop longer grows the state past what the clipped feedback recovers);
+* ``ramp``: open loop for the first L ~ U{5..15} steps, linear from a0 to a1 ~ U(-20, 20), then
+  backstepping;
 * ``noise_burst``: backstepping (g = 1) plus 1-3 bursts of 3-10 steps of N(0, s^2), s ~ U(2, 10);
-* ``feedback_gain``: a gain g ~ U(0.3, 1.5) around backstepping, plus N(0, 0.5^2) per step;
-* ``stabilise_destabilise``: segments of 5-15 steps, alternately feedback (g ~ U(0.8, 1.2)) and
-  open loop at a constant ~ U(-5, 5), starting with either.
+* ``feedback_gain``: a gain g ~ U(0.3, 1.5) around backstepping;
+* ``stabilise_destabilise``: alternating segments, feedback (g ~ U(0.8, 1.2)) for 5-15 steps and
+  open loop at a constant ~ U(-10, 10) for 3-8, starting with either;
 
-Initial states: ``gym`` u0 = c, c ~ U(1, 10) as the Gym draws it; ``profile`` u0 = c + sum of
-three cosines a_j cos(j pi x + phi_j), c ~ U(-10, 10), a_j ~ U(-3, 3). Branches share their
-parent's first ``branch_step`` steps (state and action) bit for bit, then follow a policy of
-their own family. Like the cavity's, a chunk depends on (seed, chunk index) alone.
+each plus N(0, s0^2) per step, s0 ~ U(1, 5) per trajectory. Initial states: ``gym`` u0 = c,
+c ~ U(1, 10) as the Gym draws it; ``profile`` u0 = c + sum of three cosines a_j cos(j pi x +
+phi_j), c ~ U(-10, 10), a_j ~ U(-3, 3). Branches share their parent's first ``branch_step``
+steps (state and action) bit for bit, then follow a policy of their own family. Like the
+cavity's, a chunk depends on (seed, chunk index) alone.
 """
 
 from __future__ import annotations
@@ -29,22 +36,19 @@ from pdejepa.problems.transport1d import TRANSPORT1D
 U_MAX = TRANSPORT1D.action_high
 
 
-def _segments(rng: np.random.Generator, k: int, lo: int, hi: int) -> np.ndarray:
-    """Segment index of each of k steps, segment lengths ~ U{lo..hi}."""
-    lengths = rng.integers(lo, hi + 1, size=k)
-    return np.searchsorted(np.cumsum(lengths), np.arange(k), side="right")
-
-
 def draw_policy(family: str, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """(gain g (k,), open-loop part o (k,)) of one trajectory of ``family``."""
     g, o = np.zeros(k), np.zeros(k)
-    if family == "piecewise_constant":
-        n = int(rng.integers(1, 6))
-        switches = np.sort(rng.choice(np.arange(1, k), n - 1, replace=False))
-        o = rng.uniform(-U_MAX, U_MAX, n)[np.searchsorted(switches, np.arange(k), side="right")]
-    elif family == "ramp":
-        a0, a1 = rng.uniform(-U_MAX, U_MAX, 2)
-        o = np.linspace(a0, a1, k)
+    if family in ("piecewise_constant", "ramp"):
+        length = int(rng.integers(5, 16))  # open loop for the first `length` steps (growth <= ~e^1.5)
+        if family == "piecewise_constant":
+            n = int(rng.integers(1, 6))
+            switches = np.sort(rng.choice(np.arange(1, length), min(n - 1, length - 1), replace=False))
+            o[:length] = rng.uniform(-U_MAX, U_MAX, n)[np.searchsorted(switches, np.arange(length), side="right")]
+        else:
+            a0, a1 = rng.uniform(-U_MAX, U_MAX, 2)
+            o[:length] = np.linspace(a0, a1, length)
+        g[length:] = 1.0
     elif family == "noise_burst":
         g[:] = 1.0
         for _ in range(int(rng.integers(1, 4))):
@@ -53,18 +57,17 @@ def draw_policy(family: str, k: int, rng: np.random.Generator) -> tuple[np.ndarr
             o[start:start + length] += rng.uniform(2, 10) * rng.standard_normal(length)
     elif family == "feedback_gain":
         g[:] = rng.uniform(0.3, 1.5)
-        o = 0.5 * rng.standard_normal(k)
     elif family == "stabilise_destabilise":
-        seg = _segments(rng, k, 5, 15)
         first = int(rng.integers(2))
-        n_seg = int(seg.max()) + 1
-        gains, levels = rng.uniform(0.8, 1.2, n_seg), rng.uniform(-5, 5, n_seg)
-        closed = (np.arange(n_seg) + first) % 2 == 0
+        closed = (np.arange(k) + first) % 2 == 0  # segment j is closed loop when closed[j]
+        lengths = np.where(closed, rng.integers(5, 16, k), rng.integers(3, 9, k))
+        seg = np.searchsorted(np.cumsum(lengths), np.arange(k), side="right")
+        gains, levels = rng.uniform(0.8, 1.2, k), rng.uniform(-10, 10, k)
         g = np.where(closed[seg], gains[seg], 0.0)
         o = np.where(closed[seg], 0.0, levels[seg])
     else:
         raise ValueError(f"unknown transport family {family!r}; known: {TRANSPORT1D.families}")
-    return g, o
+    return g, o + rng.uniform(1, 5) * rng.standard_normal(k)  # exploration: the action is never the state's
 
 
 def initial_state(kind: str, config: tp.TransportConfig, rng: np.random.Generator) -> np.ndarray:
