@@ -140,3 +140,11 @@ def test_the_steady_state_is_the_schemes_fixed_point_and_the_continuous_formula(
     tail = np.array([np.trapezoid(beta[i:], x[i:]) for i in range(s.size)])  # int_x^1 beta
     np.testing.assert_allclose(s, 1 + tail / (1 - tail[0]), atol=0.04)  # u_ss(x) / U, to the grid's error
     assert tp.equilibrium_action(2.0) * s.mean() == pytest.approx(2.0)
+
+
+def test_a_cavity_cost_on_the_transport_model_is_refused_before_its_readouts_are_sought(capsys, tmp_path):
+    from pdejepa.eval.quickstart import CHECKPOINTS
+
+    assert main(["evaluate", "--problem", "transport1d", "--controller", "latent-mppi", "--cost", "ke:1",
+                 "--checkpoint", str(CHECKPOINTS / "transport-cpu"), "--out", str(tmp_path / "x")]) == 2
+    assert "the cost term 'ke' of 'ke:1' is ns2d's, not transport1d's" in capsys.readouterr().err

@@ -101,4 +101,5 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "
                          f"(pass --problem {model.config.problem})")
     point = point or POINTS[problem.name][name]
+    point.objective.check_problem(problem)  # before its readouts are looked for
     return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)
