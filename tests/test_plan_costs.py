@@ -10,7 +10,8 @@ import torch
 from pdejepa import metrics
 from pdejepa.plan.costs import OPERATING_POINTS, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.plan.observables import OBSERVABLES, get
+from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.problems import get_problem
 from pdejepa.problems.ns2d import enstrophy, kinetic_energy, upper_mean_u
 
 rng = np.random.default_rng(0)
@@ -182,9 +183,9 @@ def test_enstrophy_of_solid_body_rotation_and_upper_mean_u():
     assert upper_mean_u(g) == pytest.approx(3.0)
     assert set(OBSERVABLES) >= {"ke", "enstrophy", "upper-u", "centre-u", "centre-v"}
     g[10, 10] = (0.7, -0.2)
-    assert (get("centre-u")(g), get("centre-v")(g)) == (0.7, -0.2)
-    with pytest.raises(ValueError, match="unknown observable"):
-        get("vorticity")
+    assert (OBSERVABLES["centre-u"](g), OBSERVABLES["centre-v"](g)) == (0.7, -0.2)
+    with pytest.raises(ValueError, match="unknown observable 'vorticity' of ns2d"):
+        get_problem("ns2d").observable("vorticity")
 
 
 def test_planning_and_the_model_never_import_a_simulator():

@@ -58,7 +58,7 @@ def test_transport_backstepping_through_the_runner_is_the_batched_rollout():
     seeds = list(range(8))
     ep = run_episodes(build_controller("backstepping", problem=TRANSPORT), target, seeds)
     ref = tp.rollout(tp.gym_initial_states(seeds), tp.backstepping_policy())
-    np.testing.assert_array_equal(plant.native_returns(ep.fields, target, ep.actions), ref.returns)
+    np.testing.assert_array_equal(ep.returns, ref.returns)
     np.testing.assert_array_equal(ep.fields[..., 0], ref.states)
 
 

@@ -76,7 +76,7 @@ def test_a_trained_policy_scores_in_our_runner_what_it_scores_in_the_gym_env(ppo
     target = plant.target("zero")
     seeds = [0, 1, 2]
     ep = run_episodes(controller, target, seeds)
-    ours = plant.native_returns(ep.fields, target, ep.actions)
+    ours = ep.returns
     env = gym.make("pdejepa/Transport1D-v0")
     for i, seed in enumerate(seeds):
         obs, _ = env.reset(seed=seed)
@@ -124,8 +124,7 @@ def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
     seeds = [100, 101]
     returns = {}
     for name, ctrl in (("mppi", controller), ("zero", build_controller("constant-0", problem=TRANSPORT))):
-        ep = run_episodes(ctrl, target, seeds)
-        returns[name] = plant.native_returns(ep.fields, target, ep.actions)
+        returns[name] = run_episodes(ctrl, target, seeds).returns
     assert (returns["mppi"] > returns["zero"]).all()
 
 

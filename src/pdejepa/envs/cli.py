@@ -107,8 +107,7 @@ def run_controller(problem, name: str, target_spec: str | None, seeds: list[int]
     target = plant.target(target_spec or problem.default_target)
     controller = build_controller(name, problem=problem)
     episodes = run_episodes(controller, target, seeds)
-    returns = plant.native_returns(episodes.fields, target, episodes.actions)
-    mean, ci = metrics.mean_ci95(returns)
+    mean, ci = metrics.mean_ci95(episodes.returns)
     rows = [{"controller": controller.name, "reward_mean": mean, "reward_ci95": ci, "episodes": len(seeds)}]
     published = getattr(plant, "published_returns", {})
     rows += [{"controller": k, "reward_mean": None, "published": v} for k, v in published.items() if k != controller.name]

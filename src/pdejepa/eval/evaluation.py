@@ -85,8 +85,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
             setpoint, regulated = ev.point.setpoint, next(iter(ev.point.objective.needs("goal")))
         elif regulating:
             setpoint = float(problem.observable(problem.tracked)(ev.target.fields[-1]))
-        returns = problem.make_plant().native_returns(episodes.fields, ev.target, episodes.actions)
-        records = report.episode_records(episodes, ev.target, problem, returns, setpoint, regulated)
+        records = report.episode_records(episodes, ev.target, problem, setpoint, regulated)
         summary = report.summarise(records, optimum)
         results = {"problem": problem.name, "controller": ev.controller, "target": ev.target.name,
                    "checkpoint": ev.checkpoint,

@@ -50,9 +50,9 @@ def stale_figures() -> set[str]:
     return {name for p in PROBLEMS.values() for name in figures(p)}
 
 
-def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.ndarray,
-                    setpoint: float | None = None, regulated: str | None = None) -> list[dict]:
-    """One JSON-ready dict per episode (``returns``: the plant's native return of each). With a
+def episode_records(ep: Episodes, target: Target, problem: Problem, setpoint: float | None = None,
+                    regulated: str | None = None) -> list[dict]:
+    """One JSON-ready dict per episode. With a
     ``setpoint`` of observable ``regulated`` (default: the tracked one; regulation), also its
     mean relative error, the mean action and the field RMSE to the target's final field, each
     over the last quarter of the episode."""
@@ -60,7 +60,7 @@ def episode_records(ep: Episodes, target: Target, problem: Problem, returns: np.
     per_frame = metrics.field_rmse(ep.fields, tf, nd)
     tracked = obs(ep.fields)
     columns = {
-        "native_reward": returns,
+        "native_reward": ep.returns,
         "late_field_rmse": metrics.late_field_rmse(ep.fields, tf, nd),
         "final_field_rmse": metrics.final_field_rmse(ep.fields, tf, nd),
         f"late_{problem.tracked}_rmse": metrics.late_observable_rmse(obs, ep.fields, tf),

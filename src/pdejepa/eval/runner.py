@@ -21,6 +21,7 @@ class Episodes:
     fields: np.ndarray  # (B, T+1, *state_shape) the true frames, frame 0 the initial state
     actions: np.ndarray  # (B, T) the executed action of each native step
     plan_seconds: np.ndarray  # (B, n_control) wall time of ``act`` per control step, per episode
+    returns: np.ndarray  # (B,) the benchmark's native return of each episode, scored by the plant that ran it
 
 
 def run_episodes(controller: Controller, target: Target, seeds, corruption: Corruption = Corruption(),
@@ -55,4 +56,4 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
             actions[:, k] = a
         plant.check_frames(fields[:, t + 1:k + 2], first_step=t + 1)
     per_episode = np.repeat(np.asarray(times)[None] / b, b, axis=0)
-    return Episodes(seeds, fields, actions, per_episode)
+    return Episodes(seeds, fields, actions, per_episode, plant.native_returns(fields, target, actions))

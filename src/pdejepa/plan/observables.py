@@ -16,9 +16,3 @@ for _problem in PROBLEMS.values():
             raise RuntimeError(f"observable {_name!r} is registered by two problems")
         OBSERVABLES[_name] = _fn
 
-
-def get(name: str) -> Observable:
-    try:
-        return OBSERVABLES[name]
-    except KeyError:
-        raise ValueError(f"unknown observable {name!r}; known: {sorted(OBSERVABLES)}") from None
