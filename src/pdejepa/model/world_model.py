@@ -82,18 +82,22 @@ class WorldModel(nn.Module):
         """``rollout`` of candidate action sequences from one shared history per episode,
         prepared once per control step: returns f(actions (B, N, H)) -> (B, N, H, D), equal to
         ``rollout`` on the repeated history up to float rounding. Sampling planners need no
-        gradients, so none are kept (``rollout`` is differentiable).
+        gradients, so none are kept (``rollout`` is differentiable). f's result is a buffer
+        that its next call with the same shape overwrites (MPPI scores it before sampling again).
 
         The planner's hot path (MPPI calls f R times per control step). The predictor's first
         layer is split by input slot: the shared history latents go through their slots here,
         once per episode and control step, instead of once per candidate and iteration (about
         30% fewer FLOPs at H=5, K=4); a step's window of predicted latents is a column view of
         one (B*N, H*D) buffer that the predictions are written into, so it enters its slots in
-        one in-place GEMM with no copy (the weight is a view too).
+        one in-place GEMM with no copy (the weight is a view too). Every activation lives in a
+        buffer allocated at f's first call and reused by the next ones: fresh large tensors cost
+        page faults at every step, the largest share of a one-episode step besides the GEMMs.
 
         ``dtype`` (e.g. bfloat16) runs the predictor's layers in that precision, with weights
         cast here once per control step (autocast recasts them at every call: a third of a
-        bf16 step's time); the predicted latents accumulate in z_history's precision.
+        bf16 step's time); the predicted latents accumulate in z_history's precision, and each
+        is cast once, into a mirror buffer that the later steps' windows read.
         """
         k = self.config.history
         b = z_history.shape[0]
@@ -101,39 +105,51 @@ class WorldModel(nn.Module):
             raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
                              f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
         cd = dtype or z_history.dtype
-        first, rest = self.predictor.net[0], self.predictor.net[1:]
-        d, w, bias = self.config.latent_dim, first.weight.to(cd), first.bias.to(cd)
-        layers = [(m.weight.to(cd), m.bias.to(cd)) if isinstance(m, nn.Linear) else m for m in rest]
+        linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]
+        d, w, bias = self.config.latent_dim, linears[0].weight.to(cd), linears[0].bias.to(cd)
+        head = [(m.weight.to(cd).T, m.bias.to(cd)) for m in linears[1:]]  # each but the last is followed by GELU
         zc = z_history.to(cd)
         # step s < K: history latents s..K-1 through the first K-s latent slots
         shared = [sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k))[:, None]
                   for s in range(k)]
+        buffers: dict[tuple[int, int], tuple] = {}
 
-        def head(x: torch.Tensor) -> torch.Tensor:
-            """The predictor's layers after the first."""
-            for layer in layers:
-                x = nn.functional.linear(x, *layer) if isinstance(layer, tuple) else layer(x)
-            return x
+        def workspace(n: int, h: int) -> tuple:
+            """The buffers of f's calls with N candidates over H steps."""
+            if (n, h) not in buffers:
+                pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
+                low = pred.view(b * n, h * d) if cd == pred.dtype else pred.new_empty(b * n, h * d, dtype=cd)
+                x = pred.new_empty(b, n, w.shape[0], dtype=cd)
+                hidden = [pred.new_empty(b * n, wt.shape[1], dtype=cd) for wt, _ in head]
+                buffers[(n, h)] = pred, low, x, hidden
+            return buffers[(n, h)]
 
         @torch.no_grad()
         def rollout(actions: torch.Tensor) -> torch.Tensor:
             if actions.ndim != 3 or actions.shape[0] != b:
                 raise ValueError(f"actions must be ({b}, N, H), got {tuple(actions.shape)}")
             n, h = actions.shape[1:]
+            pred, low, x, hidden = workspace(n, h)
             a_all = self._scale_actions(torch.cat([a_history[:, None].expand(b, n, k - 1), actions], dim=2)).to(cd)
-            pred = z_history.new_empty(b, n, h * d)  # row (episode, candidate): z_hat_{t+1} .. z_hat_{t+H}
-            rows = pred.view(b * n, h * d)
             for step in range(h):
                 # window of step s: history latents s..K-1 (shared), then m predicted ones, then K actions
                 m = min(step, k)
-                x = torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T)  # (B, N, hidden)
+                torch.matmul(a_all[:, :, step:step + k], w[:, k * d:].T, out=x)  # (B, N, hidden)
                 x += bias
                 if step < k:
                     x += shared[step]
                 if m:
-                    x.view(b * n, -1).addmm_(rows[:, (step - m) * d:step * d].to(cd), w[:, (k - m) * d:k * d].T)
-                previous = z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
-                torch.add(previous, head(x), out=pred[:, :, step * d:(step + 1) * d])
+                    x.view(b * n, -1).addmm_(low[:, (step - m) * d:step * d], w[:, (k - m) * d:k * d].T)
+                y = torch.ops.aten.gelu_(x.view(b * n, -1))
+                for (wt, bt), out in zip(head, hidden):
+                    y = torch.addmm(bt, y, wt, out=out)
+                    if out is not hidden[-1]:
+                        y = torch.ops.aten.gelu_(y)
+                new = pred[:, :, step * d:(step + 1) * d]  # z_hat = previous + delta, in pred's precision
+                new.copy_(y.view(b, n, d))
+                new += z_history[:, -1:] if step == 0 else pred[:, :, (step - 1) * d:step * d]
+                if low.data_ptr() != pred.data_ptr() and step < h - 1:
+                    low[:, step * d:(step + 1) * d].copy_(new.view(b * n, d))
             return pred.view(b, n, h, d)
 
         return rollout
