@@ -23,6 +23,7 @@ STAGES = [
     "pdejepa.data.cli",
     "pdejepa.train.cli",
     "pdejepa.eval.cli",
+    "pdejepa.reproduce.cli",
 ]
 
 

@@ -102,14 +102,18 @@ def add_parser(sub) -> None:
     c.add_argument("b", help="results directory (or results.json) B")
     c.set_defaults(func=run_compare)
 
-    rl = sub.add_parser("rl", help="train the PPO / SAC baselines (stable-baselines3) on the transport PDE")
+    rl = sub.add_parser("rl", help="train the PPO / SAC baselines (stable-baselines3) on either problem")
     rsub = rl.add_subparsers(dest="rl_command", metavar="ACTION", required=True)
-    t = rsub.add_parser("train", help="train a policy on pdejepa/Transport1D-v0 as the Gym's examples do",
-                        description="MlpPolicy with stable-baselines3's defaults on the normalised env (the Gym's "
-                        "examples: 1e6 timesteps); saved as safetensors weights + JSON, evaluated with "
-                        "`pdejepa evaluate --problem transport1d --controller ppo --checkpoint DIR`.")
+    t = rsub.add_parser("train", help="train a policy on the problem's gymnasium env as the Gym's examples do",
+                        description="MlpPolicy with stable-baselines3's defaults, actions in [-1, 1] (the Gym's "
+                        "examples: 2e5 timesteps on the cavity, 1e6 on the transport PDE); saved as safetensors "
+                        "weights + JSON, evaluated with `pdejepa evaluate --controller ppo --checkpoint DIR`.")
+    t.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
     t.add_argument("--algo", required=True, choices=("ppo", "sac"))
-    t.add_argument("--timesteps", type=float, default=1e6, help="env steps (default 1e6, the Gym's examples')")
+    t.add_argument("--initial", choices=("gym-seeded", "zero"), default="gym-seeded",
+                   help="episodes from the Gym's seeded initial states (default) or the quiescent cavity (zero)")
+    t.add_argument("--timesteps", type=float, default=None,
+                   help="env steps (default the Gym's examples': 2e5 on ns2d, 1e6 on transport1d)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True, type=Path, help="policy directory")
     t.set_defaults(func=run_rl_train)
@@ -176,12 +180,16 @@ def run_evaluate(args) -> int:
     return 0
 
 
+RL_TIMESTEPS = {"ns2d": 2e5, "transport1d": 1e6}  # the Gym's example scripts' budgets
+
+
 def run_rl_train(args) -> int:
     from pdejepa.eval.rl import train_policy
 
-    if not float(args.timesteps).is_integer():
-        raise ValueError(f"--timesteps must be a whole number, got {args.timesteps}")
-    out = train_policy(args.algo, int(args.timesteps), args.seed, args.out)
+    timesteps = args.timesteps if args.timesteps is not None else RL_TIMESTEPS[args.problem]
+    if not float(timesteps).is_integer():
+        raise ValueError(f"--timesteps must be a whole number, got {timesteps}")
+    out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
     print(json.dumps(json.loads((out / "policy.json").read_text()), indent=2))
     return 0
 

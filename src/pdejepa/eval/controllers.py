@@ -65,3 +65,17 @@ class ReplayController(Controller):
 
     def act(self, measurement, t, mask=None):
         return np.full(self.n_episodes, self.target.actions[t])
+
+
+class RecordedController(Controller):
+    """Plays back recorded actions (B, T), one per native step: re-simulates the episodes of a
+    results.json through the plant (its fields are not stored, only its actions)."""
+
+    name = "recorded"
+    stride = 1
+
+    def __init__(self, actions: np.ndarray, problem: Problem) -> None:
+        self.actions, self.problem = np.asarray(actions, dtype=np.float64), problem
+
+    def act(self, measurement, t, mask=None):
+        return self.actions[:, t]

@@ -13,7 +13,7 @@ from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.problems import DEFAULT, Problem, get_problem
 
-BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal")
+BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal", "ppo", "sac")
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
 PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
@@ -81,6 +81,9 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         controller = PolicyController(checkpoint)
         if controller.name != name:
             raise ValueError(f"{checkpoint} holds a {controller.name} policy, not {name}")
+        if controller.problem.name != problem.name:
+            raise ValueError(f"{checkpoint} is a policy of {controller.problem.name}, not of {problem.name} "
+                             f"(pass --problem {controller.problem.name})")
         return controller
     if name == "replay":
         return ReplayController(problem)

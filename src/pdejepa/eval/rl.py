@@ -1,10 +1,18 @@
-"""PPO and SAC baselines for the transport PDE (stable-baselines3), trained as the Gym's examples
-train them (``transport1Dppo.py``, ``transport1Dsac.py``: ``MlpPolicy`` with the library's
-defaults on the normalised env, 1e6 timesteps there), and run as ordinary evaluation controllers.
+"""PPO and SAC baselines (stable-baselines3) for both problems, trained as PDE Control Gym's
+examples train them (``MlpPolicy`` with the library's defaults: the cavity's ``NS2Dppo.py`` /
+``NS2Dsac.py`` with 2e5 timesteps, the transport's ``transport1Dppo.py`` / ``transport1Dsac.py``
+with 1e6 there), and run as ordinary evaluation controllers.
+
+Every policy acts in [-1, 1]: the transport env's normalised action (U = 20 a), and the cavity's
+lid speed rescaled by gymnasium's ``RescaleAction`` (SB3's Gaussian policies start at 0; on
+[0, 4] they learn a lid near 0). Episodes start from the Gym's seeded initial states
+(``gym-seeded``) or, for the cavity, from the quiescent one (``zero``, the Gym's published
+protocol).
 
 A trained policy is saved as its network weights in safetensors plus JSON metadata (algorithm,
-timesteps, seed, versions, training time): never stable-baselines3's zip, whose loader unpickles.
-Loading rebuilds the same default policy and loads the weights into it.
+problem, initial-state protocol, timesteps, seed, versions, training time): never
+stable-baselines3's zip, whose loader unpickles. Loading rebuilds the same default policy and
+loads the weights into it.
 """
 
 from __future__ import annotations
@@ -17,12 +25,14 @@ import torch
 
 from pdejepa import files
 from pdejepa.eval.controllers import Controller
-from pdejepa.problems.transport1d import TRANSPORT1D
+from pdejepa.problems import get_problem
 
 ALGORITHMS = ("ppo", "sac")
-ENV_ID = "pdejepa/Transport1D-v0"  # the normalised action a = U / 20, as the Gym's RL examples use
+INITIALS = ("gym-seeded", "zero")
 WEIGHTS, META = "policy.safetensors", "policy.json"
 FORMAT = "pdejepa-rl-policy"
+# per problem: the env id, and the native steps one env step holds its action
+ENVS = {"ns2d": ("pdejepa/NavierStokes2D-v0", 1), "transport1d": ("pdejepa/Transport1D-v0", None)}
 
 
 def _algorithm(name: str):
@@ -33,25 +43,49 @@ def _algorithm(name: str):
     return getattr(stable_baselines3, name.upper())
 
 
-def _make(name: str, seed: int):
+def make_env(problem: str, initial: str = "gym-seeded"):
+    """The problem's gymnasium env with actions in [-1, 1], starting from ``initial`` states."""
     import gymnasium as gym
 
-    import pdejepa.envs  # noqa: F401  (registers the env)
+    import pdejepa.envs  # noqa: F401  (registers the envs)
 
-    env = gym.make(ENV_ID)
-    return _algorithm(name)("MlpPolicy", env, seed=seed, verbose=0, device="cpu")
+    if problem not in ENVS:
+        raise ValueError(f"no RL env for problem {problem!r}; expected one of {tuple(ENVS)}")
+    if initial not in INITIALS:
+        raise ValueError(f"unknown initial-state protocol {initial!r}; expected one of {INITIALS}")
+    if initial == "zero" and problem != "ns2d":
+        raise ValueError("the zero initial state is the cavity's protocol; the transport PDE starts from u0 = c")
+    env = gym.make(ENVS[problem][0])
+    if problem == "ns2d":
+        env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    if initial == "zero":
+        class ZeroStart(gym.Wrapper):
+            """Every episode from the quiescent cavity (zero velocity and pressure)."""
+
+            def reset(self, *, seed=None, options=None):
+                zero = np.zeros(self.observation_space.shape)
+                return self.env.reset(seed=seed, options={**(options or {}), "initial_fields": zero})
+
+        env = ZeroStart(env)
+    return env
 
 
-def train_policy(name: str, timesteps: int, seed: int, out: str | Path) -> Path:
-    """Train ``name`` (ppo or sac) for ``timesteps`` env steps on the normalised env and save
-    its policy to ``out`` (a directory, refused when it holds a policy already)."""
+def _make(name: str, seed: int, problem: str, initial: str):
+    return _algorithm(name)("MlpPolicy", make_env(problem, initial), seed=seed, verbose=0, device="cpu")
+
+
+def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem: str = "transport1d",
+                 initial: str = "gym-seeded") -> Path:
+    """Train ``name`` (ppo or sac) for ``timesteps`` env steps on ``problem``'s env (actions in
+    [-1, 1], episodes from ``initial`` states) and save its policy to ``out`` (a directory,
+    refused when it holds a policy already)."""
     if timesteps < 1:
         raise ValueError(f"timesteps must be >= 1, got {timesteps}")
     out = Path(out)
     if (out / META).exists():
         raise FileExistsError(f"{out} holds a trained policy already; choose another --out")
     with files.exclusive(out, "RL policy"):
-        model = _make(name, seed)
+        model = _make(name, seed, problem, initial)
         tic = time.perf_counter()
         model.learn(total_timesteps=int(timesteps))
         seconds = time.perf_counter() - tic
@@ -61,7 +95,8 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path) -> Path:
         save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, out / WEIGHTS)
         import stable_baselines3
 
-        files.write_json(out / META, {"format": FORMAT, "algorithm": name, "env": ENV_ID, "timesteps": int(timesteps),
+        files.write_json(out / META, {"format": FORMAT, "algorithm": name, "problem": problem, "initial": initial,
+                                      "env": ENVS[problem][0], "timesteps": int(timesteps),
                                       "seed": seed, "train_seconds": seconds, "torch_threads": torch.get_num_threads(),
                                       "stable_baselines3": stable_baselines3.__version__,
                                       "weights_sha256": files.sha256_file(out / WEIGHTS)})
@@ -81,23 +116,27 @@ def load_policy(path: str | Path):
         raise ValueError(f"{path / WEIGHTS} does not match the hash in {META}: the policy is corrupt")
     from safetensors.torch import load_file
 
-    policy = _make(meta["algorithm"], int(meta.get("seed", 0))).policy
+    # policies written before the cavity had RL baselines are the transport's, from seeded states
+    meta = {"problem": "transport1d", "initial": "gym-seeded", **meta}
+    policy = _make(meta["algorithm"], int(meta.get("seed", 0)), meta["problem"], meta["initial"]).policy
     policy.load_state_dict(load_file(path / WEIGHTS))
     policy.set_training_mode(False)
     return policy, meta
 
 
 class PolicyController(Controller):
-    """A trained policy acting on the measured state, deterministically (its mean action)."""
-
-    problem = TRANSPORT1D
-    stride = TRANSPORT1D.hold
+    """A trained policy acting on the measured state, deterministically (its mean action), every
+    env step (the cavity's: each native step, as the Gym's agents act)."""
 
     def __init__(self, path: str | Path) -> None:
         self.policy, self.meta = load_policy(path)
         self.name = self.meta["algorithm"]
+        self.problem = get_problem(self.meta["problem"])
+        self.stride = ENVS[self.problem.name][1] or self.problem.hold
 
     def act(self, measurement, t, mask=None):
-        obs = np.asarray(measurement, dtype=np.float32)[..., 0]  # the env's observation: u, float32
+        obs = np.asarray(measurement, dtype=np.float32)
+        obs = obs.reshape((obs.shape[0],) + self.policy.observation_space.shape)  # the env's observation
         a, _ = self.policy.predict(obs, deterministic=True)
-        return np.asarray(a, dtype=np.float64).reshape(-1) * self.problem.action_high  # U = 20 a
+        a = np.clip(np.asarray(a, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        return self.problem.action_center + self.problem.action_half_range * a  # [-1, 1] -> the problem's box

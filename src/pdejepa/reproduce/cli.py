@@ -1,0 +1,191 @@
+"""``pdejepa reproduce``: every table and figure of the paper in one command, ours beside the paper's.
+
+Writes DIR/REPORT.md (each section's tables and figures, each number with its 95% t interval,
+the command that reruns it, a header with the machine, torch version, date, checkpoint id and
+each run's wall time), DIR/figures/*.png, DIR/runs/<name>/results.json (the evaluate format) and
+DIR/paper_vs_ours.csv. Runs already done with the same configuration are reused.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import io
+import os
+import platform
+import time
+from pathlib import Path
+
+from pdejepa import files
+from pdejepa.eval.quickstart import CHECKPOINTS, DEFAULT_CHECKPOINT
+from pdejepa.reproduce.runs import RunStore, configuration
+from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings
+
+REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
+POLICIES = CHECKPOINTS / "rl"
+QUICK_RL_STEPS = {"ppo": 256, "sac": 64}  # --quick: exercises RL training end to end, trains nothing useful
+FULL_RL_STEPS = {"ppo": 200_000, "sac": 10_000}  # the Gym's 2e5 for PPO; SAC cut to fit a 2-core machine
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="every table and figure of the paper, ours beside the paper's",
+                       description="Run every evaluation of the paper's sections (reusing those already done "
+                       "with the same configuration) and write DIR/REPORT.md, DIR/figures, DIR/runs and "
+                       "DIR/paper_vs_ours.csv.")
+    p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="world model (default: the committed cpu one)")
+    p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output directory (default out/reproduce)")
+    p.add_argument("--quick", action="store_true",
+                   help="2 seeds, 64 MPPI samples, a 3-step optimiser, briefly trained RL policies: every "
+                   "section end to end in minutes (any checkpoint, the tiny one included)")
+    p.add_argument("--only", default=None, metavar="SECTION,...", help=f"some of: {', '.join(SECTIONS)}")
+    p.add_argument("--data", type=Path, default=None,
+                   help="the training corpus, for the action-space audit (default data/paper.h5 when present)")
+    p.add_argument("--policies", type=Path, default=None,
+                   help=f"directory of the RL policies {{ppo,sac}}-{{zero,gym-seeded}} (default {POLICIES})")
+    p.add_argument("--retrain-rl", action="store_true",
+                   help="train the PPO and SAC policies anew into DIR/rl first (PPO 2e5 timesteps, SAC 1e4)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
+                   help="the latent planners' precision (default auto; results.json records it)")
+    p.set_defaults(func=run_reproduce)
+
+
+def selected(only: str | None) -> list[str]:
+    if only is None:
+        return list(SECTIONS)
+    keys = [k.strip() for k in only.split(",") if k.strip()]
+    unknown = [k for k in keys if k not in SECTIONS]
+    if unknown or not keys:
+        raise ValueError(f"--only: unknown sections {unknown or only!r}; expected some of {', '.join(SECTIONS)}")
+    return [k for k in SECTIONS if k in keys]
+
+
+def planned_runs(settings: Settings, keys: list[str]) -> list:
+    """(name, evaluation) of the chosen sections, each once, with the optimum runs they score
+    regret against first (taken from any section)."""
+    every = {}
+    for key in SECTIONS:
+        for name, ev in SECTIONS[key][0](settings):
+            if name in every and configuration(every[name]) != configuration(ev):
+                raise AssertionError(f"two sections plan run {name} differently")
+            every[name] = ev
+    chosen = {name: every[name] for key in keys for name, _ in SECTIONS[key][0](settings)}
+    needed = {ev.optimum for ev in chosen.values() if ev.optimum is not None}
+    first = [(n, every[n]) for n in sorted(needed)]
+    return first + [(n, ev) for n, ev in chosen.items() if n not in needed]
+
+
+def train_policies(out: Path, steps: dict[str, int]) -> Path:
+    """PPO and SAC under both protocols into ``out`` (kept when already there)."""
+    from pdejepa.eval.rl import INITIALS, META, train_policy
+
+    for algo, n in steps.items():
+        for initial in INITIALS:
+            d = out / f"{algo}-{initial}"
+            if not (d / META).is_file() or files.read_json(d / META)["timesteps"] != n:
+                if (d / META).is_file():
+                    for f in d.iterdir():
+                        f.unlink()
+                train_policy(algo, n, 0, d, problem="ns2d", initial=initial)
+    return out
+
+
+def machine() -> str:
+    import torch
+
+    from pdejepa.eval.latent import cpu_has_amx_bf16
+
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (f"{cpu}, {cores} cores{' with AMX-BF16' if cpu_has_amx_bf16() else ''}; Python "
+            f"{platform.python_version()}, torch {torch.__version__}, torch threads {torch.get_num_threads()}")
+
+
+def side_by_side(rows: list[Row]) -> Section:
+    sec = Section("side-by-side", "8. Side by side: every number the paper reports")
+    body = []
+    for r in rows:
+        verdict = {True: "yes", False: "no", None: "—"}[r.at_least_as_good]
+        ours = "n/a" if r.ours is None else f"{r.ours:.5g}"
+        diff = "" if r.ours is None else f"{r.ours - r.paper:+.4g}"
+        body.append([r.section, r.quantity, f"{r.paper:.5g}", ours, diff, verdict])
+    from pdejepa.reproduce.sections import table
+
+    sec.lines += table(["section", "quantity", "paper", "ours", "ours − paper", "at least as good"], body)
+    wins = sum(r.at_least_as_good is True for r in rows)
+    losses = sum(r.at_least_as_good is False for r in rows)
+    sec.lines += ["", f"At least as good as the paper on {wins} numbers, worse on {losses}, "
+                  f"{len(rows) - wins - losses} without a direction."]
+    return sec
+
+
+def write_csv(path: Path, rows: list[Row]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["section", "quantity", "paper", "ours", "ours_minus_paper", "at_least_as_good"])
+    for r in rows:
+        w.writerow([r.section, r.quantity, r.paper, "" if r.ours is None else r.ours,
+                    "" if r.ours is None else r.ours - r.paper,
+                    "" if r.at_least_as_good is None else r.at_least_as_good])
+    files.write_text(path, buf.getvalue())
+
+
+def report_text(args, settings: Settings, sections: list[Section], store: RunStore, seconds: float) -> str:
+    from pdejepa.eval.registry import load_model
+
+    model, _ = load_model(settings.checkpoint)
+    flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
+    head = [f"# pdejepa reproduce{' (quick)' if settings.quick else ''}", "",
+            f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+            f"- machine: {machine()}",
+            f"- checkpoint: `{settings.checkpoint}` (id {model.checkpoint_id[:16]}), RL policies `{settings.policies}`",
+            f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min "
+            f"(runs reused from earlier invocations count their own time below)",
+            f"- rerun: `pdejepa reproduce --checkpoint {settings.checkpoint} --out {args.out}{flags}`", ""]
+    body = []
+    for sec in sections:
+        body += [f"## {sec.title}", "", f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint "
+                 f"{settings.checkpoint} --out {args.out}{flags}`", ""]
+        body += sec.lines + [""]
+        body += [f"![{Path(f).stem}]({f})" for f in sec.figures] + [""]
+    runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
+             str(r.results.get("precision"))] for n, r in store.runs.items()]
+    from pdejepa.reproduce.sections import table
+
+    body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision"], runs)
+    return "\n".join(head + body) + "\n"
+
+
+def run_reproduce(args) -> int:
+    tic = time.perf_counter()
+    keys = selected(args.only)
+    data = args.data if args.data is not None else (Path("data/paper.h5") if Path("data/paper.h5").is_file() else None)
+    if data is not None and not data.is_file():
+        raise FileNotFoundError(f"--data {data}: no such corpus")
+    policies = args.policies
+    if args.retrain_rl or (args.quick and policies is None):
+        policies = train_policies(args.out / "rl", QUICK_RL_STEPS if args.quick else FULL_RL_STEPS)
+    settings = Settings(checkpoint=args.checkpoint, policies=policies or POLICIES, data=data, quick=args.quick,
+                        precision=args.precision)
+    plan = planned_runs(settings, keys)
+    fig_dir = args.out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    with files.exclusive(args.out, "reproduction"):
+        store = RunStore(args.out)
+        store.start(len(plan))
+        try:
+            results = {name: store.get(name, ev) for name, ev in plan}
+        finally:
+            store.close()
+        sections = [SECTIONS[k][1](settings, results, fig_dir) for k in keys]
+        rows = [r for s in sections for r in s.rows]
+        sections.append(side_by_side(rows))
+        write_csv(args.out / CSV, rows)
+        files.write_text(args.out / REPORT, report_text(args, settings, sections, store, time.perf_counter() - tic))
+    print(f"{args.out / REPORT}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
+          f"{len(plan)} runs ({sum(not r.reused for r in store.runs.values())} ran now)")
+    return 0

@@ -1,0 +1,109 @@
+"""The reproduction's evaluations, each in DIR/runs/<name>/, reused when already done.
+
+A run is an ordinary :class:`~pdejepa.eval.evaluation.Evaluation` (same results.json as
+``pdejepa evaluate``). Beside its results the store writes ``run.json``: the run's configuration
+(everything that decides the results: the evaluation's fields, the target's schedule hash, the
+checkpoint's and policy's weight hashes instead of their paths) and its wall time. A run whose
+results and identical configuration exist is reused, so a killed reproduction continues where
+it stopped; one with another configuration is rerun, never mixed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from pdejepa import files
+from pdejepa.eval import report
+from pdejepa.eval.evaluation import Evaluation, run_evaluation
+
+RUN_META = "run.json"
+
+
+def _weights_id(path: str | None):
+    """What identifies a policy's weights or a checkpoint's weights and probes (None without one)."""
+    if path is None:
+        return None
+    from pdejepa.checkpoint import read_meta
+    from pdejepa.eval.rl import META
+    from pdejepa.model.world_model import resolve_checkpoint
+
+    p = Path(path)
+    if (p / META).is_file():
+        return files.read_json(p / META)["weights_sha256"]
+    ckpt = resolve_checkpoint(p)
+    probes = {q.name: files.sha256_file(q) for q in sorted(ckpt.glob("probe-*.json"))}  # they hash their weights
+    return {"model": read_meta(ckpt)["model_sha256"], "probes": probes}
+
+
+def configuration(ev: Evaluation) -> dict:
+    """What decides ``ev``'s results, as JSON (paths replaced by what they hold)."""
+    out = {f.name: getattr(ev, f.name) for f in dataclasses.fields(ev)
+           if f.name not in ("target", "checkpoint", "optimum")}
+    out = {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in out.items()}
+    out["seeds"] = list(ev.seeds)
+    out["target"] = {"name": ev.target.name,
+                     "actions_sha256": hashlib.sha256(ev.target.actions.tobytes()).hexdigest()}
+    out["weights"] = _weights_id(ev.checkpoint)
+    out["optimum"] = None if ev.optimum is None else Path(ev.optimum).name  # a run of the same store
+    return files.json_safe(out)
+
+
+@dataclass
+class Run:
+    name: str
+    results: dict  # results.json as written
+    seconds: float  # wall time of the evaluation that wrote it
+    reused: bool
+
+
+class RunStore:
+    """DIR/runs: evaluations by name, reused or (re)run, one line each on stderr."""
+
+    def __init__(self, root: Path, progress: bool = True) -> None:
+        self.root = Path(root) / "runs"
+        self.progress = progress
+        self.runs: dict[str, Run] = {}
+        self._bar = None
+
+    def path(self, name: str) -> Path:
+        return self.root / name
+
+    def start(self, total: int) -> None:
+        """A progress bar over ``total`` runs, with an ETA."""
+        self._bar = tqdm(total=total, desc="reproduce", unit="run", disable=not self.progress)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+    def get(self, name: str, ev: Evaluation) -> dict:
+        """The results of ``ev`` under ``name``: the stored ones when their configuration is
+        ``ev``'s, else a fresh evaluation (replacing a run of another configuration)."""
+        if name in self.runs:
+            return self.runs[name].results
+        out, config = self.path(name), configuration(ev)
+        meta = out / RUN_META
+        reused = (out / report.RESULTS).is_file() and meta.is_file() and files.read_json(meta).get("config") == config
+        if reused:
+            results, seconds = report.load_results(out), float(files.read_json(meta)["seconds"])
+        else:
+            meta.unlink(missing_ok=True)  # a half-done rerun must not pass for the old configuration
+            tic = time.perf_counter()
+            if ev.optimum is not None:  # a run of this store, by name
+                ev = dataclasses.replace(ev, optimum=str(self.path(ev.optimum)))
+            run_evaluation(ev, out, force=True, plots=False, progress=False)
+            seconds = time.perf_counter() - tic
+            results = report.load_results(out)
+            files.write_json(meta, {"config": config, "seconds": seconds})
+        self.runs[name] = Run(name, results, seconds, reused)
+        line = f"{name}: {'reused' if reused else f'{seconds:.0f} s'} ({len(ev.seeds)} episodes)"
+        if self._bar is not None:
+            self._bar.update(1)
+            self._bar.write(line)
+        return results

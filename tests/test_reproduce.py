@@ -1,0 +1,130 @@
+"""`pdejepa reproduce`: the statistics against textbook values, the quick reproduction end to
+end on the tiny checkpoint (every section, table and figure), resuming, and every results.json
+it writes re-simulating exactly from its recorded actions."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from pdejepa import metrics
+from pdejepa.cli import main
+from pdejepa.problems import get_problem
+from pdejepa.reproduce.resimulate import resimulate
+from pdejepa.reproduce.sections import SECTIONS
+from pdejepa.stats import paired, t_interval
+
+# Student's sleep data (Cushny & Peebles; R's `sleep`): extra hours of sleep under two drugs,
+# the same ten patients. R: t.test(extra ~ group, paired = TRUE): t = -4.0621, df = 9,
+# p-value = 0.002833, 95% CI (-2.4598858, -0.7001142), mean difference -1.58.
+DRUG1 = [0.7, -1.6, -0.2, -1.2, -0.1, 3.4, 3.7, 0.8, 0.0, 2.0]
+DRUG2 = [1.9, 0.8, 1.1, 0.1, -0.1, 4.4, 5.5, 1.6, 4.6, 3.4]
+
+
+def test_t_interval_is_students_not_the_normal_approximation():
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0])
+    mean, half = t_interval(x)
+    assert mean == 5.5
+    assert half == pytest.approx(2.262157163 * x.std(ddof=1) / np.sqrt(10), rel=1e-9)  # t_{0.975, 9}
+    assert half > 1.96 * x.std(ddof=1) / np.sqrt(10) * 1.13  # the normal one is ~13% too narrow at n = 10
+    assert t_interval([3.0]) == (3.0, None)
+
+
+def test_paired_comparison_matches_the_textbook_sleep_data():
+    p = paired(DRUG1, DRUG2, higher_is_better=True)
+    assert p.n == 10 and p.mean == pytest.approx(-1.58)
+    assert p.mean - p.ci95 == pytest.approx(-2.4598858, abs=1e-7)
+    assert p.mean + p.ci95 == pytest.approx(-0.7001142, abs=1e-7)
+    assert p.p_value == pytest.approx(0.002833, abs=1e-6)
+    assert (p.a_wins, p.b_wins, p.ties) == (0, 9, 1)
+    assert paired(DRUG1, DRUG2, higher_is_better=False).a_wins == 9
+
+
+@pytest.fixture(scope="module")
+def quick(tiny_checkpoint, tiny_corpus, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "quick"
+    args = ["reproduce", "--quick", "--checkpoint", str(tiny_checkpoint), "--data", str(tiny_corpus),
+            "--out", str(out)]
+    assert main(args) == 0
+    return out, args
+
+
+def test_quick_reproduction_writes_every_section_table_and_figure(quick):
+    out, _ = quick
+    text = (out / "REPORT.md").read_text()
+    for n, title in enumerate(["Training curves", "Clean linear-reference table", "cost-scale frontier",
+                               "Native-reward comparison", "Aperiodic targets", "Fixed-KE regulation",
+                               "corruption diagnostic", "Side by side"], start=1):
+        assert f"## {n}. " in text and title in text, title
+    for fig in ("training", "masks", "frontier", "audit_A", "aperiodic_tracking", "reconstruction_A",
+                "regulation", "corruption"):
+        assert (out / "figures" / f"{fig}.png").stat().st_size > 1000, fig
+        assert f"(figures/{fig}.png)" in text, fig
+    for head in ("| controller | episodes | reward (ours) | reward (paper)", "| planner | reward | late field RMSE",
+                 "| controller | reward, Gym-seeded states", "| signal | planner | reward",
+                 "| controller | KE relative error (%)", "| measurement | fixed-field steady RMSE",
+                 "| section | quantity | paper | ours"):
+        assert head in text, head
+    assert "machine:" in text and "torch 2." in text and "checkpoint:" in text and "## Runs" in text
+    rows = list(csv.DictReader((out / "paper_vs_ours.csv").open()))
+    assert {r["section"] for r in rows} == set(SECTIONS) - {"training"}
+    for r in rows:  # ours − paper is what it says
+        if r["ours"]:
+            assert float(r["ours_minus_paper"]) == pytest.approx(float(r["ours"]) - float(r["paper"]))
+    # PPO and SAC were trained here (the quick budget) and evaluated under both protocols
+    for c in ("ppo", "sac"):
+        for initial in ("zero", "gym-seeded"):
+            res = json.loads((out / "runs" / "native" / f"{c}-{initial}-50" / "results.json").read_text())
+            assert res["controller"] == c and res["initial"] == initial
+    replay = json.loads((out / "runs" / "replay-10" / "results.json").read_text())
+    assert replay["summary"]["regret_to_optimum"]["mean"] is not None  # scored against the stored optimum
+
+
+def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(quick, capsys):
+    out, args = quick
+    before = {p: p.read_bytes() for p in (out / "runs").rglob("results.json")}
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "(0 ran now)" in capsys.readouterr().out
+    assert {p: p.read_bytes() for p in (out / "runs").rglob("results.json")} == before
+    assert main(args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]) == 0
+    assert "(3 ran now)" in capsys.readouterr().out
+    meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
+    assert meta["config"]["precision"] == "fp32"
+
+
+@pytest.mark.parametrize("run", ["replay-10", "ke-tracking-10", "native/ppo-zero-50", "native/optimal-zero-50",
+                                 "corruption/ke-regulate-noise-15", "aperiodic/B-ke-aperiodic"])
+def test_every_results_json_re_simulates_exactly(quick, run):
+    """Replay the recorded actions through the simulator from the same initial states and
+    recompute the reward and the field RMSEs."""
+    out, _ = quick
+    res = json.loads((out / "runs" / run / "results.json").read_text())
+    ep = resimulate(res)
+    target = get_problem("ns2d").make_plant().target(res["target"])
+    recorded = {e["seed"]: e for e in res["episodes"]}
+    for i, seed in enumerate(ep.seeds):
+        assert ep.returns[i] == recorded[seed]["native_reward"]
+        assert metrics.late_field_rmse(ep.fields[i], target.fields) == pytest.approx(recorded[seed]["late_field_rmse"],
+                                                                                     rel=1e-12)
+        assert metrics.final_field_rmse(ep.fields[i], target.fields) == pytest.approx(
+            recorded[seed]["final_field_rmse"], rel=1e-12)
+
+
+def test_a_cavity_policy_scores_in_evaluation_what_it_scores_in_its_env(quick):
+    """The PPO policy as an evaluation controller plays the episode it plays in the env it was
+    trained on (zero initial state), with the same return."""
+    from pdejepa.eval.rl import load_policy, make_env
+
+    out, _ = quick
+    policy, _ = load_policy(out / "rl" / "ppo-zero")
+    env = make_env("ns2d", "zero")
+    obs, _ = env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        a, _ = policy.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        obs, reward, done, _, _ = env.step(a)
+        total += reward
+    res = json.loads((out / "runs" / "native" / "ppo-zero-50" / "results.json").read_text())
+    assert res["episodes"][0]["native_reward"] == pytest.approx(total, rel=1e-6)
