@@ -128,3 +128,12 @@ def test_a_cavity_policy_scores_in_evaluation_what_it_scores_in_its_env(quick):
         total += reward
     res = json.loads((out / "runs" / "native" / "ppo-zero-50" / "results.json").read_text())
     assert res["episodes"][0]["native_reward"] == pytest.approx(total, rel=1e-6)
+
+
+def test_bad_reproduce_arguments_are_one_line_errors_before_anything_runs(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["reproduce", "--only", "linear,bogus", "--out", str(out)]) == 2
+    assert "unknown sections ['bogus']" in capsys.readouterr().err
+    assert main(["reproduce", "--only", "native", "--policies", str(tmp_path / "none"), "--out", str(out)]) == 2
+    assert "no RL policies ppo-gym-seeded" in capsys.readouterr().err
+    assert not (out / "runs").exists()

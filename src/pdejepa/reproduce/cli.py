@@ -166,15 +166,23 @@ def run_reproduce(args) -> int:
     data = args.data if args.data is not None else (Path("data/paper.h5") if Path("data/paper.h5").is_file() else None)
     if data is not None and not data.is_file():
         raise FileNotFoundError(f"--data {data}: no such corpus")
-    policies = args.policies
-    if args.retrain_rl or (args.quick and policies is None):
-        policies = train_policies(args.out / "rl", QUICK_RL_STEPS if args.quick else FULL_RL_STEPS)
-    settings = Settings(checkpoint=args.checkpoint, policies=policies or POLICIES, data=data, quick=args.quick,
-                        precision=args.precision)
-    plan = planned_runs(settings, keys)
-    fig_dir = args.out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(parents=True, exist_ok=True)
     with files.exclusive(args.out, "reproduction"):
+        policies = args.policies
+        if args.retrain_rl or (args.quick and policies is None):
+            policies = train_policies(args.out / "rl", QUICK_RL_STEPS if args.quick else FULL_RL_STEPS)
+        settings = Settings(checkpoint=args.checkpoint, policies=policies or POLICIES, data=data, quick=args.quick,
+                            precision=args.precision)
+        if "native" in keys:  # before hours of other runs
+            from pdejepa.eval.rl import INITIALS, META
+
+            missing = [f"{a}-{i}" for a in ("ppo", "sac") for i in INITIALS if not (settings.policies / f"{a}-{i}" / META).is_file()]
+            if missing:
+                raise FileNotFoundError(f"no RL policies {', '.join(missing)} in {settings.policies}: pass --policies DIR, "
+                                        "or --retrain-rl to train them")
+        plan = planned_runs(settings, keys)
+        fig_dir = args.out / "figures"
+        fig_dir.mkdir(exist_ok=True)
         store = RunStore(args.out)
         store.start(len(plan))
         try:
