@@ -16,8 +16,8 @@ CK=src/pdejepa/checkpoints
 if [ "${REDO:-0}" = 1 ]; then
   pdejepa train --preset transport-cpu --out runs/transport-cpu --no-progress
   CKPT=runs/transport-cpu/latest
-  pdejepa rl train --algo ppo --timesteps 1e6 --seed 0 --out runs/transport-ppo
-  pdejepa rl train --algo sac --timesteps 3e4 --seed 0 --out runs/transport-sac
+  pdejepa rl train --problem transport1d --algo ppo --timesteps 1e6 --seed 0 --out runs/transport-ppo
+  pdejepa rl train --problem transport1d --algo sac --timesteps 3e4 --seed 0 --out runs/transport-sac
   CK=runs; PPO=runs/transport-ppo; SAC=runs/transport-sac
 else
   PPO=$CK/transport-ppo; SAC=$CK/transport-sac

@@ -64,7 +64,7 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
 def ppo(tmp_path_factory):
     """A PPO policy trained 2,048 steps (one rollout) through the command line."""
     out = tmp_path_factory.mktemp("ppo") / "policy"
-    assert main(["rl", "train", "--algo", "ppo", "--timesteps", "2048", "--out", str(out)]) == 0
+    assert main(["rl", "train", "--problem", "transport1d", "--algo", "ppo", "--timesteps", "2048", "--out", str(out)]) == 0
     return out
 
 
