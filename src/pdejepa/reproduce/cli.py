@@ -22,6 +22,7 @@ from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings
 
 REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
+PAPER_CORPUS = Path("data/paper.h5")  # the audit's corpus unless --data (`pdejepa data generate --preset paper`)
 POLICIES = CHECKPOINTS / "rl"
 QUICK_RL_STEPS = {"ppo": 256, "sac": 64}  # --quick: exercises RL training end to end, trains nothing useful
 FULL_RL_STEPS = {"ppo": 200_000, "sac": 10_000}  # the Gym's 2e5 for PPO; SAC cut to fit a 2-core machine
@@ -39,7 +40,8 @@ def add_parser(sub) -> None:
                    "section end to end in minutes (any checkpoint, the tiny one included)")
     p.add_argument("--only", default=None, metavar="SECTION,...", help=f"some of: {', '.join(SECTIONS)}")
     p.add_argument("--data", type=Path, default=None,
-                   help="the training corpus, for the action-space audit (default data/paper.h5 when present)")
+                   help="the training corpus, for the action-space audit (default data/paper.h5, generated when "
+                   "absent; --quick: a tiny corpus in DIR)")
     p.add_argument("--policies", type=Path, default=None,
                    help=f"directory of the RL policies {{ppo,sac}}-{{zero,gym-seeded}} (default {POLICIES})")
     p.add_argument("--retrain-rl", action="store_true",
@@ -87,6 +89,20 @@ def train_policies(out: Path, steps: dict[str, int]) -> Path:
                         f.unlink()
                 train_policy(algo, n, 0, d, problem="ns2d", initial=initial)
     return out
+
+
+def corpus(path: Path, preset_name: str) -> Path:
+    """The audit's training corpus at ``path``, generated from ``preset_name`` when absent
+    (the paper preset: ~2 minutes and 3.1 GiB on a 2-core CPU)."""
+    if not path.is_file():
+        import sys
+
+        from pdejepa.data.config import preset
+        from pdejepa.data.generate import generate
+
+        print(f"generating the {preset_name} corpus for the action-space audit: {path}", file=sys.stderr)
+        generate(preset(preset_name), path, progress=False)
+    return path
 
 
 def machine() -> str:
@@ -163,11 +179,13 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
 def run_reproduce(args) -> int:
     tic = time.perf_counter()
     keys = selected(args.only)
-    data = args.data if args.data is not None else (Path("data/paper.h5") if Path("data/paper.h5").is_file() else None)
-    if data is not None and not data.is_file():
-        raise FileNotFoundError(f"--data {data}: no such corpus")
+    if args.data is not None and not args.data.is_file():
+        raise FileNotFoundError(f"--data {args.data}: no such corpus")
     args.out.mkdir(parents=True, exist_ok=True)
     with files.exclusive(args.out, "reproduction"):
+        data = args.data
+        if data is None and "aperiodic" in keys:
+            data = corpus(args.out / "corpus-tiny.h5" if args.quick else PAPER_CORPUS, "tiny" if args.quick else "paper")
         policies = args.policies
         if args.retrain_rl or (args.quick and policies is None):
             policies = train_policies(args.out / "rl", QUICK_RL_STEPS if args.quick else FULL_RL_STEPS)

@@ -334,7 +334,7 @@ def build_aperiodic(s: Settings, runs: dict, fig_dir: Path) -> Section:
     from pdejepa.data.audit import audit
 
     sec = Section("aperiodic", "5. Aperiodic targets")
-    if s.data is not None:
+    if s.data is not None:  # the planner never sees the corpus: only the audit reads it
         a = audit(s.data, "A", out_dir=fig_dir)
         sec.figures.append("figures/audit_A.png")
         sec.lines.append(f"Action-space audit: pulse A's nearest of {a['n_train_traces']} training traces lies at action "
