@@ -100,8 +100,10 @@ def values(res: dict, key: str) -> np.ndarray:
     return np.array([e[key] for e in res["episodes"]], dtype=np.float64)
 
 
-def fmt(x: np.ndarray, digits: int = 3) -> str:
-    """mean ± t half-width (the half-width left out for one episode)."""
+def fmt(x: np.ndarray | None, digits: int = 3) -> str:
+    """mean ± t half-width (the half-width left out for one episode; — for no values)."""
+    if x is None:
+        return "—"
     mean, ci = t_interval(x)
     return f"{mean:.{digits}f}" if ci is None else f"{mean:.{digits}f} ± {ci:.{digits}f}"
 
@@ -124,8 +126,10 @@ def steady_action(res: dict) -> np.ndarray:
     return np.array([e["actions"] for e in res["episodes"]])[:, -STEADY:].mean(axis=1)
 
 
-def steady_field_rmse(res: dict) -> np.ndarray:
-    return np.array([e["field_rmse"] for e in res["episodes"]])[:, -STEADY:].mean(axis=1)
+def steady_field_rmse(res: dict) -> np.ndarray | None:
+    """Per episode: the field RMSE to the target's final field over the last 50 native steps, as
+    a fixed-goal evaluation records it (None for a run without a fixed goal)."""
+    return values(res, "steady_field_rmse") if "steady_field_rmse" in res["episodes"][0] else None
 
 
 def paired_line(a: dict, b: dict, key: str, higher: bool, label: str, digits: int = 3,
