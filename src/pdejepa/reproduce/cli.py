@@ -150,22 +150,32 @@ def write_csv(path: Path, rows: list[Row]) -> None:
     files.write_text(path, buf.getvalue())
 
 
+def _shown(path: Path) -> str:
+    """A path as the report prints it: relative to the working directory when inside it."""
+    p = Path(path).resolve()
+    return os.path.relpath(p) if p.is_relative_to(Path.cwd()) else str(p)
+
+
 def report_text(args, settings: Settings, sections: list[Section], store: RunStore, seconds: float) -> str:
     from pdejepa.eval.registry import load_model
 
     model, _ = load_model(settings.checkpoint)
+    shown = _shown(Path(settings.checkpoint))
     flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
     head = [f"# pdejepa reproduce{' (quick)' if settings.quick else ''}", "",
             f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
             f"- machine: {machine()}",
-            f"- checkpoint: `{settings.checkpoint}` (id {model.checkpoint_id[:16]}), RL policies `{settings.policies}`",
-            f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min "
-            f"(runs reused from earlier invocations count their own time below)",
-            f"- rerun: `pdejepa reproduce --checkpoint {settings.checkpoint} --out {args.out}{flags}`", ""]
+            f"- checkpoint: `{shown}` (id {model.checkpoint_id[:16]}), RL policies `{_shown(settings.policies)}`",
+            f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min; "
+            f"the runs' own wall times (below, reused ones from the invocation that ran them) sum to "
+            f"{sum(r.seconds for r in store.runs.values()) / 60:.1f} min",
+            f"- rerun: `pdejepa reproduce --checkpoint {shown} --out {args.out}{flags}`", ""]
     body = []
     for sec in sections:
-        body += [f"## {sec.title}", "", f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint "
-                 f"{settings.checkpoint} --out {args.out}{flags}`", ""]
+        body += [f"## {sec.title}", ""]
+        if sec.key in SECTIONS:
+            body += [f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint {shown} --out "
+                     f"{args.out}{flags}`", ""]
         body += sec.lines + [""]
         body += [f"![{Path(f).stem}]({f})" for f in sec.figures] + [""]
     runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
