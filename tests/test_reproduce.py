@@ -44,8 +44,8 @@ def test_paired_comparison_matches_the_textbook_sleep_data():
 @pytest.fixture(scope="module")
 def quick(tiny_checkpoint, tiny_corpus, tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce") / "quick"
-    args = ["reproduce", "--quick", "--checkpoint", str(tiny_checkpoint), "--data", str(tiny_corpus),
-            "--out", str(out)]
+    args = ["reproduce", "--quick", "--threads", "1", "--checkpoint", str(tiny_checkpoint), "--data",
+            str(tiny_corpus), "--out", str(out)]
     assert main(args) == 0
     return out, args
 
@@ -98,7 +98,8 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
                                  "corruption/ke-regulate-noise-15", "aperiodic/B-ke-aperiodic"])
 def test_every_results_json_re_simulates_exactly(quick, run):
     """Replay the recorded actions through the simulator from the same initial states and
-    recompute the reward and the field RMSEs."""
+    recompute the reward and the field RMSEs: bit for bit under the recording's thread count
+    (one, as the tests run)."""
     out, _ = quick
     res = json.loads((out / "runs" / run / "results.json").read_text())
     ep = resimulate(res)

@@ -154,3 +154,12 @@ def test_a_policy_of_one_problem_is_refused_for_the_other():
 
     with pytest.raises(ValueError, match="is a policy of transport1d, not of ns2d"):
         build_controller("ppo", str(CHECKPOINTS / "transport-ppo"), problem="ns2d")
+
+
+def test_without_the_rl_extra_rl_commands_say_what_to_install(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # as if not installed
+    assert main(["rl", "train", "--algo", "ppo", "--timesteps", "10", "--out", str(tmp_path / "p")]) == 2
+    assert "pip install -e '.[rl]'" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()

@@ -55,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command not in QUICK_COMMANDS:
             threads.apply(getattr(args, "threads", None))
         return int(args.func(args) or 0)
-    except (ValueError, OSError, Busy) as e:  # bad input, a file problem, a busy output
+    except (ValueError, OSError, Busy, ModuleNotFoundError) as e:  # bad input, a file problem, a busy output,
+        # an optional dependency not installed
         if os.environ.get("PDEJEPA_DEBUG"):
             raise
         print(f"pdejepa {args.command}: error: {e}", file=sys.stderr)

@@ -35,12 +35,20 @@ FORMAT = "pdejepa-rl-policy"
 ENVS = {"ns2d": ("pdejepa/NavierStokes2D-v0", 1), "transport1d": ("pdejepa/Transport1D-v0", None)}
 
 
+def stable_baselines3_module():
+    """The optional RL dependency, with the install line when it is absent."""
+    try:
+        import stable_baselines3
+    except ImportError:
+        raise ModuleNotFoundError("the PPO / SAC baselines need stable-baselines3: pip install -e '.[rl]' "
+                          "(or pip install 'pdejepa[rl]')") from None
+    return stable_baselines3
+
+
 def _algorithm(name: str):
     if name not in ALGORITHMS:
         raise ValueError(f"unknown RL algorithm {name!r}; expected one of {ALGORITHMS}")
-    import stable_baselines3
-
-    return getattr(stable_baselines3, name.upper())
+    return getattr(stable_baselines3_module(), name.upper())
 
 
 def make_env(problem: str, initial: str = "gym-seeded"):
@@ -93,7 +101,7 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
         from safetensors.torch import save_file
 
         save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, out / WEIGHTS)
-        import stable_baselines3
+        stable_baselines3 = stable_baselines3_module()
 
         files.write_json(out / META, {"format": FORMAT, "algorithm": name, "problem": problem, "initial": initial,
                                       "env": ENVS[problem][0], "timesteps": int(timesteps),

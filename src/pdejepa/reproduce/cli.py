@@ -48,6 +48,9 @@ def add_parser(sub) -> None:
                    help="train the PPO and SAC policies anew into DIR/rl first (PPO 2e5 timesteps, SAC 1e4)")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
                    help="the latent planners' precision (default auto; results.json records it)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: the idle cores at start-up); the simulator's pressure "
+                   "solve rounds differently under another thread count")
     p.set_defaults(func=run_reproduce)
 
 
@@ -202,8 +205,9 @@ def run_reproduce(args) -> int:
         settings = Settings(checkpoint=args.checkpoint, policies=policies or POLICIES, data=data, quick=args.quick,
                             precision=args.precision)
         if "native" in keys:  # before hours of other runs
-            from pdejepa.eval.rl import INITIALS, META
+            from pdejepa.eval.rl import INITIALS, META, stable_baselines3_module
 
+            stable_baselines3_module()
             missing = [f"{a}-{i}" for a in ("ppo", "sac") for i in INITIALS if not (settings.policies / f"{a}-{i}" / META).is_file()]
             if missing:
                 raise FileNotFoundError(f"no RL policies {', '.join(missing)} in {settings.policies}: pass --policies DIR, "
