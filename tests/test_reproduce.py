@@ -138,3 +138,26 @@ def test_bad_reproduce_arguments_are_one_line_errors_before_anything_runs(tmp_pa
     assert main(["reproduce", "--only", "native", "--policies", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert "no RL policies ppo-gym-seeded" in capsys.readouterr().err
     assert not (out / "runs").exists()
+
+
+def test_a_run_scored_against_an_optimum_reruns_when_the_optimum_does(tmp_path):
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.eval.optimal import OptimalConfig
+    from pdejepa.reproduce.runs import RunStore
+
+    target = get_problem("ns2d").make_plant().target("linear")
+
+    def runs(iterations):
+        store = RunStore(tmp_path, progress=False)
+        store.get("opt", Evaluation("optimal", target, (0,), optimal=OptimalConfig(iterations=iterations)))
+        store.get("c", Evaluation("constant-2.5", target, (0,), optimum="opt"))
+        return store.runs
+
+    first = runs(1)
+    assert not first["opt"].reused and not first["c"].reused
+    again = runs(1)
+    assert again["opt"].reused and again["c"].reused
+    changed = runs(2)
+    assert not changed["opt"].reused and not changed["c"].reused  # its regret is against the new optimum
+    regret = [r["c"].results["summary"]["regret_to_optimum"]["mean"] for r in (first, changed)]
+    assert regret[0] != regret[1]

@@ -50,7 +50,7 @@ def configuration(ev: Evaluation) -> dict:
     out["target"] = {"name": ev.target.name,
                      "actions_sha256": hashlib.sha256(ev.target.actions.tobytes()).hexdigest()}
     out["weights"] = _weights_id(ev.checkpoint)
-    out["optimum"] = None if ev.optimum is None else Path(ev.optimum).name  # a run of the same store
+    out["optimum"] = ev.optimum  # the name of a run of the same store (RunStore adds its configuration)
     return files.json_safe(out)
 
 
@@ -69,6 +69,7 @@ class RunStore:
         self.root = Path(root) / "runs"
         self.progress = progress
         self.runs: dict[str, Run] = {}
+        self.configs: dict[str, dict] = {}
         self._bar = None
 
     def path(self, name: str) -> Path:
@@ -88,6 +89,11 @@ class RunStore:
         if name in self.runs:
             return self.runs[name].results
         out, config = self.path(name), configuration(ev)
+        if ev.optimum is not None:  # regret is scored against it: its configuration decides these results too
+            if ev.optimum not in self.configs:
+                raise ValueError(f"run {name} needs the optimum run {ev.optimum} first")
+            config["optimum"] = {"run": ev.optimum, "config": self.configs[ev.optimum]}
+        self.configs[name] = config
         meta = out / RUN_META
         reused = (out / report.RESULTS).is_file() and meta.is_file() and files.read_json(meta).get("config") == config
         if reused:
