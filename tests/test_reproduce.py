@@ -161,3 +161,16 @@ def test_a_run_scored_against_an_optimum_reruns_when_the_optimum_does(tmp_path):
     assert not changed["opt"].reused and not changed["c"].reused  # its regret is against the new optimum
     regret = [r["c"].results["summary"]["regret_to_optimum"]["mean"] for r in (first, changed)]
     assert regret[0] != regret[1]
+
+
+def test_evaluate_runs_a_policy_as_controller_rl(quick, tmp_path, monkeypatch):
+    """`evaluate --controller rl --policy DIR` (the algorithm read from the policy) plays the
+    episodes the reproduction's PPO run played (on one thread, as it ran)."""
+    out, _ = quick
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert main(["evaluate", "--controller", "rl", "--policy", str(out / "rl" / "ppo-zero"), "--zero-initial",
+                 "--seeds", "0-1", "--no-plots", "--out", str(tmp_path / "rl")]) == 0
+    ours = json.loads((tmp_path / "rl" / "results.json").read_text())
+    ref = json.loads((out / "runs" / "native" / "ppo-zero-50" / "results.json").read_text())
+    assert [e["native_reward"] for e in ours["episodes"]] == [e["native_reward"] for e in ref["episodes"]]
+    assert [e["actions"] for e in ours["episodes"]] == [e["actions"] for e in ref["episodes"]]

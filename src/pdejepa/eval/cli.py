@@ -58,7 +58,9 @@ def add_parser(sub) -> None:
     p.add_argument("--controller", required=True,
                    help=f"the cavity's: one of {', '.join(CONTROLLERS)} or constant-X; transport1d's: "
                    f"{', '.join(PROBLEM_CONTROLLERS['transport1d'])} or constant-X")
-    p.add_argument("--checkpoint", default=None, help="world-model checkpoint (latent-MPPI controllers only)")
+    p.add_argument("--checkpoint", "--policy", dest="checkpoint", default=None,
+                   help="world-model checkpoint (latent-MPPI controllers), or a trained policy's directory "
+                   "(--controller rl|ppo|sac: `pdejepa rl train`)")
     p.add_argument("--target", default=None,
                    help="linear, A, B, C, FILE.npy or constant:X (default linear; constant:2.5 for *-regulate)")
     p.add_argument("--seeds", default="0-49", help="episode seeds, e.g. 0-49 (default)")

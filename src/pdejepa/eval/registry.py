@@ -13,11 +13,12 @@ from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.problems import DEFAULT, Problem, get_problem
 
-BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal", "ppo", "sac")
+RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the policy's JSON names
+BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal") + RL
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
 PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
-                       "transport1d": ("backstepping", "constant-0", "ppo", "sac", "true-mppi")
+                       "transport1d": ("backstepping", "constant-0", "true-mppi") + RL
                        + tuple(POINTS["transport1d"]) + (GENERIC,)}
 # The operating point whose cost the transport PDE's true-model MPPI optimises by default
 # (the JEPA controller's cost on the exact plant; --cost replaces it).
@@ -73,13 +74,13 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         from pdejepa.eval.backstepping import BacksteppingController
 
         return BacksteppingController()
-    if name in ("ppo", "sac"):
+    if name in RL:
         from pdejepa.eval.rl import PolicyController
 
         if checkpoint is None:
-            raise ValueError(f"controller {name} needs its trained policy: pass --checkpoint DIR (`pdejepa rl train`)")
+            raise ValueError(f"controller {name} needs its trained policy: pass --policy DIR (`pdejepa rl train`)")
         controller = PolicyController(checkpoint)
-        if controller.name != name:
+        if name != "rl" and controller.name != name:
             raise ValueError(f"{checkpoint} holds a {controller.name} policy, not {name}")
         if controller.problem.name != problem.name:
             raise ValueError(f"{checkpoint} is a policy of {controller.problem.name}, not of {problem.name} "
