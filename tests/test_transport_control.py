@@ -103,7 +103,7 @@ def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, t
     with pytest.raises(FileNotFoundError, match="no trained RL policy"):
         build_controller("ppo", str(tmp_path / "none"), problem=TRANSPORT)
     with pytest.raises(FileExistsError, match="holds a trained policy already"):
-        train_policy("ppo", 2048, 0, ppo)
+        train_policy("ppo", 2048, 0, ppo, "transport1d")
 
 
 def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():

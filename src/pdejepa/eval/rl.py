@@ -82,7 +82,7 @@ def _make(name: str, seed: int, problem: str, initial: str):
     return _algorithm(name)("MlpPolicy", make_env(problem, initial), seed=seed, verbose=0, device="cpu")
 
 
-def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem: str = "transport1d",
+def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem: str,
                  initial: str = "gym-seeded") -> Path:
     """Train ``name`` (ppo or sac) for ``timesteps`` env steps on ``problem``'s env (actions in
     [-1, 1], episodes from ``initial`` states) and save its policy to ``out`` (a directory,
