@@ -14,6 +14,16 @@ import numpy as np
 from scipy import stats
 
 
+def t_half_widths(rows, level: float = 0.95) -> np.ndarray:
+    """Per column of ``rows`` (episodes x ...): the half-width of the Student's t interval of the
+    mean over episodes (zeros for a single episode)."""
+    rows = np.asarray(rows, dtype=np.float64)
+    n = rows.shape[0]
+    if n < 2:
+        return np.zeros(rows.shape[1:])
+    return stats.t.ppf(0.5 + level / 2, n - 1) * rows.std(axis=0, ddof=1) / np.sqrt(n)
+
+
 def t_interval(x, level: float = 0.95) -> tuple[float, float | None]:
     """Mean and the half-width of its Student's t confidence interval (None for fewer than two
     values, or for non-finite ones)."""
@@ -23,8 +33,7 @@ def t_interval(x, level: float = 0.95) -> tuple[float, float | None]:
     mean = float(x.mean())
     if x.size < 2 or not np.isfinite(x).all():
         return mean, None
-    half = stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size)
-    return mean, float(half)
+    return mean, float(t_half_widths(x[:, None], level)[0])
 
 
 @dataclass(frozen=True)

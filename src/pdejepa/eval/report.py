@@ -11,6 +11,7 @@ from pdejepa import files, metrics
 from pdejepa.envs.targets import Target
 from pdejepa.eval.runner import Episodes
 from pdejepa.problems import PROBLEMS, Problem
+from pdejepa.stats import t_half_widths
 
 # metric -> True when higher is better (for paired win counts); the tracked observable's
 # (``late_OBS_rmse``, ``OBS_relative_error``: lower is better; ``final_OBS``: no direction) join them
@@ -142,9 +143,10 @@ def optimum_rewards(path: str | Path, target: str, initial: str) -> dict[int, fl
     return {r["seed"]: r["native_reward"] for r in res["episodes"]}
 
 
-def _band(ax, x, rows, label, color):
-    mean = rows.mean(axis=0)
-    ci = 1.96 * rows.std(axis=0, ddof=1) / np.sqrt(rows.shape[0]) if rows.shape[0] > 1 else 0 * mean
+def band(ax, x, rows, label, color):
+    """The episode mean of ``rows`` (episodes x len(x)) with its 95% Student's t band."""
+    rows = np.asarray(rows, dtype=np.float64)
+    mean, ci = rows.mean(axis=0), t_half_widths(rows)
     ax.plot(x, mean, color=color, label=label)
     ax.fill_between(x, mean - ci, mean + ci, color=color, alpha=0.25, linewidth=0)
 
@@ -165,7 +167,7 @@ def plot(out: Path, records: list[dict], target: Target, label: str, problem: Pr
     skip, name = problem.skip_frames, problem.tracked_label
     target_ke = problem.observable(problem.tracked)(target.fields)[skip:]
     ax.plot(t[skip:], target_ke, "k--", label=f"target {target.name}")
-    _band(ax, t[skip:], ke[:, skip:], label, "C0")
+    band(ax, t[skip:], ke[:, skip:], label, "C0")
     ax.set(xlabel="t", ylabel=name, title=f"{label}: {name} ({len(records)} episodes)")
     ax.set_ylim(0, 1.15 * max(target_ke.max(), float(np.percentile(ke[:, skip:], 99))))
     ax.legend()
@@ -174,7 +176,7 @@ def plot(out: Path, records: list[dict], target: Target, label: str, problem: Pr
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(t[1:], target.actions, "k--", label="target-generating")
-    _band(ax, t[1:], acts, f"{label} (executed)", "C1")
+    band(ax, t[1:], acts, f"{label} (executed)", "C1")
     margin = 0.025 * (problem.action_high - problem.action_low)
     ax.set(xlabel="t", ylabel=problem.action_label, ylim=(problem.action_low - margin, problem.action_high + margin),
            title=f"{label}: actions")

@@ -19,7 +19,7 @@ from pathlib import Path
 from pdejepa import files
 from pdejepa.eval.quickstart import CHECKPOINTS, DEFAULT_CHECKPOINT
 from pdejepa.reproduce.runs import RunStore, configuration
-from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings
+from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
 REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
 PAPER_CORPUS = Path("data/paper.h5")  # the audit's corpus unless --data (`pdejepa data generate --preset paper`)
@@ -132,8 +132,6 @@ def side_by_side(rows: list[Row]) -> Section:
         ours = "n/a" if r.ours is None else f"{r.ours:.5g}"
         diff = "" if r.ours is None else f"{r.ours - r.paper:+.4g}"
         body.append([r.section, r.quantity, f"{r.paper:.5g}", ours, diff, verdict])
-    from pdejepa.reproduce.sections import table
-
     sec.lines += table(["section", "quantity", "paper", "ours", "ours − paper", "at least as good"], body)
     wins = sum(r.at_least_as_good is True for r in rows)
     losses = sum(r.at_least_as_good is False for r in rows)
@@ -183,8 +181,6 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
         body += [f"![{Path(f).stem}]({f})" for f in sec.figures] + [""]
     runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
              str(r.results.get("precision"))] for n, r in store.runs.items()]
-    from pdejepa.reproduce.sections import table
-
     body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision"], runs)
     return "\n".join(head + body) + "\n"
 

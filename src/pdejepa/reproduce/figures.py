@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy import stats as st
 
 from pdejepa import files
+from pdejepa.eval.report import band
 from pdejepa.problems import get_problem
+from pdejepa.stats import t_half_widths
 
 NS2D = get_problem("ns2d")
 
@@ -22,19 +23,9 @@ def _plt():
     return plt
 
 
-def _half(rows: np.ndarray) -> np.ndarray:
-    """Per column: the 95% t half-width over rows (zero for one row)."""
-    n = rows.shape[0]
-    if n < 2:
-        return np.zeros(rows.shape[1:])
-    return st.t.ppf(0.975, n - 1) * rows.std(axis=0, ddof=1) / np.sqrt(n)
-
-
-def band(ax, x, rows, label, color, **kw):
-    rows = np.asarray(rows, dtype=np.float64)
-    m, h = rows.mean(axis=0), _half(rows)
-    ax.plot(x, m, color=color, label=label, **kw)
-    ax.fill_between(x, m - h, m + h, color=color, alpha=0.2, linewidth=0)
+def _ci(values: np.ndarray) -> float:
+    """The 95% t half-width of a mean over episodes (0 for one episode)."""
+    return float(t_half_widths(np.asarray(values)[:, None])[0])
 
 
 def _episodes(res: dict, key: str) -> np.ndarray:
@@ -56,10 +47,10 @@ def frontier(per_beta: dict, latent: dict, path: Path) -> Path:
     betas = np.array(sorted(per_beta))
     for ax, key, name in zip(axes, ("native_reward", "late_field_rmse"), ("mean reward", "late field RMSE")):
         rows = [_episodes(per_beta[b], key) for b in betas]
-        m, h = np.array([r.mean() for r in rows]), np.array([_half(r[:, None])[0] for r in rows])
+        m, h = np.array([r.mean() for r in rows]), np.array([_ci(r) for r in rows])
         ax.errorbar(betas, m, yerr=h, fmt="o-", color="C3", capsize=3, label="KE planning (β, 0.05)")
         lat = _episodes(latent, key)
-        lm, lh = lat.mean(), _half(lat[:, None])[0]
+        lm, lh = lat.mean(), _ci(lat)
         ax.axhline(lm, color="C0", ls="--", label="latent-L2 (0.05, 0.05)")
         ax.axhspan(lm - lh, lm + lh, color="C0", alpha=0.15)
         if 1 in per_beta:
@@ -149,7 +140,7 @@ def corruption(field_rows: dict, ke_rows: dict, path: Path) -> Path:
     labels = [k if k == "clean" else f"{k} {p}%" for k, p in field_rows]
     for ax, rows, name in ((axes[0], field_rows, "fixed-field steady RMSE"), (axes[1], ke_rows, "KE relative error (%)")):
         vals = list(rows.values())
-        ax.bar(range(len(vals)), [v.mean() for v in vals], yerr=[_half(v[:, None])[0] for v in vals], capsize=3,
+        ax.bar(range(len(vals)), [v.mean() for v in vals], yerr=[_ci(v) for v in vals], capsize=3,
                color=["C2"] + ["C1"] * (len(vals) - 1))
         ax.set_xticks(range(len(vals)), labels, rotation=30, fontsize=8)
         ax.set(ylabel=name)

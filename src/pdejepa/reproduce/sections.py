@@ -104,8 +104,8 @@ def fmt(x: np.ndarray | None, digits: int = 3) -> str:
     """mean ± t half-width (the half-width left out for one episode; — for no values)."""
     if x is None:
         return "—"
-    mean, ci = t_interval(x)
-    return f"{mean:.{digits}f}" if ci is None else f"{mean:.{digits}f} ± {ci:.{digits}f}"
+    m, ci = t_interval(x)
+    return f"{m:.{digits}f}" if ci is None else f"{m:.{digits}f} ± {ci:.{digits}f}"
 
 
 def mean(x) -> float:
