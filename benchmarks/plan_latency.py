@@ -61,15 +61,16 @@ def controller(model, n_episodes: int, precision: str, point: OperatingPoint):
     return ctrl, np.repeat(target.fields[None, 20], n_episodes, axis=0)
 
 
-def time_step(model, n_episodes: int, precision: str, repeats: int, point: OperatingPoint) -> float:
-    """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up)."""
+def time_step(model, n_episodes: int, precision: str, repeats: int, point: OperatingPoint) -> tuple[float, int]:
+    """Median seconds of one control step for ``n_episodes`` episodes (after a warm-up), and the
+    thread count the planner chose for it."""
     ctrl, fields = controller(model, n_episodes, precision, point)
     times = []
     for i in range(repeats + 1):
         tic = time.perf_counter()
         ctrl.act(fields, 2 * i)
         times.append(time.perf_counter() - tic)
-    return float(np.median(times[1:]))
+    return float(np.median(times[1:])), next(iter(ctrl.plan_threads.values()))
 
 
 def main() -> None:
@@ -88,13 +89,15 @@ def main() -> None:
     point = OperatingPoint(args.cost) if args.cost else OPERATING_POINTS[args.point]
     rows = {}
     for precision in ("fp32", "bf16"):
-        one = time_step(model, 1, precision, args.repeats, point)
-        many = time_step(model, args.episodes, precision, args.repeats, point)
+        one, one_threads = time_step(model, 1, precision, args.repeats, point)
+        many, many_threads = time_step(model, args.episodes, precision, args.repeats, point)
         rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
                            f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
-                           f"ms_per_step_{args.episodes}_batched": 1e3 * many}
-    ratio = {k: rows["bf16"][k] / rows["fp32"][k] for k in rows["fp32"] if not k.endswith("_batched")
-             or "episode_step" in k}  # one episode, and per episode-step batched
+                           f"ms_per_step_{args.episodes}_batched": 1e3 * many,
+                           "planning_threads_1_episode": one_threads,
+                           f"planning_threads_{args.episodes}_batched": many_threads}
+    ratio = {k: rows["bf16"][k] / rows["fp32"][k]  # one episode, and per episode-step batched
+             for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")}
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
                       "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
                       "cpu_has_amx_bf16": cpu_has_amx_bf16(),

@@ -46,3 +46,22 @@ def test_the_command_line_sets_a_passive_wait_before_torch_loads():
     out = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_WAIT_POLICY": "ACTIVE"},
                          capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "ACTIVE"  # the user's setting wins
+
+
+def test_fastest_picks_the_thread_count_whose_call_is_quickest_and_restores_the_setting():
+    import time
+
+    import torch
+
+    before = torch.get_num_threads()
+    seen = []
+
+    def call():  # slow under two threads, as a one-episode planning step under a passive wait
+        seen.append(torch.get_num_threads())
+        time.sleep(0.02 if torch.get_num_threads() == 2 else 0.001)
+
+    assert threads.fastest(call, [2, 1]) == 1
+    assert seen == [2, 2, 2, 1, 1, 1]  # one warm-up and two timed calls each
+    assert torch.get_num_threads() == before
+    seen.clear()
+    assert threads.fastest(call, [1, 1]) == 1 and seen == [1, 1, 1]  # a count is timed once

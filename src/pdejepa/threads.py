@@ -85,3 +85,23 @@ def apply(requested: int | None = None) -> int:
     n = choose_threads(requested)
     torch.set_num_threads(n)
     return n
+
+
+def fastest(call, counts: list[int], repeats: int = 2) -> int:
+    """The thread count in ``counts`` under which ``call()`` runs fastest (best of ``repeats``
+    timed calls after one warm-up each). Small GEMMs and elementwise ops (a one-episode planning
+    step: 512 candidate rows) wait on thread wake-ups under a passive wait policy and ran 1.6x
+    slower on two threads than on one here; large batches gain from every core. Measured, not
+    assumed: machines differ."""
+    best, best_time = counts[0], float("inf")
+    for n in dict.fromkeys(counts):
+        with torch_threads(n):
+            call()
+            elapsed = []
+            for _ in range(repeats):
+                tic = time.perf_counter()
+                call()
+                elapsed.append(time.perf_counter() - tic)
+        if min(elapsed) < best_time:
+            best, best_time = n, min(elapsed)
+    return best

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pdejepa import threads
 from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
@@ -72,6 +73,7 @@ class LatentMPPIController(Controller):
         self.stride = model.config.stride
         self.device = next(model.parameters()).device
         self.seed, self.precision = seed, resolve_precision(precision, self.device)
+        self.plan_threads: dict[tuple[int, int], int] = {}  # (episodes, process threads) -> planning threads
 
     @torch.inference_mode()
     def reset(self, target, n_episodes):
@@ -107,8 +109,19 @@ class LatentMPPIController(Controller):
     def _cost(self, t: int):
         """The planner's cost of control step t."""
         return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
+
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
+        # threads for this batch's steps: the faster of one and the process's count on a rollout
+        # of the nominal plan, measured at the batch's first step (the results do not depend on
+        # it: the kernels split rows, not sums, across threads); not on a GPU
+        key = (len(measurement), torch.get_num_threads())
+        if self.device.type != "cpu":
+            self.plan_threads[key] = key[1]
+        with threads.torch_threads(self.plan_threads.get(key)):
+            return self._act(measurement, t, mask, key)
+
+    def _act(self, measurement, t, mask, key):
         fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)
         m = None if mask is None else torch.as_tensor(mask, dtype=torch.float32, device=self.device)
         z = self.model.encode(fields, m)[:, None]  # (B, 1, D)
@@ -131,6 +144,10 @@ class LatentMPPIController(Controller):
             out = [block(candidates[i:i + step]) for i, block in blocks]
             return out[0] if len(out) == 1 else torch.cat(out)
 
-        result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
+        if key not in self.plan_threads:
+            nominal = self.plan[:, None].expand(-1, self.mppi.n_samples, -1).contiguous()
+            self.plan_threads[key] = threads.fastest(lambda: rollout(nominal), [key[1], 1])
+        with threads.torch_threads(self.plan_threads[key]):
+            result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
         return result.action.double().cpu().numpy()
