@@ -4,6 +4,11 @@ side. One control step = encode the measurement + R batched predictor rollouts +
 
     python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N] [--profile]
 
+``--floor`` also times the arithmetic alone: the predictor's layers (torch.nn.functional.linear +
+GELU on contiguous inputs: each step's full window, no sharing of the history slots) for three
+5-step rollouts of 512 candidates, with no encoding, cost or sampling: what one control step
+cannot go below on this CPU with torch's kernels.
+
 ``--profile`` also prints torch.profiler's table of the operators of ten fp32 one-episode
 control steps (where the time goes: the GEMMs against everything else).
 
@@ -27,6 +32,7 @@ from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
+from pdejepa.threads import torch_threads
 
 DEFAULT_CKPT = Path(__file__).resolve().parents[1] / "src" / "pdejepa" / "checkpoints" / "cpu"
 
@@ -73,6 +79,28 @@ def time_step(model, n_episodes: int, precision: str, repeats: int, point: Opera
     return float(np.median(times[1:])), next(iter(ctrl.plan_threads.values()))
 
 
+def time_floor(model, precision: str, repeats: int) -> float:
+    """Median seconds of the predictor's layers alone for one control step (see ``--floor``)."""
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    layers = [(m.weight.to(dtype), m.bias.to(dtype)) for m in model.predictor.net if isinstance(m, torch.nn.Linear)]
+    x = torch.randn(512, layers[0][0].shape[1], dtype=dtype)
+
+    def step() -> None:
+        with torch.no_grad():
+            for _ in range(MPPIConfig.iterations * MPPIConfig.horizon):
+                y = x
+                for i, (w, b) in enumerate(layers):
+                    y = torch.nn.functional.linear(y, w, b)
+                    y = torch.nn.functional.gelu(y) if i < len(layers) - 1 else y
+
+    times = []
+    for _ in range(repeats + 1):
+        tic = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - tic)
+    return float(np.median(times[1:]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None)
@@ -81,6 +109,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--point", default="ke-reward", choices=sorted(OPERATING_POINTS))
     ap.add_argument("--cost", default=None, help='time this cost string instead, e.g. "field:1 + action:0.05"')
+    ap.add_argument("--floor", action="store_true", help="also time the predictor's layers alone (1 episode)")
     ap.add_argument("--profile", action="store_true", help="also print the operator table of 10 fp32 steps")
     args = ap.parse_args()
     if args.threads:
@@ -96,6 +125,9 @@ def main() -> None:
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many,
                            "planning_threads_1_episode": one_threads,
                            f"planning_threads_{args.episodes}_batched": many_threads}
+        if args.floor:
+            with torch_threads(one_threads):
+                rows[precision]["ms_floor_1_episode_layers_only"] = 1e3 * time_floor(model, precision, args.repeats)
     ratio = {k: rows["bf16"][k] / rows["fp32"][k]  # one episode, and per episode-step batched
              for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")}
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,

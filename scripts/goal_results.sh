@@ -52,8 +52,24 @@ if [ "${WITH_SCREEN:-0}" = 1 ]; then  # tuning: seeds >= 100 and goals random:K,
   for c in "field:4 + latent:0.5" "field:8 + smooth:0.05"; do  # no better than field:4
     evaluate --controller latent-mppi --cost "$c" --seeds 100-104 --out "$S/t-$c"; late "$S/t-$c"
   done
+  # the sampling spread (sigma) with the weight: field:32 with sigma 0.2 is field-tracking
+  for c in "field:4|0.6" "field:4|0.4" "field:4|0.3" "field:4|0.2" "field:4|0.15" "field:8|0.2" "field:16|0.4" \
+           "field:16|0.3" "field:16|0.25" "field:16|0.2" "field:16|0.15" "field:16 + smooth:0.02|0.2" "field:32|0.2" \
+           "field:64|0.3" "field:64|0.2"; do  # cost|sigma
+    cost=${c%|*}; sigma=${c#*|}
+    for tgt in linear random:0 random:1; do
+      evaluate --controller latent-mppi --cost "$cost" --sigma "$sigma" --target $tgt --seeds 100-104 \
+        --out "$S/$cost-sigma$sigma-$tgt"; late "$S/$cost-sigma$sigma-$tgt"
+    done
+  done
+  evaluate --controller replay --seeds 100-104 --out $S/replay; late $S/replay
   for T in 0.03 0.1 0.3; do  # the reward cost's temperature
     evaluate --controller latent-mppi --cost reward --temperature $T --seeds 100-104 --out $S/reward-$T; late $S/reward-$T
+  done
+  for sg in 0.2 0.3 0.6 0.8 1.0; do  # and its sigma, from the Gym's initial states and from rest
+    evaluate --controller latent-mppi --cost reward --sigma $sg --seeds 100-104 --out $S/reward-sigma$sg
+    evaluate --controller latent-mppi --cost reward --sigma $sg --zero-initial --seeds 100-104 --out $S/reward-sigma$sg-zero
+    late $S/reward-sigma$sg $S/reward-sigma$sg-zero
   done
   for c in "field:4@5 + action:0.01" "field:16@5 + action:0.01" "field:16@5" "field:16@5 + smooth:0.05" \
            "field:64@5 + smooth:0.05"; do  # field-regulate (an action term pulls the lid towards 2)

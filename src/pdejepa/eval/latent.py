@@ -7,6 +7,8 @@ the goal-agnostic MPPI solver for an action, the goal entering only through the 
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import numpy as np
@@ -112,9 +114,9 @@ class LatentMPPIController(Controller):
 
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
-        # threads for this batch's steps: the faster of one and the process's count on a rollout
-        # of the nominal plan, measured at the batch's first step (the results do not depend on
-        # it: the kernels split rows, not sums, across threads); not on a GPU
+        # threads for this batch's steps: the faster of one and the process's count on one MPPI
+        # iteration, timed at the batch's first step (the results do not depend on it: the
+        # kernels split rows, not sums, across threads); not on a GPU
         key = (len(measurement), torch.get_num_threads())
         if self.device.type != "cpu":
             self.plan_threads[key] = key[1]
@@ -144,10 +146,15 @@ class LatentMPPIController(Controller):
             out = [block(candidates[i:i + step]) for i, block in blocks]
             return out[0] if len(out) == 1 else torch.cat(out)
 
-        if key not in self.plan_threads:
-            nominal = self.plan[:, None].expand(-1, self.mppi.n_samples, -1).contiguous()
-            self.plan_threads[key] = threads.fastest(lambda: rollout(nominal), [key[1], 1])
+        cost = self._cost(t)
+        if key not in self.plan_threads:  # one MPPI iteration with its own generator: nothing else moves
+            once = dataclasses.replace(self.mppi, iterations=1)
+
+            def trial():
+                solve(rollout, cost, self.plan, once, torch.Generator(self.device).manual_seed(0))
+
+            self.plan_threads[key] = threads.fastest(trial, [key[1], 1])
         with threads.torch_threads(self.plan_threads[key]):
-            result = solve(rollout, self._cost(t), self.plan, self.mppi, self.generator)
+            result = solve(rollout, cost, self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
         return result.action.double().cpu().numpy()

@@ -374,7 +374,7 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
     "ke-aperiodic": OperatingPoint("ke:1", temperature=0.004),
     "ke-regulate": OperatingPoint("ke:100", fixed=True, setpoint=0.232),
     "latent-regulate": OperatingPoint("latent:1@5 + action:0.01", fixed=True),
-    "field-tracking": OperatingPoint("field:4"),
+    "field-tracking": OperatingPoint("field:32", sigma=0.2),  # screened on seeds 100+, K < 100 (README)
     "field-reward": OperatingPoint("reward"),
     "field-regulate": OperatingPoint("field:16@5 + smooth:0.05", fixed=True),
 }
