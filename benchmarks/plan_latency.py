@@ -5,9 +5,10 @@ side. One control step = encode the measurement + R batched predictor rollouts +
     python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N] [--profile]
 
 ``--floor`` also times the arithmetic alone: the predictor's layers (torch.nn.functional.linear +
-GELU on contiguous inputs: each step's full window, no sharing of the history slots) for three
-5-step rollouts of 512 candidates, with no encoding, cost or sampling: what one control step
-cannot go below on this CPU with torch's kernels.
+GELU on contiguous inputs of each rollout step's width: its predicted latents and actions, the
+history's slots being projected once per control step) for three 5-step rollouts of 512
+candidates, with no encoding, cost, sampling or data movement: what one control step cannot go
+below on this CPU with torch's kernels.
 
 ``--profile`` also prints torch.profiler's table of the operators of ten fp32 one-episode
 control steps (where the time goes: the GEMMs against everything else).
@@ -82,16 +83,22 @@ def time_step(model, n_episodes: int, precision: str, repeats: int, point: Opera
 def time_floor(model, precision: str, repeats: int) -> float:
     """Median seconds of the predictor's layers alone for one control step (see ``--floor``)."""
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    cfg = model.config
     layers = [(m.weight.to(dtype), m.bias.to(dtype)) for m in model.predictor.net if isinstance(m, torch.nn.Linear)]
-    x = torch.randn(512, layers[0][0].shape[1], dtype=dtype)
+    # rollout step h reads min(h, K) predicted latents and K actions: the history's slots are
+    # projected once per control step (candidate_rollout), so they are left out here too
+    widths = [min(h, cfg.history) * cfg.latent_dim + cfg.history for h in range(MPPIConfig.horizon)]
+    first = [layers[0][0][:, -w:].contiguous() for w in widths]
+    inputs = [torch.randn(MPPIConfig.n_samples, w, dtype=dtype) for w in widths]
 
     def step() -> None:
         with torch.no_grad():
-            for _ in range(MPPIConfig.iterations * MPPIConfig.horizon):
-                y = x
-                for i, (w, b) in enumerate(layers):
-                    y = torch.nn.functional.linear(y, w, b)
-                    y = torch.nn.functional.gelu(y) if i < len(layers) - 1 else y
+            for _ in range(MPPIConfig.iterations):
+                for w, x in zip(first, inputs):
+                    y = torch.nn.functional.gelu(torch.nn.functional.linear(x, w, layers[0][1]))
+                    for i, (wi, bi) in enumerate(layers[1:]):
+                        y = torch.nn.functional.linear(y, wi, bi)
+                        y = torch.nn.functional.gelu(y) if i < len(layers) - 2 else y
 
     times = []
     for _ in range(repeats + 1):

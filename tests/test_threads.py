@@ -56,12 +56,15 @@ def test_fastest_picks_the_thread_count_whose_call_is_quickest_and_restores_the_
     before = torch.get_num_threads()
     seen = []
 
-    def call():  # slow under two threads, as a one-episode planning step under a passive wait
+    def call(slow_on):  # e.g. a one-episode planning step, slow on two threads under a passive wait
         seen.append(torch.get_num_threads())
-        time.sleep(0.02 if torch.get_num_threads() == 2 else 0.001)
+        time.sleep(0.02 if torch.get_num_threads() == slow_on else 0.002)
 
-    assert threads.fastest(call, [2, 1]) == 1
-    assert seen == [2, 2, 2, 1, 1, 1]  # one warm-up and two timed calls each
+    assert threads.fastest(lambda: call(2), [2, 1]) == 1
+    assert seen == [1] * 4 + [2] * 4  # fewest threads first; one warm-up and three timed calls each
     assert torch.get_num_threads() == before
+    assert threads.fastest(lambda: call(1), [2, 1]) == 2  # a large batch: more threads win
     seen.clear()
-    assert threads.fastest(call, [1, 1]) == 1 and seen == [1, 1, 1]  # a count is timed once
+    assert threads.fastest(lambda: call(0), [1, 2]) == 1  # a tie goes to fewer threads
+    seen.clear()
+    assert threads.fastest(lambda: call(0), [1, 1]) == 1 and seen == [1] * 4  # a count is timed once

@@ -87,14 +87,16 @@ def apply(requested: int | None = None) -> int:
     return n
 
 
-def fastest(call, counts: list[int], repeats: int = 2) -> int:
+def fastest(call, counts: list[int], repeats: int = 3, margin: float = 0.1) -> int:
     """The thread count in ``counts`` under which ``call()`` runs fastest (best of ``repeats``
-    timed calls after one warm-up each). Small GEMMs and elementwise ops (a one-episode planning
-    step: 512 candidate rows) wait on thread wake-ups under a passive wait policy and ran 1.6x
-    slower on two threads than on one here; large batches gain from every core. Measured, not
-    assumed: machines differ."""
-    best, best_time = counts[0], float("inf")
-    for n in dict.fromkeys(counts):
+    timed calls after one warm-up each); a larger count must beat a smaller one by ``margin``
+    (a near-tie goes to fewer threads: a timing at start-up is noisy, and a wrong larger count
+    costs more than a wrong smaller one here). Small GEMMs and elementwise ops (a one-episode
+    planning step: 512 candidate rows) wait on thread wake-ups under a passive wait policy and
+    ran 1.6x slower on two threads than on one here; large batches gain from every core.
+    Measured, not assumed: machines differ."""
+    best, best_time = None, float("inf")
+    for n in sorted(set(counts)):
         with torch_threads(n):
             call()
             elapsed = []
@@ -102,6 +104,6 @@ def fastest(call, counts: list[int], repeats: int = 2) -> int:
                 tic = time.perf_counter()
                 call()
                 elapsed.append(time.perf_counter() - tic)
-        if min(elapsed) < best_time:
+        if best is None or min(elapsed) < (1 - margin) * best_time:
             best, best_time = n, min(elapsed)
     return best

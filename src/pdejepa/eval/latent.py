@@ -153,7 +153,7 @@ class LatentMPPIController(Controller):
             def trial():
                 solve(rollout, cost, self.plan, once, torch.Generator(self.device).manual_seed(0))
 
-            self.plan_threads[key] = threads.fastest(trial, [key[1], 1])
+            self.plan_threads[key] = threads.fastest(trial, [1, key[1]])
         with threads.torch_threads(self.plan_threads[key]):
             result = solve(rollout, cost, self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
