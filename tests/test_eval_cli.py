@@ -86,6 +86,7 @@ def test_latent_controllers_run_end_to_end_with_the_tiny_checkpoint(tiny, tmp_pa
         res = json.loads((out / "results.json").read_text())
         assert res["checkpoint_id"] and res["corruption"]["missing"] == 0.1
         assert res["precision"] == "fp32" and res["mppi_samples"] == 32 and res["seeds"] == [0, 1]
+        assert res["planning_threads"] and set(res["planning_threads"]) <= set(range(1, (os.cpu_count() or 1) + 1))
         acts = np.array([e["actions"] for e in res["episodes"]])
         assert acts.shape == (2, 199) and acts.min() >= 0 and acts.max() <= 4
         # (that the planner follows its cost is tests/test_eval_latent.py's test_the_planner_follows_its_cost)

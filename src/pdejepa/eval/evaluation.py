@@ -94,6 +94,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
                    "mppi_seed": ev.mppi_seed, "mppi_samples": ev.mppi.n_samples,
                    "precision": getattr(controller, "precision", None),
+                   "planning_threads": sorted(set(getattr(controller, "plan_threads", {}).values())) or None,
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
