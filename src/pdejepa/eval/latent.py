@@ -8,7 +8,6 @@ the goal-agnostic MPPI solver for an action, the goal entering only through the 
 from __future__ import annotations
 
 import dataclasses
-
 from pathlib import Path
 
 import numpy as np
