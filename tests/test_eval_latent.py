@@ -194,18 +194,22 @@ def controller_with_precision(precision):
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_planning_threads_do_not_change_the_actions(precision):
-    """The controller times one and the process's thread count and plans with the faster; the
-    actions must be the same either way (committed checkpoint, KE probe, two steps)."""
+    """The controller plans with one thread or the process's count, whichever its first step
+    timed faster; the actions must be the same either way (committed checkpoint, KE probe, two
+    episodes, two steps; each count forced, so both are exercised whatever the timing says)."""
     from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
     from pdejepa.eval.registry import build_controller
     from pdejepa.threads import torch_threads
 
     actions = {}
-    for n in (1, 2):
+    for planning in (1, 2, None):  # None: the controller's own choice
         ctrl = build_controller("ke-tracking", str(DEFAULT_CHECKPOINT), mppi=MPPIConfig(n_samples=512),
                                 precision=precision)
         ctrl.reset(TARGET, 2)
-        with torch_threads(n):
-            actions[n] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(2, 0), 2 * i) for i in range(2)]
-            assert set(ctrl.plan_threads.values()) <= {1, n} and (2, n) in ctrl.plan_threads
+        with torch_threads(2):
+            if planning is not None:
+                ctrl.plan_threads[(2, 2)] = planning
+            actions[planning] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(2, 0), 2 * i) for i in range(2)]
+        assert ctrl.plan_threads[(2, 2)] in {1, 2}
     np.testing.assert_array_equal(actions[1], actions[2])
+    np.testing.assert_array_equal(actions[None], actions[1])

@@ -113,13 +113,8 @@ class LatentMPPIController(Controller):
 
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
-        # threads for this batch's steps: the faster of one and the process's count on one MPPI
-        # iteration, timed at the batch's first step (the results do not depend on it: the
-        # kernels split rows, not sums, across threads); not on a GPU
-        key = (len(measurement), torch.get_num_threads())
-        if self.device.type != "cpu":
-            self.plan_threads[key] = key[1]
-        with threads.torch_threads(self.plan_threads.get(key)):
+        key = (len(measurement), torch.get_num_threads())  # this batch, under the process's thread count
+        with threads.torch_threads(self.plan_threads.get(key)):  # the batch's choice (none yet: the process's)
             return self._act(measurement, t, mask, key)
 
     def _act(self, measurement, t, mask, key):
@@ -146,14 +141,18 @@ class LatentMPPIController(Controller):
             return out[0] if len(out) == 1 else torch.cat(out)
 
         cost = self._cost(t)
-        if key not in self.plan_threads:  # one MPPI iteration with its own generator: nothing else moves
+        if key not in self.plan_threads:
+            # at the batch's first step: the faster of one thread and the process's count on one
+            # MPPI iteration with its own generator (nothing else moves), kept for the batch's
+            # steps. Results do not depend on it (the kernels split rows, not sums, across
+            # threads; tests/test_eval_latent.py). On a GPU the process's count.
             once = dataclasses.replace(self.mppi, iterations=1)
 
             def trial():
                 solve(rollout, cost, self.plan, once, torch.Generator(self.device).manual_seed(0))
 
-            self.plan_threads[key] = threads.fastest(trial, [1, key[1]])
-        with threads.torch_threads(self.plan_threads[key]):
+            self.plan_threads[key] = threads.fastest(trial, [1, key[1]]) if self.device.type == "cpu" else key[1]
+        with threads.torch_threads(self.plan_threads[key]):  # already set but at the first step
             result = solve(rollout, cost, self.plan, self.mppi, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
         return result.action.double().cpu().numpy()
