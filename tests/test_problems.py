@@ -99,6 +99,22 @@ def test_the_transport_corpus_branches_share_their_prefix_and_actions_follow_the
     np.testing.assert_allclose(nxt, frames[:, 1:, :, 0], rtol=1e-5, atol=1e-4)
 
 
+def test_the_drift_and_random_gain_families_act_as_documented():
+    """drift: a small open-loop level, then backstepping; random_gain: a fresh gain every step."""
+    from pdejepa.data.transport_corpus import draw_policy
+
+    for seed in range(20):
+        g, o = draw_policy("drift", 50, np.random.default_rng(seed))
+        length = int(np.argmax(g > 0))
+        assert 6 <= length <= 15 and (g[:length] == 0).all() and (g[length:] == 1).all()
+        # the level is one value in [-3, 3]; the rest is the per-trajectory exploration noise (s0 <= 5)
+        assert abs(np.median(o[:length])) < 3 + 5 * 3
+        g, o = draw_policy("random_gain", 50, np.random.default_rng(seed))
+        assert (g >= 0).all() and (g <= 1.5).all() and len(np.unique(g)) == 50
+    levels = [np.mean(draw_policy("drift", 50, np.random.default_rng(s))[1][:6]) for s in range(400)]
+    assert abs(np.mean(levels)) < 0.5 and np.max(np.abs(levels)) < 3 + 5 * 2  # centred, small
+
+
 def test_the_transport_corpus_reads_back_with_its_problem(transport_corpus):
     ds = TrajectoryDataset(transport_corpus)
     assert ds.config.problem == "transport1d"

@@ -16,6 +16,12 @@ model: docs/transport_control.md).
 * ``feedback_gain``: a gain g ~ U(0.3, 1.5) around backstepping;
 * ``stabilise_destabilise``: alternating segments, feedback (g ~ U(0.8, 1.2)) for 5-15 steps and
   open loop at a constant ~ U(-10, 10) for 3-8, starting with either;
+* ``drift``: open loop at a small level ~ U(-3, 3) for the first L ~ U{6..15} steps, then
+  backstepping: the plant's own recirculation growth, which a planner's near-zero candidates
+  reach and feedback hides (the second corpus's model predicted decay there:
+  docs/transport_control.md);
+* ``random_gain``: feedback with a gain drawn afresh each step, g_k ~ U(0, 1.5), so that the
+  action's share of the state varies from step to step and the model must read it;
 
 each plus N(0, s0^2) per step, s0 ~ U(1, 5) per trajectory. Initial states: ``gym`` u0 = c,
 c ~ U(1, 10) as the Gym draws it; ``profile`` u0 = c + sum of three cosines a_j cos(j pi x +
@@ -57,6 +63,12 @@ def draw_policy(family: str, k: int, rng: np.random.Generator) -> tuple[np.ndarr
             o[start:start + length] += rng.uniform(2, 10) * rng.standard_normal(length)
     elif family == "feedback_gain":
         g[:] = rng.uniform(0.3, 1.5)
+    elif family == "drift":
+        length = int(rng.integers(6, 16))
+        o[:length] = rng.uniform(-3, 3)
+        g[length:] = 1.0
+    elif family == "random_gain":
+        g[:] = rng.uniform(0, 1.5, k)
     elif family == "stabilise_destabilise":
         first = int(rng.integers(2))
         closed = (np.arange(k) + first) % 2 == 0  # segment j is closed loop when closed[j]

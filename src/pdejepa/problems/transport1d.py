@@ -29,13 +29,13 @@ OBSERVABLES = {"l2": l2_norm, "u0": recirculation, "mean": spatial_mean}
 # The corpus's action families (docs/problems.md): open-loop signals, and feedback around the
 # backstepping law, which keeps the unstable plant's states in the range closed loops visit.
 FAMILIES = (
-    "piecewise_constant", "ramp", "noise_burst", "feedback_gain", "stabilise_destabilise",
+    "piecewise_constant", "ramp", "noise_burst", "feedback_gain", "stabilise_destabilise", "drift", "random_gain",
 )
 
 # The corpus presets (DataConfig settings): mostly feedback around backstepping (the states
 # closed loops visit), with open-loop signals that let the unstable plant grow.
-_CORPUS = dict(family_weights={"piecewise_constant": 1.0, "ramp": 1.0, "noise_burst": 2.0, "feedback_gain": 2.0,
-                               "stabilise_destabilise": 2.0},
+_CORPUS = dict(family_weights={"piecewise_constant": 1.0, "ramp": 1.0, "noise_burst": 1.5, "feedback_gain": 1.5,
+                               "stabilise_destabilise": 1.5, "drift": 2.0, "random_gain": 1.5},
                init_weights={"gym": 0.6, "profile": 0.4})
 CORPUS = {
     "paper": dict(n_trajectories=10_000, n_val=800, **_CORPUS),  # 9,200 train windows-rich trajectories
