@@ -1,5 +1,5 @@
 """The transport PDE's plant: the exact affine step map, the Gym's seeded u0 = c, the
-stabilisation goal u = 0 and the Gym's TunedReward1D."""
+stabilisation goal u = 0, the moving profiles track:K and the Gym's TunedReward1D."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import torch
 
 from pdejepa.envs import transport1d as tp
 from pdejepa.envs.targets import Target
+from pdejepa.envs.transport_targets import track_index, tracking_target
 from pdejepa.problems.plant import Plant
 from pdejepa.problems.transport1d import TRANSPORT1D
 
@@ -51,8 +52,12 @@ class TransportPlant(Plant):
                              "where the Gym truncates the episode")
 
     def target(self, spec: str) -> Target:
+        k = track_index(spec)
+        if k is not None:
+            return tracking_target(k, self.config)
         if spec not in TRANSPORT1D.targets:
-            raise ValueError(f"the transport problem's goal is one of {TRANSPORT1D.targets}, got {spec!r}")
+            raise ValueError(f"the transport problem's goal is one of {TRANSPORT1D.targets} or a moving profile "
+                             f"track:K (K an integer), got {spec!r}")
         n = TRANSPORT1D.n_steps
         fields, actions = np.zeros((n + 1,) + TRANSPORT1D.state_shape), np.zeros(n)
         fields.setflags(write=False)

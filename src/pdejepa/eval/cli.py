@@ -41,7 +41,13 @@ def operating_point(args) -> OperatingPoint | None:
     problem = get_problem(args.problem).name
     point = POINTS[problem].get(args.controller)
     if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
-        point = POINTS[problem][EXACT_POINT[problem]]
+        name = args.point or EXACT_POINT[problem]
+        if name not in POINTS[problem]:
+            raise ValueError(f"--point {name!r} is not one of {problem}'s operating points: {', '.join(POINTS[problem])}")
+        point = POINTS[problem][name]
+    elif args.point is not None:
+        raise ValueError("--point names the operating point of true-mppi on the transport PDE; "
+                         f"{args.controller} on {problem} has its own")
     if point is None:
         if any(v is not None for v in overrides) or args.readout != "clean":
             raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--readout apply to "
@@ -82,6 +88,9 @@ def add_parser(sub) -> None:
     p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
                    help="projected-gradient iterations of `optimal`")
     cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
+    cost.add_argument("--point", default=None, metavar="NAME",
+                      help="true-mppi on the transport PDE: the operating point whose cost and settings it uses "
+                      "(default stabilise-l2; e.g. track-field for a moving target)")
     cost.add_argument("--cost", default=None, metavar="SPEC",
                       help='a weighted sum of terms, e.g. "field:1 + action:0.05", "ke:100 + action:0.05", '
                       '"latent:1@5 + action:0.01", "reward" (docs/planning.md); required by latent-mppi')

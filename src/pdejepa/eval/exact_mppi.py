@@ -40,13 +40,21 @@ class ExactMPPI(PrivilegedController):
         super().reset(target, n_episodes)
         self.generator = torch.Generator().manual_seed(self.seed)
         self.plan = initial_plan(n_episodes, self.mppi, dtype=torch.float64)
-        fields = torch.as_tensor(np.array(target.fields[-1:]))  # a fixed goal: the target's final state
-        values = {}
+        fields = torch.as_tensor(np.array(target.fields), dtype=torch.float64)
+        if self.point.fixed:  # a fixed goal: the target's final state
+            fields = fields[-1:]
+        self.goals = {"field": fields.flatten(1)}
         for part in self.objective.needs("goal") - {"field"}:
             setpoint = self.point.setpoint
-            values[part] = torch.tensor([setpoint]) if setpoint is not None else \
-                torch.as_tensor(self.problem.observable(part)(fields.double()))
-        self.goal = Goal(fields=fields.reshape(1, -1)[0].double(), values={k: v.double()[0] for k, v in values.items()})
+            self.goals[part] = torch.tensor([setpoint], dtype=torch.float64) if setpoint is not None else \
+                torch.as_tensor(self.problem.observable(part)(fields))
+
+    def _goal(self, t: int) -> Goal:
+        """Control step t's goal: the fixed one, or the target's frames t + h, h = 1..H (clamped)."""
+        h = torch.arange(1, self.mppi.horizon + 1)
+        goal = {part: v[0] if self.point.fixed else v[(t + h).clamp(max=v.shape[0] - 1)]
+                for part, v in self.goals.items()}
+        return Goal(fields=goal.pop("field"), values=goal)
 
     def observe_state(self, state, t):
         self.state, self.t = torch.as_tensor(np.asarray(state, dtype=np.float64)), t
@@ -61,7 +69,7 @@ class ExactMPPI(PrivilegedController):
         return torch.stack(out, dim=2)[..., None]
 
     def act(self, measurement, t, mask=None):
-        cost = self.objective.bind(self.goal, self.readouts, self.stride, self.problem.a_ref)
+        cost = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
         result = solve(self._rollout, cost, self.plan, self.mppi, self.generator)
         self.plan = result.warm_start
         return result.action.numpy()

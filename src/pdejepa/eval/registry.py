@@ -18,7 +18,7 @@ BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal") +
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
 PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
-                       "transport1d": ("backstepping", "constant-0", "true-mppi") + RL
+                       "transport1d": ("backstepping", "constant-0", "replay", "true-mppi") + RL
                        + tuple(POINTS["transport1d"]) + (GENERIC,)}
 # The operating point whose cost the transport PDE's true-model MPPI optimises by default
 # (the JEPA controller's cost on the exact plant; --cost replaces it).

@@ -387,6 +387,9 @@ TRANSPORT_POINTS: dict[str, OperatingPoint] = {
                                    horizon=12),
     "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
                                     horizon=12),
+    # task 2b, a moving profile (track:K): the encoded target frames, or the decoded profile's error
+    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12),
+    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12),
 }
 POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)
