@@ -55,7 +55,7 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     text = (out / "REPORT.md").read_text()
     for n, title in enumerate(["Training curves", "Clean linear-reference table", "cost-scale frontier",
                                "Native-reward comparison", "Aperiodic targets", "Fixed-KE regulation",
-                               "corruption diagnostic", "Side by side"], start=1):
+                               "corruption diagnostic", "The transport PDE", "Side by side"], start=1):
         assert f"## {n}. " in text and title in text, title
     for fig in ("training", "masks", "frontier", "audit_A", "aperiodic_tracking", "reconstruction_A",
                 "regulation", "corruption"):
@@ -64,11 +64,11 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     for head in ("| controller | episodes | reward (ours) | reward (paper)", "| planner | reward | late field RMSE",
                  "| controller | reward, Gym-seeded states", "| signal | planner | reward",
                  "| controller | KE relative error (%)", "| measurement | fixed-field steady RMSE",
-                 "| section | quantity | paper | ours"):
+                 "| controller | reward (episodes) | Gym notebook", "| section | quantity | paper | ours"):
         assert head in text, head
     assert "machine:" in text and "torch 2." in text and "checkpoint:" in text and "## Runs" in text
     rows = list(csv.DictReader((out / "paper_vs_ours.csv").open()))
-    assert {r["section"] for r in rows} == set(SECTIONS) - {"training"}
+    assert {r["section"] for r in rows} == set(SECTIONS) - {"training", "transport"}  # not the paper's
     for r in rows:  # ours − paper is what it says
         if r["ours"]:
             assert float(r["ours_minus_paper"]) == pytest.approx(float(r["ours"]) - float(r["paper"]))
@@ -77,6 +77,10 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
         for initial in ("zero", "gym-seeded"):
             res = json.loads((out / "runs" / "native" / f"{c}-{initial}-50" / "results.json").read_text())
             assert res["controller"] == c and res["initial"] == initial
+    for c in ("backstepping", "ppo", "stabilise-l2"):  # the transport section's, with the committed models
+        res = json.loads((out / "runs" / "transport" / c / "results.json").read_text())
+        assert res["problem"] == "transport1d" and res["controller"] == c and len(res["episodes"]) == 2
+    assert "JEPA L2-probe MPPI − PPO, reward" in text
     replay = json.loads((out / "runs" / "replay-10" / "results.json").read_text())
     assert replay["summary"]["regret_to_optimum"]["mean"] is not None  # scored against the stored optimum
 

@@ -128,6 +128,58 @@ def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
     assert (returns["mppi"] > returns["zero"]).all()
 
 
+def test_a_moving_target_is_the_closed_loop_its_docstring_states():
+    """track:K: U_k = clip(K_bs . u_k + s(t_{k+1}), -20, 20) from u0 = 0, each frame the exact step
+    of the last; a member depends on K alone; a malformed spec names the form."""
+    from pdejepa.envs import transport1d as tp
+    from pdejepa.envs.transport_targets import track_pulses
+
+    plant = TRANSPORT.make_plant()
+    target = plant.target("track:3")
+    b, pulses = track_pulses(3)
+    t = 0.1 * np.arange(1, 51)
+    s = b + sum(c * np.exp(-0.5 * ((t - mu) / w) ** 2) for c, mu, w in pulses)  # the formula, again
+    u = target.fields[..., 0]
+    assert (u[0] == 0).all() and target.actions.shape == (50,) and u.shape == (51, 100)
+    np.testing.assert_allclose(target.actions, np.clip(u[:-1] @ tp.backstepping_gain() + s, -20, 20), atol=1e-5)
+    for k in range(50):
+        np.testing.assert_allclose(u[k + 1], tp.solver().step(u[k], target.actions[k], k), atol=1e-12)
+    assert 2 <= len(pulses) <= 4 and all(2 <= abs(c) <= 6 and 1.5 <= mu <= 4.5 for c, mu, _ in pulses)
+    np.testing.assert_array_equal(plant.target("track:003").fields, target.fields)
+    assert not np.array_equal(plant.target("track:4").fields, target.fields)
+    for bad in ("track:", "track:x", "track:-1", "tracking"):
+        with pytest.raises(ValueError, match="track:K"):
+            plant.target(bad)
+
+
+def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
+    """A tracking point's goal at step t is the target's frames t+1..t+H (the last one held);
+    on the unstable plant the open-loop replay of the schedule drifts away, MPPI does not."""
+    target = TRANSPORT.make_plant().target("track:0")
+    mppi = MPPIConfig(n_samples=64)
+    ctrl = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi, point=POINTS["transport1d"]["track-field"])
+    ctrl.reset(target, 2)
+    goal = ctrl._goal(45)
+    flat = target.fields[..., 0]
+    np.testing.assert_array_equal(goal.fields.numpy(), flat[np.minimum(np.arange(46, 58), 50)])
+    fixed = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi)
+    fixed.reset(target, 2)
+    np.testing.assert_array_equal(fixed._goal(3).fields.numpy(), flat[-1])
+    rmse = {}
+    for name, c in (("mppi", ctrl), ("replay", build_controller("replay", problem=TRANSPORT))):
+        fields = run_episodes(c, target, [100, 101]).fields
+        rmse[name] = np.sqrt(((fields[:, -12:, :, 0] - flat[-12:]) ** 2).mean(axis=(1, 2)))
+    assert (rmse["mppi"] < 2).all() and (rmse["replay"] > 20).all()
+
+
+def test_point_names_true_mppis_point_and_only_its(capsys, tmp_path):
+    base = ["evaluate", "--problem", "transport1d", "--seeds", "0", "--out", str(tmp_path / "x"), "--no-plots"]
+    assert main(base + ["--controller", "true-mppi", "--point", "nope"]) == 2
+    assert "--point 'nope' is not one of transport1d's operating points" in capsys.readouterr().err
+    assert main(base + ["--controller", "backstepping", "--point", "track-field"]) == 2
+    assert "--point names the operating point of true-mppi" in capsys.readouterr().err
+
+
 def test_the_steady_state_is_the_schemes_fixed_point_and_the_continuous_formula():
     from pdejepa.envs import transport1d as tp
 

@@ -461,6 +461,52 @@ def build_corruption(s: Settings, runs: dict, fig_dir: Path) -> Section:
     return sec
 
 
+# ---------------------------------------------------------------------------- 8. transport
+# The transport PDE's task 1 (issue 12), beside the Gym notebook's numbers, with the committed
+# transport model and RL policies (docs/transport_control.md); not a section of the paper.
+TRANSPORT = ("backstepping", "constant-0", "ppo", "sac", "true-mppi", "stabilise-l2", "stabilise-latent")
+TRANSPORT_LABELS = {"backstepping": "backstepping (full model)", "constant-0": "zero action",
+                    "ppo": "PPO (committed policy)", "sac": "SAC (committed policy)",
+                    "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)",
+                    "stabilise-l2": "JEPA L2-probe MPPI", "stabilise-latent": "JEPA latent MPPI (zero goal)"}
+
+
+def plan_transport(s: Settings) -> list:
+    from pdejepa.eval.quickstart import CHECKPOINTS
+    from pdejepa.plan.costs import POINTS
+
+    problem = get_problem("transport1d")
+    target = problem.make_plant().target("zero")
+    out = []
+    for c in TRANSPORT:
+        point = POINTS[problem.name].get(c)
+        ckpt = {"ppo": "transport-ppo", "sac": "transport-sac"}.get(c, "transport-cpu" if point else None)
+        out.append((f"transport/{c}", Evaluation(
+            controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
+            checkpoint=None if ckpt is None else str(CHECKPOINTS / ckpt), mppi=s.mppi, precision=s.precision)))
+    return out
+
+
+def build_transport(s: Settings, runs: dict, fig_dir: Path) -> Section:
+    from pdejepa.envs.transport_plant import TransportPlant
+
+    sec = Section("transport", "8. The transport PDE (not in the paper): the Gym's stabilisation task")
+    published = TransportPlant.published_returns
+    body = []
+    for c in TRANSPORT:
+        r = runs[f"transport/{c}"]
+        pub = published.get(c)
+        body.append([TRANSPORT_LABELS[c], f"{fmt(values(r, 'native_reward'), 2)} ({len(r['episodes'])})",
+                     "" if pub is None else f"{pub:.2f}", fmt(values(r, "final_l2"), 2)])
+    sec.lines += table(["controller", "reward (episodes)", "Gym notebook", "final ‖u‖"], body)
+    sec.lines += ["", paired_line(runs["transport/stabilise-l2"], runs["transport/ppo"], "native_reward", True,
+                                  "JEPA L2-probe MPPI − PPO, reward", 2, ("JEPA", "PPO")),
+                  paired_line(runs["transport/stabilise-l2"], runs["transport/backstepping"], "native_reward", True,
+                              "JEPA L2-probe MPPI − backstepping, reward", 2, ("JEPA", "backstepping")),
+                  "", f"Gym notebook: {TransportPlant.published_source}; its PPO and SAC are its own policies."]
+    return sec
+
+
 SECTIONS = {
     "training": (plan_training, build_training),
     "linear": (plan_linear, build_linear),
@@ -469,4 +515,5 @@ SECTIONS = {
     "aperiodic": (plan_aperiodic, build_aperiodic),
     "regulation": (plan_regulation, build_regulation),
     "corruption": (plan_corruption, build_corruption),
+    "transport": (plan_transport, build_transport),
 }
