@@ -22,7 +22,7 @@ if [ "${REDO:-0}" = 1 ]; then
 else
   PPO=$CK/transport-ppo; SAC=$CK/transport-sac
 fi
-for obs in l2 mean; do
+for obs in l2 mean field; do
   [ -f "$CKPT/probe-$obs.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable $obs --horizon 12
 done
 evaluate() { pdejepa evaluate --problem transport1d --force --no-plots "$@"; }
@@ -43,7 +43,8 @@ evaluate --controller sac --checkpoint "$SAC" --seeds $SEEDS --out $OUT/sac
 evaluate --controller true-mppi --seeds $SEEDS --out $OUT/true-mppi
 evaluate --controller stabilise-l2 --checkpoint "$CKPT" --seeds $SEEDS --out $OUT/jepa-l2
 evaluate --controller stabilise-latent --checkpoint "$CKPT" --seeds $SEEDS --out $OUT/jepa-latent
-summary $OUT/backstepping $OUT/zero $OUT/ppo $OUT/sac $OUT/true-mppi $OUT/jepa-l2 $OUT/jepa-latent
+evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds $SEEDS --out $OUT/jepa-field
+summary $OUT/backstepping $OUT/zero $OUT/ppo $OUT/sac $OUT/true-mppi $OUT/jepa-l2 $OUT/jepa-latent $OUT/jepa-field
 pdejepa compare $OUT/jepa-l2 $OUT/ppo | python -c "
 import json, sys; c = json.load(sys.stdin)['native_reward']
 print('JEPA l2 vs PPO: reward difference', round(c['mean_difference'], 3), '+-', round(c['ci95'], 3), 'wins', c['a_wins'], 'of', c['a_wins'] + c['b_wins'] + c['ties'])"
@@ -60,3 +61,26 @@ summary $OUT/jepa-l2-noise15 $OUT/jepa-l2-missing25
 evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds $SEEDS --out $OUT/mean-regulate
 summary $OUT/mean-regulate
 python -c "from pdejepa.envs.transport1d import equilibrium_action; print('U* for mean 2:', equilibrium_action(2.0))"
+# task 2b: moving profiles track:100..104 (held out; track:0, 1 tuned on seeds 100..104), seeds 0..9 each
+TRACKS="100 101 102 103 104"
+for k in $TRACKS; do
+  evaluate --controller replay --target track:$k --seeds 0-9 --out $OUT/track/replay-$k
+  evaluate --controller true-mppi --point track-field --target track:$k --seeds 0-9 --out $OUT/track/true-mppi-$k
+  evaluate --controller track-latent --checkpoint "$CKPT" --target track:$k --seeds 0-9 --out $OUT/track/track-latent-$k
+  evaluate --controller track-field --checkpoint "$CKPT" --target track:$k --seeds 0-9 --out $OUT/track/track-field-$k
+done
+python - $OUT/track "$TRACKS" <<'PY'
+import json, sys
+import numpy as np
+from pdejepa.stats import paired, t_interval
+root, tracks = sys.argv[1], sys.argv[2].split()
+late = {}
+for c in ("replay", "true-mppi", "track-latent", "track-field"):
+    late[c] = np.concatenate([[e["late_field_rmse"] for e in json.load(open(f"{root}/{c}-{k}/results.json"))["episodes"]]
+                              for k in tracks])
+    m, ci = t_interval(late[c])
+    print(f"{c}: late profile RMSE {m:.3f} +- {ci:.3f} ({len(late[c])} episodes)")
+for other in ("track-latent", "replay"):
+    p = paired(late["track-field"], late[other], higher_is_better=False)
+    print(f"track-field - {other}: {p.mean:+.3f} +- {p.ci95:.3f}, track-field better in {p.a_wins} of {p.n}")
+PY

@@ -172,6 +172,18 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
     assert (rmse["mppi"] < 2).all() and (rmse["replay"] > 20).all()
 
 
+def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():
+    """stabilise-field's field:10 (10 sum u^2 / nx) is stabilise-l2's l2:0.1 (0.1 ||u||^2) when the
+    readouts are exact: true-model MPPI plans the same actions with either."""
+    target = TRANSPORT.make_plant().target("zero")
+    actions = {}
+    for name in ("stabilise-l2", "stabilise-field"):
+        ctrl = build_controller("true-mppi", problem=TRANSPORT, mppi=MPPIConfig(n_samples=32),
+                                point=POINTS["transport1d"][name])
+        actions[name] = run_episodes(ctrl, target, [100, 101]).actions
+    np.testing.assert_allclose(actions["stabilise-field"], actions["stabilise-l2"], rtol=1e-9, atol=1e-9)
+
+
 def test_point_names_true_mppis_point_and_only_its(capsys, tmp_path):
     base = ["evaluate", "--problem", "transport1d", "--seeds", "0", "--out", str(tmp_path / "x"), "--no-plots"]
     assert main(base + ["--controller", "true-mppi", "--point", "nope"]) == 2

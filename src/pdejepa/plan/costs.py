@@ -385,6 +385,9 @@ TRANSPORT_POINTS: dict[str, OperatingPoint] = {
     "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=12),
     "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=3.0, fixed=True, setpoint=0.0, sigma=1.0,
                                    horizon=12),
+    # the decoded profile's squared error to zero: field:10 is l2:0.1 on exact states (sum u^2 / nx),
+    # and a linear readout of u is exact at u = 0, where a linear probe of the norm |u| is not
+    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=12),
     "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
                                     horizon=12),
     # task 2b, a moving profile (track:K): the encoded target frames, or the decoded profile's error
