@@ -13,6 +13,7 @@ from pdejepa.envs.targets import Target
 from pdejepa.eval import report
 from pdejepa.corruption import Corruption
 from pdejepa.eval.optimal import OptimalConfig
+from pdejepa.eval.transport_optimal import TransportOptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, load_model
@@ -27,6 +28,9 @@ def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
     """One of ``problem``'s targets (the cavity's: linear, A, B, C, random:K, a .npy schedule or
     constant:X), made by its plant."""
     return get_problem(problem).make_plant().target(spec)
+
+
+OPTIMAL_ITERATIONS = {"ns2d": OptimalConfig.iterations, "transport1d": TransportOptimalConfig.iterations}
 
 
 def operating_point(args) -> OperatingPoint | None:
@@ -85,8 +89,9 @@ def add_parser(sub) -> None:
     p.add_argument("--readout", default="clean", choices=VARIANTS,
                    help="which fitted readouts the cost reads: clean (default) or robust (fitted on corrupted "
                    "measurements too: `probe fit --corruption`)")
-    p.add_argument("--optimal-iterations", type=int, default=OptimalConfig.iterations,
-                   help="projected-gradient iterations of `optimal`")
+    p.add_argument("--optimal-iterations", type=int, default=None,
+                   help=f"Adam iterations of `optimal` (default {OPTIMAL_ITERATIONS['ns2d']} on the cavity, "
+                   f"{OPTIMAL_ITERATIONS['transport1d']} on the transport PDE)")
     cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
     cost.add_argument("--point", default=None, metavar="NAME",
                       help="true-mppi on the transport PDE: the operating point whose cost and settings it uses "
@@ -185,7 +190,8 @@ def run_evaluate(args) -> int:
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
         zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
-        optimal=OptimalConfig(iterations=args.optimal_iterations), optimum=args.optimum)
+        optimal=OptimalConfig(iterations=OPTIMAL_ITERATIONS[args.problem] if args.optimal_iterations is None
+                              else args.optimal_iterations), optimum=args.optimum)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
     print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
     return 0

@@ -18,7 +18,7 @@ BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal") +
 CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
 # Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
 PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
-                       "transport1d": ("backstepping", "constant-0", "replay", "true-mppi") + RL
+                       "transport1d": ("backstepping", "constant-0", "replay", "true-mppi", "optimal") + RL
                        + tuple(POINTS["transport1d"]) + (GENERIC,)}
 # The operating point whose cost the transport PDE's true-model MPPI optimises by default
 # (the JEPA controller's cost on the exact plant; --cost replaces it).
@@ -94,6 +94,10 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return ExactMPPI(point or POINTS[problem.name][EXACT_POINT[problem.name]], mppi, seed)
     if name == "true-mppi":
         return TrueModelMPPI(mppi, seed=seed)
+    if name == "optimal" and problem.name == "transport1d":
+        from pdejepa.eval.transport_optimal import TransportOptimal, TransportOptimalConfig
+
+        return TransportOptimal(TransportOptimalConfig(iterations=optimal.iterations))
     if name == "optimal":
         return OptimalController(optimal)
     if name == GENERIC and point is None:
