@@ -58,6 +58,21 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
     assert OperatingPoint("latent:1").solver(MPPIConfig()) == MPPIConfig()
     with pytest.raises(ValueError, match="sigma must be a finite number > 0"):
         OperatingPoint("l2:1", sigma=0.0)
+    assert OperatingPoint("l2:1", samples=256).solver(MPPIConfig()) == MPPIConfig(n_samples=256)
+    with pytest.raises(ValueError, match="sample count must be >= 1"):
+        OperatingPoint("l2:1", samples=0)
+
+
+def test_the_transport_planners_sample_count_is_the_points_unless_the_command_line_names_one(tmp_path):
+    """results.json records the candidates the planner drew: the point's 256, or --samples."""
+    import json
+
+    base = ["evaluate", "--problem", "transport1d", "--controller", "true-mppi", "--seeds", "100", "--no-plots"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    assert main(base + ["--samples", "16", "--out", str(tmp_path / "b")]) == 0
+    got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "ab"]
+    assert [r["mppi_samples"] for r in got] == [256, 16]
+    assert [r["operating_point"]["samples"] for r in got] == [256, 16]
 
 
 @pytest.fixture(scope="module")

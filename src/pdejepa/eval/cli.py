@@ -41,7 +41,7 @@ def operating_point(args) -> OperatingPoint | None:
     if args.controller == GENERIC:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
-        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:])
+        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples)
     problem = get_problem(args.problem).name
     point = POINTS[problem].get(args.controller)
     if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
@@ -57,7 +57,7 @@ def operating_point(args) -> OperatingPoint | None:
             raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--readout apply to "
                              f"latent-MPPI controllers, not {args.controller}")
         return None
-    return adjust_point(point, *overrides)
+    return adjust_point(point, *overrides, samples=args.samples)
 
 
 def add_parser(sub) -> None:
@@ -82,7 +82,8 @@ def add_parser(sub) -> None:
                    help="start every episode from the quiescent cavity (the Gym's published protocol)")
     p.add_argument("--optimum", default=None, metavar="DIR", help="results of `--controller optimal` for regret")
     p.add_argument("--mppi-seed", type=int, default=0, help="seed of the planner's sampling (default 0)")
-    p.add_argument("--samples", type=int, default=MPPIConfig.n_samples, help="MPPI candidates (default 512)")
+    p.add_argument("--samples", type=int, default=None,
+                   help=f"MPPI candidates (default: the operating point's, else {MPPIConfig.n_samples})")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="predictor precision; auto (default): bf16 autocast where the CPU has AMX-BF16 (or on a "
                    "bf16 GPU), else fp32; results.json records the choice")
@@ -188,7 +189,7 @@ def run_evaluate(args) -> int:
         target=resolve_target(args.target or (problem.regulation_target if regulating else problem.default_target),
                               args.problem),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
-        zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples), mppi_seed=args.mppi_seed,
+        zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples or MPPIConfig.n_samples), mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
         optimal=OptimalConfig(iterations=OPTIMAL_ITERATIONS[args.problem] if args.optimal_iterations is None
                               else args.optimal_iterations), optimum=args.optimum)

@@ -92,7 +92,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
                    "corruption": {"noise": ev.corruption.noise, "missing": ev.corruption.missing},
                    "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
-                   "mppi_seed": ev.mppi_seed, "mppi_samples": ev.mppi.n_samples,
+                   "mppi_seed": ev.mppi_seed, "mppi_samples": getattr(controller, "mppi", ev.mppi).n_samples,
                    "precision": getattr(controller, "precision", None),
                    "planning_threads": sorted(set(getattr(controller, "plan_threads", {}).values())) or None,
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),

@@ -314,9 +314,9 @@ class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
-    for the observable terms) at every rollout step. ``sigma`` and ``horizon`` replace the
-    solver's sampling spread and horizon where the problem needs its own (a wider action box,
-    a longer delay)."""
+    for the observable terms) at every rollout step. ``sigma``, ``horizon`` and ``samples``
+    replace the solver's sampling spread, horizon and candidate count where the problem needs
+    its own (a wider action box, a longer delay, a longer rollout to pay for)."""
 
     cost: str
     temperature: float = MPPIConfig.temperature
@@ -324,6 +324,7 @@ class OperatingPoint:
     setpoint: float | None = None
     sigma: float | None = None
     horizon: int | None = None
+    samples: int | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -334,6 +335,8 @@ class OperatingPoint:
             raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"the MPPI horizon must be >= 1, got {self.horizon}")
+        if self.samples is not None and self.samples < 1:
+            raise ValueError(f"the MPPI sample count must be >= 1, got {self.samples}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
@@ -349,17 +352,18 @@ class OperatingPoint:
         return Objective(self.cost)
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
-        """``mppi`` with this point's temperature (and sigma and horizon, where it has them)."""
-        own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon).items() if v is not None}
+        """``mppi`` with this point's temperature (and sigma, horizon and samples, where it has them)."""
+        own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples).items()
+               if v is not None}
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 
 
 def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
                  setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
-                 horizon: int | None = None) -> OperatingPoint:
+                 horizon: int | None = None, samples: int | None = None) -> OperatingPoint:
     """A named operating point with some of its settings replaced (None keeps the named one)."""
     given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
-                                   horizon=horizon).items() if v is not None}
+                                   horizon=horizon, samples=samples).items() if v is not None}
     return dataclasses.replace(point, **given)
 
 
@@ -381,18 +385,22 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
 # The transport PDE's points (issue 12; weights tuned on seeds 100+, docs/transport_control.md):
 # the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
 # reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
+# 256 candidates, half the paper's: true-model MPPI on seeds 100..109 scores 217.8 with them
+# against 217.5 with 512 (128: 215.4), and a 12-step rollout costs what a 5-step one does twice.
 TRANSPORT_POINTS: dict[str, OperatingPoint] = {
-    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=12),
+    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=12,
+                                       samples=256),
     "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=3.0, fixed=True, setpoint=0.0, sigma=1.0,
-                                   horizon=12),
+                                   horizon=12, samples=256),
     # the decoded profile's squared error to zero: field:10 is l2:0.1 on exact states (sum u^2 / nx),
     # and a linear readout of u is exact at u = 0, where a linear probe of the norm |u| is not
-    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=12),
+    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=12,
+                                      samples=256),
     "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
-                                    horizon=12),
+                                    horizon=12, samples=256),
     # task 2b, a moving profile (track:K): the encoded target frames, or the decoded profile's error
-    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12),
-    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12),
+    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12, samples=256),
+    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12, samples=256),
 }
 POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)
