@@ -66,6 +66,28 @@ def test_pad_history_rule():
     assert torch.equal(zh, z6[:, -4:]) and torch.equal(ah, a6[:, -3:])
 
 
+def test_the_symlog_input_is_the_formula_and_the_cavity_reads_its_fields_linearly():
+    """symlog: sign(x) log(1 + |x|) of x = u / field_scale (the transport problem's); the default
+    (the cavity's, and every checkpoint written before the field existed) divides only."""
+    import math
+
+    from pdejepa.model.config import problem_fields
+
+    t = ModelConfig(**problem_fields("transport1d"))
+    assert (t.field_transform, t.field_scale) == ("symlog", 1.0)
+    u = torch.tensor([-300.0, -1.0, -1e-3, 0.0, 0.02, 2.0, 50.0]).repeat(100 // 7 + 1)[:100, None]
+    got = WorldModel(t).scale_fields(u)[:7, 0].tolist()
+    want = [math.copysign(math.log(1 + abs(v)), v) for v in (-300.0, -1.0, -1e-3, 0.0, 0.02, 2.0, 50.0)]
+    assert got == pytest.approx(want, rel=1e-6, abs=1e-9)
+    assert CFG.field_transform == "linear"
+    f = torch.randn(2, 21, 21, 2)
+    assert torch.equal(_model().scale_fields(f), f / CFG.field_scale)
+    old = {k: v for k, v in CFG.to_dict().items() if k != "field_transform"}  # a checkpoint before the field
+    assert ModelConfig(**old).field_transform == "linear"
+    with pytest.raises(ValueError, match="field_transform must be one of"):
+        ModelConfig(**{**CFG.to_dict(), "field_transform": "log"})
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
         WorldModel.load(tmp_path / "missing")

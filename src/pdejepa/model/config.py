@@ -15,11 +15,12 @@ def problem_fields(problem: str | Problem) -> dict:
     stride, the action scaling and padding, and the field scale."""
     p = get_problem(problem)
     return dict(problem=p.name, grid=p.grid[0], dims=len(p.grid), channels=p.state_shape[-1], patch=p.patch,
-                stride=p.stride, pad_action=p.a_ref, field_scale=p.field_scale, action_center=p.action_center,
-                action_half_range=p.action_half_range)
+                stride=p.stride, pad_action=p.a_ref, field_scale=p.field_scale, field_transform=p.field_transform,
+                action_center=p.action_center, action_half_range=p.action_half_range)
 
 
 _DEFAULT = problem_fields(DEFAULT)
+FIELD_TRANSFORMS = ("linear", "symlog")
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,7 @@ class ModelConfig:
     stride: int = _DEFAULT["stride"]
     pad_action: float = _DEFAULT["pad_action"]
     field_scale: float = _DEFAULT["field_scale"]  # fields are divided by this before encoding
+    field_transform: str = _DEFAULT["field_transform"]  # then "linear" (as they are) or "symlog" (see scale_fields)
     action_center: float = _DEFAULT["action_center"]  # actions enter the networks as (a - center) / half_range
     action_half_range: float = _DEFAULT["action_half_range"]
     problem: str = _DEFAULT["problem"]
@@ -58,6 +60,8 @@ class ModelConfig:
         typed_config.check_range(self, "mlp_ratio field_scale action_half_range", above=0)
         if not all(n >= 1 for n in self.predictor_hidden):
             raise ValueError(f"predictor_hidden sizes must be >= 1, got {self.predictor_hidden}")
+        if self.field_transform not in FIELD_TRANSFORMS:
+            raise ValueError(f"field_transform must be one of {FIELD_TRANSFORMS}, got {self.field_transform!r}")
         if self.dims not in (1, 2):
             raise ValueError(f"dims must be 1 or 2, got {self.dims}")
         if self.grid % self.patch:

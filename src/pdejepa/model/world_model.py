@@ -50,7 +50,13 @@ class WorldModel(nn.Module):
             raise ValueError(f"fields must end in {shape}, got {tuple(fields.shape)}")
         if mask is not None and mask.shape != fields.shape[:-1]:
             raise ValueError(f"mask must have shape {tuple(fields.shape[:-1])}, got {tuple(mask.shape)}")
-        return self.encoder(fields / self.config.field_scale, mask)
+        return self.encoder(self.scale_fields(fields), mask)
+
+    def scale_fields(self, fields: torch.Tensor) -> torch.Tensor:
+        """The encoder's input: x = fields / field_scale, or sign(x) log(1 + |x|) (``symlog``),
+        which keeps states that differ by decades apart at every decade."""
+        x = fields / self.config.field_scale
+        return torch.sign(x) * torch.log1p(x.abs()) if self.config.field_transform == "symlog" else x
 
     # ------------------------------------------------------------------ dynamics
     def step(self, z_hist: torch.Tensor, a_hist: torch.Tensor) -> torch.Tensor:

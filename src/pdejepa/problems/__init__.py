@@ -52,6 +52,7 @@ class Problem:
     action_label: str = "action"  # the action's name in figures
     skip_frames: int = 0  # frames the tracked-observable figure leaves out (an off-scale transient)
     corpus: Mapping[str, Mapping] = field(default_factory=dict)  # data preset -> its DataConfig settings
+    field_transform: str = "linear"  # then "symlog": sign(x) log(1 + |x|), for states spanning decades
 
     def __post_init__(self) -> None:
         if len(self.channels) != self.state_shape[-1] or len(self.state_shape) not in (2, 3):

@@ -50,7 +50,10 @@ TRANSPORT1D = Problem(
     dt=0.1, n_steps=50,
     hold=1, stride=1,
     action_low=-20.0, action_high=20.0, a_ref=0.0,
-    field_scale=10.0, patch=5,
+    # The encoder reads sign(u) log(1 + |u|): the states the task ends in (|u| ~ 0.01-1) and those
+    # an unstable open loop reaches (|u| ~ 100s) differ by decades, and divided by one scale the
+    # small ones all encoded within noise of the zero state (docs/transport_control.md).
+    field_scale=1.0, field_transform="symlog", patch=5,
     targets=("zero",),  # the Gym's: stabilise u to 0
     regulation_target="zero",
     plant="pdejepa.envs.transport_plant",
