@@ -1,6 +1,7 @@
-"""Does a transport world model read its actions? From a few states of seed 100's backstepping
-episode, the L2 probe of the predictor's rollout under three 12-step action sequences
-(backstepping's own, zero, +10) beside the true norm. Usage: python scripts/transport_diagnostic.py CKPT
+"""Does a transport world model read its actions, and see small states? From a few states of
+seed 100's backstepping episode, the L2 probe of the predictor's rollout under three 12-step
+action sequences (backstepping's own, zero, +10) beside the true norm; then the encoder's
+distance from the zero state's latent for a state scaled down and up. Usage: python scripts/transport_diagnostic.py CKPT
 (the checkpoint must hold probe-l2, fitted with --horizon 12)."""
 import sys, numpy as np, torch
 from pdejepa.envs import transport1d as tp
@@ -33,3 +34,13 @@ for t in (0, 5, 10, 20):
         fut = np.asarray(fut)
         if len(fut) < 12: continue
         print(t, name, "pred", predict(t, fut)[[0,4,9,11]].round(1), "true", true_l2(t, fut)[[0,4,9,11]].round(1))
+# Does the encoder see small states? ||z(alpha u) - z(0)|| for seed 102's zero-action state after
+# 10 steps, against the predictor's error (the first block's pred - true, in norm units).
+u = tp.gym_initial_states([102]).astype(float)[0]
+for h in range(10):
+    u = sim.step(u, np.float64(0.0), h)
+alphas = [0, 0.1, 0.25, 0.5, 1, 2, 4, 8]
+with torch.no_grad():
+    z = model.encode(torch.tensor(np.array([a * u for a in alphas])[:, :, None], dtype=torch.float32))
+print(f"||u|| = {np.linalg.norm(u):.1f}; ||z(alpha u) - z(0)|| for alpha in {alphas[1:]}:",
+      [round(float((z[i] - z[0]).norm()), 2) for i in range(1, len(alphas))])
