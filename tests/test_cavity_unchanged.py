@@ -97,8 +97,9 @@ def test_closed_loop_actions_are_the_recorded_ones(recorded, measured, controlle
     assert got.shape == want.shape == (2 * N_STEPS,)
     if same_arithmetic(recorded, measured):
         assert got.tolist() == want.tolist()
-    else:
-        np.testing.assert_allclose(got, want, atol=1e-5)
+    else:  # MPPI carries a rounding difference into its next plans: on an AMD EPYC (AVX2 kernels)
+        # the KE planner's actions moved by up to 1.6e-4 (of a 0-4 box) at the recording's commit too
+        np.testing.assert_allclose(got, want, atol=1e-3)
 
 
 def test_simulator_and_targets_are_the_recorded_ones(recorded, measured):
