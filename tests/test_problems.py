@@ -65,8 +65,8 @@ def test_transport_backstepping_through_the_runner_is_the_batched_rollout():
 def test_transport_constant_controller_is_bounded_by_the_problem_box():
     with pytest.raises(ValueError, match=r"constant action must be in \[-20, 20\] for transport1d"):
         build_controller("constant-25", problem=TRANSPORT)
-    with pytest.raises(ValueError, match="unknown controller 'optimal' for transport1d"):
-        build_controller("optimal", problem=TRANSPORT)  # the cavity's
+    with pytest.raises(ValueError, match="unknown controller 'ke-tracking' for transport1d"):
+        build_controller("ke-tracking", problem=TRANSPORT)  # the cavity's
 
 
 def test_simulate_prints_backstepping_beside_the_notebook(capsys):
