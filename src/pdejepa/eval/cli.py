@@ -178,6 +178,7 @@ def add_parser(sub) -> None:
 
 def run_evaluate(args) -> int:
     problem = get_problem(args.problem)
+    mppi = MPPIConfig(n_samples=MPPIConfig.n_samples if args.samples is None else args.samples)  # checked first
     point = operating_point(args)
     regulating = point is not None and point.fixed
     for flag in ("noise", "missing"):
@@ -189,7 +190,7 @@ def run_evaluate(args) -> int:
         target=resolve_target(args.target or (problem.regulation_target if regulating else problem.default_target),
                               args.problem),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
-        zero_initial=args.zero_initial, mppi=MPPIConfig(n_samples=args.samples or MPPIConfig.n_samples), mppi_seed=args.mppi_seed,
+        zero_initial=args.zero_initial, mppi=mppi, mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
         optimal=OptimalConfig(iterations=OPTIMAL_ITERATIONS[args.problem] if args.optimal_iterations is None
                               else args.optimal_iterations), optimum=args.optimum)
