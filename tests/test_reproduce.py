@@ -77,10 +77,10 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
         for initial in ("zero", "gym-seeded"):
             res = json.loads((out / "runs" / "native" / f"{c}-{initial}-50" / "results.json").read_text())
             assert res["controller"] == c and res["initial"] == initial
-    for c in ("backstepping", "ppo", "stabilise-l2"):  # the transport section's, with the committed models
+    for c in ("backstepping", "ppo", "stabilise-field", "stabilise-l2"):  # the transport section's, with the committed models
         res = json.loads((out / "runs" / "transport" / c / "results.json").read_text())
         assert res["problem"] == "transport1d" and res["controller"] == c and len(res["episodes"]) == 2
-    assert "JEPA L2-probe MPPI − PPO, reward" in text
+    assert "JEPA decoded-profile MPPI − PPO, reward" in text
     replay = json.loads((out / "runs" / "replay-10" / "results.json").read_text())
     assert replay["summary"]["regret_to_optimum"]["mean"] is not None  # scored against the stored optimum
 

@@ -74,16 +74,22 @@ def pulse_signal(params: str | Pulses, t: np.ndarray) -> np.ndarray:
     return a0 + sum(c * np.exp(-0.5 * ((t - mu) / s) ** 2) for c, mu, s in pulses)
 
 
+def member_index(spec: str, prefix: str, form: str) -> int | None:
+    """K for a spec ``PREFIX K`` (a seeded family's member); None for a spec without the prefix;
+    a ValueError naming ``form`` for a malformed one (no K, not digits, K > 2**31-1)."""
+    if not spec.startswith(prefix):
+        return None
+    text = spec[len(prefix):]
+    if not _RANDOM_RE.fullmatch(text) or int(text) > RANDOM_K_MAX:
+        raise ValueError(f"bad target {spec!r}: expected {form}")
+    return int(text)
+
+
 def random_index(spec: str) -> int | None:
     """K for a spec ``random:K``; None for a spec that does not start with ``random:``; a
     ValueError naming the expected form for a malformed one (``random:``, ``random:x``,
     ``random:-1``, K > 2**31-1)."""
-    if not spec.startswith(RANDOM_PREFIX):
-        return None
-    text = spec[len(RANDOM_PREFIX):]
-    if not _RANDOM_RE.fullmatch(text) or int(text) > RANDOM_K_MAX:
-        raise ValueError(f"bad target {spec!r}: expected {_RANDOM_FORM}")
-    return int(text)
+    return member_index(spec, RANDOM_PREFIX, _RANDOM_FORM)
 
 
 def random_pulses(k: int) -> Pulses:

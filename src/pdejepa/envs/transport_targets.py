@@ -19,17 +19,15 @@ is held out for reporting (the cavity's convention).
 from __future__ import annotations
 
 import functools
-import re
 
 import numpy as np
 
 from pdejepa.envs import transport1d as tp
-from pdejepa.envs.targets import Target, pulse_signal
+from pdejepa.envs.targets import Target, member_index, pulse_signal
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 TRACK_PREFIX = "track:"
 TRACK_FAMILY_SEED = 16_180_339  # member K is drawn from np.random.default_rng([TRACK_FAMILY_SEED, K])
-TRACK_K_MAX = 2**31 - 1
 TRACK_BASELINE = (-2.0, 2.0)
 TRACK_N_PULSES = (2, 4)  # n uniform in {2, 3, 4}
 TRACK_AMPLITUDE = (2.0, 6.0)
@@ -41,12 +39,7 @@ _FORM = "track:K with K an integer in 0..2**31-1, e.g. track:100"
 def track_index(spec: str) -> int | None:
     """K for ``track:K``; None for a spec that does not start with ``track:``; a ValueError
     naming the form for a malformed one."""
-    if not spec.startswith(TRACK_PREFIX):
-        return None
-    text = spec[len(TRACK_PREFIX):]
-    if not re.fullmatch(r"[0-9]+", text) or int(text) > TRACK_K_MAX:
-        raise ValueError(f"bad target {spec!r}: expected {_FORM}")
-    return int(text)
+    return member_index(spec, TRACK_PREFIX, _FORM)
 
 
 def track_pulses(k: int) -> tuple[float, list[tuple[float, float, float]]]:

@@ -464,11 +464,12 @@ def build_corruption(s: Settings, runs: dict, fig_dir: Path) -> Section:
 # ---------------------------------------------------------------------------- 8. transport
 # The transport PDE's task 1 (issue 12), beside the Gym notebook's numbers, with the committed
 # transport model and RL policies (docs/transport_control.md); not a section of the paper.
-TRANSPORT = ("backstepping", "constant-0", "ppo", "sac", "true-mppi", "stabilise-l2", "stabilise-latent")
+TRANSPORT = ("backstepping", "constant-0", "ppo", "sac", "true-mppi", "stabilise-field", "stabilise-l2",
+             "stabilise-latent")
 TRANSPORT_LABELS = {"backstepping": "backstepping (full model)", "constant-0": "zero action",
                     "ppo": "PPO (committed policy)", "sac": "SAC (committed policy)",
                     "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)",
-                    "stabilise-l2": "JEPA L2-probe MPPI", "stabilise-latent": "JEPA latent MPPI (zero goal)"}
+                    "stabilise-field": "JEPA decoded-profile MPPI", "stabilise-l2": "JEPA L2-probe MPPI", "stabilise-latent": "JEPA latent MPPI (zero goal)"}
 
 
 def plan_transport(s: Settings) -> list:
@@ -504,10 +505,11 @@ def build_transport(s: Settings, runs: dict, fig_dir: Path) -> Section:
         body.append([TRANSPORT_LABELS[c], f"{fmt(values(r, 'native_reward'), 2)} ({len(r['episodes'])})",
                      "" if pub is None else f"{pub:.2f}", fmt(values(r, "final_l2"), 2)])
     sec.lines += table(["controller", "reward (episodes)", "Gym notebook", "final ‖u‖"], body)
-    sec.lines += ["", paired_line(runs["transport/stabilise-l2"], runs["transport/ppo"], "native_reward", True,
-                                  "JEPA L2-probe MPPI − PPO, reward", 2, ("JEPA", "PPO")),
-                  paired_line(runs["transport/stabilise-l2"], runs["transport/backstepping"], "native_reward", True,
-                              "JEPA L2-probe MPPI − backstepping, reward", 2, ("JEPA", "backstepping")),
+    jepa = runs["transport/stabilise-field"]  # the interface that stabilises (docs/transport_control.md)
+    sec.lines += ["", paired_line(jepa, runs["transport/ppo"], "native_reward", True,
+                                  "JEPA decoded-profile MPPI − PPO, reward", 2, ("JEPA", "PPO")),
+                  paired_line(jepa, runs["transport/backstepping"], "native_reward", True,
+                              "JEPA decoded-profile MPPI − backstepping, reward", 2, ("JEPA", "backstepping")),
                   "", f"Gym notebook: {TransportPlant.published_source}; its PPO and SAC are its own policies."]
     return sec
 
