@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Every number of the README's transport section (issue 12), in one script:
-#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon task2a task2b task2c (default all)
+#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride task2a task2b task2c (default all)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
 # that is already there and trains no RL policy that is committed; REDO=1 retrains the world model
 # (pdejepa train --preset transport-cpu, ~50 min on 2 cores), its readouts, PPO (1e6 steps) and SAC
@@ -12,7 +12,7 @@ DATA=data/transport1d-paper.h5
 OUT=out/transport
 SEEDS=0-49
 CK=src/pdejepa/checkpoints
-PARTS=${*:-tune task1 horizon task2a task2b task2c}
+PARTS=${*:-tune task1 horizon stride task2a task2b task2c}
 [ -f "$DATA" ] || pdejepa data generate --problem transport1d --preset paper --out "$DATA"
 if [ "${REDO:-0}" = 1 ]; then
   pdejepa train --preset transport-cpu --out runs/transport-cpu --no-progress
@@ -66,6 +66,17 @@ horizon)  # H = 5, 10, 15 on the tuning seeds, the field readout fitted per step
     evaluate --controller stabilise-field --checkpoint $OUT/ckpt-h$h --seeds 100-109 --horizon $h --out $OUT/horizon-$h
   done
   summary $OUT/horizon-5 $OUT/horizon-10 $OUT/tune/stabilise-field $OUT/horizon-15 ;;
+stride)  # the latent stride: the same preset trained at stride 2 (one latent step = 2 control steps,
+  # training horizon 8 = 16 control steps), planned at H = 3, 5, 6, 8 latent steps (6..16 control steps)
+  S2=${S2CKPT:-runs/transport-cpu-s2/latest}
+  [ -f "$S2/model.safetensors" ] || pdejepa train --preset transport-cpu --set model.stride=2 horizon=8 \
+    --out runs/transport-cpu-s2 --no-progress
+  for h in 3 5 6 8; do
+    mkdir -p $OUT/ckpt-s2-h$h && cp "$S2"/meta.json "$S2"/model.safetensors $OUT/ckpt-s2-h$h/
+    fit $OUT/ckpt-s2-h$h field $h
+    evaluate --controller stabilise-field --checkpoint $OUT/ckpt-s2-h$h --seeds 100-109 --horizon $h --out $OUT/stride2-h$h
+  done
+  summary $OUT/stride2-h3 $OUT/stride2-h5 $OUT/stride2-h6 $OUT/stride2-h8 ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
@@ -83,5 +94,5 @@ task2c)  # the Gym's task under 15% measurement noise and 25% missing nodes
   evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds 0-19 --noise 15 --out $OUT/jepa-field-noise15
   evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds 0-19 --missing 25 --out $OUT/jepa-field-missing25
   summary $OUT/jepa-field-noise15 $OUT/jepa-field-missing25 ;;
-*) echo "unknown part $part (tune task1 horizon task2a task2b task2c)" >&2; exit 2 ;;
+*) echo "unknown part $part (tune task1 horizon stride task2a task2b task2c)" >&2; exit 2 ;;
 esac; done

@@ -54,8 +54,8 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
     out = _cli("quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs"))
     assert out.returncode == 0, out.stderr
     rows = json.loads((tmp_path / "qs" / "table.json").read_text())
-    assert [r["controller"] for r in rows] == ["backstepping (full model)", "zero action", "JEPA latent MPPI (zero goal)",
-                                               "JEPA L2-probe MPPI", "PPO (stable-baselines3)", "SAC (stable-baselines3)"]
+    assert [r["controller"] for r in rows] == ["backstepping (full model)", "zero action", "JEPA decoded-profile MPPI",
+                                               "JEPA latent MPPI (zero goal)", "PPO (stable-baselines3)", "SAC (stable-baselines3)"]
     ref = tp.rollout(tp.gym_initial_states([0, 1]), tp.backstepping_policy())
     assert rows[0]["reward"] == pytest.approx(ref.returns.mean(), rel=1e-12)
     assert rows[0]["published_reward"] == 243.06

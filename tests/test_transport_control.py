@@ -1,6 +1,8 @@
 """Controlling the transport PDE: its cost terms and operating points, and the PPO / SAC
 baselines run as evaluation controllers against the gymnasium env they were trained on."""
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems import get_problem
-from pdejepa.problems.transport1d import l2_norm, recirculation, spatial_mean
+from pdejepa.problems.transport1d import l2_norm, log_l2_norm, recirculation, spatial_mean
 
 TRANSPORT, NS2D = get_problem("transport1d"), get_problem("ns2d")
 
@@ -24,8 +26,10 @@ def test_transport_observables_are_their_formulas():
     np.testing.assert_allclose(l2_norm(u), np.linalg.norm(u[..., 0], axis=-1))
     np.testing.assert_array_equal(recirculation(u), u[..., 0, 0])
     np.testing.assert_allclose(spatial_mean(u), u[..., 0].mean(axis=-1))
+    np.testing.assert_allclose(log_l2_norm(u), [[math.log(1 + np.linalg.norm(v)) for v in row[..., 0]] for row in u])
     t = torch.as_tensor(u)
     np.testing.assert_allclose(l2_norm(t).numpy(), l2_norm(u))
+    np.testing.assert_allclose(log_l2_norm(t).numpy(), log_l2_norm(u))
 
 
 def test_the_effort_term_is_the_absolute_deviation_from_the_problems_a_ref():

@@ -34,8 +34,8 @@ PAPER_ROWS = {
 TRANSPORT_ROWS = {
     "backstepping": ("backstepping (full model)", None, 243.06),
     "constant-0": ("zero action", None, None),
+    "stabilise-field": ("JEPA decoded-profile MPPI", "transport-cpu", None),
     "stabilise-latent": ("JEPA latent MPPI (zero goal)", "transport-cpu", None),
-    "stabilise-l2": ("JEPA L2-probe MPPI", "transport-cpu", None),
     "ppo": ("PPO (stable-baselines3)", "transport-ppo", 189.98),
     "sac": ("SAC (stable-baselines3)", "transport-sac", 179.90),
 }

@@ -6,12 +6,22 @@ boundary value U in [-20, 20], as the Gym's backstepping example applies it; the
 exposes the normalised a = U / 20 by default, as its RL examples do (docs/transport1d.md).
 """
 
+import numpy as np
+
 from pdejepa.problems import Problem
 
 
 def l2_norm(states):
     """||u||_2 over the nodes (the norm the Gym's reward shapes with): (..., nx, 1) -> (...)."""
     return ((states ** 2).sum(axis=(-2, -1))) ** 0.5
+
+
+def log_l2_norm(states):
+    """log(1 + ||u||_2): the norm on the scale the encoder reads states (symlog), so that a
+    linear probe's errors are relative ones and the norms near the terminal bonus's ||u|| < 20
+    are not read with the absolute errors of the large ones (docs/transport_control.md)."""
+    norm = l2_norm(states)
+    return norm.log1p() if hasattr(norm, "log1p") else np.log1p(norm)  # torch, else NumPy
 
 
 def recirculation(states):
@@ -24,7 +34,7 @@ def spatial_mean(states):
     return states[..., 0].mean(axis=-1)
 
 
-OBSERVABLES = {"l2": l2_norm, "u0": recirculation, "mean": spatial_mean}
+OBSERVABLES = {"l2": l2_norm, "log-l2": log_l2_norm, "u0": recirculation, "mean": spatial_mean}
 
 # The corpus's action families (docs/problems.md): open-loop signals, and feedback around the
 # backstepping law, which keeps the unstable plant's states in the range closed loops visit.
