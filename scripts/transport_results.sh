@@ -3,7 +3,7 @@
 #   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride task2a task2b task2c (default all)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
 # that is already there and trains no RL policy that is committed; REDO=1 retrains the world model
-# (pdejepa train --preset transport-cpu, ~50 min on 2 cores), its readouts, PPO (1e6 steps) and SAC
+# (pdejepa train --preset transport-cpu, ~21 min on 2 cores), its readouts, PPO (1e6 steps) and SAC
 # (3e4 steps). Tuning used seeds 100..109 and track:0, track:1 only (docs/transport_control.md);
 # task 1 is on seeds 0..49, the Gym notebook's 50 episodes; tasks 2a-2c on fewer (below).
 set -euo pipefail
@@ -26,7 +26,7 @@ fi
 fit() {  # fit CHECKPOINT OBSERVABLE HORIZON: a per-step readout, unless there
   [ -f "$1/probe-$2.json" ] || pdejepa probe fit --checkpoint "$1" --data "$DATA" --observable "$2" --horizon "$3"
 }
-for obs in l2 mean field; do fit "$CKPT" $obs 12; done
+for obs in l2 mean field; do fit "$CKPT" $obs 5; done  # per step over the points' H = 5 latent steps
 evaluate() { pdejepa evaluate --problem transport1d --force --no-plots "$@"; }
 summary() { python - "$@" <<'PY'
 import json, sys
@@ -35,8 +35,10 @@ for d in sys.argv[1:]:
     s = r["summary"]
     keys = ["native_reward", "final_l2", "late_field_rmse", "action_total_variation", "mean_relative_error",
             "steady_action"]
+    bonus = sum(e["final_l2"] < 20 for e in r["episodes"])  # the terminal bonus's condition
     print(d, {k: (round(s[k]["mean"], 3), round(s[k]["ci95"] or 0, 3)) for k in keys if k in s},
-          "ms/episode-step", round(s["plan_ms_per_episode_step"], 1), r["precision"], r["mppi_samples"])
+          f"final ||u|| < 20 in {bonus}/{len(r['episodes'])}", "ms/episode-step",
+          round(s["plan_ms_per_episode_step"], 1), r["precision"], r["mppi_samples"])
 PY
 }
 versus() {  # versus A B: paired reward difference and wins
@@ -59,24 +61,29 @@ task1)  # the Gym's stabilisation, 50 seeded episodes
   for c in ${TASK1_JEPA:-$JEPA}; do evaluate --controller $c --checkpoint "$CKPT" --seeds $SEEDS --out $OUT/jepa-$c; done
   summary $OUT/backstepping $OUT/zero $OUT/optimal $OUT/ppo $OUT/sac $OUT/true-mppi $OUT/jepa-*
   for c in ${TASK1_JEPA:-$JEPA}; do versus $OUT/jepa-$c $OUT/ppo; versus $OUT/jepa-$c $OUT/backstepping; done ;;
-horizon)  # H = 5, 10, 15 on the tuning seeds, the field readout fitted per step for each H
-  for h in 5 10 15; do
+horizon)  # H = 3, 5, 6, 8 latent steps (6, 10, 12, 16 control steps) on the tuning seeds, the field
+  # readout fitted per step for each H
+  for h in 3 5 6 8; do
     mkdir -p $OUT/ckpt-h$h && cp "$CKPT"/meta.json "$CKPT"/model.safetensors $OUT/ckpt-h$h/
     fit $OUT/ckpt-h$h field $h
     evaluate --controller stabilise-field --checkpoint $OUT/ckpt-h$h --seeds 100-109 --horizon $h --out $OUT/horizon-$h
   done
-  summary $OUT/horizon-5 $OUT/horizon-10 $OUT/tune/stabilise-field $OUT/horizon-15 ;;
-stride)  # the latent stride: the same preset trained at stride 2 (one latent step = 2 control steps,
-  # training horizon 8 = 16 control steps), planned at H = 3, 5, 6, 8 latent steps (6..16 control steps)
-  S2=${S2CKPT:-runs/transport-cpu-s2/latest}
-  [ -f "$S2/model.safetensors" ] || pdejepa train --preset transport-cpu --set model.stride=2 horizon=8 \
-    --out runs/transport-cpu-s2 --no-progress
-  for h in 3 5 6 8; do
-    mkdir -p $OUT/ckpt-s2-h$h && cp "$S2"/meta.json "$S2"/model.safetensors $OUT/ckpt-s2-h$h/
-    fit $OUT/ckpt-s2-h$h field $h
-    evaluate --controller stabilise-field --checkpoint $OUT/ckpt-s2-h$h --seeds 100-109 --horizon $h --out $OUT/stride2-h$h
+  summary $OUT/horizon-3 $OUT/horizon-5 $OUT/horizon-6 $OUT/horizon-8 ;;
+stride)  # the latent stride: the preset trained at strides 1, 3 and 5 (training horizon ~15 control
+  # steps), each planned at horizons around the 10-step delay, on the tuning seeds
+  for spec in "1 15 5 10 12 15" "3 5 3 4 5" "5 5 2 3 4"; do
+    set -- $spec; s=$1; th=$2; shift 2
+    run=runs/transport-cpu-s$s
+    [ -f $run/latest/model.safetensors ] || pdejepa train --preset transport-cpu --set model.stride=$s horizon=$th \
+      --out $run --no-progress
+    for h in "$@"; do
+      mkdir -p $OUT/ckpt-s$s-h$h && cp $run/latest/meta.json $run/latest/model.safetensors $OUT/ckpt-s$s-h$h/
+      fit $OUT/ckpt-s$s-h$h field $h
+      evaluate --controller stabilise-field --checkpoint $OUT/ckpt-s$s-h$h --seeds 100-109 --horizon $h \
+        --out $OUT/stride$s-h$h
+    done
   done
-  summary $OUT/stride2-h3 $OUT/stride2-h5 $OUT/stride2-h6 $OUT/stride2-h8 ;;
+  summary $OUT/stride1-h* $OUT/stride3-h* $OUT/stride5-h* ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
@@ -90,9 +97,9 @@ task2b)  # moving profiles track:100, track:101 (held out), seeds 0..4 each
     done
     summary $OUT/track/replay-$k $OUT/track/true-mppi-$k $OUT/track/track-latent-$k $OUT/track/track-field-$k
   done ;;
-task2c)  # the Gym's task under 15% measurement noise and 25% missing nodes
-  evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds 0-19 --noise 15 --out $OUT/jepa-field-noise15
-  evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds 0-19 --missing 25 --out $OUT/jepa-field-missing25
+task2c)  # the Gym's task under 15% measurement noise and 25% missing nodes, task 1's 50 episodes
+  evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds $SEEDS --noise 15 --out $OUT/jepa-field-noise15
+  evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds $SEEDS --missing 25 --out $OUT/jepa-field-missing25
   summary $OUT/jepa-field-noise15 $OUT/jepa-field-missing25 ;;
 *) echo "unknown part $part (tune task1 horizon stride task2a task2b task2c)" >&2; exit 2 ;;
 esac; done

@@ -40,7 +40,7 @@ def test_the_1d_encoder_patches_along_x_and_a_hidden_patch_is_the_mask_token():
     torch.manual_seed(0)
     model = WorldModel(model_preset("tiny", "transport1d")).eval()
     cfg = model.config
-    assert (cfg.dims, cfg.grid, cfg.patch, cfg.n_tokens, cfg.stride) == (1, 100, 5, 20, 1)
+    assert (cfg.dims, cfg.grid, cfg.patch, cfg.n_tokens, cfg.stride) == (1, 100, 5, 20, 2)
     u = torch.randn(3, 100, 1)
     x, hidden = model.encoder.patches(u, torch.ones(3, 100))
     np.testing.assert_array_equal(x[:, 2, 0::2].numpy(), u[:, 10:15, 0].numpy())  # patch 2 holds nodes 10..14

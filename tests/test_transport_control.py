@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import pdejepa.envs  # noqa: F401  (registers the envs)
-from pdejepa.eval.registry import build_controller
+from pdejepa.eval.registry import EXACT_HORIZON, build_controller, exact_point
 from pdejepa.cli import main
 from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
@@ -68,15 +68,19 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
 
 
 def test_the_transport_planners_sample_count_is_the_points_unless_the_command_line_names_one(tmp_path):
-    """results.json records the candidates the planner drew: the point's 256, or --samples."""
+    """results.json records the candidates the planner drew: the point's 256, or --samples; and
+    true-model MPPI's horizon: its own 12 control steps (not the latent points'), or --horizon."""
     import json
 
     base = ["evaluate", "--problem", "transport1d", "--controller", "true-mppi", "--seeds", "100", "--no-plots"]
     assert main(base + ["--out", str(tmp_path / "a")]) == 0
-    assert main(base + ["--samples", "16", "--out", str(tmp_path / "b")]) == 0
-    got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "ab"]
-    assert [r["mppi_samples"] for r in got] == [256, 16]
-    assert [r["operating_point"]["samples"] for r in got] == [256, 16]
+    assert main(base + ["--samples", "16", "--horizon", "8", "--out", str(tmp_path / "b")]) == 0
+    assert main(base + ["--point", "track-field", "--out", str(tmp_path / "c")]) == 0
+    got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "abc"]
+    assert [r["mppi_samples"] for r in got] == [256, 16, 256]
+    assert [r["operating_point"]["samples"] for r in got] == [256, 16, 256]
+    assert [r["operating_point"]["horizon"] for r in got] == [EXACT_HORIZON["transport1d"], 8, 12]
+    assert POINTS["transport1d"]["stabilise-field"].horizon != EXACT_HORIZON["transport1d"]  # latent steps
 
 
 @pytest.fixture(scope="module")
@@ -176,7 +180,7 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
     on the unstable plant the open-loop replay of the schedule drifts away, MPPI does not."""
     target = TRANSPORT.make_plant().target("track:0")
     mppi = MPPIConfig(n_samples=64)
-    ctrl = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi, point=POINTS["transport1d"]["track-field"])
+    ctrl = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi, point=exact_point("transport1d", "track-field"))
     ctrl.reset(target, 2)
     goal = ctrl._goal(45)
     flat = target.fields[..., 0]
@@ -198,7 +202,7 @@ def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():
     actions = {}
     for name in ("stabilise-l2", "stabilise-field"):
         ctrl = build_controller("true-mppi", problem=TRANSPORT, mppi=MPPIConfig(n_samples=32),
-                                point=POINTS["transport1d"][name])
+                                point=exact_point("transport1d", name))
         actions[name] = run_episodes(ctrl, target, [100, 101]).actions
     np.testing.assert_allclose(actions["stabilise-field"], actions["stabilise-l2"], rtol=1e-9, atol=1e-9)
 

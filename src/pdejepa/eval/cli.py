@@ -16,7 +16,7 @@ from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.transport_optimal import TransportOptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, load_model
+from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, exact_point, load_model
 from pdejepa.plan.costs import GENERIC, POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
@@ -45,10 +45,7 @@ def operating_point(args) -> OperatingPoint | None:
     problem = get_problem(args.problem).name
     point = POINTS[problem].get(args.controller)
     if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
-        name = args.point or EXACT_POINT[problem]
-        if name not in POINTS[problem]:
-            raise ValueError(f"--point {name!r} is not one of {problem}'s operating points: {', '.join(POINTS[problem])}")
-        point = POINTS[problem][name]
+        point = exact_point(problem, args.point)
     elif args.point is not None:
         raise ValueError("--point names the operating point of true-mppi on the transport PDE; "
                          f"{args.controller} on {problem} has its own")

@@ -8,7 +8,7 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalConfig, OptimalController
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, POINTS, OperatingPoint, Readouts
+from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, POINTS, OperatingPoint, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.problems import DEFAULT, Problem, get_problem
@@ -23,6 +23,19 @@ PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
 # The operating point whose cost the transport PDE's true-model MPPI optimises by default
 # (the JEPA controller's cost on the exact plant; --cost replaces it).
 EXACT_POINT = {"transport1d": "stabilise-l2"}
+# Its horizon in the plant's 0.1 s control steps (tuned, docs/transport_control.md): the latent
+# points' horizons count the world model's latent steps, which may span several control steps.
+EXACT_HORIZON = {"transport1d": 12}
+
+
+def exact_point(problem: str, name: str | None = None) -> OperatingPoint:
+    """The operating point ``name`` (default the problem's EXACT_POINT) as true-model MPPI
+    plans it: the same cost, temperature, sigma and samples, over EXACT_HORIZON control steps."""
+    points = POINTS[problem]
+    name = name or EXACT_POINT[problem]
+    if name not in points:
+        raise ValueError(f"--point {name!r} is not one of {problem}'s operating points: {', '.join(points)}")
+    return adjust_point(points[name], horizon=EXACT_HORIZON[problem])
 
 
 def load_model(checkpoint: str | Path):
@@ -91,7 +104,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if name == "true-mppi" and problem.name in EXACT_POINT:
         from pdejepa.eval.exact_mppi import ExactMPPI
 
-        return ExactMPPI(point or POINTS[problem.name][EXACT_POINT[problem.name]], mppi, seed)
+        return ExactMPPI(point or exact_point(problem.name), mppi, seed)
     if name == "true-mppi":
         return TrueModelMPPI(mppi, seed=seed)
     if name == "optimal" and problem.name == "transport1d":

@@ -386,21 +386,25 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
 # the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
 # reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
 # 256 candidates, half the paper's: true-model MPPI on seeds 100..109 scores 217.8 with them
-# against 217.5 with 512 (128: 215.4), and a 12-step rollout costs what a 5-step one does twice.
+# against 217.5 with 512 (128: 215.4), and the JEPA planner 81.0 with 1,024 against 76.3.
+# Horizons count the world model's latent steps (2 control steps each): 5 = 1 s, the delay;
+# chosen from 3, 5, 6, 8 on seeds 100+ (true-model MPPI plans its own 12 control steps:
+# eval/registry.EXACT_HORIZON).
+H_TRANSPORT = 5
 TRANSPORT_POINTS: dict[str, OperatingPoint] = {
-    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=12,
+    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=H_TRANSPORT,
                                        samples=256),
     "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=3.0, fixed=True, setpoint=0.0, sigma=1.0,
-                                   horizon=12, samples=256),
+                                   horizon=H_TRANSPORT, samples=256),
     # the decoded profile's squared error to zero: field:10 is l2:0.1 on exact states (sum u^2 / nx),
     # and a linear readout of u is exact at u = 0, where a linear probe of the norm |u| is not
-    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=12,
+    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=H_TRANSPORT,
                                       samples=256),
     "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
-                                    horizon=12, samples=256),
+                                    horizon=H_TRANSPORT, samples=256),
     # task 2b, a moving profile (track:K): the encoded target frames, or the decoded profile's error
-    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12, samples=256),
-    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=12, samples=256),
+    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=H_TRANSPORT, samples=256),
+    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=H_TRANSPORT, samples=256),
 }
 POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)

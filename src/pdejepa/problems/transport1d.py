@@ -58,7 +58,9 @@ TRANSPORT1D = Problem(
     summary="1D transport PDE u_t = u_x + beta(x) u(0, t), Dirichlet control at x = 1 (the Gym's TransportPDE1D)",
     state_shape=(100, 1), channels=("u",),
     dt=0.1, n_steps=50,
-    hold=1, stride=1,
+    # The controller acts every step of the corpus; one latent step of the model is two (the stride
+    # study, docs/transport_control.md: stride 2 controls where 1, 3 and 5 do not).
+    hold=1, stride=2,
     action_low=-20.0, action_high=20.0, a_ref=0.0,
     # The encoder reads sign(u) log(1 + |u|): the states the task ends in (|u| ~ 0.01-1) and those
     # an unstable open loop reaches (|u| ~ 100s) differ by decades, and divided by one scale the

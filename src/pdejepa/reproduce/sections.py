@@ -474,7 +474,7 @@ TRANSPORT_LABELS = {"backstepping": "backstepping (full model)", "constant-0": "
 
 def plan_transport(s: Settings) -> list:
     from pdejepa.eval.quickstart import CHECKPOINTS
-    from pdejepa.eval.registry import EXACT_POINT
+    from pdejepa.eval.registry import exact_point
     from pdejepa.plan.costs import POINTS
 
     problem = get_problem("transport1d")
@@ -484,7 +484,7 @@ def plan_transport(s: Settings) -> list:
         point = POINTS[problem.name].get(c)
         ckpt = {"ppo": "transport-ppo", "sac": "transport-sac"}.get(c, "transport-cpu" if point else None)
         if c == "true-mppi":
-            point = POINTS[problem.name][EXACT_POINT[problem.name]]
+            point = exact_point(problem.name)
         if point is not None and s.quick:
             point = adjust_point(point, samples=s.mppi.n_samples)
         out.append((f"transport/{c}", Evaluation(

@@ -84,12 +84,13 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         model=MODEL_PRESETS["cpu"], data_preset="paper", steps=5_600,
         continuation_steps=1_400, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
         w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
-    # The transport PDE's CPU preset: the cpu model on 20 tokens of 5 nodes (symlog inputs, the
-    # problem's), windows long enough for the 10-step boundary-to-x=0 delay (horizon 15), the
-    # transport paper corpus; 5,000 steps (~35 min on 2 cores).
+    # The transport PDE's CPU preset: the cpu model on 20 tokens of 5 nodes (symlog inputs and
+    # latent stride 2, the problem's), windows long enough for the 10-step boundary-to-x=0 delay
+    # (horizon 8 latent steps = 16 control steps), the transport paper corpus; 5,000 steps
+    # (~21 min on 2 cores).
     "transport-cpu": TrainConfig(
         model=dataclasses.replace(MODEL_PRESETS["cpu"], **problem_fields("transport1d")), data_preset="paper",
-        steps=4_000, continuation_steps=1_000, batch_size=48, horizon=15, warmup_steps=500, grad_clip=1.0,
+        steps=4_000, continuation_steps=1_000, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
         w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
     "tiny": TrainConfig(
         model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
