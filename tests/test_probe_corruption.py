@@ -75,6 +75,18 @@ def test_a_missing_mix_hides_its_fraction_with_a_mask_fixed_per_trajectory():
     assert len({tuple(np.flatnonzero(mask[b, 0].numpy() == 0)) for b in np.flatnonzero(masked)}) == masked.sum()
 
 
+def test_a_missing_mix_masks_a_1d_problems_nodes_too():
+    """On the transport PDE's (B, T+1, 100, 1) trajectories the mask is (B, J, 100), and the
+    trajectories the mix leaves clean get all ones (a regression: the all-observed mask was 2D)."""
+    fields = torch.as_tensor(np.random.default_rng(3).normal(size=(6, 9, 100, 1)))
+    rngs = [np.random.default_rng([0, k]) for k in range(6)]
+    frames, mask = measured_frames(fields, 2, parse_corruption_mix("missing:0.25-0.25"), rngs)
+    assert frames.shape == (6, 5, 100, 1) and mask.shape == (6, 5, 100)
+    hidden = (mask[:, 0] == 0).sum(dim=1).numpy()
+    assert 0 < (hidden > 0).sum() < 6 and set(hidden) == {0, 25}
+    assert torch.equal(mask, mask[:, :1].expand_as(mask))
+
+
 def test_noise_has_std_noise_times_the_rms_of_the_last_window_native_frames():
     rng = np.random.default_rng(2)
     t = np.arange(41)

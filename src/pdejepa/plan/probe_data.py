@@ -20,8 +20,8 @@ from pdejepa.problems import Observable
 
 def measured_frames(fields: torch.Tensor, stride: int, corruption: CorruptionMix,
                     rngs) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """(frames (B, J, ny, nx, 2) float32, mask (B, J, ny, nx) or None): what a controller
-    measures of trajectories ``fields`` (B, T+1, ny, nx, 2) at native frames 0, stride, ...,
+    """(frames (B, J, *grid, C) float32, mask (B, J, *grid) or None): what a controller
+    measures of trajectories ``fields`` (B, T+1, *grid, C) at native frames 0, stride, ...,
     trajectory b under a corruption drawn from ``corruption`` with ``rngs[b]``
     (:meth:`CorruptionMix.measure`: noise scaled by the last native frames' RMS, a mask fixed
     for the trajectory). The mask is None when no trajectory hides a pixel, else all ones for
@@ -36,10 +36,10 @@ def measured_frames(fields: torch.Tensor, stride: int, corruption: CorruptionMix
     out = torch.as_tensor(np.stack(frames), dtype=torch.float32, device=fields.device)
     if all(m is None for m in masks):
         return out, None
-    ones = np.ones(native.shape[2:4])
-    mask = np.stack([ones if m is None else m for m in masks])  # (B, ny, nx), fixed per trajectory
+    ones = np.ones(native.shape[2:-1])  # the grid: (ny, nx) for the cavity, (n,) for a 1D problem
+    mask = np.stack([ones if m is None else m for m in masks])  # (B, *grid), fixed per trajectory
     mask = torch.as_tensor(mask, dtype=torch.float32, device=fields.device)
-    return out, mask[:, None].expand(-1, out.shape[1], -1, -1)
+    return out, mask[:, None].expand(-1, out.shape[1], *mask.shape[1:])
 
 
 @torch.inference_mode()
