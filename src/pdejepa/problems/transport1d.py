@@ -19,7 +19,8 @@ def l2_norm(states):
 def log_l2_norm(states):
     """log(1 + ||u||_2): the norm on the scale the encoder reads states (symlog), so that a
     linear probe's errors are relative ones and the norms near the terminal bonus's ||u|| < 20
-    are not read with the absolute errors of the large ones (docs/transport_control.md)."""
+    are not read with the absolute errors of the large ones (as a planning cost it did not
+    stabilise: docs/transport_control.md)."""
     norm = l2_norm(states)
     return norm.log1p() if hasattr(norm, "log1p") else np.log1p(norm)  # torch, else NumPy
 
@@ -58,8 +59,8 @@ TRANSPORT1D = Problem(
     summary="1D transport PDE u_t = u_x + beta(x) u(0, t), Dirichlet control at x = 1 (the Gym's TransportPDE1D)",
     state_shape=(100, 1), channels=("u",),
     dt=0.1, n_steps=50,
-    # The controller acts every step of the corpus; one latent step of the model is two (the stride
-    # study, docs/transport_control.md: stride 2 controls where 1, 3 and 5 do not).
+    # The corpus acts every control step; one latent step of the model is two (the stride study,
+    # docs/transport_control.md: on the tuning seeds stride 2 stabilised 4 of 10, 1 two, 3 and 5 none).
     hold=1, stride=2,
     action_low=-20.0, action_high=20.0, a_ref=0.0,
     # The encoder reads sign(u) log(1 + |u|): the states the task ends in (|u| ~ 0.01-1) and those
