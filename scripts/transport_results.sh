@@ -100,6 +100,13 @@ task2b)  # moving profiles track:100, track:101 (held out), seeds 0..4 each
 task2c)  # the Gym's task under 15% measurement noise and 25% missing nodes, task 1's 50 episodes
   evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds $SEEDS --noise 15 --out $OUT/jepa-field-noise15
   evaluate --controller stabilise-field --checkpoint "$CKPT" --seeds $SEEDS --missing 25 --out $OUT/jepa-field-missing25
-  summary $OUT/jepa-field-noise15 $OUT/jepa-field-missing25 ;;
+  # the robust field readout, fitted on latents of corrupted measurements too
+  [ -f "$CKPT/probe-field-robust.json" ] || pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable field \
+    --horizon 5 --corruption noise:0.05-0.15,missing:0.05-0.25
+  evaluate --controller stabilise-field --checkpoint "$CKPT" --readout robust --seeds $SEEDS --noise 15 \
+    --out $OUT/jepa-field-robust-noise15
+  evaluate --controller stabilise-field --checkpoint "$CKPT" --readout robust --seeds $SEEDS --missing 25 \
+    --out $OUT/jepa-field-robust-missing25
+  summary $OUT/jepa-field-noise15 $OUT/jepa-field-missing25 $OUT/jepa-field-robust-noise15 $OUT/jepa-field-robust-missing25 ;;
 *) echo "unknown part $part (tune task1 horizon stride task2a task2b task2c)" >&2; exit 2 ;;
 esac; done
