@@ -79,8 +79,8 @@ def test_the_transport_planners_sample_count_is_the_points_unless_the_command_li
     got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "abc"]
     assert [r["mppi_samples"] for r in got] == [256, 16, 256]
     assert [r["operating_point"]["samples"] for r in got] == [256, 16, 256]
-    assert [r["operating_point"]["horizon"] for r in got] == [EXACT_HORIZON["transport1d"], 8, 12]
-    assert POINTS["transport1d"]["stabilise-field"].horizon != EXACT_HORIZON["transport1d"]  # latent steps
+    assert [r["operating_point"]["horizon"] for r in got] == [12, 8, 12]  # the tuned 12 (docs), or --horizon
+    assert EXACT_HORIZON["transport1d"] == 12 and POINTS["transport1d"]["stabilise-field"].horizon == 5  # latent steps
 
 
 @pytest.fixture(scope="module")
