@@ -88,6 +88,26 @@ def test_the_symlog_input_is_the_formula_and_the_cavity_reads_its_fields_linearl
         ModelConfig(**{**CFG.to_dict(), "field_transform": "log"})
 
 
+def test_without_the_final_norm_the_latent_keeps_a_states_amplitude():
+    """With the tokens' final LayerNorm a state and its multiples encode alike once the state
+    dominates the patch embedding's constant (LN(W u + c) -> LN(W u)); without it the latent's
+    distance from the zero state's grows in proportion. Checkpoints without the field have the norm."""
+    from pdejepa.model.config import problem_fields
+
+    torch.manual_seed(0)
+    u = torch.randn(100, 1)
+    for final_norm, lo, hi in ((True, 0.9, 1.1), (False, 1.9, 2.1)):
+        cfg = ModelConfig(**{**problem_fields("transport1d"), "field_transform": "linear", "final_norm": final_norm})
+        m = WorldModel(cfg).eval()
+        with torch.no_grad():
+            z = m.encode(torch.stack([0 * u, 1e3 * u, 2e3 * u]))
+        ratio = float((z[2] - z[0]).norm() / (z[1] - z[0]).norm())
+        assert lo < ratio < hi, (final_norm, ratio)
+    assert isinstance(WorldModel(CFG).encoder.norm, torch.nn.LayerNorm)
+    old = {k: v for k, v in CFG.to_dict().items() if k != "final_norm"}
+    assert ModelConfig(**old).final_norm is True
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
         WorldModel.load(tmp_path / "missing")

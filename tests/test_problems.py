@@ -1,8 +1,6 @@
 """The problem interface: the registry, the walls, each plant against its simulator, the 1D
 encoder, and the transport corpus (branches, policies, reading it back)."""
 
-import json
-
 import h5py
 import numpy as np
 import pytest
@@ -117,55 +115,9 @@ def test_the_drift_and_random_gain_families_act_as_documented():
     assert abs(np.mean(levels)) < 0.5 and np.max(np.abs(levels)) < 3 + 5 * 2  # centred, small
 
 
-def test_the_excursion_family_alternates_feedback_and_open_loop_as_documented():
-    """excursion: feedback (g ~ U(0.8, 1.2)) for 4-10 steps, then open loop for 5-12, alternating."""
-    from pdejepa.data.transport_corpus import draw_policy
-
-    for seed in range(50):
-        g, o = draw_policy("excursion", 50, np.random.default_rng(seed))
-        change = np.flatnonzero(np.diff(g)) + 1
-        bounds = np.r_[0, change, 50]
-        segments = [g[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
-        assert (segments[0] > 0).all()  # starts closed
-        for i, seg in enumerate(segments):
-            closed = i % 2 == 0
-            assert (len(np.unique(seg)) == 1) and ((0.8 <= seg[0] <= 1.2) if closed else seg[0] == 0)
-            last = i == len(segments) - 1  # the episode may cut the last segment short
-            assert (4 <= len(seg) <= 10 if closed else 5 <= len(seg) <= 12) or (last and len(seg) < 13)
-        # open-loop levels within U(-15, 15) plus the exploration noise (s0 <= 5); feedback parts noise only
-        assert np.abs(o[g == 0]).max() < 15 + 5 * 5 and np.abs(o[g > 0]).max() < 5 * 5
-    medians = []  # of each open-loop segment's o: 1/3 of the levels are near zero (U(-2, 2)), 2/15 of the rest
-    for seed in range(300):
-        g, o = draw_policy("excursion", 50, np.random.default_rng(seed))
-        bounds = np.r_[0, np.flatnonzero(np.diff(g)) + 1, 50]
-        medians += [np.median(o[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if g[a] == 0]
-    assert 0.3 < np.mean(np.abs(medians) < 3) < 0.7, np.mean(np.abs(medians) < 3)
-
-
 def test_the_transport_corpus_reads_back_with_its_problem(transport_corpus):
     ds = TrajectoryDataset(transport_corpus)
     assert ds.config.problem == "transport1d"
-
-
-def test_a_corpus_written_before_a_family_was_appended_reads_with_weight_zero_for_it(tmp_path):
-    """The excursion family was appended to the transport families: a corpus generated before
-    (its stored weights name the first seven) drew none of it and still opens, fingerprint unchanged."""
-    from pdejepa.data import storage
-
-    path = tmp_path / "old.h5"
-    generate(preset("tiny", "transport1d"), path, progress=False)
-    with h5py.File(path, "a") as f:
-        stored = json.loads(f.attrs["config"])
-        del stored["family_weights"]["excursion"]
-        f.attrs["config"] = json.dumps(stored, sort_keys=True)
-    fp = storage.fingerprint(path)
-    ds = TrajectoryDataset(path)
-    assert ds.config.family_weights["excursion"] == 0.0 and storage.fingerprint(path) == fp
-    with h5py.File(path, "a") as f:  # a weight missing from the middle of the list is still malformed
-        del stored["family_weights"]["drift"]
-        f.attrs["config"] = json.dumps(stored, sort_keys=True)
-    with pytest.raises(ValueError, match="malformed 'config' attribute"):
-        TrajectoryDataset(path)
 
 
 def test_a_corpus_config_with_another_problems_families_is_refused(tmp_path):

@@ -90,10 +90,6 @@ class DataConfig:
         d = json.loads(text)
         d["branch_window"] = tuple(d["branch_window"])
         d["exclusion_targets"] = tuple(d["exclusion_targets"])
-        families = get_problem(d.get("problem", DEFAULT)).families
-        stored = d.get("family_weights", {})
-        if stored and set(stored) == set(families[:len(stored)]):  # written before later families were appended
-            d["family_weights"] = {**stored, **{f: 0.0 for f in families[len(stored):]}}  # it drew none of them
         return cls(**d)
 
 

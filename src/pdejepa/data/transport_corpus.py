@@ -22,11 +22,6 @@ model: docs/transport_control.md).
   docs/transport_control.md);
 * ``random_gain``: feedback with a gain drawn afresh each step, g_k ~ U(0, 1.5), so that the
   action's share of the state varies from step to step and the model must read it;
-* ``excursion``: feedback (g ~ U(0.8, 1.2)) for 4-10 steps, then open loop for 5-12 steps (longer
-  than ``stabilise_destabilise``'s, past the 10-step delay) at 1-3 levels, each near zero
-  (U(-2, 2)) with probability 1/3, else ~ U(-15, 15), alternating: what the plant does from the
-  states feedback leaves when a planner's candidate stops acting (a model trained without it
-  predicted decay there: docs/transport_control.md);
 
 each plus N(0, s0^2) per step, s0 ~ U(1, 5) per trajectory. Initial states: ``gym`` u0 = c,
 c ~ U(1, 10) as the Gym draws it; ``profile`` u0 = c + sum of three cosines a_j cos(j pi x +
@@ -82,18 +77,6 @@ def draw_policy(family: str, k: int, rng: np.random.Generator) -> tuple[np.ndarr
         gains, levels = rng.uniform(0.8, 1.2, k), rng.uniform(-10, 10, k)
         g = np.where(closed[seg], gains[seg], 0.0)
         o = np.where(closed[seg], 0.0, levels[seg])
-    elif family == "excursion":
-        closed_len, open_len = rng.integers(4, 11, k), rng.integers(5, 13, k)
-        t, seg = 0, 0
-        while t < k:
-            length = int(closed_len[seg] if seg % 2 == 0 else open_len[seg])
-            if seg % 2 == 0:
-                g[t:t + length] = rng.uniform(0.8, 1.2)
-            else:
-                n = int(rng.integers(1, 4))
-                levels = np.where(rng.random(n) < 1 / 3, rng.uniform(-2, 2, n), rng.uniform(-15, 15, n))
-                o[t:t + length] = levels[np.arange(min(length, k - t)) * n // length]
-            t, seg = t + length, seg + 1
     else:
         raise ValueError(f"unknown transport family {family!r}; known: {TRANSPORT1D.families}")
     return g, o + rng.uniform(1, 5) * rng.standard_normal(k)  # exploration: the action is never the state's

@@ -53,6 +53,9 @@ class ModelConfig:
     action_half_range: float = _DEFAULT["action_half_range"]
     problem: str = _DEFAULT["problem"]
     dims: int = _DEFAULT["dims"]  # spatial axes of a state (1 or 2)
+    # LayerNorm on the tokens before pooling (the paper's ViT). Per-token normalisation hides a
+    # state's amplitude (LN(W u + c) -> LN(W u) as u grows), which a linear PDE's control needs.
+    final_norm: bool = True
 
     def __post_init__(self) -> None:
         typed_config.check_range(self, "grid channels patch width depth heads latent_dim decoder_hidden "

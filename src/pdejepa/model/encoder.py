@@ -46,7 +46,7 @@ class ViTEncoder(nn.Module):
         self.mask_token = nn.Parameter(torch.zeros(cfg.width))
         self.pos = nn.Parameter(torch.randn(cfg.n_tokens, cfg.width) * 0.02)
         self.blocks = nn.ModuleList(Block(cfg.width, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
-        self.norm = nn.LayerNorm(cfg.width)
+        self.norm = nn.LayerNorm(cfg.width) if cfg.final_norm else nn.Identity()
         self.head = nn.Linear(cfg.width, cfg.latent_dim)
         nn.init.normal_(self.mask_token, std=0.02)
 

@@ -41,19 +41,15 @@ OBSERVABLES = {"l2": l2_norm, "log-l2": log_l2_norm, "u0": recirculation, "mean"
 # backstepping law, which keeps the unstable plant's states in the range closed loops visit.
 FAMILIES = (
     "piecewise_constant", "ramp", "noise_burst", "feedback_gain", "stabilise_destabilise", "drift", "random_gain",
-    "excursion",
 )
 
 # The corpus presets (DataConfig settings): mostly feedback around backstepping (the states
 # closed loops visit), with open-loop signals that let the unstable plant grow.
 _CORPUS = dict(family_weights={"piecewise_constant": 1.0, "ramp": 1.0, "noise_burst": 1.5, "feedback_gain": 1.5,
-                               "stabilise_destabilise": 1.5, "drift": 2.0, "random_gain": 1.5,
-                               "excursion": 0.0},
+                               "stabilise_destabilise": 1.5, "drift": 2.0, "random_gain": 1.5},
                init_weights={"gym": 0.6, "profile": 0.4})
 CORPUS = {
     "paper": dict(n_trajectories=10_000, n_val=800, **_CORPUS),  # 9,200 train windows-rich trajectories
-    "excursion": dict(n_trajectories=10_000, n_val=800, **{**_CORPUS, "family_weights": {
-        **_CORPUS["family_weights"], "excursion": 3.0}}),
     "small": dict(n_trajectories=1000, n_val=80, **_CORPUS),
     "tiny": dict(n_trajectories=14, n_val=2, branch_fraction=0.5, branches_per_parent=2, chunk_size=6, **_CORPUS),
 }
