@@ -54,7 +54,8 @@ class ModelConfig:
     problem: str = _DEFAULT["problem"]
     dims: int = _DEFAULT["dims"]  # spatial axes of a state (1 or 2)
     # LayerNorm on the tokens before pooling (the paper's ViT). Per-token normalisation hides a
-    # state's amplitude (LN(W u + c) -> LN(W u) as u grows), which a linear PDE's control needs.
+    # state's amplitude (LN(W u + c) -> LN(W u) as u grows); False pools the tokens as they are
+    # (on the transport PDE: a far better field readout, no better control; docs/transport_control.md).
     final_norm: bool = True
 
     def __post_init__(self) -> None:
