@@ -10,6 +10,9 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
       the stride-2 model replanned every control step (history latents `stride` steps apart);
   python scripts/transport_variants.py ensemble CKPT1,CKPT2,... EVALUATE_ARGS...
       the mean of the models' field costs (each model with its own field readout);
+  python scripts/transport_variants.py encoder-readout CKPT
+      a ridge readout of the current state from its own latent (no rollout), fitted on half the
+      frames of 600 corpus trajectories: R^2 and median relative error by ||u||, on the other half;
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -192,6 +195,27 @@ def use_ensemble(checkpoints):
     with_field_readout(field, {"ensemble": checkpoints})
 
 
+def encoder_readout(checkpoint):
+    import h5py
+
+    model, _ = registry.load_model(checkpoint)
+    with h5py.File(DATA) as f:
+        idx = np.sort(np.random.default_rng(0).choice(f["fields"].shape[0], 600, replace=False))
+        frames = f["fields"][idx][:, ::model.config.stride].reshape(-1, *FIELD_SHAPE)
+    with torch.no_grad():
+        z = model.encode(torch.tensor(frames)).double().numpy()
+    y = frames[..., 0].astype(np.float64)
+    n, za = len(z) // 2, np.c_[z, np.ones(len(z))]
+    w = np.linalg.solve(za[:n].T @ za[:n] + 1e-4 * np.eye(za.shape[1]), za[:n].T @ y[:n])
+    pred, truth = za[n:] @ w, y[n:]
+    r2 = 1 - ((pred - truth) ** 2).sum() / ((truth - truth.mean(0)) ** 2).sum()
+    norms = np.linalg.norm(truth, axis=1)
+    rel = np.linalg.norm(pred - truth, axis=1) / norms
+    bins = ((0, 10), (10, 30), (30, 100), (100, np.inf))
+    print(f"R^2 {r2:.4f}; median relative error {np.median(rel):.3f}; by ||u|| in {bins}:",
+          [round(float(np.median(rel[(norms >= a) & (norms < b)])), 3) for a, b in bins])
+
+
 def growth(checkpoint, results, seed):
     import json
 
@@ -244,6 +268,9 @@ if __name__ == "__main__":
     mode, ck, rest = sys.argv[1], sys.argv[2], sys.argv[3:]
     if mode == "growth":
         growth(ck, rest[0], int(rest[1]))
+        sys.exit(0)
+    if mode == "encoder-readout":
+        encoder_readout(ck)
         sys.exit(0)
     if mode == "mlp-readout":
         with_field_readout(fit_mlp(registry.load_model(ck)[0], rest[0], int(rest[1])), {"mlp": rest[0]})
