@@ -10,6 +10,9 @@ from pdejepa.plan.probe import LinearProbe
 torch.set_num_threads(1)
 ck = sys.argv[1]
 model, ckpt = load_model(ck)
+if model.config.stride != 1:  # its histories are consecutive frames and its actions per control step
+    sys.exit(f"{ck} has latent stride {model.config.stride}: this diagnostic reads stride-1 models; "
+             "python scripts/transport_variants.py growth reads any stride")
 probe = LinearProbe.load(ckpt, "l2", model.checkpoint_id, model.config.latent_dim)
 sim = tp.solver()
 u0 = tp.gym_initial_states([100]).astype(float)

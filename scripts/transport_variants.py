@@ -129,15 +129,12 @@ class EveryStep(LatentMPPIController):
         super().reset(target, n_episodes)
         self.z_all, self.a_all = [], []
 
-    def _goal(self, t):
-        hold, self.stride = self.stride, self.model_stride
+    def _cost(self, t):  # the goal frames and the cost's step weight are the model's stride apart
+        self.stride = self.model_stride
         try:
-            return super()._goal(t)
+            return super()._cost(t)
         finally:
-            self.stride = hold
-
-    def _cost(self, t):
-        return self.objective.bind(self._goal(t), self.readouts, self.model_stride, self.problem.a_ref)
+            self.stride = 1
 
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):
