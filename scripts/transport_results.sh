@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every number of the README's transport section (issue 12), in one script:
-#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride task2a task2b task2c (default all)
+#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride select task2a task2b task2c
+#   (default all but select)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
 # that is already there and trains no RL policy that is committed; REDO=1 retrains the world model
 # (pdejepa train --preset transport-cpu, ~21 min on 2 cores), its readouts, PPO (1e6 steps) and SAC
@@ -12,7 +13,7 @@ DATA=data/transport1d-paper.h5
 OUT=out/transport
 SEEDS=0-49
 CK=src/pdejepa/checkpoints
-PARTS=${*:-tune task1 horizon stride task2a task2b task2c}
+PARTS=${*:-tune task1 horizon stride task2a task2b task2c}  # select: ~25 min of training per seed
 [ -f "$DATA" ] || pdejepa data generate --problem transport1d --preset paper --out "$DATA"
 if [ "${REDO:-0}" = 1 ]; then
   pdejepa train --preset transport-cpu --out runs/transport-cpu --no-progress
@@ -84,6 +85,20 @@ stride)  # the latent stride: the preset trained at strides 1, 3 and 5 (training
     done
   done
   summary $OUT/stride1-h* $OUT/stride3-h* $OUT/stride5-h* ;;
+select)  # model selection by control: the preset trained with seeds 0..${SELECT_SEEDS:-3} (seed 0 is the
+  # committed run), each run's periodic checkpoints (steps 3,000, 4,000, 5,000) with their own field
+  # readouts, stabilise-field on the tuning seeds 100..149 (never the reported 0..49)
+  for s in $(seq 0 "${SELECT_SEEDS:-3}"); do
+    run=runs/transport-cpu-seed$s
+    [ -f $run/latest/model.safetensors ] || pdejepa train --preset transport-cpu --set seed=$s --out $run --no-progress
+    for k in 3 4 5; do
+      c=$OUT/select/seed$s-step$k; mkdir -p $c
+      cp $run/step_000${k}000/meta.json $run/step_000${k}000/model.safetensors $c/
+      fit $c field 5
+      evaluate --controller stabilise-field --checkpoint $c --seeds 100-149 --out $OUT/select/tune-seed$s-step$k
+    done
+  done
+  summary $OUT/select/tune-* ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
@@ -108,5 +123,5 @@ task2c)  # the Gym's task under 15% measurement noise and 25% missing nodes, tas
   evaluate --controller stabilise-field --checkpoint "$CKPT" --readout robust --seeds $SEEDS --missing 25 \
     --out $OUT/jepa-field-robust-missing25
   summary $OUT/jepa-field-noise15 $OUT/jepa-field-missing25 $OUT/jepa-field-robust-noise15 $OUT/jepa-field-robust-missing25 ;;
-*) echo "unknown part $part (tune task1 horizon stride task2a task2b task2c)" >&2; exit 2 ;;
+*) echo "unknown part $part (tune task1 horizon stride select task2a task2b task2c)" >&2; exit 2 ;;
 esac; done

@@ -13,6 +13,10 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
   python scripts/transport_variants.py encoder-readout CKPT
       a ridge readout of the current state from its own latent (no rollout), fitted on half the
       frames of 600 corpus trajectories: R^2 and median relative error by ||u||, on the other half;
+  python scripts/transport_variants.py exact-stride S EVALUATE_ARGS...
+      true-model MPPI planned as the stride-S model plans: each candidate value held S control steps,
+      replanned every S steps, the cost reading the state after each held value (--horizon counts
+      planner steps), i.e. the JEPA controller's ceiling with a perfect model;
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -253,6 +257,15 @@ def growth(checkpoint, results, seed):
                   f"response predicted {np.linalg.norm(pd, axis=1).round(1)} true {np.linalg.norm(td, axis=1).round(1)}")
 
 
+def exact_stride(stride):
+    """Make `true-mppi` plan as a stride-``stride`` model does (ExactMPPI's ``stride``)."""
+    import functools
+
+    from pdejepa.eval import exact_mppi
+
+    exact_mppi.ExactMPPI = functools.partial(exact_mppi.ExactMPPI, stride=stride)
+
+
 def evaluate(checkpoint, args):
     from pdejepa.cli import main
 
@@ -266,6 +279,12 @@ if __name__ == "__main__":
     if mode == "growth":
         growth(ck, rest[0], int(rest[1]))
         sys.exit(0)
+    if mode == "exact-stride":
+        exact_stride(int(ck))
+        from pdejepa.cli import main
+
+        sys.exit(main(["evaluate", "--problem", "transport1d", "--force", "--no-plots", "--controller", "true-mppi",
+                       "--point", "stabilise-field", *rest]))
     if mode == "encoder-readout":
         encoder_readout(ck)
         sys.exit(0)

@@ -69,7 +69,7 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
 
 def test_the_transport_planners_sample_count_is_the_points_unless_the_command_line_names_one(tmp_path):
     """results.json records the candidates the planner drew: the point's 256, or --samples; and
-    true-model MPPI's horizon: its own 12 control steps (not the latent points'), or --horizon."""
+    true-model MPPI's horizon: its own 18 control steps (not the latent points'), or --horizon."""
     import json
 
     base = ["evaluate", "--problem", "transport1d", "--controller", "true-mppi", "--seeds", "100", "--no-plots"]
@@ -79,8 +79,8 @@ def test_the_transport_planners_sample_count_is_the_points_unless_the_command_li
     got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "abc"]
     assert [r["mppi_samples"] for r in got] == [256, 16, 256]
     assert [r["operating_point"]["samples"] for r in got] == [256, 16, 256]
-    assert [r["operating_point"]["horizon"] for r in got] == [12, 8, 12]  # the tuned 12 (docs), or --horizon
-    assert EXACT_HORIZON["transport1d"] == 12 and POINTS["transport1d"]["stabilise-field"].horizon == 5  # latent steps
+    assert [r["operating_point"]["horizon"] for r in got] == [18, 8, 18]  # the tuned 18 (docs), or --horizon
+    assert EXACT_HORIZON["transport1d"] == 18 and POINTS["transport1d"]["stabilise-field"].horizon == 5  # latent steps
 
 
 @pytest.fixture(scope="module")
@@ -193,6 +193,31 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
         fields = run_episodes(c, target, [100, 101]).fields
         rmse[name] = np.sqrt(((fields[:, -12:, :, 0] - flat[-12:]) ** 2).mean(axis=(1, 2)))
     assert (rmse["mppi"] < 2).all() and (rmse["replay"] > 20).all()
+
+
+def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps():
+    """As a stride-2 world model plans: the rollout reads the exact state after each held pair,
+    and the runner executes each planned value for two control steps."""
+    from pdejepa.eval.exact_mppi import ExactMPPI
+    from pdejepa.envs import transport1d as tp
+
+    ctrl = ExactMPPI(exact_point("transport1d"), MPPIConfig(n_samples=16), stride=2)
+    target = TRANSPORT.make_plant().target("zero")
+    ctrl.reset(target, 2)
+    u0 = tp.gym_initial_states([0, 1])
+    ctrl.observe_state(u0, 0)
+    cand = torch.tensor(np.random.default_rng(1).uniform(-20, 20, (2, 3, 4)))
+    states = ctrl._rollout(cand)[..., 0]
+    u = np.repeat(u0[:, None].astype(np.float64), 3, axis=1)
+    for h in range(4):
+        for k in range(2):
+            u = tp.solver().step(u, cand[..., h].numpy(), 2 * h + k)
+        np.testing.assert_allclose(states[:, :, h].numpy(), u, rtol=1e-12, atol=1e-9)
+    actions = run_episodes(ctrl, target, [100, 101]).actions  # (B, steps)
+    np.testing.assert_array_equal(actions[:, 0::2], actions[:, 1::2])
+    assert not np.allclose(actions[:, 0], actions[:, 2])
+    with pytest.raises(ValueError, match="stride must be >= 1"):
+        ExactMPPI(exact_point("transport1d"), stride=0)
 
 
 def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():

@@ -20,12 +20,18 @@ from pdejepa.problems.transport1d import TRANSPORT1D
 
 
 class ExactMPPI(PrivilegedController):
+    """``stride`` > 1 plans as a stride-S world model does: each planned value held S control steps,
+    replanned every S steps, the cost reading the state after each held value (the JEPA
+    controller's ceiling with a perfect model; docs/transport_control.md)."""
+
     name = "true-mppi"
     problem = TRANSPORT1D
-    stride = TRANSPORT1D.hold
 
     def __init__(self, point: OperatingPoint, mppi: MPPIConfig = MPPIConfig(), seed: int = 0,
-                 config: tp.TransportConfig = tp.DEFAULT_CONFIG) -> None:
+                 config: tp.TransportConfig = tp.DEFAULT_CONFIG, stride: int = TRANSPORT1D.hold) -> None:
+        if stride < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        self.stride = stride
         self.objective = point.objective
         self.objective.check_problem(self.problem)
         if "latent" in self.objective.needs("goal"):
@@ -50,9 +56,9 @@ class ExactMPPI(PrivilegedController):
                 torch.as_tensor(self.problem.observable(part)(fields))
 
     def _goal(self, t: int) -> Goal:
-        """Control step t's goal: the fixed one, or the target's frames t + h, h = 1..H (clamped)."""
+        """Control step t's goal: the fixed one, or the target's frames t + stride h, h = 1..H (clamped)."""
         h = torch.arange(1, self.mppi.horizon + 1)
-        goal = {part: v[0] if self.point.fixed else v[(t + h).clamp(max=v.shape[0] - 1)]
+        goal = {part: v[0] if self.point.fixed else v[(t + self.stride * h).clamp(max=v.shape[0] - 1)]
                 for part, v in self.goals.items()}
         return Goal(fields=goal.pop("field"), values=goal)
 
@@ -60,11 +66,13 @@ class ExactMPPI(PrivilegedController):
         self.state, self.t = torch.as_tensor(np.asarray(state, dtype=np.float64)), t
 
     def _rollout(self, candidates: torch.Tensor) -> torch.Tensor:
-        """Candidates (B, N, H) -> the exact states after each step, (B, N, H, nx, 1)."""
+        """Candidates (B, N, H) -> the exact states after each planner step (each value held
+        ``stride`` control steps), (B, N, H, nx, 1)."""
         u = self.state[:, None].expand(*candidates.shape[:2], -1)
         out = []
         for h in range(candidates.shape[2]):
-            u = self.sim.step(u, candidates[..., h], min(self.t + h, self.config.n_steps - 1))
+            for k in range(self.stride):
+                u = self.sim.step(u, candidates[..., h], min(self.t + h * self.stride + k, self.config.n_steps - 1))
             out.append(u)
         return torch.stack(out, dim=2)[..., None]
 

@@ -23,9 +23,10 @@ PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
 # The operating point whose cost the transport PDE's true-model MPPI optimises by default
 # (the JEPA controller's cost on the exact plant; --cost replaces it).
 EXACT_POINT = {"transport1d": "stabilise-l2"}
-# Its horizon in the plant's 0.1 s control steps (tuned, docs/transport_control.md): the latent
-# points' horizons count the world model's latent steps, which may span several control steps.
-EXACT_HORIZON = {"transport1d": 12}
+# Its horizon in the plant's 0.1 s control steps (tuned on seeds 100..109 from 8 to 40,
+# docs/transport_control.md; 12 until 2026-12-18): the latent points' horizons count the world
+# model's latent steps, which may span several control steps.
+EXACT_HORIZON = {"transport1d": 18}
 
 
 def exact_point(problem: str, name: str | None = None) -> OperatingPoint:

@@ -388,7 +388,7 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
 # 256 candidates, half the paper's: true-model MPPI on seeds 100..109 scores 217.8 with them
 # against 217.5 with 512 (128: 215.4), and the JEPA planner 81.0 with 1,024 against 76.3.
 # Horizons count the world model's latent steps (2 control steps each): 5 = 1 s, the delay;
-# chosen from 3, 5, 6, 8 on seeds 100+ (true-model MPPI plans its own 12 control steps:
+# chosen from 3, 5, 6, 8 on seeds 100+ (true-model MPPI plans its own 18 control steps:
 # eval/registry.EXACT_HORIZON).
 H_TRANSPORT = 5
 TRANSPORT_POINTS: dict[str, OperatingPoint] = {
