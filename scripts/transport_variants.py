@@ -17,6 +17,13 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
       true-model MPPI planned as the stride-S model plans: each candidate value held S control steps,
       replanned every S steps, the cost reading the state after each held value (--horizon counts
       planner steps), i.e. the JEPA controller's ceiling with a perfect model;
+  python scripts/transport_variants.py ranking CKPT H
+      how well the model ranks a planner's candidates: the stride-S true-model MPPI at H acts on the
+      tuning seeds 100..109, and at each of its plans the model (its field readout fitted per step for
+      H) and the exact plant score the same 256 candidates (its nominal plan + sigma noise); printed:
+      the mean Spearman correlation of the two costs, and the true cost of the MPPI update the
+      model's weights make, against the true weights' and the nominal's (a regret; no control loop
+      of the model's own);
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -266,6 +273,54 @@ def exact_stride(stride):
     exact_mppi.ExactMPPI = functools.partial(exact_mppi.ExactMPPI, stride=stride)
 
 
+def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
+    from pdejepa.eval.exact_mppi import ExactMPPI
+    from pdejepa.eval.runner import run_episodes
+    from pdejepa.plan.costs import adjust_point
+    from pdejepa.plan.mppi import MPPIConfig, weights
+
+    problem = get_problem("transport1d")
+    point = adjust_point(registry.POINTS["transport1d"]["stabilise-field"], horizon=horizon)
+    jepa = registry.build_controller("stabilise-field", checkpoint, point=point, problem=problem)
+    stride = jepa.stride
+    rows = []
+
+    class Judge(ExactMPPI):
+        def reset(self, target, n_episodes):
+            super().reset(target, n_episodes)
+            jepa.reset(target, n_episodes)
+            self.noise = torch.Generator().manual_seed(1)
+
+        def act(self, measurement, t, mask=None):
+            jepa._act(measurement, t, None, (len(measurement), torch.get_num_threads()))  # its history
+            z_hist, a_hist = jepa.model.pad_history(jepa.z_seen, jepa.a_seen)
+            eps = torch.randn((len(measurement), n, horizon), generator=self.noise, dtype=torch.float64)
+            cand = (self.plan[:, None] + self.mppi.sigma * eps).clamp(self.mppi.a_min, self.mppi.a_max)
+            exact = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
+            true = exact(self._rollout(cand), cand)
+            with torch.inference_mode():
+                model = jepa._cost(t)(jepa.model.candidate_rollout(z_hist, a_hist)(cand.float()), cand.float()).double()
+            updates = [(weights(c, self.mppi.temperature)[..., None] * cand).sum(1) for c in (model, true)]
+            scored = [exact(self._rollout(u[:, None]), u[:, None])[:, 0] for u in (*updates, self.plan)]
+            rank = [torch.argsort(torch.argsort(c, 1), 1).double() for c in (model, true)]
+            rho = torch.stack([torch.corrcoef(torch.stack((a, b)))[0, 1] for a, b in zip(*rank)])
+            rows.append((t, rho, *scored))
+            action = super().act(measurement, t, mask)
+            jepa.last_action = torch.as_tensor(action, dtype=torch.float32)
+            return action
+
+    judge = Judge(point, MPPIConfig(n_samples=n), stride=stride)
+    run_episodes(judge, problem.make_plant().target("zero"), list(seeds))
+    rho = torch.stack([r[1] for r in rows])
+    by_model, by_true, nominal = (torch.stack([r[k] for r in rows]) for k in (2, 3, 4))
+    regret = ((by_model - by_true) / (nominal - by_true).abs().clamp(min=1e-9)).median()
+    print(f"{checkpoint} H {horizon}: Spearman rho mean {rho.mean():.3f} (first half of the episode "
+          f"{rho[:len(rho) // 2].mean():.3f}, second {rho[len(rho) // 2:].mean():.3f}); the model's update "
+          f"improves the true cost over the nominal in {(by_model < nominal).double().mean():.2f} of plans "
+          f"(the true weights' update: {(by_true < nominal).double().mean():.2f}); median regret "
+          f"(model - true) / |nominal - true| {regret:.3f}")
+
+
 def evaluate(checkpoint, args):
     from pdejepa.cli import main
 
@@ -285,6 +340,9 @@ if __name__ == "__main__":
 
         sys.exit(main(["evaluate", "--problem", "transport1d", "--force", "--no-plots", "--controller", "true-mppi",
                        "--point", "stabilise-field", *rest]))
+    if mode == "ranking":
+        ranking(ck, int(rest[0]))
+        sys.exit(0)
     if mode == "encoder-readout":
         encoder_readout(ck)
         sys.exit(0)

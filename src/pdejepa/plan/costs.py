@@ -385,8 +385,8 @@ OPERATING_POINTS: dict[str, OperatingPoint] = {
 # The transport PDE's points (issue 12; weights tuned on seeds 100+, docs/transport_control.md):
 # the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
 # reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
-# 256 candidates, half the paper's: true-model MPPI on seeds 100..109 scores 217.8 with them
-# against 217.5 with 512 (128: 215.4), and the JEPA planner 81.0 with 1,024 against 76.3.
+# 256 candidates, half the paper's: true-model MPPI on seeds 100..109 (at 12 control steps) scores
+# 217.8 with them against 217.5 with 512 (128: 215.4), and the JEPA planner 81.0 with 1,024 against 76.3.
 # Horizons count the world model's latent steps (2 control steps each): 5 = 1 s, the delay;
 # chosen from 3, 5, 6, 8 on seeds 100+ (true-model MPPI plans its own 18 control steps:
 # eval/registry.EXACT_HORIZON).
