@@ -129,21 +129,27 @@ def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, t
         train_policy("ppo", 2048, 0, ppo, "transport1d")
 
 
-def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
+def assert_rolls_out_exactly(controller, stride):
+    """The controller's rollout of random candidates (2 episodes x 3 x 4 planner steps) is the
+    plant's own steps, each value held ``stride`` control steps, read after each held value."""
     from pdejepa.envs import transport1d as tp
 
-    controller = build_controller("true-mppi", problem=TRANSPORT, mppi=MPPIConfig(n_samples=64))
-    plant = TRANSPORT.make_plant()
-    target = plant.target("zero")
-    controller.reset(target, 2)
+    controller.reset(TRANSPORT.make_plant().target("zero"), 2)
     u0 = tp.gym_initial_states([0, 1])
     controller.observe_state(u0, 0)
-    cand = torch.tensor(np.random.default_rng(0).uniform(-20, 20, (2, 3, 4)))
+    cand = torch.tensor(np.random.default_rng(stride).uniform(-20, 20, (2, 3, 4)))
     states = controller._rollout(cand)[..., 0]
     u = np.repeat(u0[:, None].astype(np.float64), 3, axis=1)
     for h in range(4):
-        u = tp.solver().step(u, cand[..., h].numpy(), h)
+        for k in range(stride):
+            u = tp.solver().step(u, cand[..., h].numpy(), stride * h + k)
         np.testing.assert_allclose(states[:, :, h].numpy(), u, rtol=1e-12, atol=1e-9)
+
+
+def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
+    controller = build_controller("true-mppi", problem=TRANSPORT, mppi=MPPIConfig(n_samples=64))
+    assert_rolls_out_exactly(controller, 1)
+    target = TRANSPORT.make_plant().target("zero")
     seeds = [100, 101]
     returns = {}
     for name, ctrl in (("mppi", controller), ("zero", build_controller("constant-0", problem=TRANSPORT))):
@@ -199,21 +205,10 @@ def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps(
     """As a stride-2 world model plans: the rollout reads the exact state after each held pair,
     and the runner executes each planned value for two control steps."""
     from pdejepa.eval.exact_mppi import ExactMPPI
-    from pdejepa.envs import transport1d as tp
 
     ctrl = ExactMPPI(exact_point("transport1d"), MPPIConfig(n_samples=16), stride=2)
-    target = TRANSPORT.make_plant().target("zero")
-    ctrl.reset(target, 2)
-    u0 = tp.gym_initial_states([0, 1])
-    ctrl.observe_state(u0, 0)
-    cand = torch.tensor(np.random.default_rng(1).uniform(-20, 20, (2, 3, 4)))
-    states = ctrl._rollout(cand)[..., 0]
-    u = np.repeat(u0[:, None].astype(np.float64), 3, axis=1)
-    for h in range(4):
-        for k in range(2):
-            u = tp.solver().step(u, cand[..., h].numpy(), 2 * h + k)
-        np.testing.assert_allclose(states[:, :, h].numpy(), u, rtol=1e-12, atol=1e-9)
-    actions = run_episodes(ctrl, target, [100, 101]).actions  # (B, steps)
+    assert_rolls_out_exactly(ctrl, 2)
+    actions = run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), [100, 101]).actions  # (B, steps)
     np.testing.assert_array_equal(actions[:, 0::2], actions[:, 1::2])
     assert not np.allclose(actions[:, 0], actions[:, 2])
     with pytest.raises(ValueError, match="stride must be >= 1"):
