@@ -190,7 +190,8 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
     ctrl.reset(target, 2)
     goal = ctrl._goal(45)
     flat = target.fields[..., 0]
-    np.testing.assert_array_equal(goal.fields.numpy(), flat[np.minimum(np.arange(46, 58), 50)])
+    h = EXACT_HORIZON["transport1d"]
+    np.testing.assert_array_equal(goal.fields.numpy(), flat[np.minimum(np.arange(46, 46 + h), 50)])
     fixed = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi)
     fixed.reset(target, 2)
     np.testing.assert_array_equal(fixed._goal(3).fields.numpy(), flat[-1])
