@@ -85,20 +85,22 @@ stride)  # the latent stride: the preset trained at strides 1, 3 and 5 (training
     done
   done
   summary $OUT/stride1-h* $OUT/stride3-h* $OUT/stride5-h* ;;
-select)  # model selection by control: the preset trained with seeds 0..${SELECT_SEEDS:-3} (seed 0 is the
+select)  # model selection by control: the preset trained with seeds ${SELECT_SEEDS:-0 1} (seed 0: the
   # committed run), each run's periodic checkpoints (steps 3,000, 4,000, 5,000) with their own field
-  # readouts, stabilise-field on the tuning seeds 100..149 (never the reported 0..49)
-  for s in $(seq 0 "${SELECT_SEEDS:-3}"); do
-    run=runs/transport-cpu-seed$s
+  # readouts, stabilise-field at H = ${SELECT_H:-5} on the tuning seeds 100..149 (never the reported 0..49)
+  H=${SELECT_H:-5}
+  for s in ${SELECT_SEEDS:-0 1}; do
+    run=runs/transport-cpu-s2; [ "$s" = 0 ] || run=runs/transport-cpu-s2-seed$s
     [ -f $run/latest/model.safetensors ] || pdejepa train --preset transport-cpu --set seed=$s --out $run --no-progress
     for k in 3 4 5; do
-      c=$OUT/select/seed$s-step$k; mkdir -p $c
+      c=$OUT/select/seed$s-step$k-h$H; mkdir -p $c
       cp $run/step_000${k}000/meta.json $run/step_000${k}000/model.safetensors $c/
-      fit $c field 5
-      evaluate --controller stabilise-field --checkpoint $c --seeds 100-149 --out $OUT/select/tune-seed$s-step$k
+      fit $c field $H
+      evaluate --controller stabilise-field --checkpoint $c --horizon $H --seeds 100-149 \
+        --out $OUT/select/tune-seed$s-step$k-h$H
     done
   done
-  summary $OUT/select/tune-* ;;
+  summary $OUT/select/tune-*-h$H ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
