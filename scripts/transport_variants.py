@@ -21,9 +21,9 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
       how well the model ranks a planner's candidates: the stride-S true-model MPPI at H acts on the
       tuning seeds 100..109, and at each of its plans the model (its field readout fitted per step for
       H) and the exact plant score the same 256 candidates (its nominal plan + sigma noise); printed:
-      the mean Spearman correlation of the two costs, and the true cost of the MPPI update the
-      model's weights make, against the true weights' and the nominal's (a regret; no control loop
-      of the model's own);
+      the mean Spearman correlation of the two costs, and how often the MPPI update the model's
+      weights make lowers the true cost below the nominal's, against the true weights' update (no
+      control loop of the model's own);
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -313,12 +313,10 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
     run_episodes(judge, problem.make_plant().target("zero"), list(seeds))
     rho = torch.stack([r[1] for r in rows])
     by_model, by_true, nominal = (torch.stack([r[k] for r in rows]) for k in (2, 3, 4))
-    regret = ((by_model - by_true) / (nominal - by_true).abs().clamp(min=1e-9)).median()
     print(f"{checkpoint} H {horizon}: Spearman rho mean {rho.mean():.3f} (first half of the episode "
           f"{rho[:len(rho) // 2].mean():.3f}, second {rho[len(rho) // 2:].mean():.3f}); the model's update "
           f"improves the true cost over the nominal in {(by_model < nominal).double().mean():.2f} of plans "
-          f"(the true weights' update: {(by_true < nominal).double().mean():.2f}); median regret "
-          f"(model - true) / |nominal - true| {regret:.3f}")
+          f"(the true weights' update: {(by_true < nominal).double().mean():.2f})")
 
 
 def evaluate(checkpoint, args):
