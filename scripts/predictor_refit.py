@@ -1,0 +1,136 @@
+"""Refit a world model's predictor on its frozen encoder, over a longer horizon (an experiment;
+docs/transport_control.md, "A predictor refitted on the frozen encoder").
+
+  python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--init keep|fresh]
+                                             [--lr LR] [--batch B] [--data PATH] [--seed S]
+
+Training encodes the K history frames masked and rolls the predictor over the training horizon;
+the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
+frozen, every corpus frame is encoded once, unmasked, and the predictor alone is trained on the
+rollout loss over H latent steps (episode-start padding as in training), so that its training
+windows are the planner's. Nothing else changes: encoder, action decoder and configs are copied;
+OUT is a checkpoint directory (weights in safetensors, meta.json with the source's SHA-256).
+Prints the validation rollout error per latent step before and after.
+"""
+import argparse
+import copy
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pdejepa.checkpoint import load_checkpoint, save_checkpoint
+from pdejepa.data.actions import latent_step_actions
+from pdejepa.data.dataset import TrajectoryDataset
+from pdejepa.model.world_model import WorldModel, resolve_checkpoint
+from pdejepa.train.objective import pad_like_episode_start
+
+
+@torch.no_grad()
+def encode_corpus(model, data, idx, batch=2048):
+    """Unmasked latents of every frame of trajectories idx: (n, T+1, D) float32."""
+    fields = torch.from_numpy(np.ascontiguousarray(data.fields(idx), np.float32))
+    flat = fields.reshape(-1, *fields.shape[2:])
+    z = torch.cat([model.encode(flat[i:i + batch]) for i in range(0, len(flat), batch)])
+    return z.reshape(*fields.shape[:2], -1)
+
+
+class Windows:
+    """Windows of K + H latents ``stride`` frames apart and their latent-step actions."""
+
+    def __init__(self, z, actions, k, h, stride):
+        self.z, self.k, self.h, self.stride = z, k, h, stride
+        self.actions = torch.from_numpy(np.asarray(actions, np.float64))
+        self.n_starts = z.shape[1] - stride * (k + h - 1)
+        if self.n_starts < 1:
+            raise ValueError(f"no window of {k + h} latents at stride {stride} fits {z.shape[1]} frames")
+
+    def get(self, traj, start):
+        frames = start[:, None] + self.stride * torch.arange(self.k + self.h)
+        z = self.z[traj[:, None], frames]
+        steps = start[:, None] + torch.arange(self.stride * (self.k + self.h - 1))
+        a = latent_step_actions(self.actions[traj[:, None], steps].numpy(), self.stride)
+        return z, torch.from_numpy(a.astype(np.float32))
+
+    def sample(self, b, gen):
+        traj = torch.randint(self.z.shape[0], (b,), generator=gen)
+        start = torch.randint(self.n_starts, (b,), generator=gen)
+        return self.get(traj, start)
+
+    def all(self):
+        traj, start = torch.meshgrid(torch.arange(self.z.shape[0]), torch.arange(self.n_starts), indexing="ij")
+        return self.get(traj.flatten(), start.flatten())
+
+
+def rollout_error(model, z, a, k):
+    """Mean squared latent error per rollout step (H,)."""
+    pred = model.rollout(z[:, :k], a[:, :k - 1], a[:, k - 1:])
+    return (pred - z[:, k:]).pow(2).sum(-1).mean(0)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("checkpoint")
+    p.add_argument("out")
+    p.add_argument("--horizon", type=int, default=10)
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--init", choices=["keep", "fresh"], default="keep")
+    p.add_argument("--pad-prob", type=float, default=0.1)
+    p.add_argument("--data", default="data/transport1d-paper.h5")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    torch.manual_seed(args.seed)
+    src = resolve_checkpoint(args.checkpoint)
+    model = WorldModel.load(src)
+    cfg, k = model.config, model.config.history
+    data = TrajectoryDataset(args.data)
+    t0 = time.time()
+    tr, va = data.indices("train"), data.indices("val")
+    sets = {name: Windows(encode_corpus(model, data, idx), data.actions[idx], k, args.horizon, cfg.stride)
+            for name, idx in (("train", tr), ("val", va))}
+    print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
+    zv, av = sets["val"].all()
+    persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)
+    print("val error of holding z_t, per step:", np.round(persist.numpy(), 3).tolist())
+    with torch.no_grad():
+        print("val rollout error per step, before:", np.round(rollout_error(model, zv, av, k).numpy(), 3).tolist())
+    if args.init == "fresh":
+        model.predictor = type(model.predictor)(cfg)
+    for prm in (*model.encoder.parameters(), *model.action_decoder.parameters()):
+        prm.requires_grad_(False)
+    opt = torch.optim.AdamW(model.predictor.parameters(), lr=args.lr, weight_decay=0.0)
+    gen = torch.Generator().manual_seed(args.seed)
+    model.train()
+    for step in range(args.steps):
+        lr = args.lr * 0.5 * (1 + math.cos(math.pi * step / args.steps))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        z, a = sets["train"].sample(args.batch, gen)
+        u = torch.rand(args.batch, 2, generator=gen)
+        n_pad = torch.where(u[:, 0] < args.pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0)
+        z_ctx, a = pad_like_episode_start(z[:, :k], a, n_pad, cfg.pad_action)
+        pred = model.rollout(z_ctx, a[:, :k - 1], a[:, k - 1:])
+        loss = (pred - z[:, k:]).pow(2).sum(-1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % 500 == 0 or step == args.steps - 1:
+            print(f"step {step} loss {loss.item():.4f} lr {lr:.2e} ({time.time() - t0:.0f} s)", flush=True)
+    model.eval()
+    with torch.no_grad():
+        err = rollout_error(model, zv, av, k)
+    print("val rollout error per step, after:", np.round(err.numpy(), 3).tolist())
+    _, meta = load_checkpoint(src)
+    meta = {k_: v for k_, v in meta.items() if k_ not in ("train_state_sha256", "optim_param_groups")}
+    meta["predictor_refit"] = {**vars(copy.copy(args)), "source_sha256": meta["model_sha256"],
+                               "val_rollout_error": err.tolist()}
+    save_checkpoint(Path(args.out), model.state_dict(), meta)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
