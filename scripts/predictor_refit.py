@@ -3,6 +3,7 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--init keep|fresh]
                                              [--lr LR] [--batch B] [--data PATH] [--seed S]
+                                             [--branches N --branch-sigma S --branch-fraction F]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
@@ -64,6 +65,33 @@ class Windows:
         return self.get(traj.flatten(), start.flatten())
 
 
+@torch.no_grad()
+def branch_windows(model, data, windows, idx, n, sigma_max, gen):
+    """n windows whose K history latents and actions are the corpus's and whose H future actions
+    are the corpus's latent actions plus held noise of a per-window scale ~ U(0.5, sigma_max),
+    the futures simulated by the exact plant: actions that do not follow the state, as the
+    planner's candidates do not. -> (z (n, K+H, D), a (n, K+H-1))."""
+    from pdejepa.envs import transport1d as tp
+
+    k, h, s = windows.k, windows.h, windows.stride
+    traj = torch.randint(windows.z.shape[0], (n,), generator=gen)
+    start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
+    z, a = windows.get(traj, start)
+    scale = 0.5 + (sigma_max - 0.5) * torch.rand(n, 1, generator=gen)
+    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(-20, 20)
+    now = (start + s * (k - 1)).numpy()
+    u = np.asarray(data.fields(idx[traj.numpy()]), np.float64)[np.arange(n), now, :, 0]
+    sim, frames = tp.solver(), []
+    for j in range(h):
+        for i in range(s):
+            u = sim.step(u, a[:, k - 1 + j].double().numpy(), 0)  # full steps (the Gym's last step is shorter)
+        frames.append(u)
+    fut = torch.tensor(np.stack(frames, 1)[..., None], dtype=torch.float32)
+    flat = fut.reshape(-1, *fut.shape[2:])
+    z_fut = torch.cat([model.encode(flat[i:i + 2048]) for i in range(0, len(flat), 2048)]).reshape(n, h, -1)
+    return torch.cat([z[:, :k], z_fut], 1), a
+
+
 def rollout_error(model, z, a, k):
     """Mean squared latent error per rollout step (H,)."""
     pred = model.rollout(z[:, :k], a[:, :k - 1], a[:, k - 1:])
@@ -82,6 +110,9 @@ def main():
     p.add_argument("--pad-prob", type=float, default=0.1)
     p.add_argument("--data", default="data/transport1d-paper.h5")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--branches", type=int, default=0, help="windows with perturbed, simulated futures")
+    p.add_argument("--branch-sigma", type=float, default=4.0)
+    p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     args = p.parse_args()
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
@@ -93,6 +124,10 @@ def main():
     sets = {name: Windows(encode_corpus(model, data, idx), data.actions[idx], k, args.horizon, cfg.stride)
             for name, idx in (("train", tr), ("val", va))}
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
+    if args.branches:
+        bz, ba = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma,
+                                torch.Generator().manual_seed(args.seed + 1))
+        print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
     zv, av = sets["val"].all()
     persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)
     print("val error of holding z_t, per step:", np.round(persist.numpy(), 3).tolist())
@@ -110,6 +145,10 @@ def main():
         for g in opt.param_groups:
             g["lr"] = lr
         z, a = sets["train"].sample(args.batch, gen)
+        if args.branches:
+            m = round(args.batch * args.branch_fraction)
+            pick = torch.randint(args.branches, (m,), generator=gen)
+            z, a = torch.cat([z[m:], bz[pick]]), torch.cat([a[m:], ba[pick]])
         u = torch.rand(args.batch, 2, generator=gen)
         n_pad = torch.where(u[:, 0] < args.pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0)
         z_ctx, a = pad_like_episode_start(z[:, :k], a, n_pad, cfg.pad_action)
