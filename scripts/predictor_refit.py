@@ -66,9 +66,9 @@ class Windows:
 
 
 @torch.no_grad()
-def branch_windows(model, data, windows, idx, n, sigma_max, gen):
+def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen):
     """n windows whose K history latents and actions are the corpus's and whose H future actions
-    are the corpus's latent actions plus held noise of a per-window scale ~ U(0.5, sigma_max),
+    are the corpus's latent actions plus held noise of a per-window scale ~ U(sigma_min, sigma_max),
     the futures simulated by the exact plant: actions that do not follow the state, as the
     planner's candidates do not. -> (z (n, K+H, D), a (n, K+H-1))."""
     from pdejepa.envs import transport1d as tp
@@ -77,7 +77,7 @@ def branch_windows(model, data, windows, idx, n, sigma_max, gen):
     traj = torch.randint(windows.z.shape[0], (n,), generator=gen)
     start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
     z, a = windows.get(traj, start)
-    scale = 0.5 + (sigma_max - 0.5) * torch.rand(n, 1, generator=gen)
+    scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
     a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(-20, 20)
     now = (start + s * (k - 1)).numpy()
     u = np.asarray(data.fields(idx[traj.numpy()]), np.float64)[np.arange(n), now, :, 0]
@@ -111,7 +111,8 @@ def main():
     p.add_argument("--data", default="data/transport1d-paper.h5")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--branches", type=int, default=0, help="windows with perturbed, simulated futures")
-    p.add_argument("--branch-sigma", type=float, default=4.0)
+    p.add_argument("--branch-sigma", type=float, default=4.0, help="largest noise scale")
+    p.add_argument("--branch-sigma-min", type=float, default=0.5)
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     args = p.parse_args()
     torch.manual_seed(args.seed)
@@ -125,7 +126,7 @@ def main():
             for name, idx in (("train", tr), ("val", va))}
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.branches:
-        bz, ba = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma,
+        bz, ba = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
                                 torch.Generator().manual_seed(args.seed + 1))
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
     zv, av = sets["val"].all()

@@ -1,0 +1,83 @@
+"""scripts/predictor_refit.py, run for a few steps on a tiny transport corpus: it changes the
+predictor alone, and its branch windows are the corpus's histories with futures the plant's own."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pdejepa.checkpoint import load_checkpoint
+from pdejepa.cli import main
+from pdejepa.data.config import preset
+from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
+from pdejepa.data.generate import generate
+from pdejepa.envs import transport1d as tp
+from pdejepa.model.world_model import WorldModel
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "predictor_refit.py"
+
+
+@pytest.fixture(scope="module")
+def refit():
+    spec = importlib.util.spec_from_file_location("predictor_refit", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def transport_run(tmp_path_factory):
+    """(corpus, checkpoint): the tiny transport corpus and a tiny model trained 2 steps on it."""
+    root = tmp_path_factory.mktemp("refit")
+    corpus = generate(preset("tiny", "transport1d"), root / "tiny.h5", progress=False, threads=1)
+    assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--data", str(corpus), "--out",
+                 str(root / "run"), "--no-progress", "--threads", "1", "--set", "steps=2", "continuation_steps=0",
+                 "warmup_steps=1", "log_every=1", "val_every=2"]) == 0
+    return corpus, root / "run" / "best"
+
+
+def test_the_refit_changes_the_predictor_alone_and_writes_a_loadable_checkpoint(refit, transport_run, tmp_path,
+                                                                               monkeypatch):
+    corpus, ckpt = transport_run
+    out = tmp_path / "refit"
+    monkeypatch.setattr(sys, "argv", ["predictor_refit.py", str(ckpt), str(out), "--data", str(corpus), "--steps",
+                                      "3", "--horizon", "3", "--batch", "4", "--branches", "6"])
+    refit.main()
+    before, _ = load_checkpoint(ckpt)
+    after, meta = load_checkpoint(out)
+    assert before.keys() == after.keys()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith("predictor.") for k in changed)
+    assert meta["predictor_refit"]["source_sha256"] == load_checkpoint(ckpt)[1]["model_sha256"]
+    assert WorldModel.load(out).config == WorldModel.load(ckpt).config
+
+
+def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_future(refit, transport_run):
+    """With noise 0 a branch holds the corpus's latent-step actions (read here through the
+    library's WindowSampler), and its future latents encode the plant stepped from the corpus
+    state with each held for the stride's control steps."""
+    corpus, ckpt = transport_run
+    model = WorldModel.load(ckpt)
+    data = TrajectoryDataset(corpus)
+    k, h, s = model.config.history, 3, model.config.stride
+    idx = data.indices("train")
+    windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
+    gen = torch.Generator().manual_seed(0)
+    z, a = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, gen)
+    gen = torch.Generator().manual_seed(0)  # the same draws of trajectory and start
+    traj = torch.randint(windows.z.shape[0], (5,), generator=gen).numpy()
+    start = torch.randint(windows.n_starts - 1, (5,), generator=gen).numpy()
+    fields, actions = WindowSampler(data, "train", history=k, horizon=h, stride=s).windows(idx[traj], start)
+    np.testing.assert_allclose(a.numpy(), actions.numpy(), rtol=0, atol=1e-6)
+    with torch.no_grad():
+        torch.testing.assert_close(z[:, :k], model.encode(fields[:, :k]))
+        sim, u, future = tp.solver(), fields[:, k - 1, :, 0].double().numpy(), []
+        for j in range(h):
+            for _ in range(s):
+                u = sim.step(u, actions[:, k - 1 + j].double().numpy())
+            future.append(u)
+        expected = model.encode(torch.tensor(np.stack(future, 1)[..., None], dtype=torch.float32))
+    torch.testing.assert_close(z[:, k:], expected, rtol=1e-4, atol=1e-4)
