@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every number of the README's transport section (issue 12), in one script:
-#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride select task2a task2b task2c
-#   (default all but select)
+#   bash scripts/transport_results.sh [PART ...]      PART: tune task1 horizon stride select refit task2a task2b task2c
+#   (default all but select and refit)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
 # that is already there and trains no RL policy that is committed; REDO=1 retrains the world model
 # (pdejepa train --preset transport-cpu, ~21 min on 2 cores), its readouts, PPO (1e6 steps) and SAC
@@ -101,6 +101,22 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
     done
   done
   summary $OUT/select/tune-*-h$H ;;
+refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
+  # latent steps on the tuning and the reported seeds; REDO=1 rebuilds it: the preset without the final
+  # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows (~13 min), the field readout
+  R=$CK/transport-cpu-refit
+  if [ "${REDO:-0}" = 1 ]; then
+    base=runs/transport-cpu-nofn R=runs/transport-cpu-refit
+    [ -f $base/latest/model.safetensors ] || pdejepa train --preset transport-cpu --out $base --no-progress \
+      --set model.final_norm=false model.field_transform=linear model.field_scale=10
+    python scripts/predictor_refit.py $base $R --steps 4000 --horizon 10 --branches 30000
+  fi
+  fit $R field 10
+  evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds 100-109 --out $OUT/refit-h10-tune
+  evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds $SEEDS --out $OUT/refit-h10
+  [ -f $OUT/ppo/results.json ] || evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --out $OUT/ppo
+  summary $OUT/refit-h10-tune $OUT/refit-h10
+  versus $OUT/refit-h10 $OUT/ppo ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
