@@ -1,20 +1,21 @@
 """Refit a world model's predictor on its frozen encoder, over a longer horizon (an experiment;
 docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
-  python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--init keep|fresh]
-                                             [--lr LR] [--batch B] [--data PATH] [--seed S]
-                                             [--branches N --branch-sigma S --branch-fraction F]
+  python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
+      [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
 frozen, every corpus frame is encoded once, unmasked, and the predictor alone is trained on the
 rollout loss over H latent steps (episode-start padding as in training), so that its training
-windows are the planner's. Nothing else changes: encoder, action decoder and configs are copied;
-OUT is a checkpoint directory (weights in safetensors, meta.json with the source's SHA-256).
+windows are the planner's. With --branches N, a fraction F of each batch are branch windows: a
+corpus history, then the corpus's latent actions plus held noise ~ U(S0, S1) in scale, their
+futures simulated by the exact plant (the transport PDE's). Nothing else changes: encoder, action decoder and configs are copied;
+OUT is a checkpoint directory (weights in safetensors; meta.json the source's, plus the refit's
+arguments, the source's SHA-256 and the validation errors under `predictor_refit`).
 Prints the validation rollout error per latent step before and after.
 """
 import argparse
-import copy
 import math
 import time
 from pathlib import Path
@@ -78,12 +79,12 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen):
     start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
     z, a = windows.get(traj, start)
     scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
-    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(-20, 20)
+    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(-20, 20)  # the transport PDE's action box
     now = (start + s * (k - 1)).numpy()
     u = np.asarray(data.fields(idx[traj.numpy()]), np.float64)[np.arange(n), now, :, 0]
     sim, frames = tp.solver(), []
     for j in range(h):
-        for i in range(s):
+        for _ in range(s):
             u = sim.step(u, a[:, k - 1 + j].double().numpy(), 0)  # full steps (the Gym's last step is shorter)
         frames.append(u)
     fut = torch.tensor(np.stack(frames, 1)[..., None], dtype=torch.float32)
@@ -103,10 +104,9 @@ def main():
     p.add_argument("checkpoint")
     p.add_argument("out")
     p.add_argument("--horizon", type=int, default=10)
-    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--lr", type=float, default=3e-4)
-    p.add_argument("--init", choices=["keep", "fresh"], default="keep")
     p.add_argument("--pad-prob", type=float, default=0.1)
     p.add_argument("--data", default="data/transport1d-paper.h5")
     p.add_argument("--seed", type=int, default=0)
@@ -134,8 +134,6 @@ def main():
     print("val error of holding z_t, per step:", np.round(persist.numpy(), 3).tolist())
     with torch.no_grad():
         print("val rollout error per step, before:", np.round(rollout_error(model, zv, av, k).numpy(), 3).tolist())
-    if args.init == "fresh":
-        model.predictor = type(model.predictor)(cfg)
     for prm in (*model.encoder.parameters(), *model.action_decoder.parameters()):
         prm.requires_grad_(False)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=args.lr, weight_decay=0.0)
@@ -166,7 +164,7 @@ def main():
     print("val rollout error per step, after:", np.round(err.numpy(), 3).tolist())
     _, meta = load_checkpoint(src)
     meta = {k_: v for k_, v in meta.items() if k_ not in ("train_state_sha256", "optim_param_groups")}
-    meta["predictor_refit"] = {**vars(copy.copy(args)), "source_sha256": meta["model_sha256"],
+    meta["predictor_refit"] = {**vars(args), "source_sha256": meta["model_sha256"],
                                "val_rollout_error": err.tolist()}
     save_checkpoint(Path(args.out), model.state_dict(), meta)
     print(f"wrote {args.out}")
