@@ -27,7 +27,9 @@ from pdejepa.checkpoint import load_checkpoint, save_checkpoint
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.model.world_model import WorldModel, resolve_checkpoint
-from pdejepa.train.objective import pad_like_episode_start
+from pdejepa.problems import get_problem
+from pdejepa.train.losses import rollout_loss
+from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
 
 
 @torch.no_grad()
@@ -79,9 +81,10 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen):
     start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
     z, a = windows.get(traj, start)
     scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
-    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(-20, 20)  # the transport PDE's action box
+    box = get_problem(model.config.problem)
+    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(box.action_low, box.action_high)
     now = (start + s * (k - 1)).numpy()
-    u = np.asarray(data.fields(idx[traj.numpy()]), np.float64)[np.arange(n), now, :, 0]
+    u = np.asarray(data.window_frames(idx[traj.numpy()], now, 1, 1), np.float64)[:, 0, :, 0]  # the current states
     sim, frames = tp.solver(), []
     for j in range(h):
         for _ in range(s):
@@ -149,10 +152,10 @@ def main():
             pick = torch.randint(args.branches, (m,), generator=gen)
             z, a = torch.cat([z[m:], bz[pick]]), torch.cat([a[m:], ba[pick]])
         u = torch.rand(args.batch, 2, generator=gen)
-        n_pad = torch.where(u[:, 0] < args.pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0)
+        n_pad = episode_start_pads(u, k, args.pad_prob)
         z_ctx, a = pad_like_episode_start(z[:, :k], a, n_pad, cfg.pad_action)
         pred = model.rollout(z_ctx, a[:, :k - 1], a[:, k - 1:])
-        loss = (pred - z[:, k:]).pow(2).sum(-1).mean()
+        loss = rollout_loss(pred, z[:, k:])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -23,8 +23,8 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
       H) and the exact plant score the same 256 candidates (its nominal plan + sigma noise); printed:
       the mean Spearman correlation of the two costs, and how often the MPPI update the model's
       weights make lowers the true cost below the nominal's, against the true weights' update (no
-      control loop of the model's own); and the rho of the readout of the encoded exact futures, the
-      ceiling of any predictor on the model's encoder and readout;
+      control loop of the model's own); and the rho of the model's readout applied to the encoded exact
+      futures (no ceiling: the readouts are fitted on predicted latents, not on encoded ones);
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -274,6 +274,12 @@ def exact_stride(stride):
     exact_mppi.ExactMPPI = functools.partial(exact_mppi.ExactMPPI, stride=stride)
 
 
+def spearman(a, b):
+    """Spearman correlation of each row of costs a (B, N) with the same row of b -> (B,)."""
+    ra, rb = (torch.argsort(torch.argsort(c, 1), 1).double() for c in (a, b))
+    return torch.stack([torch.corrcoef(torch.stack(pair))[0, 1] for pair in zip(ra, rb)])
+
+
 def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
     from pdejepa.eval.exact_mppi import ExactMPPI
     from pdejepa.eval.runner import run_episodes
@@ -305,10 +311,7 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
                 encoded = jepa._cost(t)(jepa.model.encode(states.float()), cand.float()).double()
             updates = [(weights(c, self.mppi.temperature)[..., None] * cand).sum(1) for c in (model, true)]
             scored = [exact(self._rollout(u[:, None]), u[:, None])[:, 0] for u in (*updates, self.plan)]
-            rank = [torch.argsort(torch.argsort(c, 1), 1).double() for c in (model, true, encoded)]
-            rho = torch.stack([torch.corrcoef(torch.stack((a, b)))[0, 1] for a, b in zip(rank[0], rank[1])])
-            rho_enc = torch.stack([torch.corrcoef(torch.stack((a, b)))[0, 1] for a, b in zip(rank[2], rank[1])])
-            rows.append((t, rho, *scored, rho_enc))
+            rows.append((t, spearman(model, true), *scored, spearman(encoded, true)))
             action = super().act(measurement, t, mask)
             jepa.last_action = torch.as_tensor(action, dtype=torch.float32)
             return action
@@ -321,7 +324,7 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
           f"{rho[:len(rho) // 2].mean():.3f}, second {rho[len(rho) // 2:].mean():.3f}); the model's update "
           f"improves the true cost over the nominal in {(by_model < nominal).double().mean():.2f} of plans "
           f"(the true weights' update: {(by_true < nominal).double().mean():.2f}); the readout of the "
-          f"encoded exact futures (a perfect predictor on this encoder and readout): rho "
+          f"encoded exact futures: rho "
           f"{torch.stack([r[5] for r in rows]).mean():.3f}")
 
 

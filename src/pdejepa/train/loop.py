@@ -28,7 +28,7 @@ from pdejepa.model.world_model import WorldModel
 from pdejepa.train import losses, rundir
 from pdejepa.train.config import TrainConfig
 from pdejepa.train.masks import sample_masks
-from pdejepa.train.objective import TrainingObjective
+from pdejepa.train.objective import TrainingObjective, episode_start_pads
 from pdejepa.train.schedule import learning_rate
 
 
@@ -97,8 +97,7 @@ class Batches:
         masks = sample_masks(batch_size * k, cfg.model.grid, cfg.mask, self.gen, dims=cfg.model.dims)[0]
         masks = masks.reshape(batch_size, k, *cfg.model.state_shape[:-1])
         u = torch.rand(batch_size, 2, generator=self.gen)
-        n_pad = torch.where(u[:, 0] < cfg.pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0) \
-            if k > 1 else torch.zeros(batch_size, dtype=torch.long)
+        n_pad = episode_start_pads(u, k, cfg.pad_prob)
         to = lambda x: x.to(self.device, non_blocking=True)  # noqa: E731
         return to(fields), to(actions), to(masks), to(n_pad)
 

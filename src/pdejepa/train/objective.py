@@ -21,6 +21,14 @@ from pdejepa.train.config import TrainConfig
 Gather = Callable[[torch.Tensor], torch.Tensor]
 
 
+def episode_start_pads(u: torch.Tensor, k: int, pad_prob: float) -> torch.Tensor:
+    """How many of K history latents to pad, per window, from uniforms u (B, 2): with probability
+    ``pad_prob`` 1..K-2 (a history cut short by the episode's start), else 0."""
+    if k <= 1:
+        return torch.zeros(u.shape[0], dtype=torch.long, device=u.device)
+    return torch.where(u[:, 0] < pad_prob, 1 + (u[:, 1] * (k - 1)).long().clamp(max=k - 2), 0)
+
+
 def pad_like_episode_start(z_ctx: torch.Tensor, actions: torch.Tensor, n_pad: torch.Tensor, pad_action: float):
     """Make the first ``n_pad`` history latents copies of latent ``n_pad`` and the actions
     between them ``pad_action``: the planner's rule for histories shorter than K."""
