@@ -2,15 +2,16 @@
 docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
-      [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F]
+      [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
+       --branch-open-loop P]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
 frozen, every corpus frame is encoded once, unmasked, and the predictor alone is trained on the
 rollout loss over H latent steps (episode-start padding as in training), so that its training
 windows are the planner's. With --branches N, a fraction F of each batch are branch windows: a
-corpus history, then the corpus's latent actions plus held noise ~ U(S0, S1) in scale, their
-futures simulated by the exact plant (the transport PDE's). Nothing else changes: encoder, action decoder and configs are copied;
+corpus history, then the corpus's latent actions (in a fraction P of them a_ref) plus held noise
+~ U(S0, S1) in scale, their futures simulated by the exact plant (the transport PDE's). Nothing else changes: encoder, action decoder and configs are copied;
 OUT is a checkpoint directory (weights in safetensors; meta.json the source's, plus the refit's
 arguments, the source's SHA-256 and the validation errors under `predictor_refit`).
 Prints the validation rollout error per latent step before and after.
@@ -69,11 +70,13 @@ class Windows:
 
 
 @torch.no_grad()
-def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen):
+def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0):
     """n windows whose K history latents and actions are the corpus's and whose H future actions
     are the corpus's latent actions plus held noise of a per-window scale ~ U(sigma_min, sigma_max),
     the futures simulated by the exact plant: actions that do not follow the state, as the
-    planner's candidates do not. -> (z (n, K+H, D), a (n, K+H-1))."""
+    planner's candidates do not. In a fraction ``open_loop`` of them the noise is added to the
+    problem's a_ref instead (the planner's first plan, far from a feedback corpus's actions where
+    the state is large). -> (z (n, K+H, D), a (n, K+H-1))."""
     from pdejepa.envs import transport1d as tp
 
     k, h, s = windows.k, windows.h, windows.stride
@@ -82,7 +85,10 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen):
     z, a = windows.get(traj, start)
     scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
     box = get_problem(model.config.problem)
-    a[:, k - 1:] = (a[:, k - 1:] + scale * torch.randn(n, h, generator=gen)).clamp(box.action_low, box.action_high)
+    base = a[:, k - 1:]
+    if open_loop > 0:  # (no draw otherwise: refits without it stay bit for bit what they were)
+        base = torch.where(torch.rand(n, 1, generator=gen) < open_loop, box.a_ref, base)
+    a[:, k - 1:] = (base + scale * torch.randn(n, h, generator=gen)).clamp(box.action_low, box.action_high)
     now = (start + s * (k - 1)).numpy()
     u = np.asarray(data.window_frames(idx[traj.numpy()], now, 1, 1), np.float64)[:, 0, :, 0]  # the current states
     sim, frames = tp.solver(), []
@@ -117,6 +123,8 @@ def main():
     p.add_argument("--branch-sigma", type=float, default=4.0, help="largest noise scale")
     p.add_argument("--branch-sigma-min", type=float, default=0.5)
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
+    p.add_argument("--branch-open-loop", type=float, default=0.0,
+                   help="fraction of branch windows whose noise is added to a_ref, not to the corpus's actions")
     args = p.parse_args()
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
@@ -130,7 +138,7 @@ def main():
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.branches:
         bz, ba = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
-                                torch.Generator().manual_seed(args.seed + 1))
+                                torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop)
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
     zv, av = sets["val"].all()
     persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)

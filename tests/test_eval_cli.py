@@ -120,7 +120,9 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     assert res["episodes"][0]["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.2) / 0.2))
     for bad, msg in ((("--controller", "constant-2.5", "--cost", "latent:1"), "apply to latent-MPPI"),
                      (("--controller", "latent-regulate", "--setpoint", "0.2"), "goal of one observable"),
+                     (("--controller", "constant-2.5", "--iterations", "4"), "apply to latent-MPPI"),
                      (("--controller", "ke-reward", "--temperature", "0"), "temperature must be a finite number > 0"),
+                     (("--controller", "ke-reward", "--iterations", "0"), "iteration count must be >= 1"),
                      (("--controller", "ke-reward", "--cost", "ke:1@0,2"), "distinct steps from 1 up"),
                      (("--controller", "ke-reward", "--cost", "ke:1@6"), "must lie in 1..5"),
                      (("--controller", "ke-reward", "--cost", "ke:-1"), "finite number >= 0"),

@@ -16,6 +16,7 @@ from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 from pdejepa.data.generate import generate
 from pdejepa.envs import transport1d as tp
 from pdejepa.model.world_model import WorldModel
+from pdejepa.problems import get_problem
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "predictor_refit.py"
 
@@ -81,3 +82,19 @@ def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_futu
             future.append(u)
         expected = model.encode(torch.tensor(np.stack(future, 1)[..., None], dtype=torch.float32))
     torch.testing.assert_close(z[:, k:], expected, rtol=1e-4, atol=1e-4)
+
+
+def test_open_loop_branches_hold_a_ref_after_the_corpus_history(refit, transport_run):
+    """With --branch-open-loop 1 and no noise, every branch's future actions are the problem's
+    a_ref while its history actions stay the corpus's (those of the same draws without it)."""
+    corpus, ckpt = transport_run
+    model = WorldModel.load(ckpt)
+    data = TrajectoryDataset(corpus)
+    k, h, s = model.config.history, 3, model.config.stride
+    idx = data.indices("train")
+    windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
+    _, a_corpus = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0))
+    _, a = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0), 1.0)
+    assert torch.equal(a[:, :k - 1], a_corpus[:, :k - 1])
+    assert torch.all(a[:, k - 1:] == get_problem("transport1d").a_ref)
+    assert not torch.all(a_corpus[:, k - 1:] == 0)  # the corpus's own actions are not a_ref

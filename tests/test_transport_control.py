@@ -65,6 +65,7 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
     assert OperatingPoint("l2:1", samples=256).solver(MPPIConfig()) == MPPIConfig(n_samples=256)
     with pytest.raises(ValueError, match="sample count must be >= 1"):
         OperatingPoint("l2:1", samples=0)
+    assert OperatingPoint("l2:1", iterations=6).solver(MPPIConfig()) == MPPIConfig(iterations=6)
 
 
 def test_the_transport_planners_sample_count_is_the_points_unless_the_command_line_names_one(tmp_path):
@@ -74,12 +75,13 @@ def test_the_transport_planners_sample_count_is_the_points_unless_the_command_li
 
     base = ["evaluate", "--problem", "transport1d", "--controller", "true-mppi", "--seeds", "100", "--no-plots"]
     assert main(base + ["--out", str(tmp_path / "a")]) == 0
-    assert main(base + ["--samples", "16", "--horizon", "8", "--out", str(tmp_path / "b")]) == 0
+    assert main(base + ["--samples", "16", "--horizon", "8", "--iterations", "2", "--out", str(tmp_path / "b")]) == 0
     assert main(base + ["--point", "track-field", "--out", str(tmp_path / "c")]) == 0
     got = [json.loads((tmp_path / d / "results.json").read_text()) for d in "abc"]
     assert [r["mppi_samples"] for r in got] == [256, 16, 256]
     assert [r["operating_point"]["samples"] for r in got] == [256, 16, 256]
     assert [r["operating_point"]["horizon"] for r in got] == [18, 8, 18]  # the tuned 18 (docs), or --horizon
+    assert [r["operating_point"]["iterations"] for r in got] == [None, 2, None]  # the solver's 3, or --iterations
     assert EXACT_HORIZON["transport1d"] == 18 and POINTS["transport1d"]["stabilise-field"].horizon == 5  # latent steps
 
 

@@ -41,7 +41,8 @@ def operating_point(args) -> OperatingPoint | None:
     if args.controller == GENERIC:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
-        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples)
+        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples,
+                            iterations=args.iterations)
     problem = get_problem(args.problem).name
     point = POINTS[problem].get(args.controller)
     if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
@@ -50,11 +51,11 @@ def operating_point(args) -> OperatingPoint | None:
         raise ValueError("--point names the operating point of true-mppi on the transport PDE; "
                          f"{args.controller} on {problem} has its own")
     if point is None:
-        if any(v is not None for v in overrides) or args.readout != "clean":
-            raise ValueError(f"--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--readout apply to "
-                             f"latent-MPPI controllers, not {args.controller}")
+        if any(v is not None for v in (*overrides, args.iterations)) or args.readout != "clean":
+            raise ValueError("--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--iterations/--readout "
+                             f"apply to latent-MPPI controllers, not {args.controller}")
         return None
-    return adjust_point(point, *overrides, samples=args.samples)
+    return adjust_point(point, *overrides, samples=args.samples, iterations=args.iterations)
 
 
 def add_parser(sub) -> None:
@@ -101,6 +102,9 @@ def add_parser(sub) -> None:
     cost.add_argument("--sigma", type=float, default=None, help="MPPI sampling std (default: the point's, else 0.6)")
     cost.add_argument("--horizon", type=int, default=None, help="MPPI horizon in control steps (default: the point's, "
                       "else 5; a per-step readout must be fitted for it)")
+    cost.add_argument("--iterations", type=int, default=None,
+                      help=f"MPPI refinement iterations R per control step (default: the point's, else "
+                      f"{MPPIConfig.iterations})")
     cost.add_argument("--fixed", action="store_true",
                       help="hold the target's final field as the goal of every rollout step (regulation)")
     cost.add_argument("--setpoint", type=float, default=None,

@@ -314,8 +314,8 @@ class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
-    for the observable terms) at every rollout step. ``sigma``, ``horizon`` and ``samples``
-    replace the solver's sampling spread, horizon and candidate count where the problem needs
+    for the observable terms) at every rollout step. ``sigma``, ``horizon``, ``samples`` and ``iterations``
+    replace the solver's sampling spread, horizon, candidate count and refinement count where the problem needs
     its own (a wider action box, a longer delay, a longer rollout to pay for)."""
 
     cost: str
@@ -325,6 +325,7 @@ class OperatingPoint:
     sigma: float | None = None
     horizon: int | None = None
     samples: int | None = None
+    iterations: int | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -337,6 +338,8 @@ class OperatingPoint:
             raise ValueError(f"the MPPI horizon must be >= 1, got {self.horizon}")
         if self.samples is not None and self.samples < 1:
             raise ValueError(f"the MPPI sample count must be >= 1, got {self.samples}")
+        if self.iterations is not None and self.iterations < 1:
+            raise ValueError(f"the MPPI iteration count must be >= 1, got {self.iterations}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
@@ -352,18 +355,21 @@ class OperatingPoint:
         return Objective(self.cost)
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
-        """``mppi`` with this point's temperature (and sigma, horizon and samples, where it has them)."""
-        own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples).items()
-               if v is not None}
+        """``mppi`` with this point's temperature (and sigma, horizon, samples and iterations, where it
+        has them)."""
+        own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples,
+                                     iterations=self.iterations).items() if v is not None}
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 
 
 def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
                  setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
-                 horizon: int | None = None, samples: int | None = None) -> OperatingPoint:
+                 horizon: int | None = None, samples: int | None = None,
+                 iterations: int | None = None) -> OperatingPoint:
     """A named operating point with some of its settings replaced (None keeps the named one)."""
     given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
-                                   horizon=horizon, samples=samples).items() if v is not None}
+                                   horizon=horizon, samples=samples, iterations=iterations).items()
+             if v is not None}
     return dataclasses.replace(point, **given)
 
 
