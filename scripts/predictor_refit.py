@@ -3,7 +3,7 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
       [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
-       --branch-open-loop P]
+       --branch-open-loop P --readout-branches M]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
@@ -13,7 +13,9 @@ windows are the planner's. With --branches N, a fraction F of each batch are bra
 corpus history, then the corpus's latent actions (in a fraction P of them a_ref) plus held noise
 ~ U(S0, S1) in scale, their futures simulated by the exact plant (the transport PDE's). Nothing else changes: encoder, action decoder and configs are copied;
 OUT is a checkpoint directory (weights in safetensors; meta.json the source's, plus the refit's
-arguments, the source's SHA-256 and the validation errors under `predictor_refit`).
+arguments, the source's SHA-256 and the validation errors under `predictor_refit`). With
+--readout-branches M it also holds the per-step field readout over H, fitted on the corpus
+rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with `probe fit`).
 Prints the validation rollout error per latent step before and after.
 """
 import argparse
@@ -27,7 +29,10 @@ import torch
 from pdejepa.checkpoint import load_checkpoint, save_checkpoint
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset
+from pdejepa.eval.readout_study import readout_split, readout_targets
 from pdejepa.model.world_model import WorldModel, resolve_checkpoint
+from pdejepa.plan.probe import LinearProbe
+from pdejepa.plan.probe_data import dataset_rollout_latents
 from pdejepa.problems import get_problem
 from pdejepa.train.losses import rollout_loss
 from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
@@ -76,7 +81,7 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open
     the futures simulated by the exact plant: actions that do not follow the state, as the
     planner's candidates do not. In a fraction ``open_loop`` of them the noise is added to the
     problem's a_ref instead (the planner's first plan, far from a feedback corpus's actions where
-    the state is large). -> (z (n, K+H, D), a (n, K+H-1))."""
+    the state is large). -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
     from pdejepa.envs import transport1d as tp
 
     k, h, s = windows.k, windows.h, windows.stride
@@ -99,7 +104,28 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open
     fut = torch.tensor(np.stack(frames, 1)[..., None], dtype=torch.float32)
     flat = fut.reshape(-1, *fut.shape[2:])
     z_fut = torch.cat([model.encode(flat[i:i + 2048]) for i in range(0, len(flat), 2048)]).reshape(n, h, -1)
-    return torch.cat([z[:, :k], z_fut], 1), a
+    return torch.cat([z[:, :k], z_fut], 1), a, fut
+
+
+@torch.no_grad()
+def fit_field_readout(model, data, windows, idx, n, sigma_min, sigma_max, open_loop, gen, horizon):
+    """The per-step field readout of the refitted ``model``, fitted as ``pdejepa probe fit`` fits
+    it (the corpus rollouts of :func:`readout_split`) plus the predictions of n fresh branch
+    windows (80 % fitted, 20 % choosing the ridge with the corpus's), so that it also reads the
+    latents of candidates that do not follow the state, as the planner's do not.
+    -> (the readout scored on the corpus's validation trajectories, its R^2 on the chosen branches)."""
+    target = readout_targets("field", get_problem(model.config.problem))
+    fit, choose, test = (dataset_rollout_latents(model, data, ix, target, horizon)
+                         for ix in readout_split(data, 600))
+    z, a, future = branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop)
+    k = windows.k
+    pred = torch.cat([model.rollout(z[i:i + 2048, :k], a[i:i + 2048, :k - 1], a[i:i + 2048, k - 1:])
+                      for i in range(0, n, 2048)])
+    m = round(0.8 * n)
+    probe = LinearProbe.fit(torch.cat([fit[0], pred[:m]]), torch.cat([fit[1].float(), future[:m]]),
+                            torch.cat([choose[0], pred[m:]]), torch.cat([choose[1].float(), future[m:]]),
+                            "field", model.checkpoint_id, per_step=True)
+    return probe.with_test_score(*test), probe.score(pred[m:], future[m:])
 
 
 def rollout_error(model, z, a, k):
@@ -125,6 +151,8 @@ def main():
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     p.add_argument("--branch-open-loop", type=float, default=0.0,
                    help="fraction of branch windows whose noise is added to a_ref, not to the corpus's actions")
+    p.add_argument("--readout-branches", type=int, default=0,
+                   help="also fit OUT's per-step field readout, on corpus rollouts and this many fresh branch windows")
     args = p.parse_args()
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
@@ -137,7 +165,7 @@ def main():
             for name, idx in (("train", tr), ("val", va))}
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.branches:
-        bz, ba = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
+        bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
                                 torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop)
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
     zv, av = sets["val"].all()
@@ -179,6 +207,14 @@ def main():
                                "val_rollout_error": err.tolist()}
     save_checkpoint(Path(args.out), model.state_dict(), meta)
     print(f"wrote {args.out}")
+    if args.readout_branches:
+        refitted = WorldModel.load(args.out)  # its checkpoint id names the readout's weights
+        readout, r2_branches = fit_field_readout(
+            refitted, data, sets["train"], tr, args.readout_branches, args.branch_sigma_min, args.branch_sigma,
+            args.branch_open_loop, torch.Generator().manual_seed(args.seed + 2), args.horizon)
+        readout.save(args.out)
+        print(f"field readout: R^2 {readout.info.r2_validation:.4f} (choosing set), {readout.info.r2_test:.4f} "
+              f"(corpus validation trajectories), {r2_branches:.4f} (chosen branch windows)")
 
 
 if __name__ == "__main__":

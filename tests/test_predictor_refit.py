@@ -67,7 +67,7 @@ def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_futu
     idx = data.indices("train")
     windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
     gen = torch.Generator().manual_seed(0)
-    z, a = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, gen)
+    z, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, gen)
     gen = torch.Generator().manual_seed(0)  # the same draws of trajectory and start
     traj = torch.randint(windows.z.shape[0], (5,), generator=gen).numpy()
     start = torch.randint(windows.n_starts - 1, (5,), generator=gen).numpy()
@@ -93,8 +93,34 @@ def test_open_loop_branches_hold_a_ref_after_the_corpus_history(refit, transport
     k, h, s = model.config.history, 3, model.config.stride
     idx = data.indices("train")
     windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
-    _, a_corpus = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0))
-    _, a = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0), 1.0)
+    _, a_corpus, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0))
+    _, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0), 1.0)
     assert torch.equal(a[:, :k - 1], a_corpus[:, :k - 1])
     assert torch.all(a[:, k - 1:] == get_problem("transport1d").a_ref)
     assert not torch.all(a_corpus[:, k - 1:] == 0)  # the corpus's own actions are not a_ref
+
+
+def test_the_refit_can_fit_its_field_readout_on_corpus_rollouts_and_branch_windows(refit, transport_run, tmp_path,
+                                                                                  monkeypatch):
+    """--readout-branches writes a per-step field readout over the refit's horizon that loads for
+    the refitted weights (not the source's), scored on the corpus's validation rollouts."""
+    from pdejepa.eval.readout_study import readout_targets
+    from pdejepa.plan.probe import LinearProbe
+    from pdejepa.plan.probe_data import dataset_rollout_latents
+
+    corpus, ckpt = transport_run
+    out = tmp_path / "refit"
+    monkeypatch.setattr(sys, "argv", ["predictor_refit.py", str(ckpt), str(out), "--data", str(corpus), "--steps",
+                                      "2", "--horizon", "3", "--batch", "4", "--branches", "6",
+                                      "--branch-open-loop", "0.5", "--readout-branches", "10"])
+    refit.main()
+    model = WorldModel.load(out)
+    readout = LinearProbe.load(out, "field", model.checkpoint_id, model.config.latent_dim)
+    assert readout.steps == 3 and model.checkpoint_id != WorldModel.load(ckpt).checkpoint_id
+    with pytest.raises(ValueError):
+        LinearProbe.load(out, "field", WorldModel.load(ckpt).checkpoint_id, model.config.latent_dim)
+    data = TrajectoryDataset(corpus)
+    with torch.no_grad():
+        z, y = dataset_rollout_latents(model, data, data.indices("val"), readout_targets("field", get_problem(
+            "transport1d")), 3)
+    assert readout.info.r2_test == pytest.approx(readout.score(z, y), abs=1e-6)

@@ -222,7 +222,7 @@ def run_compare(args) -> int:
 def run_probe_fit(args) -> int:
     from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
-    from pdejepa.eval.readout_study import observable_errors, readout_targets
+    from pdejepa.eval.readout_study import observable_errors, readout_split, readout_targets
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
@@ -235,17 +235,13 @@ def run_probe_fit(args) -> int:
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
-    train = sorted(int(i) for i in data.indices("train"))[: args.max_trajectories]
-    test = sorted(int(i) for i in data.indices("val"))
-    n_fit = max(1, int(round(0.8 * len(train))))
-    if n_fit >= len(train) or not test:
-        raise ValueError("the probe needs at least 2 train and 1 val trajectories")
+    fit, choose, test = readout_split(data, args.max_trajectories)
     target = readout_targets(args.observable, problem)
 
     def latents(idx, corruption=mix):
         return dataset_rollout_latents(model, data, idx, target, args.horizon, corruption=corruption, seed=args.seed)
 
-    sets = [latents(train[:n_fit]), latents(train[n_fit:])]
+    sets = [latents(fit), latents(choose)]
     probe = LinearProbe.fit(*sets[0], *sets[1], args.observable, model.checkpoint_id, per_step=not args.shared,
                             corruption=None if mix is None else mix.spec)
     z_test, y_test = latents(test, None)  # held out, clean measurements
@@ -256,7 +252,7 @@ def run_probe_fit(args) -> int:
               "corruption": probe.info.corruption, "per_step": probe.info.per_step, "ridge": probe.info.ridge,
               "r2_validation": probe.info.r2_validation, "r2_heldout": probe.info.r2_test,
               "r2_heldout_by_step": [r2_score(pred[:, h], y_test[:, h], probe.outputs) for h in range(y_test.shape[1])],
-              "trajectories": {"fit": n_fit, "validation": len(train) - n_fit, "heldout": len(test)}}
+              "trajectories": {"fit": len(fit), "validation": len(choose), "heldout": len(test)}}
     if mix is not None:
         z_bad, y_bad = latents(test)
         report["r2_heldout_corrupted"] = probe.score(z_bad, y_bad)

@@ -29,6 +29,18 @@ def readout_targets(name: str, problem: Problem):
     return _identity if name == "field" else problem.observable(name)
 
 
+def readout_split(data, max_trajectories: int) -> tuple[list[int], list[int], list[int]]:
+    """The trajectories a readout is fitted on, chooses its ridge on and is scored on (``probe
+    fit``'s rule): the first 80 % of the first ``max_trajectories`` train trajectories, the rest
+    of them, and every validation trajectory."""
+    train = sorted(int(i) for i in data.indices("train"))[:max_trajectories]
+    test = sorted(int(i) for i in data.indices("val"))
+    n_fit = max(1, int(round(0.8 * len(train))))
+    if n_fit >= len(train) or not test:
+        raise ValueError("the probe needs at least 2 train and 1 val trajectories")
+    return train[:n_fit], train[n_fit:], test
+
+
 def _by_step(err: torch.Tensor) -> dict:
     return {"bias_by_step": err.mean(dim=0).tolist(), "rmse_by_step": err.square().mean(dim=0).sqrt().tolist()}
 
