@@ -103,20 +103,24 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
   summary $OUT/select/tune-*-h$H ;;
 refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
   # latent steps on the tuning and the reported seeds; REDO=1 rebuilds it: the preset without the final
-  # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows (~13 min), the field readout
+  # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows, half of them open loop,
+  # and its field readout fitted on corpus rollouts and fresh branch windows (~17 min)
   R=$CK/transport-cpu-refit
   if [ "${REDO:-0}" = 1 ]; then
     base=runs/transport-cpu-nofn R=runs/transport-cpu-refit
     [ -f $base/latest/model.safetensors ] || pdejepa train --preset transport-cpu --out $base --no-progress \
       --set model.final_norm=false model.field_transform=linear model.field_scale=10
-    python scripts/predictor_refit.py $base $R --steps 4000 --horizon 10 --branches 30000
+    python scripts/predictor_refit.py $base $R --steps 4000 --horizon 10 --branches 30000 --branch-open-loop 0.5 \
+      --branch-sigma 8 --readout-branches 20000
   fi
   fit $R field 10
   evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds 100-109 --out $OUT/refit-h10-tune
   evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds $SEEDS --out $OUT/refit-h10
   [ -f $OUT/ppo/results.json ] || evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --out $OUT/ppo
+  [ -f $OUT/backstepping/results.json ] || evaluate --controller backstepping --seeds $SEEDS --out $OUT/backstepping
   summary $OUT/refit-h10-tune $OUT/refit-h10
-  versus $OUT/refit-h10 $OUT/ppo ;;
+  versus $OUT/refit-h10 $OUT/ppo
+  versus $OUT/refit-h10 $OUT/backstepping ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate

@@ -25,6 +25,10 @@ replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with 
       weights make lowers the true cost below the nominal's, against the true weights' update (no
       control loop of the model's own); and the rho of the model's readout applied to the encoded exact
       futures (no ceiling: the readouts are fitted on predicted latents, not on encoded ones);
+  python scripts/transport_variants.py pushes CKPT H SEED,SEED,...
+      at each episode's first step, the model's and the exact plant's cost of one held first push
+      a0 = 0, 2, 5, 10, 15, 20 then a_ref (which push each thinks best), and the profile RMS by
+      latent step under a0 = 0 and 15, true against decoded from the prediction;
   python scripts/transport_variants.py growth CKPT RESULTS_DIR SEED
       along one episode of RESULTS_DIR, scaled by alpha (the plant is linear, so alpha u under
       alpha U is exact): the decoded norm under zero action and the response to a +5 alpha step,
@@ -328,6 +332,52 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
           f"{torch.stack([r[5] for r in rows]).mean():.3f}")
 
 
+def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0)):
+    """At each seed's first step: the model's and the exact plant's cost of a held first push a0,
+    then a_ref, for a0 in ``values``; and the profile RMS by latent step, true against decoded
+    from the prediction, for the first and the fifth push."""
+    from pdejepa.eval.exact_mppi import ExactMPPI
+    from pdejepa.eval.runner import run_episodes
+    from pdejepa.plan.costs import adjust_point
+    from pdejepa.plan.mppi import MPPIConfig
+
+    problem = get_problem("transport1d")
+    point = adjust_point(registry.POINTS["transport1d"]["stabilise-field"], horizon=horizon)
+    jepa = registry.build_controller("stabilise-field", checkpoint, point=point, problem=problem)
+    push = torch.tensor(values, dtype=torch.float64)
+
+    class Judge(ExactMPPI):
+        def reset(self, target, n_episodes):
+            super().reset(target, n_episodes)
+            jepa.reset(target, n_episodes)
+
+        def act(self, measurement, t, mask=None):
+            jepa._act(measurement, t, None, (len(measurement), torch.get_num_threads()))  # its history
+            z_hist, a_hist = jepa.model.pad_history(jepa.z_seen, jepa.a_seen)
+            cand = torch.full((len(measurement), len(push), horizon), problem.a_ref, dtype=torch.float64)
+            cand[:, :, 0] = push
+            states = self._rollout(cand)
+            true = self.objective.bind(self._goal(t), self.readouts, self.stride, problem.a_ref)(states, cand)
+            with torch.inference_mode():
+                latents = jepa.model.candidate_rollout(z_hist, a_hist)(cand.float())
+                model, decoded = jepa._cost(t)(latents, cand.float()).double(), jepa.readouts.field(latents)
+            rms = [x.reshape(*x.shape[:3], -1).square().mean(-1).sqrt() for x in (states, decoded)]
+            for i, seed in enumerate(seeds):
+                print(f"seed {seed} (c = {measurement[i].mean():.2f}), first push {values}: cost true "
+                      f"{[round(v) for v in true[i].tolist()]}, model {[round(v) for v in model[i].tolist()]}")
+                for j in (0, 4):
+                    print(f"  push {values[j]:g}: profile RMS by latent step, true "
+                          f"{[round(v, 1) for v in rms[0][i, j].tolist()]}, decoded "
+                          f"{[round(v, 1) for v in rms[1][i, j].tolist()]}")
+            raise StopIteration  # the first step is all it reads
+
+    try:
+        run_episodes(Judge(point, MPPIConfig(n_samples=len(push)), stride=jepa.stride),
+                     problem.make_plant().target("zero"), list(seeds))
+    except StopIteration:
+        pass
+
+
 def evaluate(checkpoint, args):
     from pdejepa.cli import main
 
@@ -349,6 +399,9 @@ if __name__ == "__main__":
                        "--point", "stabilise-field", *rest]))
     if mode == "ranking":
         ranking(ck, int(rest[0]))
+        sys.exit(0)
+    if mode == "pushes":
+        pushes(ck, int(rest[0]), [int(x) for x in rest[1].split(",")])
         sys.exit(0)
     if mode == "encoder-readout":
         encoder_readout(ck)
