@@ -102,7 +102,7 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
   done
   summary $OUT/select/tune-*-h$H ;;
 refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
-  # latent steps on the tuning and the reported seeds; REDO=1 rebuilds it: the preset without the final
+  # latent steps on the tuning and the reported seeds, clean and corrupted (task 2c); REDO=1 rebuilds it: the preset without the final
   # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows, half of them open loop,
   # and its field readout fitted on corpus rollouts and fresh branch windows (~17 min)
   R=$CK/transport-cpu-refit
@@ -113,12 +113,15 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
     python scripts/predictor_refit.py $base $R --steps 4000 --horizon 10 --branches 30000 --branch-open-loop 0.5 \
       --branch-sigma 8 --readout-branches 20000
   fi
-  fit $R field 10
-  evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds 100-109 --out $OUT/refit-h10-tune
-  evaluate --controller stabilise-field --checkpoint $R --horizon 10 --seeds $SEEDS --out $OUT/refit-h10
+  fit $R field 10  # (the refit wrote it: kept)
+  RP="--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30"  # T chosen on seeds 100..149
+  evaluate $RP --seeds 100-149 --out $OUT/refit-h10-tune
+  evaluate $RP --seeds $SEEDS --out $OUT/refit-h10
+  evaluate $RP --seeds $SEEDS --noise 15 --out $OUT/refit-h10-noise15  # task 2c with the refitted model
+  evaluate $RP --seeds $SEEDS --missing 25 --out $OUT/refit-h10-missing25
   [ -f $OUT/ppo/results.json ] || evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --out $OUT/ppo
   [ -f $OUT/backstepping/results.json ] || evaluate --controller backstepping --seeds $SEEDS --out $OUT/backstepping
-  summary $OUT/refit-h10-tune $OUT/refit-h10
+  summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-noise15 $OUT/refit-h10-missing25
   versus $OUT/refit-h10 $OUT/ppo
   versus $OUT/refit-h10 $OUT/backstepping ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
