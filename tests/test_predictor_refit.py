@@ -56,16 +56,23 @@ def test_the_refit_changes_the_predictor_alone_and_writes_a_loadable_checkpoint(
     assert WorldModel.load(out).config == WorldModel.load(ckpt).config
 
 
-def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_future(refit, transport_run):
+@pytest.fixture(scope="module")
+def corpus_windows(refit, transport_run):
+    """(model, corpus, train indices, the refit's windows over 3 latent steps) of the tiny run."""
+    corpus, ckpt = transport_run
+    model, data = WorldModel.load(ckpt), TrajectoryDataset(corpus)
+    idx = data.indices("train")
+    windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], model.config.history, 3,
+                            model.config.stride)
+    return model, data, idx, windows
+
+
+def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_future(refit, corpus_windows):
     """With noise 0 a branch holds the corpus's latent-step actions (read here through the
     library's WindowSampler), and its future latents encode the plant stepped from the corpus
     state with each held for the stride's control steps."""
-    corpus, ckpt = transport_run
-    model = WorldModel.load(ckpt)
-    data = TrajectoryDataset(corpus)
-    k, h, s = model.config.history, 3, model.config.stride
-    idx = data.indices("train")
-    windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
+    model, data, idx, windows = corpus_windows
+    k, h, s = windows.k, windows.h, windows.stride
     gen = torch.Generator().manual_seed(0)
     z, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, gen)
     gen = torch.Generator().manual_seed(0)  # the same draws of trajectory and start
@@ -84,15 +91,11 @@ def test_branch_windows_without_noise_are_the_corpus_history_and_the_plants_futu
     torch.testing.assert_close(z[:, k:], expected, rtol=1e-4, atol=1e-4)
 
 
-def test_open_loop_branches_hold_a_ref_after_the_corpus_history(refit, transport_run):
+def test_open_loop_branches_hold_a_ref_after_the_corpus_history(refit, corpus_windows):
     """With --branch-open-loop 1 and no noise, every branch's future actions are the problem's
     a_ref while its history actions stay the corpus's (those of the same draws without it)."""
-    corpus, ckpt = transport_run
-    model = WorldModel.load(ckpt)
-    data = TrajectoryDataset(corpus)
-    k, h, s = model.config.history, 3, model.config.stride
-    idx = data.indices("train")
-    windows = refit.Windows(refit.encode_corpus(model, data, idx), data.actions[idx], k, h, s)
+    model, data, idx, windows = corpus_windows
+    k = windows.k
     _, a_corpus, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0))
     _, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0), 1.0)
     assert torch.equal(a[:, :k - 1], a_corpus[:, :k - 1])
