@@ -314,9 +314,10 @@ class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
-    for the observable terms) at every rollout step. ``sigma``, ``horizon``, ``samples`` and ``iterations``
-    replace the solver's sampling spread, horizon, candidate count and refinement count where the problem needs
-    its own (a wider action box, a longer delay, a longer rollout to pay for)."""
+    for the observable terms) at every rollout step. ``sigma``, ``horizon``, ``samples`` and
+    ``iterations`` replace the solver's sampling spread, horizon, candidate count and refinement
+    count where the problem needs its own (a wider action box, a longer delay, a longer rollout
+    to pay for)."""
 
     cost: str
     temperature: float = MPPIConfig.temperature
