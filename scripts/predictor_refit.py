@@ -116,7 +116,7 @@ def fit_field_readout(model, data, windows, idx, n, sigma_min, sigma_max, open_l
     -> (the readout scored on the corpus's validation trajectories, its R^2 on the chosen branches)."""
     target = readout_targets("field", get_problem(model.config.problem))
     fit, choose, test = (dataset_rollout_latents(model, data, ix, target, horizon)
-                         for ix in readout_split(data, 600))
+                         for ix in readout_split(data))
     z, a, future = branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop)
     k = windows.k
     pred = torch.cat([model.rollout(z[i:i + 2048, :k], a[i:i + 2048, :k - 1], a[i:i + 2048, k - 1:])

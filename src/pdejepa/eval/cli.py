@@ -16,6 +16,7 @@ from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.transport_optimal import TransportOptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
+from pdejepa.eval.readout_study import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, exact_point, load_model
 from pdejepa.plan.costs import GENERIC, POINTS, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
@@ -152,7 +153,8 @@ def add_parser(sub) -> None:
                    "the robust readout (probe-NAME-robust), used by `evaluate --readout robust`")
     f.add_argument("--seed", type=int, default=0, help="seed of the corruption draws (default 0)")
     f.add_argument("--horizon", type=int, default=MPPIConfig.horizon, help="predictor rollout steps (default 5)")
-    f.add_argument("--max-trajectories", type=int, default=600, help="cap on train trajectories used")
+    f.add_argument("--max-trajectories", type=int, default=READOUT_TRAJECTORIES,
+                   help=f"cap on train trajectories used (default {READOUT_TRAJECTORIES})")
     f.add_argument("--shared", action="store_true",
                    help="the paper's single probe for every rollout step (default: one per step)")
     f.set_defaults(func=run_probe_fit)

@@ -29,7 +29,10 @@ def readout_targets(name: str, problem: Problem):
     return _identity if name == "field" else problem.observable(name)
 
 
-def readout_split(data, max_trajectories: int) -> tuple[list[int], list[int], list[int]]:
+READOUT_TRAJECTORIES = 600  # probe fit's default cap on the train trajectories a readout reads
+
+
+def readout_split(data, max_trajectories: int = READOUT_TRAJECTORIES) -> tuple[list[int], list[int], list[int]]:
     """The trajectories a readout is fitted on, chooses its ridge on and is scored on (``probe
     fit``'s rule): the first 80 % of the first ``max_trajectories`` train trajectories, the rest
     of them, and every validation trajectory."""
