@@ -11,8 +11,8 @@ frozen, every corpus frame is encoded once, unmasked, and the predictor alone is
 rollout loss over H latent steps (episode-start padding as in training), so that its training
 windows are the planner's. With --branches N, a fraction F of each batch are branch windows: a
 corpus history, then the corpus's latent actions (in a fraction P of them a_ref) plus held noise
-~ U(S0, S1) in scale, their futures simulated by the exact plant (the transport PDE's). Nothing else changes: encoder, action decoder and configs are copied;
-OUT is a checkpoint directory (weights in safetensors; meta.json the source's, plus the refit's
+~ U(S0, S1) in scale, their futures simulated by the exact plant (the transport PDE's). Nothing
+else changes: encoder, action decoder and configs are copied; OUT is a checkpoint directory (weights in safetensors; meta.json the source's, plus the refit's
 arguments, the source's SHA-256 and the validation errors under `predictor_refit`). With
 --readout-branches M it also holds the per-step field readout over H, fitted on the corpus
 rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with `probe fit`).

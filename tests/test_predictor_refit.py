@@ -126,4 +126,10 @@ def test_the_refit_can_fit_its_field_readout_on_corpus_rollouts_and_branch_windo
     with torch.no_grad():
         z, y = dataset_rollout_latents(model, data, data.indices("val"), readout_targets("field", get_problem(
             "transport1d")), 3)
-    assert readout.info.r2_test == pytest.approx(readout.score(z, y), abs=1e-6)
+    # the recorded held-out R^2 is 1 - SS_res / SS_tot (each node its own mean) of the decoded
+    # profiles on those rollouts, written out here
+    y = y.double().reshape(len(y), 3, -1)
+    pred = torch.einsum("nhd,hdm->nhm", z.double(), readout.weight.double()) + readout.bias.double().reshape(3, -1)
+    flat = y.reshape(-1, y.shape[-1])
+    r2 = 1 - (y - pred).square().sum() / (flat - flat.mean(0)).square().sum()
+    assert readout.info.r2_test == pytest.approx(float(r2), abs=1e-5)
