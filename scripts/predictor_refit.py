@@ -3,7 +3,7 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
       [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
-       --branch-open-loop P --readout-branches M]
+       --branch-open-loop P --readout-branches M] [--masked-history Q --masked-missing LO HI]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
@@ -16,6 +16,9 @@ else changes: encoder, action decoder and configs are copied; OUT is a checkpoin
 arguments, the source's SHA-256 and the validation errors under `predictor_refit`). With
 --readout-branches M it also holds the per-step field readout over H, fitted on the corpus
 rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with `probe fit`).
+With --masked-history Q, a fraction Q of the windows (corpus and branch) read their history
+through a missing-node mask fixed per trajectory (a hidden fraction ~ U(LO, HI)), as a corrupted
+sensor measures it, while their futures stay the clean latents the planner's cost reads.
 Prints the validation rollout error per latent step before and after.
 """
 import argparse
@@ -38,36 +41,62 @@ from pdejepa.train.losses import rollout_loss
 from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
 
 
+def node_masks(n, grid, missing, gen):
+    """n masks of ``grid`` (1 = observed), each hiding a fraction ~ U(*missing) of its points at
+    random, as the evaluation's missing-node sensor hides them (fixed over a trajectory)."""
+    points = math.prod(grid)
+    level = missing[0] + (missing[1] - missing[0]) * torch.rand(n, generator=gen)
+    masks = torch.ones(n, points)
+    for m, lv in zip(masks, level):
+        m[torch.randperm(points, generator=gen)[:round(float(lv) * points)]] = 0.0
+    return masks.reshape(n, *grid)
+
+
 @torch.no_grad()
-def encode_corpus(model, data, idx, batch=2048):
-    """Unmasked latents of every frame of trajectories idx: (n, T+1, D) float32."""
+def encode_corpus(model, data, idx, batch=2048, missing=None, gen=None):
+    """Latents of every frame of trajectories idx: (n, T+1, D) float32; unmasked, or with
+    ``missing`` = (lo, hi) each trajectory measured through one fixed :func:`node_masks` mask."""
     fields = torch.from_numpy(np.ascontiguousarray(data.fields(idx), np.float32))
+    masks = None
+    if missing is not None:
+        per_traj = node_masks(len(idx), fields.shape[2:-1], missing, gen)
+        masks = per_traj[:, None].expand(*fields.shape[:-1]).reshape(-1, *fields.shape[2:-1])
     flat = fields.reshape(-1, *fields.shape[2:])
-    z = torch.cat([model.encode(flat[i:i + batch]) for i in range(0, len(flat), batch)])
+    if masks is not None:
+        flat = flat * masks[..., None]
+    z = torch.cat([model.encode(flat[i:i + batch], None if masks is None else masks[i:i + batch])
+                   for i in range(0, len(flat), batch)])
     return z.reshape(*fields.shape[:2], -1)
 
 
 class Windows:
-    """Windows of K + H latents ``stride`` frames apart and their latent-step actions."""
+    """Windows of K + H latents ``stride`` frames apart and their latent-step actions;
+    ``z_masked``, the same frames encoded through missing-node masks, for masked histories."""
 
-    def __init__(self, z, actions, k, h, stride):
-        self.z, self.k, self.h, self.stride = z, k, h, stride
+    def __init__(self, z, actions, k, h, stride, z_masked=None):
+        self.z, self.k, self.h, self.stride, self.z_masked = z, k, h, stride, z_masked
         self.actions = torch.from_numpy(np.asarray(actions, np.float64))
         self.n_starts = z.shape[1] - stride * (k + h - 1)
         if self.n_starts < 1:
             raise ValueError(f"no window of {k + h} latents at stride {stride} fits {z.shape[1]} frames")
 
-    def get(self, traj, start):
+    def get(self, traj, start, masked=None):
+        """``masked`` (n,) bool: rows whose K history latents are the masked encodings (the
+        future's stay clean: the planner reads clean predictions)."""
         frames = start[:, None] + self.stride * torch.arange(self.k + self.h)
         z = self.z[traj[:, None], frames]
+        if masked is not None:
+            hist = self.z_masked[traj[:, None], frames[:, :self.k]]
+            z[:, :self.k] = torch.where(masked[:, None, None], hist, z[:, :self.k])
         steps = start[:, None] + torch.arange(self.stride * (self.k + self.h - 1))
         a = latent_step_actions(self.actions[traj[:, None], steps].numpy(), self.stride)
         return z, torch.from_numpy(a.astype(np.float32))
 
-    def sample(self, b, gen):
+    def sample(self, b, gen, masked_fraction=0.0):
         traj = torch.randint(self.z.shape[0], (b,), generator=gen)
         start = torch.randint(self.n_starts, (b,), generator=gen)
-        return self.get(traj, start)
+        masked = torch.rand(b, generator=gen) < masked_fraction if masked_fraction > 0 else None
+        return self.get(traj, start, masked)
 
     def all(self):
         traj, start = torch.meshgrid(torch.arange(self.z.shape[0]), torch.arange(self.n_starts), indexing="ij")
@@ -75,19 +104,21 @@ class Windows:
 
 
 @torch.no_grad()
-def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0):
+def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0, masked_fraction=0.0):
     """n windows whose K history latents and actions are the corpus's and whose H future actions
     are the corpus's latent actions plus held noise of a per-window scale ~ U(sigma_min, sigma_max),
     the futures simulated by the exact plant: actions that do not follow the state, as the
     planner's candidates do not. In a fraction ``open_loop`` of them the noise is added to the
     problem's a_ref instead (the planner's first plan, far from a feedback corpus's actions where
-    the state is large). -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
+    the state is large); in a fraction ``masked_fraction`` the history latents are the masked
+    encodings. -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
     from pdejepa.envs import transport1d as tp
 
     k, h, s = windows.k, windows.h, windows.stride
     traj = torch.randint(windows.z.shape[0], (n,), generator=gen)
     start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
-    z, a = windows.get(traj, start)
+    masked = torch.rand(n, generator=gen) < masked_fraction if masked_fraction > 0 else None
+    z, a = windows.get(traj, start, masked)
     scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
     box = get_problem(model.config.problem)
     base = a[:, k - 1:]
@@ -151,6 +182,10 @@ def main():
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     p.add_argument("--branch-open-loop", type=float, default=0.0,
                    help="fraction of branch windows whose noise is added to a_ref, not to the corpus's actions")
+    p.add_argument("--masked-history", type=float, default=0.0,
+                   help="fraction of windows whose history is encoded through a missing-node mask")
+    p.add_argument("--masked-missing", type=float, nargs=2, default=(0.05, 0.35), metavar=("LO", "HI"),
+                   help="the hidden fraction of a masked trajectory's nodes ~ U(LO, HI)")
     p.add_argument("--readout-branches", type=int, default=0,
                    help="also fit OUT's per-step field readout, on corpus rollouts and this many fresh branch windows")
     args = p.parse_args()
@@ -163,10 +198,15 @@ def main():
     tr, va = data.indices("train"), data.indices("val")
     sets = {name: Windows(encode_corpus(model, data, idx), data.actions[idx], k, args.horizon, cfg.stride)
             for name, idx in (("train", tr), ("val", va))}
+    if args.masked_history:
+        sets["train"].z_masked = encode_corpus(model, data, tr, missing=args.masked_missing,
+                                               gen=torch.Generator().manual_seed(args.seed + 3))
+        print(f"encoded the training trajectories through missing-node masks ({time.time() - t0:.0f} s)", flush=True)
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.branches:
         bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
-                                torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop)
+                                torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop,
+                                args.masked_history)
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
     zv, av = sets["val"].all()
     persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)
@@ -182,7 +222,7 @@ def main():
         lr = args.lr * 0.5 * (1 + math.cos(math.pi * step / args.steps))
         for g in opt.param_groups:
             g["lr"] = lr
-        z, a = sets["train"].sample(args.batch, gen)
+        z, a = sets["train"].sample(args.batch, gen, args.masked_history)
         if args.branches:
             m = round(args.batch * args.branch_fraction)
             pick = torch.randint(args.branches, (m,), generator=gen)

@@ -105,6 +105,21 @@ def test_observables_of_the_decoded_field():
     np.testing.assert_allclose(got, ref)
 
 
+def test_steady_term_is_the_decoded_fields_change_per_grid_point():
+    z, a, w, bias, _, readouts = field_setup()
+    dec = z @ w + bias
+    ref = np.zeros((B, N))
+    for b in range(B):
+        for n in range(N):
+            for h in range(1, H):  # none at h = 1: the plan's first field has no predicted predecessor
+                ref[b, n] += np.sum((dec[b, n, h] - dec[b, n, h - 1]) ** 2) / (NY * NX)
+    np.testing.assert_allclose(cost_of("steady:0.3", z, a, Goal(), readouts), 0.3 * ref)
+    np.testing.assert_allclose(cost_of("steady@5", z, a, Goal(), readouts),
+                               np.sum((dec[:, :, 4] - dec[:, :, 3]) ** 2, axis=-1) / (NY * NX))
+    assert Objective("mean:1 + steady:1").needs("readout") == {"field", "mean"}
+    assert Objective("mean:1 + steady:1").needs("goal") == {"mean"}
+
+
 def test_the_field_is_decoded_once_per_cost_call():
     z, a, w, bias, goal, _ = field_setup()
     calls = []

@@ -133,3 +133,29 @@ def test_the_refit_can_fit_its_field_readout_on_corpus_rollouts_and_branch_windo
     flat = y.reshape(-1, y.shape[-1])
     r2 = 1 - (y - pred).square().sum() / (flat - flat.mean(0)).square().sum()
     assert readout.info.r2_test == pytest.approx(float(r2), abs=1e-5)
+
+
+def test_masked_histories_encode_the_corpus_through_one_node_mask_per_trajectory(refit, corpus_windows):
+    """--masked-history: a masked row's K history latents are the encoder's latents of its
+    trajectory's frames with a fixed set of nodes hidden (zeroed and flagged in the mask, as the
+    evaluation's missing-node sensor hides them); its future latents stay the clean ones."""
+    model, data, idx, windows = corpus_windows
+    k, h, s = windows.k, windows.h, windows.stride
+    masks = refit.node_masks(len(idx), (data.fields(idx[:1]).shape[2],), (0.25, 0.25), torch.Generator().manual_seed(3))
+    nx = masks.shape[1]
+    assert torch.all(masks.sum(1) == nx - int(round(0.25 * nx)))  # Sensor's count of hidden nodes
+    assert len({tuple(m.tolist()) for m in masks}) > 1  # each trajectory its own mask
+    masked = refit.Windows(windows.z, data.actions[idx], k, h, s,
+                           refit.encode_corpus(model, data, idx, missing=(0.25, 0.25),
+                                               gen=torch.Generator().manual_seed(3)))
+    traj, start = torch.tensor([0, 1, 2]), torch.tensor([0, 2, 1])
+    flags = torch.tensor([True, False, True])
+    z, _ = masked.get(traj, start, flags)
+    clean, _ = windows.get(traj, start)
+    fields, _ = WindowSampler(data, "train", history=k, horizon=h, stride=s).windows(idx[traj.numpy()], start.numpy())
+    with torch.no_grad():
+        m = masks[traj][:, None].expand(-1, k, -1)
+        expected = model.encode(fields[:, :k] * m[..., None], m)
+    torch.testing.assert_close(z[flags, :k], expected[flags], rtol=1e-5, atol=1e-5)
+    assert torch.equal(z[~flags], clean[~flags]) and torch.equal(z[:, k:], clean[:, k:])
+    assert not torch.allclose(z[flags, :k], clean[flags, :k])

@@ -104,11 +104,13 @@ class Scored:
 class Term:
     """A cost term: ``per_step`` maps :class:`Scored` to (B, N, H). ``goal`` names the goal
     part it compares with, ``readout`` what it reads ("field", "probe" or None), ``problems``
-    the problems it means something for (None: every one)."""
+    the problems it means something for (None: every one); ``decodes``: it reads the decoded
+    fields themselves."""
 
     goal: str | None = None
     readout: str | None = None
     problems: tuple[str, ...] | None = None
+    decodes = False
 
     def per_step(self, s: Scored) -> torch.Tensor:
         raise NotImplementedError
@@ -144,7 +146,7 @@ class ProbeTerm(Term):
 
 
 class FieldObservableTerm(Term):
-    readout = "field"
+    readout, decodes = "field", True
 
     def __init__(self, observable: str) -> None:
         self.goal = self.observable = observable
@@ -153,6 +155,17 @@ class FieldObservableTerm(Term):
     def per_step(self, s):
         fields = s.fields.reshape(*s.fields.shape[:-1], *s.readouts.field_shape)
         return (OBSERVABLES[self.observable](fields) - s.goal.values[self.observable]).square()
+
+
+class SteadyTerm(Term):
+    """||U_h - U_{h-1}||^2 / (grid points) of the decoded fields (0 at h = 1): a goal that asks
+    for a steady state without naming it, e.g. beside a setpoint of one observable."""
+
+    readout, decodes = "field", True
+
+    def per_step(self, s):
+        change = s.fields.diff(dim=-2).square().sum(dim=-1) / math.prod(s.readouts.field_shape[:-1])
+        return torch.cat((torch.zeros_like(change[..., :1]), change), dim=-1)
 
 
 class ActionTerm(Term):
@@ -183,7 +196,7 @@ class RewardTerm(Term):
 
 TERMS: dict[str, Callable[[], Term]] = {
     "latent": LatentTerm, "field": FieldTerm, "action": ActionTerm, "effort": EffortTerm, "smooth": SmoothTerm,
-    "reward": RewardTerm,
+    "steady": SteadyTerm, "reward": RewardTerm,
     **{name: functools.partial(ProbeTerm, name) for name in OBSERVABLES},
     **{f"field-{name}": functools.partial(FieldObservableTerm, name) for name in OBSERVABLES},
 }
@@ -289,7 +302,7 @@ class Objective:
         """The cost of one control step: ``goal``, read through ``readouts``, one rollout step
         being ``stride`` native steps; ``a_ref`` the problem's reference action."""
         terms = [(wt, wt.term) for wt in self.terms]
-        decode = any(isinstance(term, FieldObservableTerm) for _, term in terms)
+        decode = any(term.decodes for _, term in terms)
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             s = Scored(predictions, actions, goal, readouts, stride, decode, a_ref)
