@@ -104,13 +104,13 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
 refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
   # latent steps on the tuning and the reported seeds, clean and corrupted (task 2c); REDO=1 rebuilds it: the preset without the final
   # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows, half of them open loop,
-  # and its field readout fitted on corpus rollouts and fresh branch windows (~17 min)
+  # and its field readout fitted on corpus rollouts and fresh branch windows (~40 min)
   R=$CK/transport-cpu-refit
   if [ "${REDO:-0}" = 1 ]; then
     base=runs/transport-cpu-nofn R=runs/transport-cpu-refit
     [ -f $base/latest/model.safetensors ] || pdejepa train --preset transport-cpu --out $base --no-progress \
       --set model.final_norm=false model.field_transform=linear model.field_scale=10
-    python scripts/predictor_refit.py $base $R --steps 4000 --horizon 10 --branches 30000 --branch-open-loop 0.5 \
+    python scripts/predictor_refit.py $base $R --steps 8000 --horizon 10 --branches 60000 --branch-open-loop 0.5 \
       --branch-sigma 8 --readout-branches 20000
   fi
   fit $R field 10  # (the refit wrote it: kept)
@@ -123,7 +123,18 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
   [ -f $OUT/backstepping/results.json ] || evaluate --controller backstepping --seeds $SEEDS --out $OUT/backstepping
   summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-noise15 $OUT/refit-h10-missing25
   versus $OUT/refit-h10 $OUT/ppo
-  versus $OUT/refit-h10 $OUT/backstepping ;;
+  versus $OUT/refit-h10 $OUT/backstepping
+  # task 2a: the mean at 2 and a steady profile (steady's weight chosen on seeds 100..119); 2b: the point as it is
+  fit $R mean 10
+  evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.05 + smooth:0.01" \
+    --seeds 0-19 --out $OUT/refit-mean-regulate
+  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.05 + smooth:0.01" --seeds 0-19 \
+    --out $OUT/true-mppi-mean-regulate
+  summary $OUT/refit-mean-regulate $OUT/true-mppi-mean-regulate
+  for k in 100 101; do
+    evaluate --controller track-field --checkpoint $R --horizon 10 --target track:$k --seeds 0-4 --out $OUT/track/refit-track-field-$k
+    summary $OUT/track/refit-track-field-$k
+  done ;;
 task2a)  # regulate the spatial mean to 2 (equilibrium boundary value U* below)
   evaluate --controller mean-regulate --checkpoint "$CKPT" --seeds 0-19 --out $OUT/mean-regulate
   summary $OUT/mean-regulate
