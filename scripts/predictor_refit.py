@@ -189,6 +189,9 @@ def main():
     p.add_argument("--readout-branches", type=int, default=0,
                    help="also fit OUT's per-step field readout, on corpus rollouts and this many fresh branch windows")
     args = p.parse_args()
+    lo, hi = args.masked_missing
+    if not (0 <= args.masked_history <= 1 and 0 <= lo <= hi < 1):
+        p.error(f"need 0 <= --masked-history <= 1 and 0 <= LO <= HI < 1, got {args.masked_history} and {lo} {hi}")
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
     model = WorldModel.load(src)
@@ -198,11 +201,11 @@ def main():
     tr, va = data.indices("train"), data.indices("val")
     sets = {name: Windows(encode_corpus(model, data, idx), data.actions[idx], k, args.horizon, cfg.stride)
             for name, idx in (("train", tr), ("val", va))}
+    print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.masked_history:
         sets["train"].z_masked = encode_corpus(model, data, tr, missing=args.masked_missing,
                                                gen=torch.Generator().manual_seed(args.seed + 3))
         print(f"encoded the training trajectories through missing-node masks ({time.time() - t0:.0f} s)", flush=True)
-    print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.branches:
         bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
                                 torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop,

@@ -159,3 +159,12 @@ def test_masked_histories_encode_the_corpus_through_one_node_mask_per_trajectory
     torch.testing.assert_close(z[flags, :k], expected[flags], rtol=1e-5, atol=1e-5)
     assert torch.equal(z[~flags], clean[~flags]) and torch.equal(z[:, k:], clean[:, k:])
     assert not torch.allclose(z[flags, :k], clean[flags, :k])
+
+
+@pytest.mark.parametrize("bad", [["--masked-history", "1.5"], ["--masked-missing", "0.4", "0.2"],
+                                 ["--masked-missing", "0.1", "1.0"]])
+def test_bad_masked_history_arguments_are_refused_before_any_work(refit, monkeypatch, capsys, bad):
+    monkeypatch.setattr(sys, "argv", ["predictor_refit.py", "no-such-checkpoint", "out", *bad])
+    with pytest.raises(SystemExit):
+        refit.main()
+    assert "--masked-history" in capsys.readouterr().err
