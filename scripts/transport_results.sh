@@ -126,9 +126,9 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
   versus $OUT/refit-h10 $OUT/backstepping
   # task 2a: the mean at 2 and a steady profile (steady's weight chosen on seeds 100..119); 2b: the point as it is
   fit $R mean 10
-  evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.05 + smooth:0.01" \
+  evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.3 + smooth:0.01" \
     --seeds 0-19 --out $OUT/refit-mean-regulate
-  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.05 + smooth:0.01" --seeds 0-19 \
+  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.3 + smooth:0.01" --seeds 0-19 \
     --out $OUT/true-mppi-mean-regulate
   summary $OUT/refit-mean-regulate $OUT/true-mppi-mean-regulate
   for k in 100 101; do
