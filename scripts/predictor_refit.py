@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from pdejepa.checkpoint import load_checkpoint, save_checkpoint
+from pdejepa.corruption import Corruption, Sensor
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.eval.readout_study import readout_split, readout_targets
@@ -41,25 +42,27 @@ from pdejepa.train.losses import rollout_loss
 from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
 
 
-def node_masks(n, grid, missing, gen):
-    """n masks of ``grid`` (1 = observed), each hiding a fraction ~ U(*missing) of its points at
-    random, as the evaluation's missing-node sensor hides them (fixed over a trajectory)."""
-    points = math.prod(grid)
-    level = missing[0] + (missing[1] - missing[0]) * torch.rand(n, generator=gen)
-    masks = torch.ones(n, points)
-    for m, lv in zip(masks, level):
-        m[torch.randperm(points, generator=gen)[:round(float(lv) * points)]] = 0.0
-    return masks.reshape(n, *grid)
+def node_masks(n, grid, missing, seed):
+    """n masks of ``grid`` (1 = observed), fixed over a trajectory: trajectory i hides a fraction
+    ~ U(*missing) of its points, drawn by the evaluation's own missing-node :class:`Sensor`, level
+    and mask from ``np.random.default_rng([seed, i])``."""
+    masks = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, i])
+        mask = Sensor.from_streams(Corruption(missing=rng.uniform(*missing)), [rng], (*grid, 1)).mask
+        masks.append(np.ones(grid) if mask is None else mask[0])  # None: a level that hides nothing
+    return torch.tensor(np.stack(masks), dtype=torch.float32)
 
 
 @torch.no_grad()
-def encode_corpus(model, data, idx, batch=2048, missing=None, gen=None):
+def encode_corpus(model, data, idx, batch=2048, missing=None, seed=0):
     """Latents of every frame of trajectories idx: (n, T+1, D) float32; unmasked, or with
-    ``missing`` = (lo, hi) each trajectory measured through one fixed :func:`node_masks` mask."""
+    ``missing`` = (lo, hi) each trajectory measured through one fixed :func:`node_masks` mask
+    (hidden nodes zeroed and flagged, as the sensor reports them)."""
     fields = torch.from_numpy(np.ascontiguousarray(data.fields(idx), np.float32))
     masks = None
     if missing is not None:
-        per_traj = node_masks(len(idx), fields.shape[2:-1], missing, gen)
+        per_traj = node_masks(len(idx), fields.shape[2:-1], missing, seed)
         masks = per_traj[:, None].expand(*fields.shape[:-1]).reshape(-1, *fields.shape[2:-1])
     flat = fields.reshape(-1, *fields.shape[2:])
     if masks is not None:
@@ -203,8 +206,7 @@ def main():
             for name, idx in (("train", tr), ("val", va))}
     print(f"encoded {len(tr)} + {len(va)} trajectories in {time.time() - t0:.0f} s", flush=True)
     if args.masked_history:
-        sets["train"].z_masked = encode_corpus(model, data, tr, missing=args.masked_missing,
-                                               gen=torch.Generator().manual_seed(args.seed + 3))
+        sets["train"].z_masked = encode_corpus(model, data, tr, missing=args.masked_missing, seed=args.seed + 3)
         print(f"encoded the training trajectories through missing-node masks ({time.time() - t0:.0f} s)", flush=True)
     if args.branches:
         bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,

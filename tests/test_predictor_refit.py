@@ -141,13 +141,12 @@ def test_masked_histories_encode_the_corpus_through_one_node_mask_per_trajectory
     evaluation's missing-node sensor hides them); its future latents stay the clean ones."""
     model, data, idx, windows = corpus_windows
     k, h, s = windows.k, windows.h, windows.stride
-    masks = refit.node_masks(len(idx), (data.fields(idx[:1]).shape[2],), (0.25, 0.25), torch.Generator().manual_seed(3))
+    masks = refit.node_masks(len(idx), (data.fields(idx[:1]).shape[2],), (0.25, 0.25), 3)
     nx = masks.shape[1]
     assert torch.all(masks.sum(1) == nx - int(round(0.25 * nx)))  # Sensor's count of hidden nodes
     assert len({tuple(m.tolist()) for m in masks}) > 1  # each trajectory its own mask
     masked = refit.Windows(windows.z, data.actions[idx], k, h, s,
-                           refit.encode_corpus(model, data, idx, missing=(0.25, 0.25),
-                                               gen=torch.Generator().manual_seed(3)))
+                           refit.encode_corpus(model, data, idx, missing=(0.25, 0.25), seed=3))
     traj, start = torch.tensor([0, 1, 2]), torch.tensor([0, 2, 1])
     flags = torch.tensor([True, False, True])
     z, _ = masked.get(traj, start, flags)
