@@ -119,10 +119,16 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
   evaluate $RP --seeds $SEEDS --out $OUT/refit-h10
   evaluate $RP --seeds $SEEDS --noise 15 --out $OUT/refit-h10-noise15  # task 2c with the refitted model
   evaluate $RP --seeds $SEEDS --missing 25 --out $OUT/refit-h10-missing25
+  evaluate $RP --seeds $SEEDS --missing 25 --fill --out $OUT/refit-h10-missing25-fill  # hidden nodes interpolated
+  for f in "" --fill; do  # PPO through the same sensor, as it is and filled
+    evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --missing 25 $f --out $OUT/ppo-missing25${f:+-fill}
+  done
   [ -f $OUT/ppo/results.json ] || evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --out $OUT/ppo
   [ -f $OUT/backstepping/results.json ] || evaluate --controller backstepping --seeds $SEEDS --out $OUT/backstepping
-  summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-noise15 $OUT/refit-h10-missing25
+  summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-noise15 $OUT/refit-h10-missing25 \
+    $OUT/refit-h10-missing25-fill $OUT/ppo-missing25 $OUT/ppo-missing25-fill
   versus $OUT/refit-h10 $OUT/ppo
+  versus $OUT/refit-h10-missing25-fill $OUT/ppo-missing25-fill
   versus $OUT/refit-h10 $OUT/backstepping
   # task 2a: the mean at 2 and a steady profile (steady's weight chosen on seeds 100..119); 2b: the point as it is
   fit $R mean 10

@@ -77,6 +77,9 @@ def add_parser(sub) -> None:
     corrupt.add_argument("--noise", type=float, default=0.0, metavar="P",
                          help="measurement noise, std P%% of each channel's recent RMS")
     corrupt.add_argument("--missing", type=float, default=0.0, metavar="P", help="hide P%% of pixels (fixed mask)")
+    p.add_argument("--fill", action="store_true",
+                   help="with --missing: the controller reads each measurement with its hidden points filled from "
+                   "the observed ones (harmonic interpolation over the grid; linear on a 1D grid) and no mask")
     p.add_argument("--zero-initial", action="store_true",
                    help="start every episode from the quiescent cavity (the Gym's published protocol)")
     p.add_argument("--optimum", default=None, metavar="DIR", help="results of `--controller optimal` for regret")
@@ -187,12 +190,15 @@ def run_evaluate(args) -> int:
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
+    if args.fill and not args.missing:
+        raise ValueError("--fill fills the hidden points of --missing P; pass --missing too")
     ev = Evaluation(
         controller=args.controller, checkpoint=args.checkpoint, point=point,
         problem=args.problem,
         target=resolve_target(args.target or (problem.regulation_target if regulating else problem.default_target),
                               args.problem),
         seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
+        fill=args.fill,
         zero_initial=args.zero_initial, mppi=mppi, mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
         optimal=OptimalConfig(iterations=OPTIMAL_ITERATIONS[args.problem] if args.optimal_iterations is None

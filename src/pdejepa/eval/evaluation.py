@@ -38,6 +38,7 @@ class Evaluation:
     checkpoint: str | None = None
     point: OperatingPoint | None = None  # latent-MPPI controllers: the (adjusted) operating point
     corruption: Corruption = Corruption()
+    fill: bool = False  # hidden points filled from the observed ones before the controller reads them
     zero_initial: bool = False
     mppi: MPPIConfig = MPPIConfig()
     mppi_seed: int = 0
@@ -76,7 +77,8 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
             raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
                              f"{sorted(set(ev.seeds) - set(optimum))}")
         initial = np.zeros((len(ev.seeds),) + ev.target.fields.shape[1:]) if ev.zero_initial else None
-        episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress)
+        episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress,
+                                fill=ev.fill)
         problem = controller.problem
         regulating = ev.point is not None and ev.point.fixed
         # regulation reports the error of the setpoint's observable, or of the tracked one to the goal field's
@@ -90,7 +92,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
         results = {"problem": problem.name, "controller": ev.controller, "target": ev.target.name,
                    "checkpoint": ev.checkpoint,
                    "checkpoint_id": getattr(getattr(controller, "model", None), "checkpoint_id", None),
-                   "corruption": {"noise": ev.corruption.noise, "missing": ev.corruption.missing},
+                   "corruption": {"noise": ev.corruption.noise, "missing": ev.corruption.missing, "fill": ev.fill},
                    "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
                    "mppi_seed": ev.mppi_seed, "mppi_samples": getattr(controller, "mppi", ev.mppi).n_samples,
                    "precision": getattr(controller, "precision", None),

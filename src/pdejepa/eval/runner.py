@@ -11,6 +11,7 @@ from tqdm import tqdm
 from pdejepa.corruption import Corruption, Sensor
 from pdejepa.envs.targets import Target
 from pdejepa.eval.controllers import Controller, PrivilegedController
+from pdejepa.fill import harmonic_fill
 
 
 @dataclass(frozen=True)
@@ -25,10 +26,12 @@ class Episodes:
 
 
 def run_episodes(controller: Controller, target: Target, seeds, corruption: Corruption = Corruption(),
-                 initial: np.ndarray | None = None, progress: bool = False) -> Episodes:
+                 initial: np.ndarray | None = None, progress: bool = False, fill: bool = False) -> Episodes:
     """Run ``controller`` on its problem's seeded initial states (or the frames ``initial``)
     against ``target``; each action is held ``controller.stride`` native steps (the last one
-    possibly shorter) and simulated in float64. ``progress`` draws a bar."""
+    possibly shorter) and simulated in float64. ``fill``: the controller receives each
+    measurement with its hidden points filled from the observed ones (:func:`harmonic_fill`)
+    and no mask. ``progress`` draws a bar."""
     seeds = [int(s) for s in seeds]
     problem, plant = controller.problem, controller.problem.make_plant()
     state = plant.start(seeds, initial)
@@ -42,6 +45,8 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
     times = []
     for t in tqdm(range(0, n_steps, stride), desc=controller.name, disable=not progress, leave=False):
         measurement, mask = sensor.measure(fields[:, : t + 1])
+        if fill and mask is not None:
+            measurement, mask = harmonic_fill(measurement, mask), None
         if isinstance(controller, PrivilegedController):
             controller.observe_state(state, t)
         tic = time.perf_counter()
