@@ -13,7 +13,7 @@ from pdejepa.eval.registry import EXACT_HORIZON, build_controller, exact_point
 from pdejepa.cli import main
 from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
-from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts
+from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems import get_problem
 from pdejepa.problems.transport1d import l2_norm, log_l2_norm, recirculation, spatial_mean
@@ -287,3 +287,56 @@ def test_without_the_rl_extra_rl_commands_say_what_to_install(tmp_path, monkeypa
     assert main(["rl", "train", "--algo", "ppo", "--timesteps", "10", "--out", str(tmp_path / "p")]) == 2
     assert "pip install -e '.[rl]'" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
+
+
+def test_the_setpoint_integrator_moves_each_episodes_setpoint_by_the_measured_error():
+    from pdejepa.plan.costs import SetpointIntegrator
+
+    point = adjust_point(POINTS["transport1d"]["mean-regulate"], integral=0.25)
+    integ = SetpointIntegrator.of(point, TRANSPORT, 2)
+    frames = [np.full((2, 100, 1), 1.0) * np.array([1.5, 2.4])[:, None, None] + k for k in (0.0, 0.1)]
+    for f in frames:
+        integ.update(f)
+    expected = 2.0 + 0.25 * sum(2.0 - f[:, :, 0].mean(axis=1) for f in frames)  # plain sum of the errors
+    goal = integ.goal(torch.float64, "cpu")
+    assert goal.shape == (2, 1, 1)
+    np.testing.assert_allclose(goal.reshape(-1).numpy(), expected)
+    assert SetpointIntegrator.of(POINTS["transport1d"]["mean-regulate"], TRANSPORT, 2) is None
+    with pytest.raises(ValueError, match="give the point a setpoint"):
+        OperatingPoint("field:1", fixed=True, integral=0.1)
+    with pytest.raises(ValueError, match="finite number > 0"):
+        adjust_point(POINTS["transport1d"]["mean-regulate"], integral=-1.0)
+
+
+def test_integral_action_removes_the_offset_of_a_biased_model():
+    # a static plant y = a and a model that believes y = a + 0.3: MPPI on the model settles 0.3 below
+    # the setpoint; with the integrator the measured y reaches it (the real solver, cost and integrator)
+    from pdejepa.plan.costs import SetpointIntegrator
+    from pdejepa.plan.mppi import initial_plan, solve
+
+    readouts = Readouts(probes={"mean": lambda z: z[..., 0]})
+    final = {}
+    for k in (None, 0.5):
+        point = OperatingPoint("mean:1", temperature=0.01, fixed=True, setpoint=1.0, integral=k)
+        mppi = point.solver(MPPIConfig(n_samples=128, horizon=3, sigma=0.3, a_min=-5, a_max=5, a_init=0.0))
+        integ = SetpointIntegrator(point, lambda m: m[:, 0], 3) if k else None
+        plan, gen, y = initial_plan(3, mppi, dtype=torch.float64), torch.Generator().manual_seed(0), None
+        for _ in range(40):
+            value = integ.goal(torch.float64, "cpu") if k else torch.tensor(1.0, dtype=torch.float64)
+            cost = point.objective.bind(Goal(values={"mean": value}), readouts, 1, 0.0)
+            result = solve(lambda a: (a + 0.3)[..., None], cost, plan, mppi, gen)
+            plan, y = result.warm_start, result.action.numpy()  # the plant: y = a
+            if integ:
+                integ.update(y[:, None])
+        final[k] = np.abs(y - 1.0)
+    assert (np.abs(final[None] - 0.3) < 0.05).all() and (final[0.5] < 0.03).all(), final
+
+
+def test_integral_needs_a_latent_mppi_point_with_a_setpoint(capsys, tmp_path):
+    base = ["evaluate", "--problem", "transport1d", "--seeds", "0", "--out", str(tmp_path / "x"), "--no-plots",
+            "--integral", "0.3"]
+    assert main(base + ["--controller", "backstepping"]) == 2
+    assert "--integral/--readout apply to latent-MPPI controllers, not backstepping" in capsys.readouterr().err
+    assert main(base + ["--controller", "true-mppi", "--point", "stabilise-field"]) == 2
+    assert "integral action moves a setpoint" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -14,7 +14,7 @@ import torch
 
 from pdejepa.envs import transport1d as tp
 from pdejepa.eval.controllers import PrivilegedController
-from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
+from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.problems.transport1d import TRANSPORT1D
 
@@ -50,6 +50,7 @@ class ExactMPPI(PrivilegedController):
         if self.point.fixed:  # a fixed goal: the target's final state
             fields = fields[-1:]
         self.goals = {"field": fields.flatten(1)}
+        self.integrator = SetpointIntegrator.of(self.point, self.problem, n_episodes)
         for part in self.objective.needs("goal") - {"field"}:
             setpoint = self.point.setpoint
             self.goals[part] = torch.tensor([setpoint], dtype=torch.float64) if setpoint is not None else \
@@ -60,6 +61,9 @@ class ExactMPPI(PrivilegedController):
         h = torch.arange(1, self.mppi.horizon + 1)
         goal = {part: v[0] if self.point.fixed else v[(t + self.stride * h).clamp(max=v.shape[0] - 1)]
                 for part, v in self.goals.items()}
+        if self.integrator is not None:
+            moved = self.integrator.goal(torch.float64, "cpu")
+            goal.update({part: moved for part in self.point.objective.needs("goal")})
         return Goal(fields=goal.pop("field"), values=goal)
 
     def observe_state(self, state, t):
@@ -77,6 +81,8 @@ class ExactMPPI(PrivilegedController):
         return torch.stack(out, dim=2)[..., None]
 
     def act(self, measurement, t, mask=None):
+        if self.integrator is not None:
+            self.integrator.update(measurement)
         cost = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
         result = solve(self._rollout, cost, self.plan, self.mppi, self.generator)
         self.plan = result.warm_start

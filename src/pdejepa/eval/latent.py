@@ -15,7 +15,7 @@ import torch
 
 from pdejepa import threads
 from pdejepa.eval.controllers import Controller
-from pdejepa.plan.costs import Goal, OperatingPoint, Readouts
+from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.problems import get_problem
 
@@ -82,6 +82,7 @@ class LatentMPPIController(Controller):
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.plan = initial_plan(n_episodes, self.mppi, device=self.device)
         self.z_seen = self.a_seen = self.last_action = None
+        self.integrator = SetpointIntegrator.of(self.point, self.problem, n_episodes)
         fields = torch.as_tensor(np.array(target.fields), dtype=torch.float32, device=self.device)
         if self.point.fixed:  # fixed-field stabilisation holds the target's final field
             fields = fields[-1:]
@@ -104,6 +105,9 @@ class LatentMPPIController(Controller):
         for part, values in self.goals.items():
             idx = (t + self.stride * h).clamp(max=values.shape[0] - 1)
             goal[part] = values[0] if self.point.fixed else values[idx]
+        if self.integrator is not None:
+            moved = self.integrator.goal(torch.float32, self.device)
+            goal.update({part: moved for part in self.point.objective.needs("goal")})
         latents, fields = goal.pop("latent", None), goal.pop("field", None)
         return Goal(latents, fields, goal, self.last_action)
 
@@ -118,6 +122,8 @@ class LatentMPPIController(Controller):
             return self._act(measurement, t, mask, key)
 
     def _act(self, measurement, t, mask, key):
+        if self.integrator is not None:
+            self.integrator.update(measurement)
         fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)
         m = None if mask is None else torch.as_tensor(mask, dtype=torch.float32, device=self.device)
         z = self.model.encode(fields, m)[:, None]  # (B, 1, D)

@@ -37,6 +37,7 @@ import re
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
+import numpy as np
 import torch
 
 from pdejepa.metrics import LAMBDA_A
@@ -54,7 +55,7 @@ class Goal:
 
     latents: torch.Tensor | None = None  # (H, D) or (D,)
     fields: torch.Tensor | None = None  # (H, ny * nx * 2) or (ny * nx * 2,), flattened
-    values: Mapping[str, torch.Tensor] = dataclasses.field(default_factory=dict)  # observable -> (H,) or ()
+    values: Mapping[str, torch.Tensor] = dataclasses.field(default_factory=dict)  # observable -> (H,), () or (B, 1, 1)
     last_action: torch.Tensor | None = None  # (B,) executed at the previous control step
 
 
@@ -327,7 +328,8 @@ class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
-    for the observable terms) at every rollout step. ``sigma``, ``horizon``, ``samples`` and
+    for the observable terms) at every rollout step. ``integral`` (with a setpoint): the gain of
+    offset-free regulation, :class:`SetpointIntegrator`. ``sigma``, ``horizon``, ``samples`` and
     ``iterations`` replace the solver's sampling spread, horizon, candidate count and refinement
     count where the problem needs its own (a wider action box, a longer delay, a longer rollout
     to pay for)."""
@@ -340,6 +342,7 @@ class OperatingPoint:
     horizon: int | None = None
     samples: int | None = None
     iterations: int | None = None
+    integral: float | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -363,6 +366,11 @@ class OperatingPoint:
             if len(goals) != 1 or goals & {"latent", "field"}:
                 raise ValueError(f"a setpoint is the goal of one observable; the cost {self.cost!r} compares "
                                  f"with {sorted(goals) or 'nothing'}")
+        if self.integral is not None:
+            if not (math.isfinite(self.integral) and self.integral > 0):
+                raise ValueError(f"the integral gain must be a finite number > 0, got {self.integral}")
+            if self.setpoint is None:
+                raise ValueError("integral action moves a setpoint: give the point a setpoint (e.g. mean-regulate)")
 
     @property
     def objective(self) -> Objective:
@@ -376,13 +384,42 @@ class OperatingPoint:
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 
 
+class SetpointIntegrator:
+    """Offset-free regulation: a model that is slightly wrong about which action holds the
+    setpoint settles the closed loop beside it. Every control step this moves the setpoint that
+    the cost compares predictions with by ``gain`` x (setpoint - the observable of the measured
+    frame), per episode (integral action on the measured error, as offset-free MPC does), so
+    that a steady state is only possible where the measurement itself sits at the setpoint. It
+    reads the measurement only, and the point's observable from it (the problem's formula)."""
+
+    def __init__(self, point: OperatingPoint, observable: Callable, n_episodes: int) -> None:
+        self.gain, self.setpoint, self.observable = point.integral, point.setpoint, observable
+        self.offset = np.zeros(n_episodes)
+
+    @classmethod
+    def of(cls, point: OperatingPoint, problem, n_episodes: int) -> "SetpointIntegrator | None":
+        """``point``'s integrator over ``n_episodes`` episodes of ``problem``; None without integral action."""
+        if point.integral is None:
+            return None
+        return cls(point, problem.observable(next(iter(point.objective.needs("goal")))), n_episodes)
+
+    def update(self, measurement: np.ndarray) -> None:
+        """Accumulate this control step's error: ``measurement`` (B, *state_shape)."""
+        self.offset += self.gain * (self.setpoint - np.asarray(self.observable(np.asarray(measurement))))
+
+    def goal(self, dtype: torch.dtype, device) -> torch.Tensor:
+        """The moved setpoints, (B, 1, 1): broadcast against (B, N, H) predictions."""
+        return torch.as_tensor(self.setpoint + self.offset, dtype=dtype, device=device)[:, None, None]
+
+
 def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
                  setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
                  horizon: int | None = None, samples: int | None = None,
-                 iterations: int | None = None) -> OperatingPoint:
+                 iterations: int | None = None, integral: float | None = None) -> OperatingPoint:
     """A named operating point with some of its settings replaced (None keeps the named one)."""
     given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
-                                   horizon=horizon, samples=samples, iterations=iterations).items()
+                                   horizon=horizon, samples=samples, iterations=iterations,
+                                   integral=integral).items()
              if v is not None}
     return dataclasses.replace(point, **given)
 
