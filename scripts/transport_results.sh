@@ -104,17 +104,22 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
 refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
   # latent steps on the tuning and the reported seeds, clean and corrupted (task 2c); REDO=1 rebuilds it: the preset without the final
   # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows, half of them open loop,
-  # and its field readout fitted on corpus rollouts and fresh branch windows (~40 min)
+  # and its field readout fitted on corpus rollouts and fresh branch windows, three times over (~20-40 min each)
   R=$CK/transport-cpu-refit
   if [ "${REDO:-0}" = 1 ]; then
     base=runs/transport-cpu-nofn R=runs/transport-cpu-refit
     [ -f $base/latest/model.safetensors ] || pdejepa train --preset transport-cpu --out $base --no-progress \
       --set model.final_norm=false model.field_transform=linear model.field_scale=10
-    python scripts/predictor_refit.py $base $R --steps 8000 --horizon 10 --branches 60000 --branch-open-loop 0.5 \
-      --branch-sigma 8 --readout-branches 20000
+    src=$base  # three refits of 8,000 steps, each from the last, on fresh branch windows (seeds 0, 2, 3)
+    for s in 0 2 3; do
+      python scripts/predictor_refit.py $src $R-seed$s --steps 8000 --horizon 10 --branches 60000 \
+        --branch-open-loop 0.5 --branch-sigma 8 --readout-branches 20000 --seed $s
+      src=$R-seed$s
+    done
+    R=$src
   fi
   fit $R field 10  # (the refit wrote it: kept)
-  RP="--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30"  # T chosen on seeds 100..149
+  RP="--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30 --sigma 1.5"  # T, σ chosen on 100..149
   evaluate $RP --seeds 100-149 --out $OUT/refit-h10-tune
   evaluate $RP --seeds $SEEDS --out $OUT/refit-h10
   evaluate $RP --seeds $SEEDS --noise 15 --out $OUT/refit-h10-noise15  # task 2c with the refitted model
@@ -136,7 +141,13 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
     --seeds 0-19 --out $OUT/refit-mean-regulate
   evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.3 + smooth:0.01" --seeds 0-19 \
     --out $OUT/true-mppi-mean-regulate
-  summary $OUT/refit-mean-regulate $OUT/true-mppi-mean-regulate
+  # integral action (offset-free regulation), its gain chosen on seeds 100..119
+  evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.3 + smooth:0.01" \
+    --integral 0.3 --seeds 0-19 --out $OUT/refit-mean-regulate-integral
+  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.3 + smooth:0.01" --integral 0.3 \
+    --seeds 0-19 --out $OUT/true-mppi-mean-regulate-integral
+  summary $OUT/refit-mean-regulate $OUT/true-mppi-mean-regulate $OUT/refit-mean-regulate-integral \
+    $OUT/true-mppi-mean-regulate-integral
   for k in 100 101; do
     evaluate --controller track-field --checkpoint $R --horizon 10 --target track:$k --seeds 0-4 --out $OUT/track/refit-track-field-$k
     summary $OUT/track/refit-track-field-$k
