@@ -110,8 +110,9 @@ def add_parser(sub) -> None:
                       help=f"MPPI refinement iterations R per control step (default: the point's, else "
                       f"{MPPIConfig.iterations})")
     cost.add_argument("--integral", type=float, default=None, metavar="K",
-                      help="offset-free regulation (a point with a setpoint): each control step the setpoint the "
-                      "cost compares with moves by K x (setpoint - the measured frame's observable), per episode")
+                      help="offset-free regulation (a point with a setpoint): at every plan (every stride control steps) "
+                      "the setpoint the cost compares with moves by K x (setpoint - the measured frame's observable), "
+                      "per episode")
     cost.add_argument("--fixed", action="store_true",
                       help="hold the target's final field as the goal of every rollout step (regulation)")
     cost.add_argument("--setpoint", type=float, default=None,

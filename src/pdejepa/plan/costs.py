@@ -386,7 +386,7 @@ class OperatingPoint:
 
 class SetpointIntegrator:
     """Offset-free regulation: a model that is slightly wrong about which action holds the
-    setpoint settles the closed loop beside it. Every control step this moves the setpoint that
+    setpoint settles the closed loop beside it. At every plan (each ``act``) this moves the setpoint that
     the cost compares predictions with by ``gain`` x (setpoint - the observable of the measured
     frame), per episode (integral action on the measured error, as offset-free MPC does), so
     that a steady state is only possible where the measurement itself sits at the setpoint. It
