@@ -143,8 +143,8 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
     --out $OUT/true-mppi-mean-regulate
   # integral action (offset-free regulation), its gain chosen on seeds 100..119
   evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.3 + smooth:0.01" \
-    --integral 0.3 --seeds 0-19 --out $OUT/refit-mean-regulate-integral
-  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.3 + smooth:0.01" --integral 0.3 \
+    --integral 0.2 --seeds 0-19 --out $OUT/refit-mean-regulate-integral
+  evaluate --controller true-mppi --point mean-regulate --cost "mean:1 + steady:0.3 + smooth:0.01" --integral 0.2 \
     --seeds 0-19 --out $OUT/true-mppi-mean-regulate-integral
   summary $OUT/refit-mean-regulate $OUT/true-mppi-mean-regulate $OUT/refit-mean-regulate-integral \
     $OUT/true-mppi-mean-regulate-integral
