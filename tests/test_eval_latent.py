@@ -85,6 +85,19 @@ def test_observable_goals_and_the_setpoint():
     assert reg._goal(40).values["ke"].item() == pytest.approx(0.232)
 
 
+def test_integral_action_moves_each_episodes_setpoint_by_the_measured_ke_error():
+    model = SpyModel()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    point = adjust_point(OPERATING_POINTS["ke-regulate"], integral=0.5)
+    ctrl = LatentMPPIController(model, point, "ke-regulate", ke_readouts(probe), mppi=MPPIConfig(n_samples=32),
+                                precision="fp32")
+    meas, _ = run(ctrl, n_steps=3)
+    ke = [(m ** 2).sum(axis=(1, 2, 3)) / (2 * 21 * 21) for m in meas]  # the cavity's KE, plainly
+    expected = 0.232 + 0.5 * sum(0.232 - k for k in ke)
+    np.testing.assert_allclose(ctrl._goal(4).values["ke"].reshape(-1).numpy(), expected, rtol=1e-5)
+
+
 def test_deterministic_under_a_seed_and_observable_costs_need_a_probe():
     a1, a2, a3 = (run(controller(seed=s))[1] for s in (5, 5, 6))
     np.testing.assert_array_equal(np.stack(a1), np.stack(a2))

@@ -73,10 +73,14 @@ def test_the_runner_hands_the_controller_the_filled_measurement_and_no_mask():
     corruption, seeds = Corruption(missing=0.25), [3, 4]
     ep = run_episodes(Spy(), target, seeds, corruption, fill=True)
     sensor = Sensor(corruption, seeds, problem.state_shape)
+    x = np.arange(problem.state_shape[0])
     for n, (measurement, mask) in enumerate(seen):
-        measured, hidden = sensor.measure(ep.fields[:, : n * problem.hold + 1])
+        clean = ep.fields[:, n * problem.hold, :, 0]
+        seen_at = sensor.mask == 1  # the sensor's fixed masks, one per episode
         assert mask is None
-        np.testing.assert_allclose(measurement, harmonic_fill(measured, hidden))
+        for b in range(len(seeds)):  # the 1D fill is linear interpolation of the clean observed nodes
+            expected = np.interp(x, x[seen_at[b]], clean[b, seen_at[b]])
+            np.testing.assert_allclose(measurement[b, :, 0], expected, atol=1e-12)
     seen.clear()
     run_episodes(Spy(), target, seeds, corruption)  # without fill: the zeroed measurement and its mask
     assert seen[0][1] is not None and np.all(seen[0][0][seen[0][1] == 0] == 0)
