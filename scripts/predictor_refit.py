@@ -3,7 +3,7 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
       [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
-       --branch-open-loop P --readout-branches M] [--masked-history Q --masked-missing LO HI]
+       --branch-open-loop P --readout-branches M] [--masked-history Q --masked-missing LO HI] [--widen W]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
@@ -19,9 +19,13 @@ rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with 
 With --masked-history Q, a fraction Q of the windows (corpus and branch) read their history
 through a missing-node mask fixed per trajectory (a hidden fraction ~ U(LO, HI)), as a corrupted
 sensor measures it, while their futures stay the clean latents the planner's cost reads.
-Prints the validation rollout error per latent step before and after.
+With --widen W the predictor's hidden layers are first widened to W units each without changing
+what it computes (the new units' incoming weights drawn as a fresh layer's, their outgoing weights
+zero), so that the refit continues from the source's function with more capacity; OUT's model
+config records the new widths. Prints the validation rollout error per latent step before and after.
 """
 import argparse
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -34,12 +38,37 @@ from pdejepa.corruption import Corruption, Sensor
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.eval.readout_study import readout_split, readout_targets
+from pdejepa.model.predictor import ResidualPredictor
 from pdejepa.model.world_model import WorldModel, resolve_checkpoint
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.plan.probe_data import dataset_rollout_latents
 from pdejepa.problems import get_problem
 from pdejepa.train.losses import rollout_loss
 from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
+
+
+def widen_predictor(model, width, gen):
+    """``model`` with its predictor's hidden layers widened to ``width`` units each, the function
+    unchanged: a new unit's incoming weights and bias are drawn as nn.Linear draws a fresh layer's
+    (uniform within 1/sqrt(fan_in)), its outgoing weights are zero, so the next layer reads the old
+    units as before and the new ones start contributing as training moves their outgoing weights."""
+    old = [m for m in model.predictor.net if isinstance(m, torch.nn.Linear)]
+    if any(width < m.out_features for m in old[:-1]):
+        raise ValueError(f"--widen {width} is narrower than the predictor's hidden layers "
+                         f"{[m.out_features for m in old[:-1]]}")
+    model.config = dataclasses.replace(model.config, predictor_hidden=(width,) * (len(old) - 1))
+    wide = ResidualPredictor(model.config)
+    new = [m for m in wide.net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for o, n in zip(old, new):
+            bound = 1 / math.sqrt(n.in_features)
+            n.weight.uniform_(-bound, bound, generator=gen)
+            n.bias.uniform_(-bound, bound, generator=gen)
+            n.weight[:, o.in_features:] = 0  # outgoing weights of the new units below
+            n.weight[:o.out_features, :o.in_features] = o.weight
+            n.bias[:o.out_features] = o.bias
+    model.predictor = wide
+    return model
 
 
 def node_masks(n, grid, missing, seed):
@@ -191,6 +220,7 @@ def main():
                    help="the hidden fraction of a masked trajectory's nodes ~ U(LO, HI)")
     p.add_argument("--readout-branches", type=int, default=0,
                    help="also fit OUT's per-step field readout, on corpus rollouts and this many fresh branch windows")
+    p.add_argument("--widen", type=int, default=0, help="widen the predictor's hidden layers to this many units first")
     args = p.parse_args()
     lo, hi = args.masked_missing
     if not (0 <= args.masked_history <= 1 and 0 <= lo <= hi < 1):
@@ -198,6 +228,8 @@ def main():
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
     model = WorldModel.load(src)
+    if args.widen:
+        widen_predictor(model, args.widen, torch.Generator().manual_seed(args.seed + 4))
     cfg, k = model.config, model.config.history
     data = TrajectoryDataset(args.data)
     t0 = time.time()
@@ -248,6 +280,7 @@ def main():
     print("val rollout error per step, after:", np.round(err.numpy(), 3).tolist())
     _, meta = load_checkpoint(src)
     meta = {k_: v for k_, v in meta.items() if k_ not in ("train_state_sha256", "optim_param_groups")}
+    meta["model_config"] = model.config.to_dict()
     meta["predictor_refit"] = {**vars(args), "source_sha256": meta["model_sha256"],
                                "val_rollout_error": err.tolist()}
     save_checkpoint(Path(args.out), model.state_dict(), meta)

@@ -167,3 +167,30 @@ def test_bad_masked_history_arguments_are_refused_before_any_work(refit, monkeyp
     with pytest.raises(SystemExit):
         refit.main()
     assert "--masked-history" in capsys.readouterr().err
+
+
+def test_widening_keeps_the_predictors_function_and_the_refit_records_the_new_widths(refit, transport_run, tmp_path,
+                                                                                    monkeypatch):
+    """--widen: the widened predictor predicts what the source's does (new units' outgoing weights
+    zero), only its hidden widths change, and the refit's checkpoint loads with them."""
+    corpus, ckpt = transport_run
+    source, model = WorldModel.load(ckpt), WorldModel.load(ckpt)
+    width = 2 * max(source.config.predictor_hidden)
+    refit.widen_predictor(model, width, torch.Generator().manual_seed(0))
+    assert model.config.predictor_hidden == (width,) * len(source.config.predictor_hidden)
+    new_units = [m.weight[width // 2:] for m in model.predictor.net if isinstance(m, torch.nn.Linear)][:-1]
+    assert all(w.abs().sum() > 0 for w in new_units)  # the new units compute something ...
+    gen = torch.Generator().manual_seed(1)
+    k, d = source.config.history, source.config.latent_dim
+    z, a = torch.randn(6, k, d, generator=gen), torch.randn(6, k - 1, generator=gen)
+    future = torch.randn(6, 3, generator=gen)
+    with torch.no_grad():  # ... that the next layer does not read yet
+        torch.testing.assert_close(model.rollout(z, a, future), source.rollout(z, a, future), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="narrower"):
+        refit.widen_predictor(WorldModel.load(ckpt), 1, gen)
+    out = tmp_path / "wide"
+    monkeypatch.setattr(sys, "argv", ["predictor_refit.py", str(ckpt), str(out), "--data", str(corpus), "--steps",
+                                      "2", "--horizon", "3", "--batch", "4", "--widen", str(width)])
+    refit.main()
+    wide = WorldModel.load(out)
+    assert wide.config == model.config and wide.config.predictor_hidden != source.config.predictor_hidden
