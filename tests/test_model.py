@@ -108,6 +108,31 @@ def test_without_the_final_norm_the_latent_keeps_a_states_amplitude():
     assert ModelConfig(**old).final_norm is True
 
 
+def test_concat_pooling_gives_the_latent_full_rank_and_position_mean_pooling_cannot():
+    """The paper's mean pooling makes the latent an affine image of one width-dim mean: latents
+    of many states span at most width dims (plus the bias), and moving the transformer's
+    outputs between tokens cannot change it. ``pool="concat"`` reads every token in order:
+    the latents span more than width dims. Checkpoints without the field pool by the mean."""
+    from pdejepa.model.config import problem_fields
+
+    torch.manual_seed(0)
+    u = torch.randn(300, 100, 1)
+    ranks = {}
+    for pool in ("mean", "concat"):
+        cfg = ModelConfig(**{**problem_fields("transport1d"), "field_transform": "linear", "pool": pool,
+                             "width": 16, "heads": 2, "depth": 1, "latent_dim": 64})
+        m = WorldModel(cfg).eval()
+        with torch.no_grad():
+            z = m.encode(u)
+        ranks[pool] = int(torch.linalg.matrix_rank((z - z.mean(0)).double(), rtol=1e-6))
+    assert ranks["mean"] <= 16 < ranks["concat"] == 64, ranks
+    assert WorldModel(CFG).encoder.head.in_features == CFG.width
+    old = {k: v for k, v in CFG.to_dict().items() if k != "pool"}
+    assert ModelConfig(**old).pool == "mean"
+    with pytest.raises(ValueError, match="pool must be one of"):
+        ModelConfig(**{**CFG.to_dict(), "pool": "max"})
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(FileNotFoundError):
         WorldModel.load(tmp_path / "missing")

@@ -21,6 +21,7 @@ def problem_fields(problem: str | Problem) -> dict:
 
 _DEFAULT = problem_fields(DEFAULT)
 FIELD_TRANSFORMS = ("linear", "symlog")
+POOLS = ("mean", "concat")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,11 @@ class ModelConfig:
     # state's amplitude (LN(W u + c) -> LN(W u) as u grows); False pools the tokens as they are
     # (on the transport PDE: a far better field readout, no better control; docs/transport_control.md).
     final_norm: bool = True
+    # How the tokens become the latent: "mean" pools them (the paper's ViT), so the latent is an
+    # affine image of a width-dim mean and has rank <= width whatever latent_dim is; "concat" maps
+    # all tokens, in order, through the head (n_tokens * width inputs), so a latent can hold as
+    # many independent numbers as it has dims and says where along the grid a feature sits.
+    pool: str = "mean"
 
     def __post_init__(self) -> None:
         typed_config.check_range(self, "grid channels patch width depth heads latent_dim decoder_hidden "
@@ -64,6 +70,8 @@ class ModelConfig:
         typed_config.check_range(self, "mlp_ratio field_scale action_half_range", above=0)
         if not all(n >= 1 for n in self.predictor_hidden):
             raise ValueError(f"predictor_hidden sizes must be >= 1, got {self.predictor_hidden}")
+        if self.pool not in POOLS:
+            raise ValueError(f"pool must be one of {POOLS}, got {self.pool!r}")
         if self.field_transform not in FIELD_TRANSFORMS:
             raise ValueError(f"field_transform must be one of {FIELD_TRANSFORMS}, got {self.field_transform!r}")
         if self.dims not in (1, 2):

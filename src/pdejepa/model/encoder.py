@@ -47,7 +47,7 @@ class ViTEncoder(nn.Module):
         self.pos = nn.Parameter(torch.randn(cfg.n_tokens, cfg.width) * 0.02)
         self.blocks = nn.ModuleList(Block(cfg.width, cfg.heads, cfg.mlp_ratio) for _ in range(cfg.depth))
         self.norm = nn.LayerNorm(cfg.width) if cfg.final_norm else nn.Identity()
-        self.head = nn.Linear(cfg.width, cfg.latent_dim)
+        self.head = nn.Linear(cfg.width * (cfg.n_tokens if cfg.pool == "concat" else 1), cfg.latent_dim)
         nn.init.normal_(self.mask_token, std=0.02)
 
     def patches(self, fields: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -76,5 +76,6 @@ class ViTEncoder(nn.Module):
         tok = torch.where(hidden[..., None], self.mask_token.to(tok.dtype), tok) + self.pos
         for blk in self.blocks:
             tok = blk(tok)
-        z = self.head(self.norm(tok).mean(dim=1))
+        tok = self.norm(tok)
+        z = self.head(tok.flatten(1) if self.cfg.pool == "concat" else tok.mean(dim=1))
         return z.reshape(*lead, -1)
