@@ -108,11 +108,10 @@ def test_without_the_final_norm_the_latent_keeps_a_states_amplitude():
     assert ModelConfig(**old).final_norm is True
 
 
-def test_concat_pooling_gives_the_latent_full_rank_and_position_mean_pooling_cannot():
+def test_concat_pooling_lets_the_latent_span_more_than_the_width_and_mean_pooling_cannot():
     """The paper's mean pooling makes the latent an affine image of one width-dim mean: latents
-    of many states span at most width dims (plus the bias), and moving the transformer's
-    outputs between tokens cannot change it. ``pool="concat"`` reads every token in order:
-    the latents span more than width dims. Checkpoints without the field pool by the mean."""
+    of many states span at most width dims. ``pool="concat"`` reads every token in order: they
+    span all latent_dim dims. Checkpoints without the field pool by the mean."""
     from pdejepa.model.config import problem_fields
 
     torch.manual_seed(0)
