@@ -48,7 +48,7 @@ from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
 
 
 def widen_predictor(model, width, gen):
-    """``model`` with its predictor's hidden layers widened to ``width`` units each, the function
+    """Widens ``model``'s predictor (in place) to ``width`` units in each hidden layer, its function
     unchanged: a new unit's incoming weights and bias are drawn as nn.Linear draws a fresh layer's
     (uniform within 1/sqrt(fan_in)), its outgoing weights are zero, so the next layer reads the old
     units as before and the new ones start contributing as training moves their outgoing weights."""
@@ -68,7 +68,6 @@ def widen_predictor(model, width, gen):
             n.weight[:o.out_features, :o.in_features] = o.weight
             n.bias[:o.out_features] = o.bias
     model.predictor = wide
-    return model
 
 
 def node_masks(n, grid, missing, seed):

@@ -62,8 +62,7 @@ class ExactMPPI(PrivilegedController):
         goal = {part: v[0] if self.point.fixed else v[(t + self.stride * h).clamp(max=v.shape[0] - 1)]
                 for part, v in self.goals.items()}
         if self.integrator is not None:
-            moved = self.integrator.goal(torch.float64, "cpu")
-            goal.update({part: moved for part in self.point.objective.needs("goal")})
+            goal[self.integrator.part] = self.integrator.goal(torch.float64, "cpu")
         return Goal(fields=goal.pop("field"), values=goal)
 
     def observe_state(self, state, t):

@@ -106,8 +106,7 @@ class LatentMPPIController(Controller):
             idx = (t + self.stride * h).clamp(max=values.shape[0] - 1)
             goal[part] = values[0] if self.point.fixed else values[idx]
         if self.integrator is not None:
-            moved = self.integrator.goal(torch.float32, self.device)
-            goal.update({part: moved for part in self.point.objective.needs("goal")})
+            goal[self.integrator.part] = self.integrator.goal(torch.float32, self.device)
         latents, fields = goal.pop("latent", None), goal.pop("field", None)
         return Goal(latents, fields, goal, self.last_action)
 

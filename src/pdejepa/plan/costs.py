@@ -394,6 +394,7 @@ class SetpointIntegrator:
 
     def __init__(self, point: OperatingPoint, observable: Callable, n_episodes: int) -> None:
         self.gain, self.setpoint, self.observable = point.integral, point.setpoint, observable
+        self.part = SetpointIntegrator.observable_of(point)
         self.offset = np.zeros(n_episodes)
 
     @classmethod
@@ -401,10 +402,15 @@ class SetpointIntegrator:
         """``point``'s integrator over ``n_episodes`` episodes of ``problem``; None without integral action."""
         if point.integral is None:
             return None
-        return cls(point, problem.observable(next(iter(point.objective.needs("goal")))), n_episodes)
+        return cls(point, problem.observable(cls.observable_of(point)), n_episodes)
+
+    @staticmethod
+    def observable_of(point: OperatingPoint) -> str:
+        """The one observable ``point``'s setpoint is the goal of (its __post_init__ checks there is one)."""
+        return next(iter(point.objective.needs("goal")))
 
     def update(self, measurement: np.ndarray) -> None:
-        """Accumulate this control step's error: ``measurement`` (B, *state_shape)."""
+        """Accumulate this plan's error: ``measurement`` (B, *state_shape)."""
         self.offset += self.gain * (self.setpoint - np.asarray(self.observable(np.asarray(measurement))))
 
     def goal(self, dtype: torch.dtype, device) -> torch.Tensor:
