@@ -3,7 +3,8 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
       [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
-       --branch-open-loop P --readout-branches M] [--masked-history Q --masked-missing LO HI] [--widen W]
+       --branch-open-loop P --readout-branches M] [--branch-group G --contrast W]
+      [--masked-history Q --masked-missing LO HI] [--widen W]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
 the planner encodes its history unmasked and rolls over its own horizon. Here the encoder is
@@ -16,6 +17,10 @@ else changes: encoder, action decoder and configs are copied; OUT is a checkpoin
 arguments, the source's SHA-256 and the validation errors under `predictor_refit`). With
 --readout-branches M it also holds the per-step field readout over H, fitted on the corpus
 rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with `probe fit`).
+With --branch-group G the branch windows come in groups of G sharing a history, base actions and
+noise scale, as the candidates of one plan do; --contrast W adds W times the rollout loss on the
+group-centred futures (what tells the candidates apart, which the plain loss weighs beside the
+much larger part that the history predicts), and the validation's contrast error is printed.
 With --masked-history Q, a fraction Q of the windows (corpus and branch) read their history
 through a missing-node mask fixed per trajectory (a hidden fraction ~ U(LO, HI)), as a corrupted
 sensor measures it, while their futures stay the clean latents the planner's cost reads.
@@ -135,26 +140,36 @@ class Windows:
 
 
 @torch.no_grad()
-def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0, masked_fraction=0.0):
+def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0, masked_fraction=0.0,
+                   group=1):
     """n windows whose K history latents and actions are the corpus's and whose H future actions
     are the corpus's latent actions plus held noise of a per-window scale ~ U(sigma_min, sigma_max),
     the futures simulated by the exact plant: actions that do not follow the state, as the
     planner's candidates do not. In a fraction ``open_loop`` of them the noise is added to the
     problem's a_ref instead (the planner's first plan, far from a feedback corpus's actions where
     the state is large); in a fraction ``masked_fraction`` the history latents are the masked
-    encodings. -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
+    encodings. With ``group`` G > 1 they come in n / G consecutive groups that share everything
+    (history, base actions, noise scale, mask) but the noise: the candidates of one plan.
+    -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
     from pdejepa.envs import transport1d as tp
 
     k, h, s = windows.k, windows.h, windows.stride
-    traj = torch.randint(windows.z.shape[0], (n,), generator=gen)
-    start = torch.randint(windows.n_starts - 1, (n,), generator=gen)  # the future ends before the last step
-    masked = torch.rand(n, generator=gen) < masked_fraction if masked_fraction > 0 else None
+    if n % group:
+        raise ValueError(f"{n} branch windows do not split into groups of {group}")
+    g = n // group
+
+    def shared(x):  # one draw per group, repeated for its members
+        return x.repeat_interleave(group, 0)
+
+    traj = shared(torch.randint(windows.z.shape[0], (g,), generator=gen))
+    start = shared(torch.randint(windows.n_starts - 1, (g,), generator=gen))  # the future ends before the last step
+    masked = shared(torch.rand(g, generator=gen) < masked_fraction) if masked_fraction > 0 else None
     z, a = windows.get(traj, start, masked)
-    scale = sigma_min + (sigma_max - sigma_min) * torch.rand(n, 1, generator=gen)
+    scale = sigma_min + (sigma_max - sigma_min) * shared(torch.rand(g, 1, generator=gen))
     box = get_problem(model.config.problem)
     base = a[:, k - 1:]
     if open_loop > 0:  # (no draw otherwise: refits without it stay bit for bit what they were)
-        base = torch.where(torch.rand(n, 1, generator=gen) < open_loop, box.a_ref, base)
+        base = torch.where(shared(torch.rand(g, 1, generator=gen)) < open_loop, box.a_ref, base)
     a[:, k - 1:] = (base + scale * torch.randn(n, h, generator=gen)).clamp(box.action_low, box.action_high)
     now = (start + s * (k - 1)).numpy()
     u = np.asarray(data.window_frames(idx[traj.numpy()], now, 1, 1), np.float64)[:, 0, :, 0]  # the current states
@@ -196,6 +211,21 @@ def rollout_error(model, z, a, k):
     return (pred - z[:, k:]).pow(2).sum(-1).mean(0)
 
 
+def group_centred(x, group):
+    """x (n, ...) in consecutive groups of ``group``, less each group's mean: what candidates of one
+    plan differ by."""
+    x = x.reshape(-1, group, *x.shape[1:])
+    return (x - x.mean(1, keepdim=True)).flatten(0, 1)
+
+
+def contrast_error(model, z, a, k, group):
+    """Squared error of the group-centred rollout per step, relative to the centred truth's
+    squared norm (H,): 1 means the predictor reads none of what tells one plan's candidates apart."""
+    pred = model.rollout(z[:, :k], a[:, :k - 1], a[:, k - 1:])
+    truth = group_centred(z[:, k:], group)
+    return (group_centred(pred, group) - truth).pow(2).sum(-1).mean(0) / truth.pow(2).sum(-1).mean(0)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint")
@@ -213,6 +243,10 @@ def main():
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     p.add_argument("--branch-open-loop", type=float, default=0.0,
                    help="fraction of branch windows whose noise is added to a_ref, not to the corpus's actions")
+    p.add_argument("--branch-group", type=int, default=1,
+                   help="branch windows come in groups of this many sharing a start and differing in noise only")
+    p.add_argument("--contrast", type=float, default=0.0,
+                   help="weight of the loss on the group-centred rollouts (what the planner compares); needs --branch-group > 1")
     p.add_argument("--masked-history", type=float, default=0.0,
                    help="fraction of windows whose history is encoded through a missing-node mask")
     p.add_argument("--masked-missing", type=float, nargs=2, default=(0.05, 0.35), metavar=("LO", "HI"),
@@ -224,6 +258,11 @@ def main():
     lo, hi = args.masked_missing
     if not (0 <= args.masked_history <= 1 and 0 <= lo <= hi < 1):
         p.error(f"need 0 <= --masked-history <= 1 and 0 <= LO <= HI < 1, got {args.masked_history} and {lo} {hi}")
+    group, m_branch = args.branch_group, round(args.batch * args.branch_fraction)
+    if group > 1 and not (args.branches and args.branches % group == 0 and m_branch % group == 0):
+        p.error(f"--branch-group {group} needs --branches and the batch's {m_branch} branch windows in whole groups")
+    if args.contrast and group < 2:
+        p.error("--contrast needs --branch-group > 1")
     torch.manual_seed(args.seed)
     src = resolve_checkpoint(args.checkpoint)
     model = WorldModel.load(src)
@@ -242,8 +281,13 @@ def main():
     if args.branches:
         bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
                                 torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop,
-                                args.masked_history)
+                                args.masked_history, group)
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
+    if group > 1:  # held-out groups from the validation trajectories, for the contrast error
+        vb = branch_windows(model, data, sets["val"], va, 256 * group, args.branch_sigma_min, args.branch_sigma,
+                            torch.Generator().manual_seed(args.seed + 5), args.branch_open_loop, 0.0, group)[:2]
+        with torch.no_grad():
+            print("val contrast error per step, before:", np.round(contrast_error(model, *vb, k, group).numpy(), 3).tolist())
     zv, av = sets["val"].all()
     persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)
     print("val error of holding z_t, per step:", np.round(persist.numpy(), 3).tolist())
@@ -259,15 +303,23 @@ def main():
         for g in opt.param_groups:
             g["lr"] = lr
         z, a = sets["train"].sample(args.batch, gen, args.masked_history)
+        m = m_branch
         if args.branches:
-            m = round(args.batch * args.branch_fraction)
-            pick = torch.randint(args.branches, (m,), generator=gen)
+            if group > 1:  # whole groups
+                pick = (group * torch.randint(args.branches // group, (m // group, 1), generator=gen)
+                        + torch.arange(group)).flatten()
+            else:
+                pick = torch.randint(args.branches, (m,), generator=gen)
             z, a = torch.cat([z[m:], bz[pick]]), torch.cat([a[m:], ba[pick]])
         u = torch.rand(args.batch, 2, generator=gen)
+        if group > 1:  # a group's members are padded alike, so that they differ in their actions only
+            u[-m:] = u[-m::group].repeat_interleave(group, 0)
         n_pad = episode_start_pads(u, k, args.pad_prob)
         z_ctx, a = pad_like_episode_start(z[:, :k], a, n_pad, cfg.pad_action)
         pred = model.rollout(z_ctx, a[:, :k - 1], a[:, k - 1:])
         loss = rollout_loss(pred, z[:, k:])
+        if args.contrast:
+            loss = loss + args.contrast * rollout_loss(group_centred(pred[-m:], group), group_centred(z[-m:, k:], group))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -277,6 +329,9 @@ def main():
     with torch.no_grad():
         err = rollout_error(model, zv, av, k)
     print("val rollout error per step, after:", np.round(err.numpy(), 3).tolist())
+    if group > 1:
+        with torch.no_grad():
+            print("val contrast error per step, after:", np.round(contrast_error(model, *vb, k, group).numpy(), 3).tolist())
     _, meta = load_checkpoint(src)
     meta = {k_: v for k_, v in meta.items() if k_ not in ("train_state_sha256", "optim_param_groups")}
     meta["model_config"] = model.config.to_dict()

@@ -194,3 +194,69 @@ def test_widening_keeps_the_predictors_function_and_the_refit_records_the_new_wi
     refit.main()
     wide = WorldModel.load(out)
     assert wide.config == model.config and wide.config.predictor_hidden != source.config.predictor_hidden
+
+
+def test_grouped_branches_share_a_start_and_differ_in_their_noise_only(refit, corpus_windows):
+    """--branch-group G: each run of G consecutive branch windows has one history (latents and
+    actions) and one base, their future actions differ, and each future is the plant's own from
+    the shared state (so the group-centred futures are what the actions alone changed)."""
+    model, data, idx, windows = corpus_windows
+    k, g = windows.k, 3
+    z, a, fut = refit.branch_windows(model, data, windows, idx, 6, 1.0, 1.0, torch.Generator().manual_seed(0),
+                                     0.5, 0.0, g)
+    zg, ag, fg = z.reshape(2, g, *z.shape[1:]), a.reshape(2, g, -1), fut.reshape(2, g, *fut.shape[1:])
+    assert torch.equal(zg[:, :, :k], zg[:, :1, :k].expand_as(zg[:, :, :k]))
+    assert torch.equal(ag[:, :, :k - 1], ag[:, :1, :k - 1].expand_as(ag[:, :, :k - 1]))
+    assert all(len({tuple(r.tolist()) for r in ag[i, :, k - 1:]}) == g for i in range(2))
+    # the plant is affine in its boundary input: a group's futures differ by the response to the
+    # action difference alone, the same for both groups' differences fed the same difference
+    sim = tp.solver()
+    u0 = np.zeros((1, fut.shape[2]))
+    for i in range(2):
+        du, diff = u0.copy(), (ag[i, 1, k - 1:] - ag[i, 0, k - 1:]).double().numpy()
+        for j in range(windows.h):
+            for _ in range(windows.stride):
+                du = sim.step(du, diff[j:j + 1], 0)
+            np.testing.assert_allclose((fg[i, 1, j, :, 0] - fg[i, 0, j, :, 0]).numpy(), du[0], rtol=1e-4, atol=1e-3)
+    with pytest.raises(ValueError, match="groups"):
+        refit.branch_windows(model, data, windows, idx, 5, 1.0, 1.0, torch.Generator().manual_seed(0), 0.0, 0.0, g)
+
+
+def test_group_centring_and_the_contrast_error_against_written_out_references(refit):
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(6, 4, 5, generator=gen)
+    c = refit.group_centred(x, 3)
+    for i in range(2):
+        block = x[3 * i:3 * i + 3]
+        torch.testing.assert_close(c[3 * i:3 * i + 3], block - block.mean(0))
+
+    class Shifted:  # a predictor that returns the truth plus one offset per window: no contrast error
+        def __init__(self, future, offset):
+            self.future, self.offset = future, offset
+
+        def rollout(self, z, a, actions):
+            return self.future + self.offset
+
+    z, a = torch.randn(6, 2 + 4, 5, generator=gen), torch.randn(6, 5, generator=gen)
+    same = torch.randn(2, 1, 1, 5, generator=gen).expand(2, 3, 1, 5).reshape(6, 1, 5)
+    assert torch.all(refit.contrast_error(Shifted(z[:, 2:], same), z, a, 2, 3) < 1e-12)
+    alike = Shifted(torch.zeros(6, 4, 5), same)  # one prediction for every member of a group
+    torch.testing.assert_close(refit.contrast_error(alike, z, a, 2, 3), torch.ones(4))
+
+
+def test_the_contrast_loss_runs_in_the_refit_and_bad_groupings_are_refused(refit, transport_run, tmp_path,
+                                                                        monkeypatch, capsys):
+    corpus, ckpt = transport_run
+    out = tmp_path / "contrast"
+    monkeypatch.setattr(sys, "argv", ["predictor_refit.py", str(ckpt), str(out), "--data", str(corpus), "--steps",
+                                      "2", "--horizon", "3", "--batch", "8", "--branches", "8", "--branch-group", "2",
+                                      "--contrast", "1"])
+    refit.main()
+    printed = capsys.readouterr().out
+    assert "val contrast error per step, before" in printed and "val contrast error per step, after" in printed
+    assert WorldModel.load(out).config == WorldModel.load(ckpt).config
+    for bad in (["--contrast", "1"], ["--branches", "9", "--branch-group", "2"],
+                ["--branches", "8", "--branch-group", "3"]):
+        monkeypatch.setattr(sys, "argv", ["predictor_refit.py", "no-such-checkpoint", "out", *bad])
+        with pytest.raises(SystemExit):
+            refit.main()
