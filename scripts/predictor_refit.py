@@ -140,8 +140,8 @@ class Windows:
 
 
 @torch.no_grad()
-def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop=0.0, masked_fraction=0.0,
-                   group=1):
+def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, *, open_loop=0.0, masked_fraction=0.0,
+                   group=1, early=0.0):
     """n windows whose K history latents and actions are the corpus's and whose H future actions
     are the corpus's latent actions plus held noise of a per-window scale ~ U(sigma_min, sigma_max),
     the futures simulated by the exact plant: actions that do not follow the state, as the
@@ -149,7 +149,11 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open
     problem's a_ref instead (the planner's first plan, far from a feedback corpus's actions where
     the state is large); in a fraction ``masked_fraction`` the history latents are the masked
     encodings. With ``group`` G > 1 they come in n / G consecutive groups that share everything
-    (history, base actions, noise scale, mask) but the noise: the candidates of one plan.
+    (history, base actions, noise scale, mask) but the noise: the candidates of one plan. In a
+    fraction ``early`` the current state is one of the trajectory's first K - 1 latent frames (its
+    initial state included) and the history is padded as the planner pads it at an episode's start
+    (``WorldModel.pad_history``): the first plans, which start from states a corpus window's
+    current frame never is.
     -> (z (n, K+H, D), a (n, K+H-1), the future states (n, H, nx, 1))."""
     from pdejepa.envs import transport1d as tp
 
@@ -164,14 +168,24 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open
     traj = shared(torch.randint(windows.z.shape[0], (g,), generator=gen))
     start = shared(torch.randint(windows.n_starts - 1, (g,), generator=gen))  # the future ends before the last step
     masked = shared(torch.rand(g, generator=gen) < masked_fraction) if masked_fraction > 0 else None
+    shift = torch.zeros(n, dtype=torch.long)  # history latents before the episode's start
+    if early > 0:  # (no draw otherwise, as for open_loop)
+        seen = shared(torch.randint(k - 1, (g,), generator=gen))  # latents seen before the current one
+        shift = torch.where(shared(torch.rand(g, generator=gen)) < early, k - 1 - seen, 0)
+        start = torch.where(shift > 0, 0, start)
     z, a = windows.get(traj, start, masked)
+    if early > 0:  # shift the window right by `shift` latent steps, padding as pad_history does
+        src = (torch.arange(k)[None] - shift[:, None]).clamp(min=0)
+        z = torch.cat([torch.gather(z[:, :k], 1, src[..., None].expand(-1, -1, z.shape[2])), z[:, k:]], 1)
+        src = torch.arange(k + h - 1)[None] - shift[:, None]
+        a = torch.where(src >= 0, torch.gather(a, 1, src.clamp(min=0)), model.config.pad_action)
     scale = sigma_min + (sigma_max - sigma_min) * shared(torch.rand(g, 1, generator=gen))
     box = get_problem(model.config.problem)
     base = a[:, k - 1:]
     if open_loop > 0:  # (no draw otherwise: refits without it stay bit for bit what they were)
         base = torch.where(shared(torch.rand(g, 1, generator=gen)) < open_loop, box.a_ref, base)
     a[:, k - 1:] = (base + scale * torch.randn(n, h, generator=gen)).clamp(box.action_low, box.action_high)
-    now = (start + s * (k - 1)).numpy()
+    now = (start + s * (k - 1 - shift)).numpy()
     u = np.asarray(data.window_frames(idx[traj.numpy()], now, 1, 1), np.float64)[:, 0, :, 0]  # the current states
     sim, frames = tp.solver(), []
     for j in range(h):
@@ -185,7 +199,7 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open
 
 
 @torch.no_grad()
-def fit_field_readout(model, data, windows, idx, n, sigma_min, sigma_max, open_loop, gen, horizon):
+def fit_field_readout(model, data, windows, idx, n, sigma_min, sigma_max, gen, horizon, **branching):
     """The per-step field readout of the refitted ``model``, fitted as ``pdejepa probe fit`` fits
     it (the corpus rollouts of :func:`readout_split`) plus the predictions of n fresh branch
     windows (80 % fitted, 20 % choosing the ridge with the corpus's), so that it also reads the
@@ -194,7 +208,7 @@ def fit_field_readout(model, data, windows, idx, n, sigma_min, sigma_max, open_l
     target = readout_targets("field", get_problem(model.config.problem))
     fit, choose, test = (dataset_rollout_latents(model, data, ix, target, horizon)
                          for ix in readout_split(data))
-    z, a, future = branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, open_loop)
+    z, a, future = branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, **branching)
     k = windows.k
     pred = torch.cat([model.rollout(z[i:i + 2048, :k], a[i:i + 2048, :k - 1], a[i:i + 2048, k - 1:])
                       for i in range(0, n, 2048)])
@@ -226,6 +240,19 @@ def contrast_error(model, z, a, k, group):
     return (group_centred(pred, group) - truth).pow(2).sum(-1).mean(0) / truth.pow(2).sum(-1).mean(0)
 
 
+@torch.no_grad()
+def report_branches(model, first_plans, groups, k, group, when):
+    """Print the validation rollout error of first-plan branch windows per step and, for groups,
+    the contrast error."""
+    print(f"val error of first-plan branches per step, {when}:", rounded(rollout_error(model, *first_plans, k)))
+    if group > 1:
+        print(f"val contrast error per step, {when}:", rounded(contrast_error(model, *groups, k, group)))
+
+
+def rounded(x):
+    return [round(float(v), 3) for v in x]
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint")
@@ -243,6 +270,8 @@ def main():
     p.add_argument("--branch-fraction", type=float, default=0.5, help="of each batch")
     p.add_argument("--branch-open-loop", type=float, default=0.0,
                    help="fraction of branch windows whose noise is added to a_ref, not to the corpus's actions")
+    p.add_argument("--branch-early", type=float, default=0.0,
+                   help="fraction of branch windows that start at an episode's first plans, the history padded")
     p.add_argument("--branch-group", type=int, default=1,
                    help="branch windows come in groups of this many sharing a start and differing in noise only")
     p.add_argument("--contrast", type=float, default=0.0,
@@ -261,6 +290,8 @@ def main():
     group, m_branch = args.branch_group, round(args.batch * args.branch_fraction)
     if group > 1 and not (args.branches and args.branches % group == 0 and m_branch % group == 0):
         p.error(f"--branch-group {group} needs --branches and the batch's {m_branch} branch windows in whole groups")
+    if not 0 <= args.branch_early <= 1 or (args.branch_early and not args.branches):
+        p.error(f"--branch-early needs --branches and a fraction in [0, 1], got {args.branch_early}")
     if args.contrast and group < 2:
         p.error("--contrast needs --branch-group > 1")
     torch.manual_seed(args.seed)
@@ -279,20 +310,24 @@ def main():
         sets["train"].z_masked = encode_corpus(model, data, tr, missing=args.masked_missing, seed=args.seed + 3)
         print(f"encoded the training trajectories through missing-node masks ({time.time() - t0:.0f} s)", flush=True)
     if args.branches:
+        branching = dict(open_loop=args.branch_open_loop, early=args.branch_early)
         bz, ba, _ = branch_windows(model, data, sets["train"], tr, args.branches, args.branch_sigma_min, args.branch_sigma,
-                                torch.Generator().manual_seed(args.seed + 1), args.branch_open_loop,
-                                args.masked_history, group)
+                                torch.Generator().manual_seed(args.seed + 1), masked_fraction=args.masked_history,
+                                group=group, **branching)
         print(f"{args.branches} branch windows simulated and encoded ({time.time() - t0:.0f} s)", flush=True)
-    if group > 1:  # held-out groups from the validation trajectories, for the contrast error
+        # held-out branch windows of the validation trajectories: first plans (the history padded
+        # from the initial state) and, with --branch-group, groups for the contrast error
+        vf = branch_windows(model, data, sets["val"], va, 512, args.branch_sigma_min, args.branch_sigma,
+                            torch.Generator().manual_seed(args.seed + 6), open_loop=args.branch_open_loop, early=1.0)[:2]
         vb = branch_windows(model, data, sets["val"], va, 256 * group, args.branch_sigma_min, args.branch_sigma,
-                            torch.Generator().manual_seed(args.seed + 5), args.branch_open_loop, 0.0, group)[:2]
-        with torch.no_grad():
-            print("val contrast error per step, before:", np.round(contrast_error(model, *vb, k, group).numpy(), 3).tolist())
+                            torch.Generator().manual_seed(args.seed + 5), group=group, **branching)[:2] \
+            if group > 1 else None
+        report_branches(model, vf, vb, k, group, "before")
     zv, av = sets["val"].all()
     persist = (zv[:, k:] - zv[:, k - 1:k]).pow(2).sum(-1).mean(0)
-    print("val error of holding z_t, per step:", np.round(persist.numpy(), 3).tolist())
+    print("val error of holding z_t, per step:", rounded(persist))
     with torch.no_grad():
-        print("val rollout error per step, before:", np.round(rollout_error(model, zv, av, k).numpy(), 3).tolist())
+        print("val rollout error per step, before:", rounded(rollout_error(model, zv, av, k)))
     for prm in (*model.encoder.parameters(), *model.action_decoder.parameters()):
         prm.requires_grad_(False)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=args.lr, weight_decay=0.0)
@@ -328,10 +363,9 @@ def main():
     model.eval()
     with torch.no_grad():
         err = rollout_error(model, zv, av, k)
-    print("val rollout error per step, after:", np.round(err.numpy(), 3).tolist())
-    if group > 1:
-        with torch.no_grad():
-            print("val contrast error per step, after:", np.round(contrast_error(model, *vb, k, group).numpy(), 3).tolist())
+    print("val rollout error per step, after:", rounded(err))
+    if args.branches:
+        report_branches(model, vf, vb, k, group, "after")
     _, meta = load_checkpoint(src)
     meta = {k_: v for k_, v in meta.items() if k_ not in ("train_state_sha256", "optim_param_groups")}
     meta["model_config"] = model.config.to_dict()
@@ -343,7 +377,8 @@ def main():
         refitted = WorldModel.load(args.out)  # its checkpoint id names the readout's weights
         readout, r2_branches = fit_field_readout(
             refitted, data, sets["train"], tr, args.readout_branches, args.branch_sigma_min, args.branch_sigma,
-            args.branch_open_loop, torch.Generator().manual_seed(args.seed + 2), args.horizon)
+            torch.Generator().manual_seed(args.seed + 2), args.horizon, open_loop=args.branch_open_loop,
+            early=args.branch_early)
         readout.save(args.out)
         print(f"field readout: R^2 {readout.info.r2_validation:.4f} (choosing set), {readout.info.r2_test:.4f} "
               f"(corpus validation trajectories), {r2_branches:.4f} (chosen branch windows)")

@@ -335,7 +335,7 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
 def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0)):
     """At each seed's first step: the model's and the exact plant's cost of a held first push a0,
     then a_ref, for a0 in ``values``; and the profile RMS by latent step, true against decoded
-    from the prediction, for the first and the fifth push."""
+    from the prediction and read from the encoded true states, for the first and the fifth push."""
     from pdejepa.eval.exact_mppi import ExactMPPI
     from pdejepa.eval.runner import run_episodes
     from pdejepa.plan.costs import adjust_point
@@ -361,14 +361,17 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
             with torch.inference_mode():
                 latents = jepa.model.candidate_rollout(z_hist, a_hist)(cand.float())
                 model, decoded = jepa._cost(t)(latents, cand.float()).double(), jepa.readouts.field(latents)
-            rms = [x.reshape(*x.shape[:3], -1).square().mean(-1).sqrt() for x in (states, decoded)]
+                encoded = jepa.model.encode(states.reshape(-1, *states.shape[3:]).float()).reshape(latents.shape)
+                read_true = jepa.readouts.field(encoded)  # the readout of the encoded truth: no predictor error
+            rms = [x.reshape(*x.shape[:3], -1).square().mean(-1).sqrt() for x in (states, decoded, read_true)]
             for i, seed in enumerate(seeds):
                 print(f"seed {seed} (c = {measurement[i].mean():.2f}), first push {values}: cost true "
                       f"{[round(v) for v in true[i].tolist()]}, model {[round(v) for v in model[i].tolist()]}")
                 for j in (0, 4):
                     print(f"  push {values[j]:g}: profile RMS by latent step, true "
                           f"{[round(v, 1) for v in rms[0][i, j].tolist()]}, decoded "
-                          f"{[round(v, 1) for v in rms[1][i, j].tolist()]}")
+                          f"{[round(v, 1) for v in rms[1][i, j].tolist()]}, read from the encoded truth "
+                          f"{[round(v, 1) for v in rms[2][i, j].tolist()]}")
             raise StopIteration  # the first step is all it reads
 
     try:

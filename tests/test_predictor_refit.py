@@ -97,7 +97,8 @@ def test_open_loop_branches_hold_a_ref_after_the_corpus_history(refit, corpus_wi
     model, data, idx, windows = corpus_windows
     k = windows.k
     _, a_corpus, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0))
-    _, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0), 1.0)
+    _, a, _ = refit.branch_windows(model, data, windows, idx, 5, 0.0, 0.0, torch.Generator().manual_seed(0),
+                                   open_loop=1.0)
     assert torch.equal(a[:, :k - 1], a_corpus[:, :k - 1])
     assert torch.all(a[:, k - 1:] == get_problem("transport1d").a_ref)
     assert not torch.all(a_corpus[:, k - 1:] == 0)  # the corpus's own actions are not a_ref
@@ -203,7 +204,7 @@ def test_grouped_branches_share_a_start_and_differ_in_their_noise_only(refit, co
     model, data, idx, windows = corpus_windows
     k, g = windows.k, 3
     z, a, fut = refit.branch_windows(model, data, windows, idx, 6, 1.0, 1.0, torch.Generator().manual_seed(0),
-                                     0.5, 0.0, g)
+                                     open_loop=0.5, group=g)
     zg, ag, fg = z.reshape(2, g, *z.shape[1:]), a.reshape(2, g, -1), fut.reshape(2, g, *fut.shape[1:])
     assert torch.equal(zg[:, :, :k], zg[:, :1, :k].expand_as(zg[:, :, :k]))
     assert torch.equal(ag[:, :, :k - 1], ag[:, :1, :k - 1].expand_as(ag[:, :, :k - 1]))
@@ -219,7 +220,7 @@ def test_grouped_branches_share_a_start_and_differ_in_their_noise_only(refit, co
                 du = sim.step(du, diff[j:j + 1], 0)
             np.testing.assert_allclose((fg[i, 1, j, :, 0] - fg[i, 0, j, :, 0]).numpy(), du[0], rtol=1e-4, atol=1e-3)
     with pytest.raises(ValueError, match="groups"):
-        refit.branch_windows(model, data, windows, idx, 5, 1.0, 1.0, torch.Generator().manual_seed(0), 0.0, 0.0, g)
+        refit.branch_windows(model, data, windows, idx, 5, 1.0, 1.0, torch.Generator().manual_seed(0), group=g)
 
 
 def test_group_centring_and_the_contrast_error_against_written_out_references(refit):
@@ -256,7 +257,41 @@ def test_the_contrast_loss_runs_in_the_refit_and_bad_groupings_are_refused(refit
     assert "val contrast error per step, before" in printed and "val contrast error per step, after" in printed
     assert WorldModel.load(out).config == WorldModel.load(ckpt).config
     for bad in (["--contrast", "1"], ["--branches", "9", "--branch-group", "2"],
-                ["--branches", "8", "--branch-group", "3"]):
+                ["--branches", "8", "--branch-group", "3"], ["--branch-early", "0.5"],
+                ["--branches", "8", "--branch-early", "1.5"]):
         monkeypatch.setattr(sys, "argv", ["predictor_refit.py", "no-such-checkpoint", "out", *bad])
         with pytest.raises(SystemExit):
             refit.main()
+
+
+def test_early_branches_start_from_the_first_frames_with_the_planners_padded_history(refit, corpus_windows):
+    """--branch-early 1, no noise: a branch whose current frame is the trajectory's j-th latent
+    frame (j < K - 1; the initial state at j = 0) has the history the planner builds from the
+    j + 1 frames it has seen (``WorldModel.pad_history``), the corpus's latent actions from there
+    on, and the plant's own future from that frame."""
+    model, data, idx, windows = corpus_windows
+    k, h, s = windows.k, windows.h, windows.stride
+    n = 8
+    z, a, _ = refit.branch_windows(model, data, windows, idx, n, 0.0, 0.0, torch.Generator().manual_seed(0), early=1.0)
+    gen = torch.Generator().manual_seed(0)  # the same draws: trajectory, (unused) start, frames seen
+    traj = torch.randint(windows.z.shape[0], (n,), generator=gen)
+    torch.randint(windows.n_starts - 1, (n,), generator=gen)
+    seen = torch.randint(k - 1, (n,), generator=gen)
+    assert len(set(seen.tolist())) > 1
+    fields, actions = WindowSampler(data, "train", history=k, horizon=h, stride=s).windows(idx[traj.numpy()],
+                                                                                           np.zeros(n, int))
+    sim = tp.solver()
+    for i, j in enumerate(seen.tolist()):
+        with torch.no_grad():
+            z_seen = model.encode(fields[i:i + 1, :j + 1])
+            z_hist, a_hist = model.pad_history(z_seen, actions[i:i + 1, :j])
+            torch.testing.assert_close(z[i:i + 1, :k], z_hist)
+            torch.testing.assert_close(a[i:i + 1, :k - 1], a_hist)
+            np.testing.assert_allclose(a[i, k - 1:].numpy(), actions[i, j:j + h].numpy(), rtol=0, atol=1e-6)
+            u, future = fields[i:i + 1, j, :, 0].double().numpy(), []
+            for step in range(h):
+                for _ in range(s):
+                    u = sim.step(u, actions[i:i + 1, j + step].double().numpy())
+                future.append(u)
+            expected = model.encode(torch.tensor(np.stack(future, 1)[..., None], dtype=torch.float32))
+        torch.testing.assert_close(z[i:i + 1, k:], expected, rtol=1e-4, atol=1e-4)
