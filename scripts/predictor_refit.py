@@ -3,7 +3,7 @@ docs/transport_control.md, "A predictor refitted on the frozen encoder").
 
   python scripts/predictor_refit.py CKPT OUT [--horizon H] [--steps N] [--lr LR] [--batch B]
       [--data PATH] [--seed S] [--branches N --branch-sigma-min S0 --branch-sigma S1 --branch-fraction F
-       --branch-open-loop P --readout-branches M] [--branch-group G --contrast W]
+       --branch-open-loop P --branch-early E --readout-branches M] [--branch-group G --contrast W]
       [--masked-history Q --masked-missing LO HI] [--widen W]
 
 Training encodes the K history frames masked and rolls the predictor over the training horizon;
@@ -17,6 +17,9 @@ else changes: encoder, action decoder and configs are copied; OUT is a checkpoin
 arguments, the source's SHA-256 and the validation errors under `predictor_refit`). With
 --readout-branches M it also holds the per-step field readout over H, fitted on the corpus
 rollouts `pdejepa probe fit` uses plus M fresh branch windows (else fit it with `probe fit`).
+With --branch-early E a fraction E of the branch windows start at an episode's first plans: the
+current state one of a trajectory's first K - 1 latent frames (the initial state included), the
+history padded as the planner pads it, which no corpus window's current frame is.
 With --branch-group G the branch windows come in groups of G sharing a history, base actions and
 noise scale, as the candidates of one plan do; --contrast W adds W times the rollout loss on the
 group-centred futures (what tells the candidates apart, which the plain loss weighs beside the
