@@ -104,16 +104,17 @@ select)  # model selection by control: the preset trained with seeds ${SELECT_SE
 refit)  # the refitted predictor (docs/transport_control.md): the committed transport-cpu-refit at H = 10
   # latent steps on the tuning and the reported seeds, clean and corrupted (task 2c); REDO=1 rebuilds it: the preset without the final
   # LayerNorm, inputs /10 (~27 min), its predictor refitted on branch windows, half of them open loop,
-  # and its field readout fitted on corpus rollouts and fresh branch windows, three times over (~20-40 min each)
+  # and its field readout fitted on corpus rollouts and fresh branch windows, four times over (~20-40 min each)
   R=$CK/transport-cpu-refit
   if [ "${REDO:-0}" = 1 ]; then
     base=runs/transport-cpu-nofn R=runs/transport-cpu-refit
     [ -f $base/latest/model.safetensors ] || pdejepa train --preset transport-cpu --out $base --no-progress \
       --set model.final_norm=false model.field_transform=linear model.field_scale=10
-    src=$base  # three refits of 8,000 steps, each from the last, on fresh branch windows (seeds 0, 2, 3)
-    for s in 0 2 3; do
+    src=$base  # four refits of 8,000 steps, each from the last, on fresh branch windows (seeds 0, 2, 3, 6);
+    for s in 0 2 3 6; do  # the fourth also on first-plan windows (a quarter of its branches)
+      early=""; [ $s = 6 ] && early="--branch-early 0.25"
       python scripts/predictor_refit.py $src $R-seed$s --steps 8000 --horizon 10 --branches 60000 \
-        --branch-open-loop 0.5 --branch-sigma 8 --readout-branches 20000 --seed $s
+        --branch-open-loop 0.5 --branch-sigma 8 --readout-branches 20000 --seed $s $early
       src=$R-seed$s
     done
     R=$src
