@@ -177,11 +177,11 @@ def branch_windows(model, data, windows, idx, n, sigma_min, sigma_max, gen, *, o
         shift = torch.where(shared(torch.rand(g, generator=gen)) < early, k - 1 - seen, 0)
         start = torch.where(shift > 0, 0, start)
     z, a = windows.get(traj, start, masked)
-    if early > 0:  # shift the window right by `shift` latent steps, padding as pad_history does
-        src = (torch.arange(k)[None] - shift[:, None]).clamp(min=0)
-        z = torch.cat([torch.gather(z[:, :k], 1, src[..., None].expand(-1, -1, z.shape[2])), z[:, k:]], 1)
-        src = torch.arange(k + h - 1)[None] - shift[:, None]
-        a = torch.where(src >= 0, torch.gather(a, 1, src.clamp(min=0)), model.config.pad_action)
+    if early > 0:  # shift the window right by `shift` latent steps, then pad those as training does
+        src = (torch.arange(k + h - 1)[None] - shift[:, None]).clamp(min=0)
+        z_hist = torch.gather(z[:, :k], 1, src[:, :k, None].expand(-1, -1, z.shape[2]))
+        z_hist, a = pad_like_episode_start(z_hist, torch.gather(a, 1, src), shift, model.config.pad_action)
+        z = torch.cat([z_hist, z[:, k:]], 1)
     scale = sigma_min + (sigma_max - sigma_min) * shared(torch.rand(g, 1, generator=gen))
     box = get_problem(model.config.problem)
     base = a[:, k - 1:]
@@ -335,13 +335,13 @@ def main():
         prm.requires_grad_(False)
     opt = torch.optim.AdamW(model.predictor.parameters(), lr=args.lr, weight_decay=0.0)
     gen = torch.Generator().manual_seed(args.seed)
+    m = m_branch
     model.train()
     for step in range(args.steps):
         lr = args.lr * 0.5 * (1 + math.cos(math.pi * step / args.steps))
         for g in opt.param_groups:
             g["lr"] = lr
         z, a = sets["train"].sample(args.batch, gen, args.masked_history)
-        m = m_branch
         if args.branches:
             if group > 1:  # whole groups
                 pick = (group * torch.randint(args.branches // group, (m // group, 1), generator=gen)
