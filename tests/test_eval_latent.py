@@ -108,6 +108,25 @@ def test_deterministic_under_a_seed_and_observable_costs_need_a_probe():
         LatentMPPIController(SpyModel(), OPERATING_POINTS["field-reward"], "field-reward")
 
 
+def test_only_each_episodes_first_plan_runs_first_iterations(monkeypatch):
+    """The first act after a reset plans from a_init (no warm start): first_iterations
+    iterations there, R at every later act; the batch's one-iteration thread trial aside."""
+    import pdejepa.eval.latent as latent
+
+    seen, real = [], latent.solve
+    monkeypatch.setattr(latent, "solve", lambda r, c, plan, config, g=None: seen.append(config.iterations)
+                        or real(r, c, plan, config, g))
+    model = SpyModel()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    ctrl = LatentMPPIController(model, OPERATING_POINTS["latent-reward"], "latent-reward", ke_readouts(probe),
+                                mppi=MPPIConfig(n_samples=32, first_iterations=7), precision="fp32")
+    run(ctrl, n_steps=3)
+    run(ctrl, n_steps=2)
+    r = MPPIConfig.iterations  # 3; the thread trial's solves are the one-iteration ones
+    assert [n for n in seen if n != 1] == [7, r, r, 7, r]
+
+
 def test_a_per_step_probe_must_match_the_planner_horizon():
     model = SpyModel()
     d = model.config.latent_dim

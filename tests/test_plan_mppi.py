@@ -23,6 +23,24 @@ def test_converges_to_the_optimum_of_a_quadratic_for_every_episode():
     np.testing.assert_allclose(res.plan.numpy(), goal[:, 0].numpy(), atol=0.03)
 
 
+def test_an_episodes_first_plan_refines_first_iterations_times_and_reaches_a_far_optimum():
+    """A cold plan at a_init far from the optimum (10 sigmas away) needs more iterations than a
+    warm one: ``first_plan`` gives it ``first_iterations``; None keeps R."""
+    cfg = MPPIConfig(n_samples=256, iterations=3, sigma=1.0, a_min=-20.0, a_max=20.0, a_init=0.0,
+                     first_iterations=12)
+    assert cfg.first_plan() == MPPIConfig(n_samples=256, iterations=12, sigma=1.0, a_min=-20.0, a_max=20.0,
+                                          a_init=0.0, first_iterations=12)
+    assert MPPIConfig(iterations=4).first_plan() == MPPIConfig(iterations=4)
+    goal = torch.full((1, 1, 5), 10.0)
+    gap = {}
+    for name, c in (("warm settings", cfg), ("first plan", cfg.first_plan())):
+        res = solve(identity_rollout, quadratic(goal), initial_plan(1, c), c, torch.Generator().manual_seed(0))
+        gap[name] = (res.plan - 10.0).abs().max().item()
+    assert gap["warm settings"] > 3.0 and gap["first plan"] < 1.0
+    with pytest.raises(ValueError, match="first_iterations must be >= 1"):
+        MPPIConfig(first_iterations=0)
+
+
 def test_optimum_outside_the_bounds_is_approached_from_inside_through_the_clip():
     cfg = MPPIConfig(iterations=6)
     seen = []

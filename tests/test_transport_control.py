@@ -66,6 +66,9 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
     with pytest.raises(ValueError, match="sample count must be >= 1"):
         OperatingPoint("l2:1", samples=0)
     assert OperatingPoint("l2:1", iterations=6).solver(MPPIConfig()) == MPPIConfig(iterations=6)
+    assert OperatingPoint("l2:1", first_iterations=10).solver(MPPIConfig()) == MPPIConfig(first_iterations=10)
+    with pytest.raises(ValueError, match="first plan's iteration count must be >= 1"):
+        OperatingPoint("l2:1", first_iterations=0)
 
 
 def test_the_transport_planners_sample_count_is_the_points_unless_the_command_line_names_one(tmp_path):
@@ -216,6 +219,24 @@ def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps(
     assert not np.allclose(actions[:, 0], actions[:, 2])
     with pytest.raises(ValueError, match="stride must be >= 1"):
         ExactMPPI(exact_point("transport1d"), stride=0)
+
+
+def test_true_model_mppi_refines_each_episodes_first_plan_first_iterations_times():
+    """Candidates are rolled out once per MPPI iteration: first_iterations times at the first act
+    after each reset (the cold plan), R times at every later act."""
+    from pdejepa.eval.exact_mppi import ExactMPPI
+
+    ctrl = ExactMPPI(adjust_point(exact_point("transport1d"), iterations=2, first_iterations=5),
+                     MPPIConfig(n_samples=8), stride=2)
+    calls = []
+    rollout = ctrl._rollout
+    ctrl._rollout = lambda candidates: calls.append(1) or rollout(candidates)
+    run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), [100])
+    per_plan = len(TRANSPORT.make_plant().target("zero").fields) // 2  # the episode's plans, one per held pair
+    assert len(calls) == 5 + 2 * (per_plan - 1)
+    calls.clear()
+    run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), [101])  # reset: cold again
+    assert len(calls) == 5 + 2 * (per_plan - 1)
 
 
 def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():

@@ -43,7 +43,8 @@ def operating_point(args) -> OperatingPoint | None:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
         return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples,
-                            iterations=args.iterations, integral=args.integral)
+                            iterations=args.iterations, integral=args.integral,
+                            first_iterations=args.first_iterations)
     problem = get_problem(args.problem).name
     point = POINTS[problem].get(args.controller)
     if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
@@ -52,11 +53,14 @@ def operating_point(args) -> OperatingPoint | None:
         raise ValueError("--point names the operating point of true-mppi on the transport PDE; "
                          f"{args.controller} on {problem} has its own")
     if point is None:
-        if any(v is not None for v in (*overrides, args.iterations, args.integral)) or args.readout != "clean":
-            raise ValueError("--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--iterations/--integral/"
-                             f"--readout apply to latent-MPPI controllers, not {args.controller}")
+        solver = (args.iterations, args.first_iterations, args.integral)
+        if any(v is not None for v in (*overrides, *solver)) or args.readout != "clean":
+            raise ValueError("--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--iterations/"
+                             f"--first-iterations/--integral/--readout apply to latent-MPPI controllers, not "
+                             f"{args.controller}")
         return None
-    return adjust_point(point, *overrides, samples=args.samples, iterations=args.iterations, integral=args.integral)
+    return adjust_point(point, *overrides, samples=args.samples, iterations=args.iterations, integral=args.integral,
+                        first_iterations=args.first_iterations)
 
 
 def add_parser(sub) -> None:
@@ -109,6 +113,9 @@ def add_parser(sub) -> None:
     cost.add_argument("--iterations", type=int, default=None,
                       help=f"MPPI refinement iterations R per control step (default: the point's, else "
                       f"{MPPIConfig.iterations})")
+    cost.add_argument("--first-iterations", type=int, default=None, metavar="R0",
+                      help="MPPI refinement iterations at each episode's first plan, the one with no warm start "
+                      "(default: the point's, else R)")
     cost.add_argument("--integral", type=float, default=None, metavar="K",
                       help="offset-free regulation (a point with a setpoint): at every plan (every stride control steps) "
                       "the setpoint the cost compares with moves by K x (setpoint - the measured frame's observable), "

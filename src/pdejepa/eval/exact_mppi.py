@@ -46,6 +46,7 @@ class ExactMPPI(PrivilegedController):
         super().reset(target, n_episodes)
         self.generator = torch.Generator().manual_seed(self.seed)
         self.plan = initial_plan(n_episodes, self.mppi, dtype=torch.float64)
+        self.warm = False  # the first plan starts cold from a_init
         fields = torch.as_tensor(np.array(target.fields), dtype=torch.float64)
         if self.point.fixed:  # a fixed goal: the target's final state
             fields = fields[-1:]
@@ -83,6 +84,7 @@ class ExactMPPI(PrivilegedController):
         if self.integrator is not None:
             self.integrator.update(measurement)
         cost = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
-        result = solve(self._rollout, cost, self.plan, self.mppi, self.generator)
-        self.plan = result.warm_start
+        result = solve(self._rollout, cost, self.plan, self.mppi if self.warm else self.mppi.first_plan(),
+                       self.generator)
+        self.plan, self.warm = result.warm_start, True
         return result.action.numpy()

@@ -157,7 +157,8 @@ class LatentMPPIController(Controller):
                 solve(rollout, cost, self.plan, once, torch.Generator(self.device).manual_seed(0))
 
             self.plan_threads[key] = threads.fastest(trial, [1, key[1]]) if self.device.type == "cpu" else key[1]
+        config = self.mppi if self.last_action is not None else self.mppi.first_plan()  # cold: no plan to refine
         with threads.torch_threads(self.plan_threads[key]):  # already set but at the first step
-            result = solve(rollout, cost, self.plan, self.mppi, self.generator)
+            result = solve(rollout, cost, self.plan, config, self.generator)
         self.plan, self.last_action = result.warm_start, result.action
         return result.action.double().cpu().numpy()

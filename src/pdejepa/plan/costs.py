@@ -329,10 +329,10 @@ class OperatingPoint:
     scale (the solver's default unless the point needs its own), and the kind of goal: the
     target trajectory, or with ``fixed`` the target's final field (``setpoint``: a scalar q*
     for the observable terms) at every rollout step. ``integral`` (with a setpoint): the gain of
-    offset-free regulation, :class:`SetpointIntegrator`. ``sigma``, ``horizon``, ``samples`` and
-    ``iterations`` replace the solver's sampling spread, horizon, candidate count and refinement
-    count where the problem needs its own (a wider action box, a longer delay, a longer rollout
-    to pay for)."""
+    offset-free regulation, :class:`SetpointIntegrator`. ``sigma``, ``horizon``, ``samples``,
+    ``iterations`` and ``first_iterations`` replace the solver's sampling spread, horizon, candidate
+    count and refinement counts where the problem needs its own (a wider action box, a longer delay,
+    a longer rollout to pay for, a first plan far from a_init)."""
 
     cost: str
     temperature: float = MPPIConfig.temperature
@@ -343,6 +343,7 @@ class OperatingPoint:
     samples: int | None = None
     iterations: int | None = None
     integral: float | None = None
+    first_iterations: int | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -357,6 +358,8 @@ class OperatingPoint:
             raise ValueError(f"the MPPI sample count must be >= 1, got {self.samples}")
         if self.iterations is not None and self.iterations < 1:
             raise ValueError(f"the MPPI iteration count must be >= 1, got {self.iterations}")
+        if self.first_iterations is not None and self.first_iterations < 1:
+            raise ValueError(f"the MPPI first plan's iteration count must be >= 1, got {self.first_iterations}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
@@ -377,10 +380,11 @@ class OperatingPoint:
         return Objective(self.cost)
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
-        """``mppi`` with this point's temperature (and sigma, horizon, samples and iterations, where it
-        has them)."""
+        """``mppi`` with this point's temperature (and sigma, horizon, samples and iteration counts,
+        where it has them)."""
         own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples,
-                                     iterations=self.iterations).items() if v is not None}
+                                     iterations=self.iterations, first_iterations=self.first_iterations).items()
+               if v is not None}
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 
 
@@ -421,11 +425,12 @@ class SetpointIntegrator:
 def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
                  setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
                  horizon: int | None = None, samples: int | None = None,
-                 iterations: int | None = None, integral: float | None = None) -> OperatingPoint:
+                 iterations: int | None = None, integral: float | None = None,
+                 first_iterations: int | None = None) -> OperatingPoint:
     """A named operating point with some of its settings replaced (None keeps the named one)."""
     given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
                                    horizon=horizon, samples=samples, iterations=iterations,
-                                   integral=integral).items()
+                                   integral=integral, first_iterations=first_iterations).items()
              if v is not None}
     return dataclasses.replace(point, **given)
 

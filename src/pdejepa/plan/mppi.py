@@ -29,6 +29,7 @@ class MPPIConfig:
 
     n_samples: int = 512  # N_s
     iterations: int = 3  # R
+    first_iterations: int | None = None  # R at an episode's first plan (None: R), docstring of `first_plan`
     sigma: float = 0.6
     horizon: int = 5  # H, in control steps
     temperature: float = 0.1  # lambda_T
@@ -41,11 +42,22 @@ class MPPIConfig:
             raise ValueError(f"MPPI settings must be finite numbers: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
             raise ValueError(f"n_samples, iterations and horizon must be >= 1: {self}")
+        if self.first_iterations is not None and self.first_iterations < 1:
+            raise ValueError(f"first_iterations must be >= 1 (or None: iterations): {self}")
         if self.sigma <= 0 or self.temperature <= 0:
             raise ValueError(f"sigma and temperature must be > 0: {self}")
         if not self.a_min <= self.a_init <= self.a_max:
             raise ValueError(f"a_init must lie in [a_min, a_max]: {self}")
 
+
+    def first_plan(self) -> "MPPIConfig":
+        """These settings at an episode's first plan. Every later plan refines the shifted plan of
+        the step before; the first starts cold at a_init, and where the best first action lies
+        many sigmas away (the transport PDE's large initial states: docs/transport_control.md)
+        R iterations cannot reach it, so it gets ``first_iterations`` of its own."""
+        if self.first_iterations is None:
+            return self
+        return dataclasses.replace(self, iterations=self.first_iterations)
 
     def within(self, problem: Problem) -> "MPPIConfig":
         """These settings in ``problem``'s action box, the plan starting at its a_ref."""
