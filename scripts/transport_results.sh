@@ -120,22 +120,30 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
     R=$src
   fi
   fit $R field 10  # (the refit wrote it: kept)
-  RP="--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30 --sigma 1.5"  # T, σ chosen on 100..149
-  evaluate $RP --seeds 100-149 --out $OUT/refit-h10-tune
-  evaluate $RP --seeds $SEEDS --out $OUT/refit-h10
-  evaluate $RP --seeds $SEEDS --noise 15 --out $OUT/refit-h10-noise15  # task 2c with the refitted model
-  evaluate $RP --seeds $SEEDS --missing 25 --out $OUT/refit-h10-missing25
-  evaluate $RP --seeds $SEEDS --missing 25 --fill --out $OUT/refit-h10-missing25-fill  # hidden nodes interpolated
+  # the cost scores the steps from the 4th on (the boundary value reaches x = 0 after 5), each episode's
+  # cold first plan refines 10 times, T 100, σ 1.5: all chosen on 100..149 (2026-12-19); UNIFORM: before
+  RP=(--controller stabilise-field --checkpoint $R --horizon 10 --temperature 100 --sigma 1.5
+      --cost "field:10@4-10 + effort:1" --first-iterations 10)
+  UNIFORM=(--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30 --sigma 1.5)
+  evaluate "${RP[@]}" --seeds 100-149 --out $OUT/refit-h10-tune
+  evaluate "${RP[@]}" --seeds $SEEDS --out $OUT/refit-h10
+  evaluate "${UNIFORM[@]}" --seeds $SEEDS --out $OUT/refit-h10-uniform  # the point's own cost, 3 iterations everywhere
+  python scripts/transport_variants.py exact-stride 2 --horizon 10 --temperature 100 --sigma 1.5 \
+    --cost "field:10@4-10 + effort:1" --first-iterations 10 --seeds $SEEDS --out $OUT/exact-stride2-h10  # a perfect model
+  evaluate "${RP[@]}" --seeds $SEEDS --noise 15 --out $OUT/refit-h10-noise15  # task 2c with the refitted model
+  evaluate "${RP[@]}" --seeds $SEEDS --missing 25 --out $OUT/refit-h10-missing25
+  evaluate "${RP[@]}" --seeds $SEEDS --missing 25 --fill --out $OUT/refit-h10-missing25-fill  # hidden nodes interpolated
   for f in "" --fill; do  # PPO through the same sensor, as it is and filled
     evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --missing 25 $f --out $OUT/ppo-missing25${f:+-fill}
   done
   [ -f $OUT/ppo/results.json ] || evaluate --controller ppo --checkpoint "$PPO" --seeds $SEEDS --out $OUT/ppo
   [ -f $OUT/backstepping/results.json ] || evaluate --controller backstepping --seeds $SEEDS --out $OUT/backstepping
-  summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-noise15 $OUT/refit-h10-missing25 \
-    $OUT/refit-h10-missing25-fill $OUT/ppo-missing25 $OUT/ppo-missing25-fill
+  summary $OUT/refit-h10-tune $OUT/refit-h10 $OUT/refit-h10-uniform $OUT/exact-stride2-h10 $OUT/refit-h10-noise15 \
+    $OUT/refit-h10-missing25 $OUT/refit-h10-missing25-fill $OUT/ppo-missing25 $OUT/ppo-missing25-fill
   versus $OUT/refit-h10 $OUT/ppo
   versus $OUT/refit-h10-missing25-fill $OUT/ppo-missing25-fill
   versus $OUT/refit-h10 $OUT/backstepping
+  versus $OUT/refit-h10 $OUT/refit-h10-uniform
   # task 2a: the mean at 2 and a steady profile (steady's weight chosen on seeds 100..119); 2b: the point as it is
   fit $R mean 10
   evaluate --controller mean-regulate --checkpoint $R --horizon 10 --cost "mean:1 + steady:0.3 + smooth:0.01" \
