@@ -81,6 +81,11 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
         res = json.loads((out / "runs" / "transport" / c / "results.json").read_text())
         assert res["problem"] == "transport1d" and res["controller"] == c and len(res["episodes"]) == 2
     assert "JEPA decoded-profile MPPI − PPO, reward" in text
+    refit = json.loads((out / "runs" / "transport" / "stabilise-field-refit" / "results.json").read_text())
+    assert refit["checkpoint"].endswith("transport-cpu-refit") and len(refit["episodes"]) == 2
+    assert {k: refit["operating_point"][k] for k in ("cost", "horizon", "first_iterations", "temperature")} == \
+        {"cost": "field:10@4-10 + effort:1", "horizon": 10, "first_iterations": 10, "temperature": 100.0}
+    assert "JEPA refitted, delay in the cost − backstepping, reward" in text
     replay = json.loads((out / "runs" / "replay-10" / "results.json").read_text())
     assert replay["summary"]["regret_to_optimum"]["mean"] is not None  # scored against the stored optimum
 

@@ -470,6 +470,12 @@ TRANSPORT_LABELS = {"backstepping": "backstepping (full model)", "constant-0": "
                     "ppo": "PPO (committed policy)", "sac": "SAC (committed policy)",
                     "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)",
                     "stabilise-field": "JEPA decoded-profile MPPI", "stabilise-l2": "JEPA L2-probe MPPI", "stabilise-latent": "JEPA latent MPPI (zero goal)"}
+# The refitted predictor at the settings that meet task 1's goal (chosen on seeds 100..149;
+# docs/transport_control.md, "The delay in the cost"): H 10 latent steps, the decoded profile scored
+# from the 4th on, ten MPPI iterations at each episode's cold first plan.
+REFIT = ("transport-cpu-refit", dict(cost="field:10@4-10 + effort:1", temperature=100.0, sigma=1.5, horizon=10,
+                                     first_iterations=10))
+REFIT_LABEL = "JEPA decoded-profile MPPI, refitted predictor, the delay in the cost (H 10)"
 
 
 def plan_transport(s: Settings) -> list:
@@ -490,6 +496,12 @@ def plan_transport(s: Settings) -> list:
         out.append((f"transport/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
             checkpoint=None if ckpt is None else str(CHECKPOINTS / ckpt), mppi=s.mppi, precision=s.precision)))
+    ckpt, settings = REFIT
+    point = adjust_point(POINTS[problem.name]["stabilise-field"], **settings,
+                         samples=s.mppi.n_samples if s.quick else None)
+    out.append(("transport/stabilise-field-refit", Evaluation(
+        controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=point,
+        checkpoint=str(CHECKPOINTS / ckpt), mppi=s.mppi, precision=s.precision)))
     return out
 
 
@@ -504,13 +516,18 @@ def build_transport(s: Settings, runs: dict, fig_dir: Path) -> Section:
         pub = published.get(c)
         body.append([TRANSPORT_LABELS[c], f"{fmt(values(r, 'native_reward'), 2)} ({len(r['episodes'])})",
                      "" if pub is None else f"{pub:.2f}", fmt(values(r, "final_l2"), 2)])
+    refit = runs["transport/stabilise-field-refit"]
+    body.append([REFIT_LABEL, f"{fmt(values(refit, 'native_reward'), 2)} ({len(refit['episodes'])})", "",
+                 fmt(values(refit, "final_l2"), 2)])
     sec.lines += table(["controller", "reward (episodes)", "Gym notebook", "final ‖u‖"], body)
     jepa = runs["transport/stabilise-field"]  # the interface that stabilises (docs/transport_control.md)
-    sec.lines += ["", paired_line(jepa, runs["transport/ppo"], "native_reward", True,
-                                  "JEPA decoded-profile MPPI − PPO, reward", 2, ("JEPA", "PPO")),
-                  paired_line(jepa, runs["transport/backstepping"], "native_reward", True,
-                              "JEPA decoded-profile MPPI − backstepping, reward", 2, ("JEPA", "backstepping")),
-                  "", f"Gym notebook: {TransportPlant.published_source}; its PPO and SAC are its own policies."]
+    sec.lines.append("")
+    for run, name in ((jepa, "JEPA decoded-profile MPPI"), (refit, "JEPA refitted, delay in the cost")):
+        sec.lines += [paired_line(run, runs["transport/ppo"], "native_reward", True, f"{name} − PPO, reward", 2,
+                                  ("JEPA", "PPO")),
+                      paired_line(run, runs["transport/backstepping"], "native_reward", True,
+                                  f"{name} − backstepping, reward", 2, ("JEPA", "backstepping"))]
+    sec.lines += ["", f"Gym notebook: {TransportPlant.published_source}; its PPO and SAC are its own policies."]
     return sec
 
 
