@@ -5,15 +5,18 @@ cavity must move none of them.
 
 Recorded with ``python tests/test_cavity_unchanged.py`` run on a checkout of a3f9ad6 (it
 rewrites the JSON; do that only on purpose, and say why in the commit). Equality is exact
-(bit for bit, by SHA-256) where this machine's arithmetic is the recording machine's: the same
-torch CPU kernel family (``torch.backends.cpu.get_cpu_capability()``) and the same pressure
-map (whose last bits depend on the BLAS build and its thread count, ``data/numerics.py``).
-Elsewhere the values are compared to within what a different rounding can move them.
+(bit for bit, by SHA-256) where this machine's arithmetic is the recording machine's (an Intel
+Xeon): the same CPU vendor (the math libraries dispatch on it: a 2-core AMD EPYC with AVX-512
+kernels moves a3f9ad6's own actions by up to 8e-5), the same torch CPU kernel family
+(``torch.backends.cpu.get_cpu_capability()``) and the same pressure map (whose last bits depend
+on the BLAS build and its thread count, ``data/numerics.py``). Elsewhere the values are compared
+to within what a different rounding can move them.
 """
 
 import dataclasses
 import hashlib
 import json
+import platform
 import sys
 from pathlib import Path
 
@@ -57,11 +60,19 @@ def summary(a) -> list[float]:
     return [float(a.sum()), float(np.square(a).sum())]
 
 
+def cpu_vendor() -> str:
+    """The CPU's vendor id (GenuineIntel, AuthenticAMD) where /proc/cpuinfo has one."""
+    cpuinfo = Path("/proc/cpuinfo")
+    lines = cpuinfo.read_text().splitlines() if cpuinfo.is_file() else []
+    return next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("vendor_id")), platform.processor())
+
+
 def measure() -> dict:
     torch.set_num_threads(1)
     f0, p0 = gym_initial_conditions([3])
     fields = rollout(f0, np.full((1, 20), 2.5), p0)
-    out = {"cpu_capability": torch.backends.cpu.get_cpu_capability(), "pressure_map_sha": sha(*pressure_map()),
+    out = {"cpu_vendor": cpu_vendor(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           "pressure_map_sha": sha(*pressure_map()),
            "latent-tracking": closed_loop_actions("latent-tracking"),
            "ke-tracking": closed_loop_actions("ke-tracking"),
            "rollout_sha": sha(fields), "rollout_summary": summary(fields)}
@@ -88,7 +99,7 @@ def measured():
 
 
 def same_arithmetic(recorded, measured) -> bool:
-    return all(measured[k] == recorded[k] for k in ("cpu_capability", "pressure_map_sha"))
+    return all(measured[k] == recorded[k] for k in ("cpu_vendor", "cpu_capability", "pressure_map_sha"))
 
 
 @pytest.mark.parametrize("controller", ["latent-tracking", "ke-tracking"])
@@ -97,8 +108,8 @@ def test_closed_loop_actions_are_the_recorded_ones(recorded, measured, controlle
     assert got.shape == want.shape == (2 * N_STEPS,)
     if same_arithmetic(recorded, measured):
         assert got.tolist() == want.tolist()
-    else:  # MPPI carries a rounding difference into its next plans: on an AMD EPYC (AVX2 kernels)
-        # the KE planner's actions moved by up to 1.6e-4 (of a 0-4 box) at the recording's commit too
+    else:  # MPPI carries a rounding difference into its next plans: on an AMD EPYC the KE planner's
+        # actions moved by up to 1.6e-4 (AVX2 kernels) and 8.1e-5 (AVX-512) of a 0-4 box at the recording's commit too
         np.testing.assert_allclose(got, want, atol=1e-3)
 
 
