@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from pdejepa.envs.targets import load_target
-from pdejepa.eval.latent import LatentMPPIController, cpu_bf16_flags, resolve_precision
+from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, Readouts
 from pdejepa.plan.mppi import MPPIConfig
@@ -139,7 +139,7 @@ def main() -> None:
              for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")}
     print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
                       "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
-                      "cpu_bf16_flags": list(cpu_bf16_flags()),
+                      "cpu_has_amx_bf16": cpu_has_amx_bf16(),
                       "auto_precision": resolve_precision("auto", torch.device("cpu"))}, indent=2))
     if args.profile:
         ctrl, fields = controller(model, 1, "fp32", point)

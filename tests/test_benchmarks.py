@@ -21,7 +21,7 @@ def run(script, *args):
 def test_plan_latency():
     res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2"))
     assert res["candidates"] == 512 and res["fp32"]["ms_per_step_1_episode"] > 0
-    assert res["auto_precision"] == ("bf16" if res["cpu_bf16_flags"] else "fp32")
+    assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
     assert res["bf16"]["planning_threads_1_episode"] == 1  # OMP_NUM_THREADS=1: nothing else to choose
     res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--cost", "reward + field-ke:1",
                          "--floor"))

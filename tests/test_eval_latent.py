@@ -208,23 +208,13 @@ def test_auto_precision_follows_the_cpu_flags(monkeypatch):
     from pdejepa.eval import latent
 
     cpu = torch.device("cpu")
-    for flags, expected in ((("amx_bf16",), "bf16"), (("avx512_bf16",), "bf16"), ((), "fp32")):
-        monkeypatch.setattr(latent, "cpu_bf16_flags", lambda: flags)
+    for amx, expected in ((True, "bf16"), (False, "fp32")):
+        monkeypatch.setattr(latent, "cpu_has_amx_bf16", lambda: amx)
         assert latent.resolve_precision("auto", cpu) == expected
         assert controller_with_precision("auto").precision == expected
     assert latent.resolve_precision("fp32", cpu) == "fp32" and latent.resolve_precision("bf16", cpu) == "bf16"
     with pytest.raises(ValueError, match="precision must be one of"):
         controller_with_precision("fp16")
-
-
-def test_bf16_flags_are_read_as_whole_words_of_cpuinfo():
-    from pdejepa.eval.latent import bf16_flags
-
-    zen4 = "vendor_id\t: AuthenticAMD\nflags\t\t: fpu avx512f avx512bw avx512_bf16 avx512_vnni\n"
-    spr = "flags\t\t: avx512f avx512_bf16 amx_bf16 amx_tile amx_int8\n"
-    assert bf16_flags(zen4) == ("avx512_bf16",) and bf16_flags(spr) == ("amx_bf16", "avx512_bf16")
-    assert bf16_flags("flags\t\t: avx2 avx512f avx512bw avx512_vnni amx_tile\n") == ()  # neither flag itself
-    assert bf16_flags("") == ()
 
 
 def controller_with_precision(precision):

@@ -91,7 +91,7 @@ def add_parser(sub) -> None:
     p.add_argument("--samples", type=int, default=None,
                    help=f"MPPI candidates (default: the operating point's, else {MPPIConfig.n_samples})")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
-                   help="predictor precision; auto (default): bf16 autocast where the CPU has AMX-BF16 or AVX512-BF16 (or on a "
+                   help="predictor precision; auto (default): bf16 autocast where the CPU has AMX-BF16 (or on a "
                    "bf16 GPU), else fp32; results.json records the choice")
     p.add_argument("--readout", default="clean", choices=VARIANTS,
                    help="which fitted readouts the cost reads: clean (default) or robust (fitted on corrupted "

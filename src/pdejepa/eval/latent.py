@@ -23,35 +23,24 @@ from pdejepa.problems import get_problem
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
-# CPU flags of bf16 matrix instructions: AMX-BF16 tiles, AVX512-BF16 dot products.
-BF16_FLAGS = ("amx_bf16", "avx512_bf16")
-
-
-def bf16_flags(cpuinfo: str) -> tuple[str, ...]:
-    """The bf16 matrix-instruction flags a /proc/cpuinfo text reports."""
-    words = set(cpuinfo.split())
-    return tuple(f for f in BF16_FLAGS if f in words)
-
-
-def cpu_bf16_flags() -> tuple[str, ...]:
-    """This CPU's bf16 matrix-instruction flags (Linux's /proc/cpuinfo; none elsewhere)."""
+def cpu_has_amx_bf16() -> bool:
+    """Whether this CPU reports AMX-BF16 tiles (Linux's /proc/cpuinfo flags)."""
     try:
-        return bf16_flags(Path("/proc/cpuinfo").read_text())
+        return "amx_bf16" in Path("/proc/cpuinfo").read_text().split()
     except OSError:
-        return ()
+        return False
 
 
 def resolve_precision(precision: str, device: torch.device) -> str:
-    """``auto``: bf16 where it beats fp32, else fp32. bf16 planning measured, per episode-step
-    (benchmarks/plan_latency.py), 0.33-0.40x the fp32 time on a Xeon with AMX-BF16 and 0.48x on an
-    AMD EPYC (Zen 4) with AVX512-BF16 and no AMX; on an AVX-512 Xeon without AMX (its AVX512-BF16
-    flag not recorded) it was 4x slower, and on GPUs bf16 is the native fast path. Decided by the
-    hardware's flags, not a timing, so the choice does not depend on how busy the machine is."""
+    """``auto``: bf16 where it beats fp32, else fp32. On a CPU with AMX-BF16 bf16 planning
+    measured 0.33-0.40x the fp32 time per episode-step (benchmarks/plan_latency.py); without
+    AMX (AVX-512 only) it was 4x slower, and on GPUs bf16 is the native fast path. Decided by the hardware's flags,
+    not a timing, so the choice does not depend on how busy the machine is."""
     if precision != "auto":
         return precision
     if device.type == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    return "bf16" if cpu_bf16_flags() else "fp32"
+    return "bf16" if cpu_has_amx_bf16() else "fp32"
 
 
 class LatentMPPIController(Controller):

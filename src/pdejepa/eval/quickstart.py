@@ -55,7 +55,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None, type=Path,
                    help="output directory (default out/quickstart; out/quickstart-transport1d)")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
-                   help="predictor precision (default auto: bf16 where the CPU has AMX-BF16 or AVX512-BF16; the README's table is fp32)")
+                   help="predictor precision (default auto: bf16 where the CPU has AMX-BF16; the README's table is fp32)")
     p.set_defaults(func=run_quickstart)
 
 

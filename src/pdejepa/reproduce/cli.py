@@ -111,7 +111,7 @@ def corpus(path: Path, preset_name: str) -> Path:
 def machine() -> str:
     import torch
 
-    from pdejepa.eval.latent import cpu_bf16_flags
+    from pdejepa.eval.latent import cpu_has_amx_bf16
 
     cpu = platform.processor() or "unknown CPU"
     try:
@@ -120,8 +120,7 @@ def machine() -> str:
     except OSError:
         pass
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    flags = cpu_bf16_flags()
-    return (f"{cpu}, {cores} cores{' with ' + ', '.join(flags) if flags else ''}; Python "
+    return (f"{cpu}, {cores} cores{' with AMX-BF16' if cpu_has_amx_bf16() else ''}; Python "
             f"{platform.python_version()}, torch {torch.__version__}, torch threads {torch.get_num_threads()}")
 
 
