@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from pdejepa.data.audit import audit
+from pdejepa.problems.ns2d.audit import audit
 from pdejepa.data.config import PRESET_NAMES, preset
 from pdejepa.data.generate import generate
 

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdejepa.envs.targets import load_target
+from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OPERATING_POINTS, OperatingPoint, Readouts
+from pdejepa.plan.costs import OperatingPoint, Readouts, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 from pdejepa.threads import torch_threads
@@ -114,7 +114,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--point", default="ke-reward", choices=sorted(OPERATING_POINTS))
+    ap.add_argument("--point", default="ke-reward", choices=sorted(operating_points("ns2d")))
     ap.add_argument("--cost", default=None, help='time this cost string instead, e.g. "field:1 + action:0.05"')
     ap.add_argument("--floor", action="store_true", help="also time the predictor's layers alone (1 episode)")
     ap.add_argument("--profile", action="store_true", help="also print the operator table of 10 fp32 steps")
@@ -122,7 +122,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     model, source = load_model(args.checkpoint)
-    point = OperatingPoint(args.cost) if args.cost else OPERATING_POINTS[args.point]
+    point = OperatingPoint(args.cost) if args.cost else operating_points("ns2d")[args.point]
     rows = {}
     for precision in ("fp32", "bf16"):
         one, one_threads = time_step(model, 1, precision, args.repeats, point)

@@ -14,14 +14,21 @@ plain loop.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from pdejepa.envs.gym_env import NavierStokes2DEnv
-from pdejepa.envs.gym_reference import reference_rollout
-from pdejepa.envs.ns2d import rollout
+from pdejepa.problems.ns2d.gym_env import NavierStokes2DEnv
+from pdejepa.problems.ns2d.solver import rollout
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the Gym-loop oracles live there
+import ns2d_gym_loop  # noqa: E402
+import transport1d_gym_loop  # noqa: E402
+
+reference_rollout = ns2d_gym_loop.reference_rollout
 
 
 def timed(fn, repeats: int = 3) -> float:
@@ -37,12 +44,12 @@ def timed(fn, repeats: int = 3) -> float:
 
 def transport_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
     """Episodes per second of the transport PDE under backstepping feedback."""
-    from pdejepa.envs import transport1d as t1d
+    from pdejepa.problems.transport1d import solver as t1d
 
     u0 = t1d.gym_initial_states(range(1000))
     policy = t1d.backstepping_policy()
     rows = [("plain Gym loop, 1 episode (NumPy)",
-             1 / timed(lambda: t1d.gym_reference_episode(u0[0], policy), repeats=1))]
+             1 / timed(lambda: transport1d_gym_loop.gym_reference_episode(u0[0], policy), repeats=1))]
     for b in (1, 64) if quick else (1, 64, 1000):
         rows.append((f"pdejepa affine map, B={b}, float64", b / timed(lambda: t1d.rollout(u0[:b], policy), repeats=2)))
     return "episodes/s", rows

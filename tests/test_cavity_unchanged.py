@@ -27,9 +27,9 @@ import torch
 
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate
-from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import pressure_map, rollout
-from pdejepa.envs.targets import load_target
+from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
+from pdejepa.problems.ns2d.solver import pressure_map, rollout
+from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes

@@ -11,10 +11,13 @@ import pytest
 import torch
 
 from pdejepa.data import storage
-from pdejepa.data.config import FAMILIES, preset
+from pdejepa.data.config import preset
+from pdejepa.problems.ns2d import NS2D
+
+FAMILIES = NS2D.families
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 from pdejepa.data.generate import generate, partial_path
-from pdejepa.envs.ns2d import rollout
+from pdejepa.problems.ns2d.solver import rollout
 
 TINY = preset("tiny")
 

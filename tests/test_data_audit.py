@@ -15,11 +15,15 @@ import pytest
 
 from pdejepa import files
 from pdejepa.cli import main
-from pdejepa.data.audit import audit
-from pdejepa.data.config import FAMILIES, INIT_KINDS, preset
+from pdejepa.problems.ns2d.audit import audit
+from pdejepa.data.config import preset
+from pdejepa.problems.ns2d import NS2D
+
+FAMILIES, INIT_KINDS = NS2D.families, NS2D.init_kinds
 from pdejepa.data.describe import describe
 from pdejepa.threads import torch_threads
-from pdejepa.data.plan import draw_chunk, layout
+from pdejepa.data.plan import layout
+from pdejepa.problems.ns2d.corpus import draw_chunk
 
 T = (np.arange(199) + 1) * 1e-3
 
@@ -36,7 +40,7 @@ def _gauss(t, mu, s):
     return np.exp(-0.5 * ((t - mu) / s) ** 2)
 
 
-# the paper's appendix, written out independently of pdejepa.envs.targets
+# the paper's appendix, written out independently of pdejepa.problems.ns2d.targets
 PULSE_A = 2.4 + 1.10 * _gauss(T, 0.040, 0.012) - 1.00 * _gauss(T, 0.095, 0.015) + 1.20 * _gauss(T, 0.155, 0.010)
 LINEAR = 4.0 - 10.0 * T
 

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from pdejepa.cli import main
-from pdejepa.data import simulate as simulate_mod
+from pdejepa.problems.ns2d import simulate as simulate_mod
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate, partial_path
-from pdejepa.envs.ns2d import pressure_map
+from pdejepa.problems.ns2d.solver import pressure_map
 
 # the real CLI, stopped right after chunk 0 is written and flushed: killed (SIGKILL, no cleanup
 # at all) when argv[2] is "kill", else paused until the file argv[2] exists
@@ -131,7 +131,7 @@ def _pressure_map_sha():
 
 def _pressure_map_sha_in(env):
     """The simulator's pressure map, hashed in a process with the environment ``env``."""
-    code = f"import hashlib\nfrom pdejepa.envs.ns2d import pressure_map\n{inspect.getsource(_pressure_map_sha)}"
+    code = f"import hashlib\nfrom pdejepa.problems.ns2d.solver import pressure_map\n{inspect.getsource(_pressure_map_sha)}"
     r = subprocess.run([sys.executable, "-c", code + "print(_pressure_map_sha())"], capture_output=True, text=True,
                        env=env, check=True)
     return r.stdout.strip()

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa import metrics
-from pdejepa.envs.targets import load_target
+from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.plan.probe import LinearProbe
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 
 def cli(*args, check=True):
@@ -52,7 +52,7 @@ def test_constant_baseline_needs_no_checkpoint_and_writes_results_and_plots(tmp_
     target = load_target("linear")
     assert ep["late_field_rmse"] == pytest.approx(np.mean(ep["field_rmse"][150:]))
     assert ep["late_ke_rmse"] == pytest.approx(
-        np.sqrt(np.mean((np.array(ep["kinetic_energy"][150:]) - metrics.kinetic_energy(target.fields[150:])) ** 2)))
+        np.sqrt(np.mean((np.array(ep["kinetic_energy"][150:]) - ns2d_reward.kinetic_energy(target.fields[150:])) ** 2)))
     assert (out / "kinetic_energy.png").stat().st_size > 0 and (out / "actions.png").stat().st_size > 0
 
 
@@ -140,15 +140,15 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
 
 def test_probe_check_reads_the_replayed_target_as_a_plain_rollout_does(tiny):
 
-    from pdejepa.envs.initial_conditions import gym_initial_conditions
-    from pdejepa.envs.ns2d import rollout
+    from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
+    from pdejepa.problems.ns2d.solver import rollout
     from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
     from pdejepa.model import WorldModel
 
     model = WorldModel.load(tiny / "run")
     probe = LinearProbe.load(tiny / "run" / "best", "ke", model.checkpoint_id, model.config.latent_dim)
     target, seeds, s = load_target("linear"), [3, 5], model.config.stride
-    errors, truths = replay_probe_errors(model, probe, target, seeds, metrics.kinetic_energy, 5)
+    errors, truths = replay_probe_errors(model, probe, target, seeds, ns2d_reward.kinetic_energy, 5)
     # plain: simulate seed 5 under the held schedule, encode, roll from start j = 7 with model.rollout
     held = np.repeat(target.actions[::s], s)[:199]
     f0, p0 = gym_initial_conditions([5])
@@ -160,7 +160,7 @@ def test_probe_check_reads_the_replayed_target_as_a_plain_rollout_does(tiny):
         z_hist, a_hist = model.pad_history(z, a)
         pred = model.rollout(z_hist, a_hist, torch.as_tensor(held[s * j: s * (j + 5): s], dtype=torch.float32)[None])
         reading = probe(pred)[0]
-    true_ke = metrics.kinetic_energy(fields[s * (j + 1): s * (j + 6): s])
+    true_ke = ns2d_reward.kinetic_energy(fields[s * (j + 1): s * (j + 6): s])
     assert errors.shape == truths.shape == (100 - 5, 2, 5)
     assert np.allclose(truths[j, 1].numpy(), true_ke, atol=1e-6)
     assert np.allclose(errors[j, 1].numpy(), reading.numpy() - true_ke, atol=1e-5)
@@ -205,14 +205,14 @@ def test_error_paths(tiny, tmp_path):
 
 
 def test_zero_initial_protocol_and_an_optimum_of_another_task_is_refused(tmp_path):
-    from pdejepa.envs.ns2d import rollout
+    from pdejepa.problems.ns2d.solver import rollout
 
     out = tmp_path / "zero"
     cli("evaluate", "--controller", "constant-2.5", "--zero-initial", "--seeds", "0-1", "--out", out, "--no-plots")
     res = json.loads((out / "results.json").read_text())
     target = load_target("linear")
     acts = np.full((1, 199), 2.5)
-    ref = metrics.native_reward(rollout(np.zeros((1, 21, 21, 2)), acts), target.fields, acts)[0]
+    ref = ns2d_reward.native_reward(rollout(np.zeros((1, 21, 21, 2)), acts), target.fields, acts)[0]
     assert res["initial"] == "zero"
     assert [e["native_reward"] for e in res["episodes"]] == pytest.approx([ref, ref])
     opt = tmp_path / "opt"

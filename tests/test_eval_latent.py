@@ -7,14 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa.envs.targets import load_target
+from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OPERATING_POINTS, Readouts, adjust_point
+from pdejepa.plan.costs import operating_points, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
 TARGET = load_target("linear")
+
+OPERATING_POINTS = operating_points("ns2d")
 
 
 class SpyModel(WorldModel):

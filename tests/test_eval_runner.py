@@ -4,18 +4,18 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa import metrics
 from pdejepa.corruption import Corruption, Sensor
-from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import rollout, solver
-from pdejepa.envs.targets import Target, load_target
+from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
+from pdejepa.problems.ns2d.solver import rollout, solver
+from pdejepa.problems.ns2d.targets import Target, load_target
 from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedController, ReplayController
-from pdejepa.eval.native import hold
-from pdejepa.eval.optimal import OptimalConfig, optimise_schedule
+from pdejepa.problems.controller import hold
+from pdejepa.problems.ns2d.optimal import OptimalConfig, optimise_schedule
 from pdejepa.eval.runner import run_episodes
-from pdejepa.eval.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
+from pdejepa.problems.ns2d.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems.ns2d import NS2D
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 
 LINEAR = load_target("linear")
@@ -27,7 +27,7 @@ def short(target: Target, n_steps: int) -> Target:
 
 
 def reward(ep, target):
-    return metrics.native_reward(ep.fields, target.fields, ep.actions)
+    return ns2d_reward.native_reward(ep.fields, target.fields, ep.actions)
 
 
 def test_constant_and_replay_reproduce_the_known_values():
@@ -77,8 +77,8 @@ def test_native_reward_is_the_gym_formula_on_numpy_and_torch():
     tf = LINEAR.fields[:6]
     plain = np.array([[-np.linalg.norm(f[b, k + 1] - tf[k + 1]) ** 2 / 21 / 21 / 2 - 0.1 / 2 * (a[b, k] - 2.0) ** 2
                        for k in range(5)] for b in range(2)])  # the Gym's own expression
-    np.testing.assert_allclose(metrics.step_rewards(f, tf, a), plain, rtol=1e-12)
-    got = metrics.frame_reward(torch.tensor(f[:, 1:]), torch.tensor(tf[1:]), torch.tensor(a)).numpy()
+    np.testing.assert_allclose(ns2d_reward.step_rewards(f, tf, a), plain, rtol=1e-12)
+    got = ns2d_reward.frame_reward(torch.tensor(f[:, 1:]), torch.tensor(tf[1:]), torch.tensor(a)).numpy()
     np.testing.assert_allclose(got, plain, rtol=1e-12)
     np.testing.assert_array_equal(hold(torch.tensor([[1.0, 2.0, 3.0]]), 2, 5).numpy(), [[1, 1, 2, 2, 3]])
 
@@ -95,7 +95,7 @@ def test_true_model_rollout_and_cost_are_the_simulator_and_the_native_reward():
         native = np.repeat(cand[0, n].numpy(), 2)[None]
         ref_fields = rollout(f0, native, p0)
         np.testing.assert_allclose(frames[0, n].numpy(), ref_fields[0, 1:], atol=1e-12)
-        ref = -metrics.step_rewards(ref_fields, LINEAR.fields[:7], native)[0, :4].sum()
+        ref = -ns2d_reward.step_rewards(ref_fields, LINEAR.fields[:7], native)[0, :4].sum()
         assert cost[0, n].item() == pytest.approx(ref, rel=1e-12)
 
 
@@ -117,7 +117,7 @@ def test_optimal_control_matches_a_grid_search_on_a_short_episode():
         h = np.linspace(max(0, centre[1] - half), min(4, centre[1] + half), n)
         a0, a1 = (x.reshape(-1) for x in np.meshgrid(g, h, indexing="ij"))
         acts = np.stack([a0, a0, a1], axis=1)
-        r = metrics.native_reward(rollout(np.repeat(f0[i:i + 1], len(a0), 0), acts, np.repeat(p0[i:i + 1], len(a0), 0)),
+        r = ns2d_reward.native_reward(rollout(np.repeat(f0[i:i + 1], len(a0), 0), acts, np.repeat(p0[i:i + 1], len(a0), 0)),
                                   target.fields, acts)
         k = int(np.argmax(r))
         return np.array([a0[k], a1[k]]), r[k]

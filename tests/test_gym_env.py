@@ -3,12 +3,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from pdejepa import metrics
-from pdejepa.envs import ENV_ID
-from pdejepa.envs.gym_env import NavierStokes2DEnv
-from pdejepa.envs.initial_conditions import gym_initial_condition
-from pdejepa.envs.ns2d import rollout
-from pdejepa.envs.targets import named_target
+from pdejepa.problems.ns2d import NS2D
+
+ENV_ID = NS2D.rl.env_id
+from pdejepa.problems.ns2d.gym_env import NavierStokes2DEnv
+from pdejepa.problems.ns2d.initial_conditions import gym_initial_condition
+from pdejepa.problems.ns2d.solver import rollout
+from pdejepa.problems.ns2d.targets import named_target
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 
 def test_env_checker_and_registration():
@@ -36,7 +38,7 @@ def test_episode_reward_equals_batched_rollout_metric():
     applied = acts.astype(np.float32).astype(np.float64)
     ref = rollout(f0[None], applied[None], np.full((1, 21, 21), p0))
     np.testing.assert_allclose(np.stack(frames), ref[0], atol=1e-12)
-    expected = metrics.native_reward(ref, named_target("B").fields, applied[None])[0]
+    expected = ns2d_reward.native_reward(ref, named_target("B").fields, applied[None])[0]
     assert total == pytest.approx(expected, abs=1e-9)
 
 

@@ -6,10 +6,11 @@ import pytest
 import torch
 
 from pdejepa import metrics
-from pdejepa.envs.gym_reference import _pressure, reference_rollout
-from pdejepa.envs.initial_conditions import gym_initial_condition, gym_initial_conditions
-from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig, pressure_map, rollout, solver
-from pdejepa.envs.targets import named_target, pulse_signal, target_from_actions
+from ns2d_gym_loop import _pressure, reference_rollout
+from pdejepa.problems.ns2d.initial_conditions import gym_initial_condition, gym_initial_conditions
+from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG, NSConfig, pressure_map, rollout, solver
+from pdejepa.problems.ns2d.targets import PULSES, named_target, pulse_signal, target_from_actions
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 T = DEFAULT_CONFIG.n_steps
 
@@ -52,7 +53,7 @@ def test_linear_target_known_values():
     np.testing.assert_allclose(t.fields[199, -1, 1:-1, 0], 2.01, atol=1e-12)
     assert t.fields[0, -1, 0, 0] == 0 and t.fields[0, -1, -1, 0] == 0
     replay = rollout(t.fields[0][None], t.actions[None])
-    assert metrics.native_reward(replay, t.fields, t.actions[None])[0] == pytest.approx(-13.2335, abs=1e-4)
+    assert ns2d_reward.native_reward(replay, t.fields, t.actions[None])[0] == pytest.approx(-13.2335, abs=1e-4)
 
 
 @pytest.mark.parametrize("n, const_reward, const_ci, const_late, replay_reward, replay_late", [
@@ -64,14 +65,14 @@ def test_gym_seeded_episodes_known_values(n, const_reward, const_ci, const_late,
     f0, p0 = gym_initial_conditions(range(n))
     const = np.full((n, T), 2.5)
     out = rollout(f0, const, p0)
-    mean, ci = metrics.mean_ci95(metrics.native_reward(out, t.fields, const))
+    mean, ci = metrics.mean_ci95(ns2d_reward.native_reward(out, t.fields, const))
     assert mean == pytest.approx(const_reward, abs=5e-4)
     if const_ci is not None:
         assert ci == pytest.approx(const_ci, abs=5e-4)
         assert metrics.late_field_rmse(out, t.fields).mean() == pytest.approx(const_late, abs=5e-6)
     replay = np.tile(t.actions, (n, 1))
     out = rollout(f0, replay, p0)
-    assert metrics.native_reward(out, t.fields, replay).mean() == pytest.approx(replay_reward, abs=5e-4)
+    assert ns2d_reward.native_reward(out, t.fields, replay).mean() == pytest.approx(replay_reward, abs=5e-4)
     if replay_late is not None:
         assert metrics.late_field_rmse(out, t.fields).mean() == pytest.approx(replay_late, abs=5e-6)
 
@@ -93,7 +94,7 @@ def test_pulse_targets_follow_the_paper_formula():
     plain = a0 + sum(c * np.exp(-0.5 * ((t - m) / s) ** 2) for c, m, s in pulses)
     target = named_target("A")
     np.testing.assert_allclose(target.actions, plain, atol=1e-12)
-    assert target.initial_lid == pytest.approx(pulse_signal("A", 0.0))
+    assert target.initial_lid == pytest.approx(pulse_signal(PULSES["A"], 0.0))
     for name in "ABC":
         acts = named_target(name).actions
         assert 0 <= acts.min() and acts.max() <= 4

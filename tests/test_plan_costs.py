@@ -7,21 +7,24 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa import metrics
-from pdejepa.plan.costs import OPERATING_POINTS, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
+from pdejepa.plan.costs import operating_points, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problems import get_problem
 from pdejepa.problems.ns2d import enstrophy, kinetic_energy, upper_mean_u
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 rng = np.random.default_rng(0)
 B, N, H, D = 2, 3, 5, 4
 NY, NX = 21, 21
 M = NY * NX * 2
 
+OPERATING_POINTS = operating_points("ns2d")
+NS2D = get_problem("ns2d")
+
 
 def cost_of(spec, z, a, goal=Goal(), readouts=Readouts(), stride=2):
-    return Objective(spec).bind(goal, readouts, stride, a_ref=2.0)(torch.tensor(z), torch.tensor(a)).numpy()
+    return Objective(spec).bind(goal, readouts, stride, NS2D)(torch.tensor(z), torch.tensor(a)).numpy()
 
 
 def plain_latent_cost(z, goal, a, alpha, lam, steps, a_ref=2.0):
@@ -182,7 +185,7 @@ def test_kinetic_energy_is_the_paper_formula_on_numpy_and_torch():
     f = rng.normal(size=(3, 7, 21, 21, 2))
     plain = np.array([[sum(f[a, b, i, j, 0] ** 2 + f[a, b, i, j, 1] ** 2 for i in range(21) for j in range(21))
                        / (2 * 21 ** 2) for b in range(7)] for a in range(3)])
-    assert kinetic_energy is metrics.kinetic_energy  # the probe reads out the evaluation metric itself
+    assert kinetic_energy is ns2d_reward.kinetic_energy  # the probe reads out the evaluation metric itself
     np.testing.assert_allclose(kinetic_energy(f), plain, rtol=1e-12)
     np.testing.assert_allclose(kinetic_energy(torch.tensor(f)).numpy(), plain, rtol=1e-12)
 
@@ -204,8 +207,10 @@ def test_enstrophy_of_solid_body_rotation_and_upper_mean_u():
 
 
 def test_planning_and_the_model_never_import_a_simulator():
-    """The walls: the planner, the world model and the problem interface import no plant."""
+    """The walls: the planner, the world model and the problem interface import no plant: of a
+    problem's folder only its data (its definition, operating points and reward formula) loads."""
     code = ("import sys, pdejepa.plan, pdejepa.plan.probe_data, pdejepa.model, pdejepa.problems; "
-            "bad = [m for m in sys.modules if m.startswith('pdejepa.envs') or m.startswith('pdejepa.eval')]; "
+            "bad = [m for m in sys.modules if m.startswith('pdejepa.eval') or (m.startswith('pdejepa.problems.') "
+            "and m.count('.') == 3 and m.rsplit('.', 1)[1] not in ('points', 'reward'))]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)

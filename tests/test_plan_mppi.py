@@ -4,7 +4,16 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa.plan.mppi import MPPIConfig, initial_plan, shift, solve, weights
+from pdejepa.plan.mppi import MPPIConfig as _MPPIConfig
+from pdejepa.plan.mppi import initial_plan, shift, solve, weights
+from pdejepa.problems import get_problem
+
+NS2D = get_problem("ns2d")
+
+
+def MPPIConfig(**kw):
+    """The solver's settings in the cavity's box [0, 4] from a_ref 2 (the box these toy optima lie in)."""
+    return _MPPIConfig(**kw).within(NS2D)
 
 
 def identity_rollout(candidates):
@@ -26,10 +35,10 @@ def test_converges_to_the_optimum_of_a_quadratic_for_every_episode():
 def test_an_episodes_first_plan_refines_first_iterations_times_and_reaches_a_far_optimum():
     """A cold plan at a_init far from the optimum (10 sigmas away) needs more iterations than a
     warm one: ``first_plan`` gives it ``first_iterations``; None keeps R."""
-    cfg = MPPIConfig(n_samples=256, iterations=3, sigma=1.0, a_min=-20.0, a_max=20.0, a_init=0.0,
-                     first_iterations=12)
-    assert cfg.first_plan() == MPPIConfig(n_samples=256, iterations=12, sigma=1.0, a_min=-20.0, a_max=20.0,
-                                          a_init=0.0, first_iterations=12)
+    cfg = _MPPIConfig(n_samples=256, iterations=3, sigma=1.0, a_min=-20.0, a_max=20.0, a_init=0.0,
+                      first_iterations=12)
+    assert cfg.first_plan() == _MPPIConfig(n_samples=256, iterations=12, sigma=1.0, a_min=-20.0, a_max=20.0,
+                                           a_init=0.0, first_iterations=12)
     assert MPPIConfig(iterations=4).first_plan() == MPPIConfig(iterations=4)
     goal = torch.full((1, 1, 5), 10.0)
     gap = {}
@@ -38,7 +47,7 @@ def test_an_episodes_first_plan_refines_first_iterations_times_and_reaches_a_far
         gap[name] = (res.plan - 10.0).abs().max().item()
     assert gap["warm settings"] > 3.0 and gap["first plan"] < 1.0
     with pytest.raises(ValueError, match="first_iterations must be >= 1"):
-        MPPIConfig(first_iterations=0)
+        _MPPIConfig(first_iterations=0)
 
 
 def test_optimum_outside_the_bounds_is_approached_from_inside_through_the_clip():
@@ -105,7 +114,9 @@ def test_executes_the_first_action_and_warm_starts_with_the_shifted_plan():
 
 
 def test_initial_plan_is_the_reference_action():
-    assert torch.equal(initial_plan(2, MPPIConfig()), torch.full((2, 5), 2.0))
+    assert torch.equal(initial_plan(2, MPPIConfig()), torch.full((2, 5), 2.0))  # the problem's a_ref
+    assert torch.equal(initial_plan(2, _MPPIConfig()), torch.zeros(2, 5))  # the solver's own: a unit box
+    assert (_MPPIConfig().a_min, _MPPIConfig().a_max) == (-1.0, 1.0)
 
 
 def test_one_batched_rollout_per_iteration():
@@ -138,6 +149,6 @@ def test_bad_shapes_and_configs_are_errors():
     with pytest.raises(ValueError, match="cost must return"):
         solve(identity_rollout, lambda p, a: p.sum(), initial_plan(1, cfg), cfg)
     with pytest.raises(ValueError):
-        MPPIConfig(temperature=0.0)
+        _MPPIConfig(temperature=0.0)
     with pytest.raises(ValueError):
-        MPPIConfig(a_init=5.0)
+        _MPPIConfig(a_init=5.0)

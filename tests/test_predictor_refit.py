@@ -1,4 +1,4 @@
-"""scripts/predictor_refit.py, run for a few steps on a tiny transport corpus: it changes the
+"""experiments/predictor_refit.py, run for a few steps on a tiny transport corpus: it changes the
 predictor alone, and its branch windows are the corpus's histories with futures the plant's own."""
 
 import importlib.util
@@ -14,11 +14,11 @@ from pdejepa.cli import main
 from pdejepa.data.config import preset
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 from pdejepa.data.generate import generate
-from pdejepa.envs import transport1d as tp
+from pdejepa.problems.transport1d import solver as tp
 from pdejepa.model.world_model import WorldModel
 from pdejepa.problems import get_problem
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "predictor_refit.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "predictor_refit.py"
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,11 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
-from pdejepa.metrics import kinetic_energy
+from pdejepa.problems.ns2d.reward import kinetic_energy
 from pdejepa.files import sha256_file
 from pdejepa.plan.probe import LinearProbe, r2_score, ridge_path
 from pdejepa.plan.probe_data import rollout_latents
+from pdejepa.problems.ns2d import NS2D
 
 rng = np.random.default_rng(0)
 
@@ -242,7 +243,7 @@ def test_the_field_error_without_decoding_equals_the_decoded_one():
                                (probe(cand.double()).double() - goal[0].double()).square().sum(dim=-1), rtol=1e-5, atol=1e-5)
     readouts = Readouts(field=probe, field_shape=shape)
     acts = torch.full((2, 7, h), 2.0)
-    fast = Objective("field").bind(Goal(fields=goal), readouts, 2, a_ref=2.0)(cand, acts)
+    fast = Objective("field").bind(Goal(fields=goal), readouts, 2, NS2D)(cand, acts)
     torch.testing.assert_close(fast.double(), plain.sum(-1) / 16, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="per-step multi-output"):
         LinearProbe.fit(z, y[..., 0, 0, 0], z, y[..., 0, 0, 0], "ke", "sha", per_step=True).square_error(cand, goal)

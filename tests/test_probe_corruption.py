@@ -10,7 +10,7 @@ import torch
 from pdejepa.corruption import Corruption, CorruptionMix, Sensor, parse_corruption_mix, recent_rms
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
-from pdejepa.metrics import kinetic_energy
+from pdejepa.problems.ns2d.reward import kinetic_energy
 from pdejepa.plan.probe_data import dataset_rollout_latents, measured_frames, rollout_latents
 
 

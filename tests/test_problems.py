@@ -1,6 +1,7 @@
 """The problem interface: the registry, the walls, each plant against its simulator, the 1D
 encoder, and the transport corpus (branches, policies, reading it back)."""
 
+import json
 import h5py
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from pdejepa.cli import main
 from pdejepa.data.config import DataConfig, preset
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.data.generate import generate
-from pdejepa.envs import transport1d as tp
+from pdejepa.problems.transport1d import solver as tp
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.model import WorldModel
@@ -71,8 +72,12 @@ def test_transport_constant_controller_is_bounded_by_the_problem_box():
 
 def test_simulate_prints_backstepping_beside_the_notebook(capsys):
     assert main(["simulate", "--problem", "transport1d", "--controller", "backstepping", "--seeds", "0-4"]) == 0
-    out = capsys.readouterr().out
-    assert '"published": 243.06' in out and '"controller": "ppo"' in out
+    res = json.loads(capsys.readouterr().out)
+    assert res["published"] == {"backstepping": 243.06, "ppo": 189.98, "sac": 179.90}
+    from pdejepa.problems.transport1d import solver as tp
+
+    ref = tp.rollout(tp.gym_initial_states(range(5)), tp.backstepping_policy())
+    assert res["controller"] == "backstepping" and res["reward_mean"] == pytest.approx(ref.returns.mean(), rel=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +106,7 @@ def test_the_transport_corpus_branches_share_their_prefix_and_actions_follow_the
 
 def test_the_drift_and_random_gain_families_act_as_documented():
     """drift: a small open-loop level, then backstepping; random_gain: a fresh gain every step."""
-    from pdejepa.data.transport_corpus import draw_policy
+    from pdejepa.problems.transport1d.corpus import draw_policy
 
     for seed in range(20):
         g, o = draw_policy("drift", 50, np.random.default_rng(seed))

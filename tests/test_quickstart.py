@@ -8,14 +8,14 @@ import sys
 import numpy as np
 import pytest
 
-from pdejepa import metrics
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate
-from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import rollout
-from pdejepa.envs.targets import named_target
+from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
+from pdejepa.problems.ns2d.solver import rollout
+from pdejepa.problems.ns2d.targets import named_target
 from pdejepa.train.config import TRAIN_PRESETS
 from pdejepa.train.loop import train
+from pdejepa.problems.ns2d import reward as ns2d_reward
 
 
 def _cli(*args):
@@ -38,7 +38,7 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path):
     t = named_target("linear")
     f0, p0 = gym_initial_conditions([0, 1])
     for row, acts in ((rows[0], np.tile(t.actions, (2, 1))), (rows[1], np.full((2, 199), 2.5))):
-        ref = metrics.native_reward(rollout(f0, acts, p0), t.fields, acts).mean()
+        ref = ns2d_reward.native_reward(rollout(f0, acts, p0), t.fields, acts).mean()
         assert row["reward"] == pytest.approx(ref, abs=1e-9)
     for row in rows[2:]:
         assert np.isfinite(row["reward"]) and row["late_field_rmse"] > 0
@@ -49,7 +49,7 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path):
 
 def test_transport_quickstart_with_the_committed_models(tmp_path):
     """The transport table on two seeds: every row runs, backstepping's is the batched rollout's."""
-    from pdejepa.envs import transport1d as tp
+    from pdejepa.problems.transport1d import solver as tp
 
     out = _cli("quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs"))
     assert out.returncode == 0, out.stderr
@@ -58,5 +58,5 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
                                                "JEPA latent MPPI (zero goal)", "PPO (stable-baselines3)", "SAC (stable-baselines3)"]
     ref = tp.rollout(tp.gym_initial_states([0, 1]), tp.backstepping_policy())
     assert rows[0]["reward"] == pytest.approx(ref.returns.mean(), rel=1e-12)
-    assert rows[0]["published_reward"] == 243.06
+    assert rows[0]["reference_reward"] == 243.06
     assert all(np.isfinite(r["reward"]) for r in rows)

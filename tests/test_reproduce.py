@@ -151,14 +151,13 @@ def test_bad_reproduce_arguments_are_one_line_errors_before_anything_runs(tmp_pa
 
 def test_a_run_scored_against_an_optimum_reruns_when_the_optimum_does(tmp_path):
     from pdejepa.eval.evaluation import Evaluation
-    from pdejepa.eval.optimal import OptimalConfig
     from pdejepa.reproduce.runs import RunStore
 
     target = get_problem("ns2d").make_plant().target("linear")
 
     def runs(iterations):
         store = RunStore(tmp_path, progress=False)
-        store.get("opt", Evaluation("optimal", target, (0,), optimal=OptimalConfig(iterations=iterations)))
+        store.get("opt", Evaluation("optimal", target, (0,), optimal_iterations=iterations))
         store.get("c", Evaluation("constant-2.5", target, (0,), optimum="opt"))
         return store.runs
 

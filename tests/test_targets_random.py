@@ -5,13 +5,15 @@ is (``resolve_target``, ``pdejepa data audit``), and audited as a range without 
 import json
 
 import h5py
+import math
+
 import numpy as np
 import pytest
 
 from pdejepa.cli import main
-from pdejepa.data.audit import audit, expand_schedules
-from pdejepa.envs import targets
-from pdejepa.envs.targets import (PULSES, RANDOM_FAMILY_SEED, load_target, pulse_signal, random_pulses,
+from pdejepa.problems.ns2d.audit import audit, expand_schedules
+from pdejepa.problems.ns2d import targets
+from pdejepa.problems.ns2d.targets import (PULSES, RANDOM_FAMILY_SEED, load_target, pulse_signal, random_pulses,
                                   schedule)
 from pdejepa.eval.cli import resolve_target
 
@@ -89,9 +91,10 @@ def test_signal_is_the_documented_formula_sampled_like_a_b_c(k):
     np.testing.assert_allclose(acts, plain[1:], rtol=0, atol=1e-12)
 
 
-def test_pulse_signal_takes_parameters_and_names_alike():
-    for name, params in PULSES.items():
-        assert np.array_equal(pulse_signal(name, T_FRAMES), pulse_signal(params, T_FRAMES))
+def test_pulse_signal_is_the_gaussian_pulse_sum_of_its_parameters():
+    for a0, pulses in PULSES.values():
+        plain = [a0 + sum(c * math.exp(-0.5 * ((t - mu) / s) ** 2) for c, mu, s in pulses) for t in T_FRAMES]
+        np.testing.assert_allclose(pulse_signal((a0, pulses), T_FRAMES), plain, rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("spec", ["random:", "random:x", "random:-1", "random:1.5", "random: 3", "random:+3",

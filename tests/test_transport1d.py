@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa.envs import transport1d as t
+from pdejepa.problems.transport1d import solver as t
+import transport1d_gym_loop
 
 HEAD, V2024, V2025 = t.DEFAULT_CONFIG, t.CONFIG_2024_01, t.CONFIG_2025_01
 
@@ -32,8 +33,8 @@ def test_affine_map_matches_gym_loop_over_whole_episodes(cfg):
         u0 = t.gym_initial_state(seed, cfg)
         a = rs.uniform(-1, 1, cfg.n_steps).astype(np.float32)
         ep = t.rollout(u0[None], a[None], cfg, normalize=True)
-        ref32 = t.gym_reference_episode(u0, a, cfg, normalize=True)
-        ref64 = t.gym_reference_episode(u0, a, cfg, normalize=True, dtype=np.float64)
+        ref32 = transport1d_gym_loop.gym_reference_episode(u0, a, cfg, normalize=True)
+        ref64 = transport1d_gym_loop.gym_reference_episode(u0, a, cfg, normalize=True, dtype=np.float64)
         r32, r64 = ref32.u[_rows(cfg)], ref64.u[_rows(cfg)]
         assert ref32.terminated and not ref32.truncated and ref32.time_index == cfg.nt - 1
         assert np.abs(ep.states[0] - r64).max() <= 1e-10 * np.abs(r64).max()
@@ -69,7 +70,7 @@ def test_backstepping_reproduces_notebook_table():
     printed with the 2024-01 env; the plain Gym loop and the batched map both reproduce them."""
     kernel = t.backstepping_kernel(V2024)
     u0 = np.stack([np.ones(V2024.nx), 10 * np.ones(V2024.nx)]).astype(np.float32)
-    ref = t.gym_reference_episode(u0[0], lambda obs: t.backstepping_control_reference(kernel, obs), V2024)
+    ref = transport1d_gym_loop.gym_reference_episode(u0[0], lambda obs: transport1d_gym_loop.backstepping_control_reference(kernel, obs), V2024)
     assert ref.rewards.sum() == pytest.approx(289.8379892610982, abs=1e-4)
     ep = t.rollout(u0, t.backstepping_policy(V2024), V2024)
     np.testing.assert_allclose(ep.returns, [289.8379892610982, 198.37980383622647], atol=1e-4)
@@ -80,7 +81,7 @@ def test_backstepping_reproduces_notebook_table():
 
 def test_backstepping_gain_equals_examples_loop():
     u = t.gym_initial_state(3) * np.linspace(-1, 2, HEAD.nx, dtype=np.float32)
-    ref = t.backstepping_control_reference(t.backstepping_kernel(HEAD), u)
+    ref = transport1d_gym_loop.backstepping_control_reference(t.backstepping_kernel(HEAD), u)
     assert t.backstepping_policy(HEAD)(u[None])[0] == pytest.approx(ref, rel=1e-12)
 
 

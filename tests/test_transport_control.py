@@ -8,17 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-import pdejepa.envs  # noqa: F401  (registers the envs)
-from pdejepa.eval.registry import EXACT_HORIZON, build_controller, exact_point
+import pdejepa  # noqa: F401  (registers the envs)
+from pdejepa.eval.registry import build_controller, exact_point
 from pdejepa.cli import main
 from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
-from pdejepa.plan.costs import POINTS, Goal, Objective, OperatingPoint, Readouts, adjust_point
+from pdejepa.plan.costs import operating_points, Goal, Objective, OperatingPoint, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems import get_problem
 from pdejepa.problems.transport1d import l2_norm, log_l2_norm, recirculation, spatial_mean
 
 TRANSPORT, NS2D = get_problem("transport1d"), get_problem("ns2d")
+TRANSPORT1D = TRANSPORT
 
 
 def test_transport_observables_are_their_formulas():
@@ -35,9 +36,9 @@ def test_transport_observables_are_their_formulas():
 def test_the_effort_term_is_the_absolute_deviation_from_the_problems_a_ref():
     a = torch.tensor(np.random.default_rng(1).uniform(-20, 20, size=(2, 3, 4)))
     z = torch.zeros(2, 3, 4, 5)
-    cost = Objective("effort:0.5").bind(Goal(), Readouts(), 1, a_ref=0.0)(z, a)
+    cost = Objective("effort:0.5").bind(Goal(), Readouts(), 1, TRANSPORT1D)(z, a)
     np.testing.assert_allclose(cost.numpy(), 0.5 * np.abs(a.numpy()).sum(axis=-1))
-    shifted = Objective("effort").bind(Goal(), Readouts(), 1, a_ref=2.0)(z, a)
+    shifted = Objective("effort").bind(Goal(), Readouts(), 1, NS2D)(z, a)
     np.testing.assert_allclose(shifted.numpy(), np.abs(a.numpy() - 2.0).sum(axis=-1))
 
 
@@ -48,9 +49,9 @@ def test_terms_of_another_problem_are_refused():
         Objective("ke:1").check_problem(TRANSPORT)
     with pytest.raises(ValueError, match="the cost term 'l2' of 'l2:1' is transport1d's, not ns2d's"):
         Objective("l2:1").check_problem(NS2D)
-    for point in POINTS["transport1d"].values():
+    for point in operating_points("transport1d").values():
         point.objective.check_problem(TRANSPORT)
-    for point in POINTS["ns2d"].values():
+    for point in operating_points("ns2d").values():
         point.objective.check_problem(NS2D)
 
 
@@ -85,7 +86,7 @@ def test_the_transport_planners_sample_count_is_the_points_unless_the_command_li
     assert [r["operating_point"]["samples"] for r in got] == [256, 16, 256]
     assert [r["operating_point"]["horizon"] for r in got] == [18, 8, 18]  # the tuned 18 (docs), or --horizon
     assert [r["operating_point"]["iterations"] for r in got] == [None, 2, None]  # the solver's 3, or --iterations
-    assert EXACT_HORIZON["transport1d"] == 18 and POINTS["transport1d"]["stabilise-field"].horizon == 5  # latent steps
+    assert TRANSPORT.true_model_horizon == 18 and operating_points("transport1d")["stabilise-field"].horizon == 5  # latent steps
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +138,7 @@ def test_a_policy_with_altered_weights_or_of_another_algorithm_is_refused(ppo, t
 def assert_rolls_out_exactly(controller, stride):
     """The controller's rollout of random candidates (2 episodes x 3 x 4 planner steps) is the
     plant's own steps, each value held ``stride`` control steps, read after each held value."""
-    from pdejepa.envs import transport1d as tp
+    from pdejepa.problems.transport1d import solver as tp
 
     controller.reset(TRANSPORT.make_plant().target("zero"), 2)
     u0 = tp.gym_initial_states([0, 1])
@@ -165,8 +166,8 @@ def test_true_model_mppi_rolls_candidates_out_exactly_and_stabilises():
 def test_a_moving_target_is_the_closed_loop_its_docstring_states():
     """track:K: U_k = clip(K_bs . u_k + s(t_{k+1}), -20, 20) from u0 = 0, each frame the exact step
     of the last; a member depends on K alone; a malformed spec names the form."""
-    from pdejepa.envs import transport1d as tp
-    from pdejepa.envs.transport_targets import track_pulses
+    from pdejepa.problems.transport1d import solver as tp
+    from pdejepa.problems.transport1d.targets import track_pulses
 
     plant = TRANSPORT.make_plant()
     target = plant.target("track:3")
@@ -195,7 +196,7 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
     ctrl.reset(target, 2)
     goal = ctrl._goal(45)
     flat = target.fields[..., 0]
-    h = EXACT_HORIZON["transport1d"]
+    h = TRANSPORT.true_model_horizon
     np.testing.assert_array_equal(goal.fields.numpy(), flat[np.minimum(np.arange(46, 46 + h), 50)])
     fixed = build_controller("true-mppi", problem=TRANSPORT, mppi=mppi)
     fixed.reset(target, 2)
@@ -210,7 +211,7 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
 def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps():
     """As a stride-2 world model plans: the rollout reads the exact state after each held pair,
     and the runner executes each planned value for two control steps."""
-    from pdejepa.eval.exact_mppi import ExactMPPI
+    from pdejepa.problems.transport1d.true_model import ExactMPPI
 
     ctrl = ExactMPPI(exact_point("transport1d"), MPPIConfig(n_samples=16), stride=2)
     assert_rolls_out_exactly(ctrl, 2)
@@ -224,7 +225,7 @@ def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps(
 def test_true_model_mppi_refines_each_episodes_first_plan_first_iterations_times():
     """Candidates are rolled out once per MPPI iteration: first_iterations times at the first act
     after each reset (the cold plan), R times at every later act."""
-    from pdejepa.eval.exact_mppi import ExactMPPI
+    from pdejepa.problems.transport1d.true_model import ExactMPPI
 
     ctrl = ExactMPPI(adjust_point(exact_point("transport1d"), iterations=2, first_iterations=5),
                      MPPIConfig(n_samples=8), stride=2)
@@ -252,8 +253,8 @@ def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():
 
 
 def test_the_optimal_schedule_plays_the_reward_it_found_and_beats_its_backstepping_start():
-    from pdejepa.envs import transport1d as tp
-    from pdejepa.eval.transport_optimal import TransportOptimal, TransportOptimalConfig
+    from pdejepa.problems.transport1d import solver as tp
+    from pdejepa.problems.transport1d.optimal import TransportOptimal, TransportOptimalConfig
 
     seeds = [100, 101]
     ctrl = TransportOptimal(TransportOptimalConfig(iterations=100, lr=0.2))
@@ -274,7 +275,7 @@ def test_point_names_true_mppis_point_and_only_its(capsys, tmp_path):
 
 
 def test_the_steady_state_is_the_schemes_fixed_point_and_the_continuous_formula():
-    from pdejepa.envs import transport1d as tp
+    from pdejepa.problems.transport1d import solver as tp
 
     m, e = tp.substep_map()
     s = tp.steady_state()
@@ -313,7 +314,7 @@ def test_without_the_rl_extra_rl_commands_say_what_to_install(tmp_path, monkeypa
 def test_the_setpoint_integrator_moves_each_episodes_setpoint_by_the_measured_error():
     from pdejepa.plan.costs import SetpointIntegrator
 
-    point = adjust_point(POINTS["transport1d"]["mean-regulate"], integral=0.25)
+    point = adjust_point(operating_points("transport1d")["mean-regulate"], integral=0.25)
     integ = SetpointIntegrator.of(point, TRANSPORT, 2)
     frames = [np.full((2, 100, 1), 1.0) * np.array([1.5, 2.4])[:, None, None] + k for k in (0.0, 0.1)]
     for f in frames:
@@ -322,11 +323,11 @@ def test_the_setpoint_integrator_moves_each_episodes_setpoint_by_the_measured_er
     goal = integ.goal(torch.float64, "cpu")
     assert goal.shape == (2, 1, 1)
     np.testing.assert_allclose(goal.reshape(-1).numpy(), expected)
-    assert SetpointIntegrator.of(POINTS["transport1d"]["mean-regulate"], TRANSPORT, 2) is None
+    assert SetpointIntegrator.of(operating_points("transport1d")["mean-regulate"], TRANSPORT, 2) is None
     with pytest.raises(ValueError, match="give the point a setpoint"):
         OperatingPoint("field:1", fixed=True, integral=0.1)
     with pytest.raises(ValueError, match="finite number > 0"):
-        adjust_point(POINTS["transport1d"]["mean-regulate"], integral=-1.0)
+        adjust_point(operating_points("transport1d")["mean-regulate"], integral=-1.0)
 
 
 def test_integral_action_removes_the_offset_of_a_biased_model():
@@ -344,7 +345,7 @@ def test_integral_action_removes_the_offset_of_a_biased_model():
         plan, gen, y = initial_plan(3, mppi, dtype=torch.float64), torch.Generator().manual_seed(0), None
         for _ in range(40):
             value = integ.goal(torch.float64, "cpu") if k else torch.tensor(1.0, dtype=torch.float64)
-            cost = point.objective.bind(Goal(values={"mean": value}), readouts, 1, 0.0)
+            cost = point.objective.bind(Goal(values={"mean": value}), readouts, 1, TRANSPORT)
             result = solve(lambda a: (a + 0.3)[..., None], cost, plan, mppi, gen)
             plan, y = result.warm_start, result.action.numpy()  # the plant: y = a
             if integ:

@@ -9,9 +9,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import pdejepa.envs  # noqa: F401  (registers the env)
-from pdejepa.envs import transport1d as t1d
-from pdejepa.envs.transport_env import Transport1DEnv
+import pdejepa  # noqa: F401  (registers the env)
+from pdejepa.problems.transport1d import solver as t1d
+from pdejepa.problems.transport1d.gym_env import Transport1DEnv
+import transport1d_gym_loop
 
 CFG = t1d.DEFAULT_CONFIG
 
@@ -69,7 +70,7 @@ def test_random_episode_matches_reference(normalize):
     actions = rng.uniform(-bound, bound, CFG.n_steps).astype(np.float32)
     env = gym.make("pdejepa/Transport1D-v0", normalize=normalize)
     states, rewards, applied, term, trunc = run_episode(env, 5, actions)
-    ref = t1d.gym_reference_episode(t1d.gym_initial_state(5), actions, normalize=normalize)
+    ref = transport1d_gym_loop.gym_reference_episode(t1d.gym_initial_state(5), actions, normalize=normalize)
     assert term and not trunc and ref.terminated and not ref.truncated
     assert len(rewards) == len(ref.rewards) == CFG.n_steps
     np.testing.assert_array_equal(applied, ref.actions)

@@ -19,7 +19,7 @@ threads.set_passive_wait()  # before any stage module imports torch
 # Stage modules, in pipeline order; each registers its subcommands.
 STAGES = [
     "pdejepa.eval.quickstart",
-    "pdejepa.envs.cli",
+    "pdejepa.eval.simulate",
     "pdejepa.data.cli",
     "pdejepa.train.cli",
     "pdejepa.eval.cli",

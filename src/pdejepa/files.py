@@ -83,8 +83,13 @@ def json_safe(obj):
     return obj
 
 
+def dumps_json(obj, indent: int | None = 2, sort_keys: bool = False) -> str:
+    """Strict JSON (an undefined number is ``null``), as every file and printed summary is written."""
+    return json.dumps(json_safe(obj), indent=indent, sort_keys=sort_keys, allow_nan=False)
+
+
 def write_json(path: str | Path, obj, indent: int | None = 2, sort_keys: bool = False) -> Path:
-    return write_text(path, json.dumps(json_safe(obj), indent=indent, sort_keys=sort_keys, allow_nan=False) + "\n")
+    return write_text(path, dumps_json(obj, indent, sort_keys) + "\n")
 
 
 def read_json(path: str | Path):

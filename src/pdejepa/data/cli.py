@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from pdejepa.data.config import PRESET_NAMES, preset
-from pdejepa.problems import DEFAULT, PROBLEMS
+from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
 
 
 def add_parser(sub) -> None:
@@ -55,12 +55,18 @@ def _generate(args) -> int:
 
 
 def _audit(args) -> int:
-    from pdejepa.data.audit import audit, audit_range, expand_schedules, summary_text
+    from pdejepa.data.dataset import TrajectoryDataset
 
-    if expand_schedules(args.schedule) is not None:
-        print(json.dumps(audit_range(args.file, args.schedule, args.out), indent=2))
+    with TrajectoryDataset(args.file, in_memory=False) as ds:
+        problem = get_problem(ds.config.problem)
+    if problem.schedule_audit is None:
+        raise ValueError(f"{args.file} is a {problem.name} corpus; data audit compares a problem's named target "
+                         f"schedules with its corpus's actions, and {problem.name} has none")
+    audit = problem.schedule_audit()
+    if audit.expand_schedules(args.schedule) is not None:
+        print(json.dumps(audit.audit_range(args.file, args.schedule, args.out), indent=2))
     else:
-        print(summary_text(audit(args.file, args.schedule, args.out)))
+        print(audit.summary_text(audit.audit(args.file, args.schedule, args.out)))
     return 0
 
 

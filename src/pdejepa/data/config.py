@@ -12,10 +12,7 @@ import json
 from dataclasses import dataclass, field
 
 from pdejepa.problems import DEFAULT, get_problem
-from pdejepa.problems.ns2d import NS2D
 
-FAMILIES = NS2D.families  # the cavity's (its corpus modules: families, plan, audit, describe)
-INIT_KINDS = NS2D.init_kinds
 SPLITS = ("train", "val")
 
 

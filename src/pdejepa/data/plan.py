@@ -1,27 +1,21 @@
 """What each trajectory of a corpus is, before anything is simulated.
 
 ``layout(config)`` fixes the file's structure (split, branch parents, chunks) from the config
-alone; ``draw_chunk(config, c)`` draws chunk ``c``'s actions and initial fields from a random
-stream keyed by (seed, chunk index) only, so any chunk can be (re)made in isolation and a
+alone; a problem's plant draws chunk ``c``'s actions and initial fields (``Plant.draw_chunk``,
+through :class:`ChunkDraws`) from a random stream keyed by (seed, chunk index) only, so any chunk can be (re)made in isolation and a
 resumed generation is bit-identical to an uninterrupted one. Both are cheap (no simulation),
 which lets tests audit a full ``paper`` corpus's actions in well under a second.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from pdejepa.data import families
-from pdejepa.data.config import FAMILIES, INIT_KINDS, DataConfig
-from pdejepa.envs.initial_conditions import gym_initial_condition
-from pdejepa.envs.ns2d import DEFAULT_CONFIG, NSConfig
-from pdejepa.envs.targets import named_target, schedule
+from pdejepa.data.config import DataConfig
 
 _LAYOUT_STREAM, _CHUNK_STREAM = 1, 2
-MAX_REDRAWS = 1000
 
 
 @dataclass(frozen=True)
@@ -69,25 +63,6 @@ def layout(cfg: DataConfig) -> Layout:
     return Layout(np.array(split, np.int8), np.array(parent, np.int64), tuple(chunks))
 
 
-@functools.lru_cache(maxsize=8)
-def _target_actions(names: tuple[str, ...], ns: NSConfig) -> np.ndarray:
-    return np.stack([schedule(n, ns)[1] for n in names])
-
-
-def _min_target_rmse(actions: np.ndarray, cfg: DataConfig, ns: NSConfig) -> float:
-    targets = _target_actions(tuple(cfg.exclusion_targets), ns)
-    return float(np.sqrt(((targets - actions) ** 2).mean(axis=1)).min()) if len(targets) else np.inf
-
-
-def _initial_fields(kind: str, rng: np.random.Generator, cfg: DataConfig, ns: NSConfig) -> np.ndarray:
-    if kind == "zero":
-        return np.zeros(ns.field_shape)
-    if kind == "random_constant":  # the Gym's draw; its constant pressure offset is inert
-        return gym_initial_condition(int(rng.integers(2**31)), ns)[0]
-    frames = named_target("linear", ns).fields
-    return frames[rng.integers(len(frames))] + cfg.near_target_noise * rng.standard_normal(ns.field_shape)
-
-
 class ChunkDraws:
     """The draws every corpus makes per trajectory, in trajectory order from the stream (seed,
     chunk): its family, and for a root its initial-state kind and state, for a branch its
@@ -126,28 +101,3 @@ class ChunkDraws:
                     group_step[p] = unit * int(rng.integers(round(lo * decisions), round(hi * decisions) + 1))
                 self.branch_step[i] = group_step[p]
                 yield i, p, group_step[p]
-
-
-def draw_chunk(cfg: DataConfig, chunk: int, lay: Layout | None = None, ns: NSConfig = DEFAULT_CONFIG) -> ChunkPlan:
-    """Draw chunk ``chunk`` of the cavity's corpus: families, schedules (with the exclusion
-    rule), initial fields and branch points, in trajectory order from the stream (seed, chunk)."""
-    lay = lay or layout(cfg)
-    draws = ChunkDraws(cfg, chunk, lay, ns.field_shape)
-    t = families.decision_times(cfg.stride, ns.n_steps, ns.dt)
-    actions = np.empty((len(draws.parent), ns.n_steps))
-    redraws = np.zeros(len(draws.parent), np.int64)
-    initial = functools.partial(_initial_fields, cfg=cfg, ns=ns)
-    for i, p, prefix in draws.members(FAMILIES, INIT_KINDS, initial, len(t), cfg.stride):
-        family = FAMILIES[draws.family[i]]
-        for attempt in range(MAX_REDRAWS):
-            a = families.hold(families.draw(family, t, draws.rng), cfg.stride, ns.n_steps)
-            if prefix:
-                a[:prefix] = actions[p, :prefix]
-            if _min_target_rmse(a, cfg, ns) >= cfg.exclusion_rmse:
-                break
-        else:
-            raise ValueError(f"family {family} keeps drawing schedules within "
-                             f"exclusion_rmse={cfg.exclusion_rmse} of a target; lower the threshold")
-        actions[i], redraws[i] = a, attempt
-    return ChunkPlan(draws.start, draws.fields0, actions, draws.family, draws.init_kind, draws.parent,
-                     draws.branch_step, redraws)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import errno
 import hashlib
-import importlib
 import itertools
 import json
 import zlib
@@ -31,7 +30,7 @@ from pdejepa.data import numerics
 from pdejepa.data.config import SPLITS, DataConfig
 from pdejepa.data.plan import ChunkPlan, Layout, layout
 from pdejepa.files import Busy
-from pdejepa.problems import get_problem
+from pdejepa.problems import DEFAULT, get_problem
 
 FORMAT = "pdejepa-trajectories"
 FORMAT_VERSION = 2  # 2: fletcher32 checksums on every dataset
@@ -45,7 +44,7 @@ class NotResumable(ValueError):
 
 def simulator_config_type(cfg: DataConfig) -> type:
     """The dataclass of the simulator config a corpus of ``cfg``'s problem stores beside it."""
-    return importlib.import_module(get_problem(cfg.problem).plant).SimulatorConfig
+    return get_problem(cfg.problem).plant().SimulatorConfig
 
 
 def _shapes(cfg: DataConfig) -> tuple[tuple[int, ...], int]:
@@ -237,7 +236,7 @@ def _regenerate_hint(f: h5py.File, path: Path) -> str:
         return f"regenerate it (its stored config is unreadable: {e})"
     if cfg.preset == "custom":
         return "regenerate it with pdejepa.data.generate.generate(DataConfig.from_json(<its config attribute>), ...)"
-    problem = "" if cfg.problem == "ns2d" else f" --problem {cfg.problem}"
+    problem = "" if cfg.problem == DEFAULT else f" --problem {cfg.problem}"
     return f"regenerate it with `pdejepa data generate{problem} --preset {cfg.preset} --seed {cfg.seed} --out {path} --force`"
 
 

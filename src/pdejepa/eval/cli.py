@@ -8,17 +8,15 @@ import json
 from pathlib import Path
 
 
-from pdejepa.envs.cli import parse_seeds
-from pdejepa.envs.targets import Target
+from pdejepa.eval.simulate import parse_seeds
+from pdejepa.problems.target import Target
 from pdejepa.eval import report
 from pdejepa.corruption import Corruption
-from pdejepa.eval.optimal import OptimalConfig
-from pdejepa.eval.transport_optimal import TransportOptimalConfig
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.readout_study import READOUT_TRAJECTORIES
-from pdejepa.eval.registry import CONTROLLERS, EXACT_POINT, PROBLEM_CONTROLLERS, exact_point, load_model
-from pdejepa.plan.costs import GENERIC, POINTS, OperatingPoint, adjust_point
+from pdejepa.eval.registry import controller_names, exact_point, load_model
+from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
@@ -29,9 +27,6 @@ def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
     """One of ``problem``'s targets (the cavity's: linear, A, B, C, random:K, a .npy schedule or
     constant:X), made by its plant."""
     return get_problem(problem).make_plant().target(spec)
-
-
-OPTIMAL_ITERATIONS = {"ns2d": OptimalConfig.iterations, "transport1d": TransportOptimalConfig.iterations}
 
 
 def operating_point(args) -> OperatingPoint | None:
@@ -45,13 +40,13 @@ def operating_point(args) -> OperatingPoint | None:
         return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples,
                             iterations=args.iterations, integral=args.integral,
                             first_iterations=args.first_iterations)
-    problem = get_problem(args.problem).name
-    point = POINTS[problem].get(args.controller)
-    if args.controller == "true-mppi" and problem in EXACT_POINT:  # the exact plant with a cost string
+    problem = get_problem(args.problem)
+    point = operating_points(problem).get(args.controller)
+    if args.controller == "true-mppi" and problem.true_model_point is not None:  # the exact plant, a cost string
         point = exact_point(problem, args.point)
     elif args.point is not None:
-        raise ValueError("--point names the operating point of true-mppi on the transport PDE; "
-                         f"{args.controller} on {problem} has its own")
+        raise ValueError("--point names the operating point of true-mppi on a problem whose true-model MPPI plans "
+                         f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
         solver = (args.iterations, args.first_iterations, args.integral)
         if any(v is not None for v in (*overrides, *solver)) or args.readout != "clean":
@@ -63,14 +58,16 @@ def operating_point(args) -> OperatingPoint | None:
                         first_iterations=args.first_iterations)
 
 
+BUDGETS = ", ".join(f"{p.rl.timesteps:.0e} on {p.name}" for p in PROBLEMS.values() if p.rl is not None)
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="run a controller in closed loop on the simulator",
                        description="Run a controller on the Gym's seeded episodes with the exact simulator "
                        "in the loop; write DIR/results.json and the KE and action figures.")
     p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
     p.add_argument("--controller", required=True,
-                   help=f"the cavity's: one of {', '.join(CONTROLLERS)} or constant-X; transport1d's: "
-                   f"{', '.join(PROBLEM_CONTROLLERS['transport1d'])} or constant-X")
+                   help="; ".join(f"{name}'s: {', '.join(controller_names(name))} or constant-X" for name in PROBLEMS))
     p.add_argument("--checkpoint", "--policy", dest="checkpoint", default=None,
                    help="world-model checkpoint (latent-MPPI controllers), or a trained policy's directory "
                    "(--controller rl|ppo|sac: `pdejepa rl train`)")
@@ -85,7 +82,7 @@ def add_parser(sub) -> None:
                    help="with --missing: the controller reads each measurement with its hidden points filled from "
                    "the observed ones (harmonic interpolation over the grid; linear on a 1D grid) and no mask")
     p.add_argument("--zero-initial", action="store_true",
-                   help="start every episode from the quiescent cavity (the Gym's published protocol)")
+                   help="start every episode from the zero state (the quiescent state; the Gym's published RL protocol)")
     p.add_argument("--optimum", default=None, metavar="DIR", help="results of `--controller optimal` for regret")
     p.add_argument("--mppi-seed", type=int, default=0, help="seed of the planner's sampling (default 0)")
     p.add_argument("--samples", type=int, default=None,
@@ -97,12 +94,14 @@ def add_parser(sub) -> None:
                    help="which fitted readouts the cost reads: clean (default) or robust (fitted on corrupted "
                    "measurements too: `probe fit --corruption`)")
     p.add_argument("--optimal-iterations", type=int, default=None,
-                   help=f"Adam iterations of `optimal` (default {OPTIMAL_ITERATIONS['ns2d']} on the cavity, "
-                   f"{OPTIMAL_ITERATIONS['transport1d']} on the transport PDE)")
+                   help="Adam iterations of `optimal` (default the problem's: "
+                   f"{', '.join(f'{q.optimal_iterations} on {q.name}' for q in PROBLEMS.values())})")
     cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
     cost.add_argument("--point", default=None, metavar="NAME",
-                      help="true-mppi on the transport PDE: the operating point whose cost and settings it uses "
-                      "(default stabilise-l2; e.g. track-field for a moving target)")
+                      help="true-mppi on a problem whose true-model MPPI plans a cost string: the operating point "
+                      "whose cost and settings it uses (default the problem's: " + ", ".join(
+                          f"{q.true_model_point} on {q.name}" for q in PROBLEMS.values() if q.true_model_point)
+                      + "; e.g. track-field for a moving target)")
     cost.add_argument("--cost", default=None, metavar="SPEC",
                       help='a weighted sum of terms, e.g. "field:1 + action:0.05", "ke:100 + action:0.05", '
                       '"latent:1@5 + action:0.01", "reward" (docs/planning.md); required by latent-mppi')
@@ -135,18 +134,18 @@ def add_parser(sub) -> None:
     c.add_argument("b", help="results directory (or results.json) B")
     c.set_defaults(func=run_compare)
 
-    rl = sub.add_parser("rl", help="train the PPO / SAC baselines (stable-baselines3) on either problem")
+    rl = sub.add_parser("rl", help="train the PPO / SAC baselines (stable-baselines3) on a problem's gymnasium env")
     rsub = rl.add_subparsers(dest="rl_command", metavar="ACTION", required=True)
     t = rsub.add_parser("train", help="train a policy on the problem's gymnasium env as the Gym's examples do",
                         description="MlpPolicy with stable-baselines3's defaults, actions in [-1, 1] (the Gym's "
-                        "examples: 2e5 timesteps on the cavity, 1e6 on the transport PDE); saved as safetensors "
-                        "weights + JSON, evaluated with `pdejepa evaluate --controller ppo --checkpoint DIR`.")
+                        f"examples' budgets: {BUDGETS}); saved as safetensors weights + JSON, evaluated with "
+                        "`pdejepa evaluate --controller ppo --checkpoint DIR`.")
     t.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
     t.add_argument("--algo", required=True, choices=("ppo", "sac"))
     t.add_argument("--initial", choices=("gym-seeded", "zero"), default="gym-seeded",
-                   help="episodes from the Gym's seeded initial states (default) or the quiescent cavity (zero)")
-    t.add_argument("--timesteps", type=float, default=None,
-                   help="env steps (default the Gym's examples': 2e5 on ns2d, 1e6 on transport1d)")
+                   help="episodes from the Gym's seeded initial states (default) or the zero state (where the "
+                   "problem has that protocol)")
+    t.add_argument("--timesteps", type=float, default=None, help=f"env steps (default the Gym's examples': {BUDGETS})")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True, type=Path, help="policy directory")
     t.set_defaults(func=run_rl_train)
@@ -203,6 +202,8 @@ def run_evaluate(args) -> int:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
     if args.fill and not args.missing:
         raise ValueError("--fill fills the hidden points of --missing P; pass --missing too")
+    if args.optimal_iterations is not None and args.optimal_iterations < 1:
+        raise ValueError(f"--optimal-iterations: the optimiser needs iterations >= 1, got {args.optimal_iterations}")
     ev = Evaluation(
         controller=args.controller, checkpoint=args.checkpoint, point=point,
         problem=args.problem,
@@ -212,20 +213,19 @@ def run_evaluate(args) -> int:
         fill=args.fill,
         zero_initial=args.zero_initial, mppi=mppi, mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
-        optimal=OptimalConfig(iterations=OPTIMAL_ITERATIONS[args.problem] if args.optimal_iterations is None
-                              else args.optimal_iterations), optimum=args.optimum)
+        optimal_iterations=args.optimal_iterations, optimum=args.optimum)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
     print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
     return 0
 
 
-RL_TIMESTEPS = {"ns2d": 2e5, "transport1d": 1e6}  # the Gym's example scripts' budgets
-
-
 def run_rl_train(args) -> int:
     from pdejepa.eval.rl import train_policy
 
-    timesteps = args.timesteps if args.timesteps is not None else RL_TIMESTEPS[args.problem]
+    rl = get_problem(args.problem).rl
+    if rl is None:
+        raise ValueError(f"{args.problem} has no RL env")
+    timesteps = args.timesteps if args.timesteps is not None else rl.timesteps
     if not float(timesteps).is_integer():
         raise ValueError(f"--timesteps must be a whole number, got {timesteps}")
     out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
@@ -306,7 +306,7 @@ def run_probe_figure(args) -> int:
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
     target = resolve_target(args.target, model.config.problem)
-    fields, actions = replay_fields(target, [args.seed], model.config.stride)
+    fields, actions = replay_fields(target, [args.seed], model.config.stride, model.config.problem)
     path = plot_decoded_fields(model, probe, target.fields, fields[0].numpy(), actions[0].numpy(), args.out)
     print(path)
     return 0

@@ -10,16 +10,15 @@ when asked to (``force``); their figures go with them.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pdejepa import files
 from pdejepa.corruption import Corruption
-from pdejepa.envs.targets import Target
+from pdejepa.problems.target import Target
 from pdejepa.eval import report
-from pdejepa.eval.optimal import OptimalConfig
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import OperatingPoint
@@ -44,7 +43,7 @@ class Evaluation:
     mppi_seed: int = 0
     precision: str = "auto"
     readout: str = "clean"  # which fitted readouts an observable or field cost reads
-    optimal: OptimalConfig = field(default_factory=OptimalConfig)
+    optimal_iterations: int | None = None  # the optimal schedule's optimiser steps (None: the problem's)
     optimum: str | None = None  # results of `optimal` on the same task, for regret
 
     @property
@@ -70,7 +69,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
     with files.exclusive(out, "evaluation output"):
         check_output(out, force)  # again under the lock: another writer may have finished meanwhile
         controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
-                                      mppi=ev.mppi, optimal=ev.optimal, point=ev.point, readout=ev.readout,
+                                      mppi=ev.mppi, optimal_iterations=ev.optimal_iterations, point=ev.point, readout=ev.readout,
                                       problem=ev.problem)
         optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
         if optimum is not None and set(ev.seeds) - set(optimum):
@@ -100,7 +99,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
-                   "optimal": dataclasses.asdict(ev.optimal) if ev.controller == "optimal" else None,
+                   "optimal": dataclasses.asdict(controller.config) if ev.controller == "optimal" else None,
                    "optimum": ev.optimum}
         report.write_results(out, results, records, summary)
         written = report.plot(out, records, ev.target, label or ev.controller, problem) if plots else []

@@ -112,7 +112,7 @@ class LatentMPPIController(Controller):
 
     def _cost(self, t: int):
         """The planner's cost of control step t."""
-        return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
+        return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
 
     @torch.inference_mode()
     def act(self, measurement, t, mask=None):

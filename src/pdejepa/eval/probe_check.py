@@ -3,7 +3,7 @@
 The probe's R^2 is measured on held-out corpus trajectories; a planner, though, scores
 rollouts along the evaluation target, which the corpus excludes by construction. Here the
 target's schedule (held ``stride`` native steps, as a planner acts) is replayed from the
-Gym's seeded initial conditions on the exact simulator, and every start's predictor rollout
+benchmark's seeded initial states on the problem's exact plant, and every start's predictor rollout
 is read by the probe against the observable of the true fields. A bias here is what a
 planner steering on the probe inherits.
 """
@@ -13,29 +13,31 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pdejepa.envs.initial_conditions import gym_initial_conditions
-from pdejepa.envs.ns2d import rollout
-from pdejepa.envs.targets import Target
-from pdejepa.eval.native import hold
-from pdejepa.problems import Observable
+from pdejepa.eval.controllers import RecordedController
+from pdejepa.eval.runner import run_episodes
+from pdejepa.problems import Observable, Problem, get_problem
+from pdejepa.problems.controller import hold
+from pdejepa.problems.target import Target
 from pdejepa.plan.probe import r2_score
 from pdejepa.plan.probe_data import rollout_latents
 
 
-def replay_fields(target: Target, seeds, stride: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(fields (B, T+1, ny, nx, 2), native actions (B, T)) of the target's schedule held
-    ``stride`` native steps, as a planner acts, from each seed's Gym initial state."""
-    fields0, pressure0 = gym_initial_conditions(seeds)
+def replay_fields(target: Target, seeds, stride: int, problem: str | Problem) -> tuple[torch.Tensor, torch.Tensor]:
+    """(frames (B, T+1, *state_shape), native actions (B, T)) of the target's schedule held
+    ``stride`` native steps, as a planner acts, from each seed's seeded initial state on the
+    problem's plant."""
+    problem = get_problem(problem)
     n_steps = target.actions.shape[0]
-    actions = hold(torch.tensor(target.actions[::stride]), stride, n_steps).expand(len(seeds), n_steps)
-    return rollout(torch.as_tensor(fields0), actions.double(), torch.as_tensor(pressure0)), actions
+    actions = hold(torch.tensor(target.actions[::stride]), stride, n_steps).expand(len(seeds), n_steps).double()
+    episodes = run_episodes(RecordedController(actions.numpy(), problem), target, list(seeds))
+    return torch.from_numpy(episodes.fields), actions
 
 
 def replay_probe_errors(model, probe, target: Target, seeds, observable: Observable,
                         horizon: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
     """(errors q_hat - q, truths q), both (J, B, H): start j (native frame j * stride), episode
     b, rollout step h, for the held target schedule replayed from each seed's initial state."""
-    fields, actions = replay_fields(target, seeds, model.config.stride)
+    fields, actions = replay_fields(target, seeds, model.config.stride, model.config.problem)
     z, q = rollout_latents(model, fields, actions, observable, horizon)  # rows start-major
     errors = probe(z) - q
     return errors.reshape(-1, len(seeds), horizon), q.reshape(-1, len(seeds), horizon)

@@ -1,59 +1,39 @@
-"""``pdejepa quickstart``: the main job. With the committed ``cpu`` checkpoint, run the
-paper's clean linear-reference benchmark (its first table's ten-episode rows) and print our
-numbers beside the paper's; with ``--problem transport1d``, the transport PDE's stabilisation
-(the Gym's task, 50 seeded episodes) with the committed transport model and RL policies, beside
-the Gym's published numbers."""
+"""``pdejepa quickstart``: the main job. Each problem names its table (``Problem.quickstart``):
+the cavity's is the paper's clean linear-reference benchmark with the committed ``cpu``
+checkpoint, ten seeded episodes, beside the paper's numbers; the transport PDE's is the Gym's
+stabilisation task, 50 episodes with the committed models and RL policies, beside the Gym's."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from pdejepa import files
-from pdejepa.envs.cli import parse_seeds
-from pdejepa.envs.targets import load_target
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.plan.costs import OPERATING_POINTS
-from pdejepa.problems import get_problem
+from pdejepa.eval.registry import build_controller
+from pdejepa.eval.simulate import parse_seeds
+from pdejepa.plan.costs import operating_points
+from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
 
-CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
-DEFAULT_CHECKPOINT = CHECKPOINTS / "cpu"
-
-# The paper's table of clean linear-reference results (ten matched episodes):
-# controller -> (label, reward mean, reward 95% CI, late field RMSE)
-PAPER_ROWS = {
-    "replay": ("target replay (oracle)", -18.192, 1.367, 0.00390),
-    "constant-2.5": ("constant 2.5", -10.877, 1.410, 0.05441),
-    "latent-tracking": ("latent-L2 MPPI (1, 0)", -22.011, 1.371, 0.02057),
-    "ke-tracking": ("KE-probe MPPI (100, 0.05)", -21.228, 2.005, 0.01109),
-}
-
-
-# The transport PDE's rows: controller -> (label, its checkpoint under CHECKPOINTS or None, the
-# Gym notebook's 50-episode reward or None)
-TRANSPORT_ROWS = {
-    "backstepping": ("backstepping (full model)", None, 243.06),
-    "constant-0": ("zero action", None, None),
-    "stabilise-field": ("JEPA decoded-profile MPPI", "transport-cpu", None),
-    "stabilise-latent": ("JEPA latent MPPI (zero goal)", "transport-cpu", None),
-    "ppo": ("PPO (stable-baselines3)", "transport-ppo", 189.98),
-    "sac": ("SAC (stable-baselines3)", "transport-sac", 179.90),
-}
+CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"  # the committed models and policies
+DEFAULT_CHECKPOINT = CHECKPOINTS / PROBLEMS[DEFAULT].quickstart.checkpoint
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "quickstart", help="the main job: the paper's linear-reference table with the committed cpu model",
-        description="Run target replay, constant 2.5, latent-L2 MPPI (1, 0) and KE-probe MPPI (100, 0.05) "
-        "on the Gym's linear target from seeded initial conditions, with the exact simulator in the loop; "
-        "print native reward and late field RMSE beside the paper's, and write results.json and plots.")
-    p.add_argument("--problem", choices=("ns2d", "transport1d"), default="ns2d",
-                   help="ns2d (default): the paper's table; transport1d: the Gym's stabilisation task")
+        description="Run the problem's table with its committed models and the exact simulator in the loop "
+        "(by default the paper's clean linear-reference rows), print native reward and the problem's metrics "
+        "beside the published ones, and write results.json and plots.")
+    have = sorted(name for name, problem in PROBLEMS.items() if problem.quickstart is not None)
+    p.add_argument("--problem", choices=have, default=DEFAULT, help=f"the PDE (default {DEFAULT}: the paper's table)")
     p.add_argument("--checkpoint", default=None,
-                   help="world-model checkpoint with a KE probe (default: the committed cpu model; the cavity's)")
-    p.add_argument("--seeds", default=None, help="episode seeds (default 0-9, the paper's ten; transport1d 0-49)")
+                   help="world model the latent rows plan with (default: the problem's committed one; the "
+                   f"committed checkpoints are in {CHECKPOINTS})")
+    p.add_argument("--seeds", default=None, help="episode seeds (default the problem's: " + ", ".join(
+        f"{q.quickstart.seeds} on {q.name}" for q in PROBLEMS.values() if q.quickstart is not None) + ")")
     p.add_argument("--out", default=None, type=Path,
-                   help="output directory (default out/quickstart; out/quickstart-transport1d)")
+                   help="output directory (default out/quickstart; out/quickstart-PROBLEM for another problem)")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="predictor precision (default auto: bf16 where the CPU has AMX-BF16; the README's table is fp32)")
     p.set_defaults(func=run_quickstart)
@@ -62,66 +42,63 @@ def add_parser(sub) -> None:
 def run_quickstart(args) -> int:
     """Each row is an ordinary evaluation (the same results.json as ``pdejepa evaluate``) into
     DIR/<controller>; the quickstart owns DIR and replaces what an earlier run left there."""
-    args.out = args.out or Path("out/quickstart" + ("" if args.problem == "ns2d" else f"-{args.problem}"))
-    if args.problem == "transport1d":
-        if args.checkpoint is not None:
-            raise ValueError("--checkpoint is the cavity's; the transport rows use the committed checkpoints")
-        return run_transport(args, tuple(parse_seeds(args.seeds or "0-49")))
-    args.checkpoint = args.checkpoint or str(DEFAULT_CHECKPOINT)
-    target, seeds = load_target("linear"), tuple(parse_seeds(args.seeds or "0-9"))
+    problem = get_problem(args.problem)
+    spec = problem.quickstart
+    out = Path(args.out or "out/quickstart" + ("" if problem.name == DEFAULT else f"-{problem.name}"))
+    seeds = tuple(parse_seeds(args.seeds or spec.seeds))
+    checkpoint = str(args.checkpoint or CHECKPOINTS / spec.checkpoint)
+    target = problem.make_plant().target(spec.target)
+    points = operating_points(problem)
+    evaluations = [(row, Evaluation(controller=row.controller, target=target, seeds=seeds, problem=problem.name,
+                                    checkpoint=str(CHECKPOINTS / row.checkpoint) if row.checkpoint else checkpoint,
+                                    point=points.get(row.controller), precision=args.precision))
+                   for row in spec.rows]
+    for _, ev in evaluations:  # every row's controller loads before the first row writes anything
+        build_controller(ev.controller, ev.checkpoint, problem=problem, point=ev.point, precision=ev.precision)
     rows = []
-    for name, (label, p_reward, p_ci, p_late) in PAPER_ROWS.items():
-        ev = Evaluation(controller=name, target=target, seeds=seeds, checkpoint=args.checkpoint,
-                        point=OPERATING_POINTS.get(name), precision=args.precision)
-        res = run_evaluation(ev, args.out / name, force=True, label=label)
+    for row, ev in evaluations:
+        res = run_evaluation(ev, out / row.controller, force=True, label=row.label)
         summary = res["summary"]
-        rows.append({"controller": label, "episodes": len(seeds),
-                     "reward": summary["native_reward"]["mean"], "reward_ci95": summary["native_reward"]["ci95"],
-                     "late_field_rmse": summary["late_field_rmse"]["mean"],
-                     "paper_reward": p_reward, "paper_reward_ci95": p_ci, "paper_late_field_rmse": p_late,
-                     "plan_ms_per_episode_step": summary["plan_ms_per_episode_step"], "precision": res["precision"]})
-    print(format_table(rows))
+        rows.append(table_row(spec, row, len(seeds), summary, res["precision"]))
+    print(format_table(spec, rows))
     used = sorted({r["precision"] for r in rows if r["precision"]})
-    print(f"latent planners ran in {', '.join(used)} (--precision {args.precision})")
-    files.write_json(args.out / "table.json", rows)
-    print(f"results and plots: {args.out}/")
+    if used:
+        print(f"latent planners ran in {', '.join(used)} (--precision {args.precision})")
+    if spec.note:
+        print(spec.note)
+    files.write_json(out / "table.json", rows)
+    print(f"results and plots: {out}/")
     return 0
 
 
-def run_transport(args, seeds: tuple[int, ...]) -> int:
-    """The transport PDE's task 1 (stabilise u -> 0 from u0 = c, the Gym's reward) on ``seeds``."""
-    from pdejepa.plan.costs import POINTS
+def table_row(spec, row, episodes: int, summary: dict, precision: str | None) -> dict:
+    """One row of table.json: ours (mean of each column, the reward's CI) and the reference's."""
+    out = {"controller": row.label, "episodes": episodes,
+           "reward": summary["native_reward"]["mean"], "reward_ci95": summary["native_reward"]["ci95"]}
+    reference = list(row.reference)
+    out["reference_reward"] = reference.pop(0) if reference else None
+    if spec.reference_ci:
+        out["reference_reward_ci95"] = reference.pop(0) if reference else None
+    for key, _, _ in spec.columns[1:]:
+        out[key] = summary[key]["mean"]
+        out[f"reference_{key}"] = reference.pop(0) if reference else None
+    out.update(plan_ms_per_episode_step=summary["plan_ms_per_episode_step"], precision=precision)
+    return out
 
-    problem = get_problem("transport1d")
-    target = problem.make_plant().target("zero")
-    rows = []
-    for name, (label, ckpt, published) in TRANSPORT_ROWS.items():
-        ev = Evaluation(controller=name, target=target, seeds=seeds, problem=problem.name,
-                        checkpoint=None if ckpt is None else str(CHECKPOINTS / ckpt),
-                        point=POINTS[problem.name].get(name), precision=args.precision)
-        summary = run_evaluation(ev, args.out / name, force=True, label=label)["summary"]
-        rows.append({"controller": label, "episodes": len(seeds), "reward": summary["native_reward"]["mean"],
-                     "reward_ci95": summary["native_reward"]["ci95"], "final_l2": summary["final_l2"]["mean"],
-                     "published_reward": published, "plan_ms_per_episode_step": summary["plan_ms_per_episode_step"]})
-    head = f"{'controller':30s} {'ep':>3s} {'reward (ours)':>17s} {'Gym notebook':>13s} {'final ||u||':>12s}"
+
+def format_table(spec, rows: list[dict]) -> str:
+    """The printed table: each column, ours beside the reference's."""
+    ref = spec.reference_name
+    head = f"{'controller':30s} {'ep':>3s} {'reward (ours)':>17s} {f'reward ({ref})':>17s}"
+    head += "".join(f" {f'{h} (ours)':>17s} {f'{h} ({ref})':>18s}" for _, h, _ in spec.columns[1:])
     lines = [head, "-" * len(head)]
     for r in rows:
-        pub = "" if r["published_reward"] is None else f"{r['published_reward']:.2f}"
-        lines.append(f"{r['controller']:30s} {r['episodes']:3d} {r['reward']:9.3f} ± {r['reward_ci95']:5.3f} "
-                     f"{pub:>13s} {r['final_l2']:12.4f}")
-    print("\n".join(lines))
-    print("Gym notebook: PDE Control Gym's HyperbolicPDEExample (50 episodes; its PPO and SAC are its own runs)")
-    files.write_json(args.out / "table.json", rows)
-    print(f"results and plots: {args.out}/")
-    return 0
-
-
-def format_table(rows: list[dict]) -> str:
-    head = f"{'controller':28s} {'ep':>3s} {'reward (ours)':>17s} {'reward (paper)':>17s} " \
-           f"{'late RMSE (ours)':>17s} {'late RMSE (paper)':>18s}"
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        lines.append(f"{r['controller']:28s} {r['episodes']:3d} {r['reward']:9.3f} ± {r['reward_ci95']:5.3f} "
-                     f"{r['paper_reward']:9.3f} ± {r['paper_reward_ci95']:5.3f} {r['late_field_rmse']:17.5f} "
-                     f"{r['paper_late_field_rmse']:18.5f}")
+        pub = "" if r["reference_reward"] is None else f"{r['reference_reward']:9.3f}"
+        if pub and r.get("reference_reward_ci95") is not None:
+            pub += f" ± {r['reference_reward_ci95']:5.3f}"
+        line = f"{r['controller']:30s} {r['episodes']:3d} {r['reward']:9.3f} ± {r['reward_ci95']:5.3f} {pub:>17s}"
+        for key, _, fmt in spec.columns[1:]:
+            theirs = r[f"reference_{key}"]
+            line += f" {r[key]:17{fmt}} {'' if theirs is None else format(theirs, fmt):>18s}"
+        lines.append(line)
     return "\n".join(lines)

@@ -66,11 +66,12 @@ def observable_errors(field_probe: LinearProbe, observables: Mapping[str, Observ
 
 
 def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarray, fields: np.ndarray,
-                        actions: np.ndarray, out: Path, frames=(20, 60, 120), horizons=(1, 5)) -> Path:
-    """Speed |U| at native ``frames``: the target's field, the true field of one episode
-    (fields (T+1, ny, nx, 2) under native actions (T,)), and that field read from the
+                        actions: np.ndarray, out: Path, fractions=(0.1, 0.3, 0.6), horizons=(1, 5)) -> Path:
+    """The state's magnitude |U| (the norm over channels) at a few native frames (``fractions``
+    of the episode, late enough for the longest horizon): the target's field, the true field of
+    one episode (fields (T+1, *grid, C) under native actions (T,)), and that field read from the
     predictor's rollout latents h control steps earlier for each h in ``horizons``, with the
-    readout's error at the longest h."""
+    readout's error at the longest h. A 2D grid is drawn as images, a 1D one as profiles."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -81,25 +82,34 @@ def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarr
     stride = model.config.stride
     horizon = field_probe.steps or max(horizons)
     z, y = rollout_latents(model, torch.as_tensor(fields)[None], torch.as_tensor(actions)[None], _identity, horizon)
-    decoded = field_probe(z.float()).reshape(y.shape).numpy()  # (starts, H, ny, nx, 2)
-    speed = lambda f: np.sqrt((np.asarray(f) ** 2).sum(axis=-1))  # noqa: E731
-    cols = 3 + len(horizons)
-    fig, axes = plt.subplots(len(frames), cols, figsize=(2.1 * cols, 2.2 * len(frames)), squeeze=False)
-    vmax = float(speed(fields[list(frames)]).max())
+    decoded = field_probe(z.float()).reshape(y.shape).numpy()  # (starts, H, *grid, C)
+    magnitude = lambda f: np.sqrt((np.asarray(f) ** 2).sum(axis=-1))  # noqa: E731
+    frames = [max(int(round(f * len(fields))), stride * max(horizons)) for f in fractions]
+    image = fields.ndim == 4  # (T+1, ny, nx, C)
+    cols = 3 + len(horizons) if image else 2
+    fig, axes = plt.subplots(len(frames), cols, figsize=(2.1 * cols if image else 4.2 * cols, 2.2 * len(frames)),
+                             squeeze=False)
+    vmax = float(magnitude(fields[frames]).max())
     for row, frame in zip(axes, frames):
         j, truth = frame // stride, fields[frame]  # j: the frame's latent step
-        panels = [(speed(target_fields[frame]), f"target, frame {frame}", "viridis", vmax),
-                  (speed(truth), "true", "viridis", vmax)]
-        for h in horizons:
-            panels.append((speed(decoded[j - h, h - 1]), f"decoded, h = {h}", "viridis", vmax))
+        panels = [(magnitude(target_fields[frame]), f"target, frame {frame}"), (magnitude(truth), "true")]
+        panels += [(magnitude(decoded[j - h, h - 1]), f"decoded, h = {h}") for h in horizons]
         err = decoded[j - horizons[-1], horizons[-1] - 1] - truth
-        panels.append((speed(err), f"|error|, h = {horizons[-1]}\nRMSE {np.sqrt(np.mean(err ** 2)):.4f}", "magma", 0.05))
-        for ax, (img, title, cmap, hi) in zip(row, panels):
-            ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=hi)
-            ax.set_title(title, fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
-    fig.suptitle("field readout of predictor-rollout latents: speed |U| (lid at the top)", fontsize=9)
+        error = (magnitude(err), f"|error|, h = {horizons[-1]}\nRMSE {np.sqrt(np.mean(err ** 2)):.4f}")
+        if image:
+            for ax, (img, title), cmap, hi in zip(row, panels + [error], ["viridis"] * len(panels) + ["magma"],
+                                                  [vmax] * len(panels) + [0.05]):
+                ax.imshow(img, origin="lower", cmap=cmap, vmin=0, vmax=hi)
+                ax.set_title(title, fontsize=8)
+                ax.set_xticks([])
+                ax.set_yticks([])
+        else:
+            for values, title in panels:
+                row[0].plot(values, label=title)
+            row[0].legend(fontsize=6)
+            row[1].plot(error[0], color="C3")
+            row[1].set_title(error[1], fontsize=8)
+    fig.suptitle("field readout of predictor-rollout latents: |U| per grid point", fontsize=9)
     fig.tight_layout()
     path = files.save_figure(fig, Path(out), dpi=110)
     plt.close(fig)

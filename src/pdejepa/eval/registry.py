@@ -1,42 +1,48 @@
-"""Controllers by name: the baselines (no checkpoint needed) and the latent-MPPI operating points."""
+"""Controllers by name: the baselines every problem has, each problem's own (its ``controllers``
+factories: backstepping, true-model MPPI, the optimal schedule), trained RL policies, and the
+latent-MPPI operating points (the problem's ``points``, or ``latent-mppi`` with a cost string)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 from pdejepa.eval.controllers import ConstantController, Controller, ReplayController
 from pdejepa.eval.latent import LatentMPPIController
-from pdejepa.eval.optimal import OptimalConfig, OptimalController
-from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import GENERIC, OPERATING_POINTS, POINTS, OperatingPoint, Readouts, adjust_point
+from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.plan.probe import LinearProbe
+from pdejepa.plan.probe import load_readouts
 from pdejepa.problems import DEFAULT, Problem, get_problem
 
 RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the policy's JSON names
-BASELINES = ("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal") + RL
-CONTROLLERS = BASELINES + tuple(OPERATING_POINTS) + (GENERIC,)
-# Per problem, the controllers evaluation knows (constant-X for any X in the problem's box).
-PROBLEM_CONTROLLERS = {"ns2d": CONTROLLERS,
-                       "transport1d": ("backstepping", "constant-0", "replay", "true-mppi", "optimal") + RL
-                       + tuple(POINTS["transport1d"]) + (GENERIC,)}
-# The operating point whose cost the transport PDE's true-model MPPI optimises by default
-# (the JEPA controller's cost on the exact plant; --cost replaces it).
-EXACT_POINT = {"transport1d": "stabilise-l2"}
-# Its horizon in the plant's 0.1 s control steps (tuned on seeds 100..109 from 8 to 40,
-# docs/transport_control.md; 12 until 2026-12-18): the latent points' horizons count the world
-# model's latent steps, which may span several control steps.
-EXACT_HORIZON = {"transport1d": 18}
 
 
-def exact_point(problem: str, name: str | None = None) -> OperatingPoint:
-    """The operating point ``name`` (default the problem's EXACT_POINT) as true-model MPPI
-    plans it: the same cost, temperature, sigma and samples, over EXACT_HORIZON control steps."""
-    points = POINTS[problem]
-    name = name or EXACT_POINT[problem]
+@dataclass(frozen=True)
+class ControllerRequest:
+    """What a problem's controller factory may read: the solver settings, the operating point
+    (true-model MPPI on a cost string), the planner's seed and the optimiser's iterations."""
+
+    mppi: MPPIConfig
+    point: OperatingPoint | None
+    seed: int
+    optimal_iterations: int
+
+
+def controller_names(problem: str | Problem) -> tuple[str, ...]:
+    """The controllers evaluation knows for ``problem`` (constant-X also for any X in its box)."""
+    problem = get_problem(problem)
+    return problem.baselines + RL + tuple(problem.points) + (GENERIC,)
+
+
+def exact_point(problem: str | Problem, name: str | None = None) -> OperatingPoint:
+    """The operating point ``name`` (default the problem's ``true_model_point``) as true-model MPPI
+    plans it: the same cost, temperature, sigma and samples, over ``true_model_horizon`` native steps."""
+    problem = get_problem(problem)
+    points = operating_points(problem)
+    name = name or problem.true_model_point
     if name not in points:
-        raise ValueError(f"--point {name!r} is not one of {problem}'s operating points: {', '.join(points)}")
-    return adjust_point(points[name], horizon=EXACT_HORIZON[problem])
+        raise ValueError(f"--point {name!r} is not one of {problem.name}'s operating points: {', '.join(points)}")
+    return adjust_point(points[name], horizon=problem.true_model_horizon)
 
 
 def load_model(checkpoint: str | Path):
@@ -50,24 +56,22 @@ def load_model(checkpoint: str | Path):
     return WorldModel.load(ckpt), ckpt
 
 
-def load_readouts(ckpt: Path, model, point: OperatingPoint, variant: str = "clean") -> Readouts:
-    """The readouts ``point``'s cost reads (the field readout, scalar probes), in ``variant``
-    (clean or robust), with a JSON record of each fit."""
-    probes, record, field = {}, {}, None
-    for name in sorted(point.objective.needs("readout")):
-        probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
-        record[name] = {"variant": variant, "corruption": probe.info.corruption, "per_step": probe.info.per_step,
-                        "r2_test": probe.info.r2_test, "ridge": probe.info.ridge}
-        if name == "field":
-            field = probe
-        else:
-            probes[name] = probe
-    shape = tuple(field.info.out_shape) if field is not None else model.config.state_shape
-    return Readouts(field, shape, probes, record)
+def _policy(name: str, checkpoint: str | None, problem: Problem) -> Controller:
+    from pdejepa.eval.rl import PolicyController
+
+    if checkpoint is None:
+        raise ValueError(f"controller {name} needs its trained policy: pass --policy DIR (`pdejepa rl train`)")
+    controller = PolicyController(checkpoint)
+    if name != "rl" and controller.name != name:
+        raise ValueError(f"{checkpoint} holds a {controller.name} policy, not {name}")
+    if controller.problem.name != problem.name:
+        raise ValueError(f"{checkpoint} is a policy of {controller.problem.name}, not of {problem.name} "
+                         f"(pass --problem {controller.problem.name})")
+    return controller
 
 
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "auto",
-                     mppi: MPPIConfig = MPPIConfig(), optimal: OptimalConfig = OptimalConfig(),
+                     mppi: MPPIConfig = MPPIConfig(), optimal_iterations: int | None = None,
                      point: OperatingPoint | None = None, readout: str = "clean",
                      problem: str | Problem = DEFAULT) -> Controller:
     """A controller of ``problem`` by name. ``constant-X`` accepts any X in the problem's action
@@ -81,39 +85,21 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         except ValueError:
             raise ValueError(f"bad constant controller {name!r}; e.g. constant-{problem.a_ref:g}") from None
         return ConstantController(value, problem)
-    known = PROBLEM_CONTROLLERS[problem.name]
+    known = controller_names(problem)
     if name not in known:
         raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(known)} (or constant-X)")
-    if name == "backstepping":
-        from pdejepa.eval.backstepping import BacksteppingController
-
-        return BacksteppingController()
     if name in RL:
-        from pdejepa.eval.rl import PolicyController
-
-        if checkpoint is None:
-            raise ValueError(f"controller {name} needs its trained policy: pass --policy DIR (`pdejepa rl train`)")
-        controller = PolicyController(checkpoint)
-        if name != "rl" and controller.name != name:
-            raise ValueError(f"{checkpoint} holds a {controller.name} policy, not {name}")
-        if controller.problem.name != problem.name:
-            raise ValueError(f"{checkpoint} is a policy of {controller.problem.name}, not of {problem.name} "
-                             f"(pass --problem {controller.problem.name})")
-        return controller
+        return _policy(name, checkpoint, problem)
     if name == "replay":
         return ReplayController(problem)
-    if name == "true-mppi" and problem.name in EXACT_POINT:
-        from pdejepa.eval.exact_mppi import ExactMPPI
-
-        return ExactMPPI(point or exact_point(problem.name), mppi, seed)
-    if name == "true-mppi":
-        return TrueModelMPPI(mppi, seed=seed)
-    if name == "optimal" and problem.name == "transport1d":
-        from pdejepa.eval.transport_optimal import TransportOptimal, TransportOptimalConfig
-
-        return TransportOptimal(TransportOptimalConfig(iterations=optimal.iterations))
-    if name == "optimal":
-        return OptimalController(optimal)
+    own = problem.controllers() if problem.controllers is not None else {}
+    if name in own:
+        if name == "true-mppi" and problem.true_model_point is not None:
+            point = point or exact_point(problem)
+        iterations = problem.optimal_iterations if optimal_iterations is None else optimal_iterations
+        return own[name](ControllerRequest(mppi, point, seed, iterations))
+    if name in problem.baselines:
+        raise ValueError(f"{problem.name} lists the baseline {name!r} but supplies no factory for it")
     if name == GENERIC and point is None:
         raise ValueError(f"controller {GENERIC} needs its cost: pass --cost, e.g. --cost \"field:1 + action:0.05\"")
     if checkpoint is None:
@@ -122,6 +108,6 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if model.config.problem != problem.name:
         raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "
                          f"(pass --problem {model.config.problem})")
-    point = point or POINTS[problem.name][name]
+    point = point or operating_points(problem)[name]
     point.objective.check_problem(problem)  # before its readouts are looked for
     return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)

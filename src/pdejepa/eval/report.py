@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files, metrics
-from pdejepa.envs.targets import Target
+from pdejepa.problems.target import Target
 from pdejepa.eval.runner import Episodes
 from pdejepa.problems import PROBLEMS, Problem
 from pdejepa.stats import t_half_widths
@@ -35,9 +35,8 @@ def _metric_directions(records: list[dict]) -> dict[str, bool | None]:
 
 
 def tracked_key(problem: Problem) -> str:
-    """The per-frame record of the tracked observable: the cavity's ``kinetic_energy`` (as results
-    have always named it), otherwise the observable's name."""
-    return "kinetic_energy" if problem.tracked == "ke" else problem.tracked
+    """The per-frame record of the tracked observable (the problem's ``record_key``)."""
+    return problem.record_key
 
 
 def figures(problem: Problem) -> tuple[str, str]:

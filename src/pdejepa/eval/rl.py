@@ -25,14 +25,12 @@ import torch
 
 from pdejepa import files
 from pdejepa.eval.controllers import Controller
-from pdejepa.problems import get_problem
+from pdejepa.problems import PROBLEMS, get_problem
 
 ALGORITHMS = ("ppo", "sac")
 INITIALS = ("gym-seeded", "zero")
 WEIGHTS, META = "policy.safetensors", "policy.json"
 FORMAT = "pdejepa-rl-policy"
-# per problem: the env id, and the native steps one env step holds its action
-ENVS = {"ns2d": ("pdejepa/NavierStokes2D-v0", 1), "transport1d": ("pdejepa/Transport1D-v0", None)}
 
 
 def stable_baselines3_module():
@@ -55,16 +53,15 @@ def make_env(problem: str, initial: str = "gym-seeded"):
     """The problem's gymnasium env with actions in [-1, 1], starting from ``initial`` states."""
     import gymnasium as gym
 
-    import pdejepa.envs  # noqa: F401  (registers the envs)
-
-    if problem not in ENVS:
-        raise ValueError(f"no RL env for problem {problem!r}; expected one of {tuple(ENVS)}")
+    spec = get_problem(problem).rl
+    if spec is None:
+        raise ValueError(f"no RL env for problem {problem!r}")
     if initial not in INITIALS:
         raise ValueError(f"unknown initial-state protocol {initial!r}; expected one of {INITIALS}")
-    if initial == "zero" and problem != "ns2d":
-        raise ValueError("the zero initial state is the cavity's protocol; the transport PDE starts from u0 = c")
-    env = gym.make(ENVS[problem][0])
-    if problem == "ns2d":
+    if initial not in spec.initials:
+        raise ValueError(f"{problem}'s RL episodes start from {' or '.join(spec.initials)} states, not {initial}")
+    env = gym.make(spec.env_id)
+    if spec.rescale:
         env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
     if initial == "zero":
         class ZeroStart(gym.Wrapper):
@@ -104,7 +101,7 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
         stable_baselines3 = stable_baselines3_module()
 
         files.write_json(out / META, {"format": FORMAT, "algorithm": name, "problem": problem, "initial": initial,
-                                      "env": ENVS[problem][0], "timesteps": int(timesteps),
+                                      "env": get_problem(problem).rl.env_id, "timesteps": int(timesteps),
                                       "seed": seed, "train_seconds": seconds, "torch_threads": torch.get_num_threads(),
                                       "stable_baselines3": stable_baselines3.__version__,
                                       "weights_sha256": files.sha256_file(out / WEIGHTS)})
@@ -124,8 +121,12 @@ def load_policy(path: str | Path):
         raise ValueError(f"{path / WEIGHTS} does not match the hash in {META}: the policy is corrupt")
     from safetensors.torch import load_file
 
-    # policies written before the cavity had RL baselines are the transport's, from seeded states
-    meta = {"problem": "transport1d", "initial": "gym-seeded", **meta}
+    if "problem" not in meta:  # an older policy names only its env
+        owners = [p.name for p in PROBLEMS.values() if p.rl is not None and p.rl.env_id == meta.get("env")]
+        if len(owners) != 1:
+            raise ValueError(f"{meta_path} names no problem and no known env ({meta.get('env')!r})")
+        meta = {**meta, "problem": owners[0]}
+    meta = {"initial": "gym-seeded", **meta}
     policy = _make(meta["algorithm"], int(meta.get("seed", 0)), meta["problem"], meta["initial"]).policy
     policy.load_state_dict(load_file(path / WEIGHTS))
     policy.set_training_mode(False)
@@ -140,7 +141,7 @@ class PolicyController(Controller):
         self.policy, self.meta = load_policy(path)
         self.name = self.meta["algorithm"]
         self.problem = get_problem(self.meta["problem"])
-        self.stride = ENVS[self.problem.name][1] or self.problem.hold
+        self.stride = self.problem.rl.env_step_hold or self.problem.hold
 
     def act(self, measurement, t, mask=None):
         obs = np.asarray(measurement, dtype=np.float32)

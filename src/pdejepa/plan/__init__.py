@@ -4,12 +4,13 @@ Tensors in, actions out: nothing here imports the simulator (``pdejepa.envs``), 
 can only know the world through the model it is handed.
 """
 
-from pdejepa.plan.costs import OPERATING_POINTS, TERMS, Goal, Objective, OperatingPoint, Readouts, parse_cost
+from pdejepa.plan.costs import TERMS, Goal, Objective, OperatingPoint, Readouts, operating_points, parse_cost
 from pdejepa.plan.mppi import MPPIConfig, MPPIResult, initial_plan, shift, solve, weights
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
 __all__ = [
-    "OBSERVABLES", "OPERATING_POINTS", "TERMS", "Goal", "LinearProbe", "MPPIConfig", "MPPIResult", "Objective",
-    "OperatingPoint", "ProbeInfo", "Readouts", "initial_plan", "parse_cost", "shift", "solve", "weights",
+    "OBSERVABLES", "TERMS", "Goal", "LinearProbe", "MPPIConfig", "MPPIResult", "Objective",
+    "OperatingPoint", "ProbeInfo", "Readouts", "initial_plan", "operating_points", "parse_cost", "shift", "solve",
+    "weights",
 ]

@@ -19,8 +19,9 @@ summed over the scored steps and weighted):
 * ``action``: (a_h - a_ref)^2, a_ref the problem's (the cavity's 2, the Gym's);
 * ``effort``: |a_h - a_ref| (the transport reward's control cost is the sum of |U|);
 * ``smooth``: (a_h - a_{h-1})^2, a_0 the action executed last (none before the first);
-* ``reward`` (the cavity's): minus the Gym's reward of the held native steps on decoded fields,
-  stride * (||U_hat_h - U*_h||^2 / (2 ny nx) + (lambda_a / 2) (a_h - a_ref)^2).
+* ``reward`` (a problem whose reward is quadratic, the cavity's): minus the Gym's reward of the
+  held native steps on decoded fields, stride * (||U_hat_h - U*_h||^2 / (2 ny nx) + (lambda_a / 2)
+  (a_h - a_ref)^2), lambda_a the problem's ``reward_action_weight``.
 
 A cost is a callable ``(predictions (B, N, H, D), actions (B, N, H)) -> (B, N)``, lower is
 better, bound to one control step's :class:`Goal` and the readouts it needs. The planner and
@@ -40,10 +41,9 @@ from typing import Callable, Mapping
 import numpy as np
 import torch
 
-from pdejepa.metrics import LAMBDA_A
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
-from pdejepa.problems import PROBLEMS, Problem
+from pdejepa.problems import PROBLEMS, Problem, get_problem
 
 Readout = Callable[[torch.Tensor], torch.Tensor]  # latents (..., H, D) -> (..., H[, M])
 
@@ -77,9 +77,9 @@ class Scored:
     (otherwise it comes from the readout's quadratic form, without decoding)."""
 
     def __init__(self, latents: torch.Tensor, actions: torch.Tensor, goal: Goal, readouts: Readouts,
-                 stride: int, decode: bool, a_ref: float) -> None:
+                 stride: int, decode: bool, problem: Problem) -> None:
         self.latents, self.actions, self.goal, self.readouts, self.stride = latents, actions, goal, readouts, stride
-        self.decode, self.a_ref = decode, a_ref
+        self.decode, self.a_ref, self.reward_action_weight = decode, problem.a_ref, problem.reward_action_weight
 
     @functools.cached_property
     def fields(self) -> torch.Tensor:
@@ -112,6 +112,9 @@ class Term:
     readout: str | None = None
     problems: tuple[str, ...] | None = None
     decodes = False
+
+    def applies_to(self, problem: Problem) -> bool:
+        return self.problems is None or problem.name in self.problems
 
     def per_step(self, s: Scored) -> torch.Tensor:
         raise NotImplementedError
@@ -189,10 +192,17 @@ class SmoothTerm(Term):
 
 
 class RewardTerm(Term):
-    goal, readout, problems = "field", "field", ("ns2d",)  # the cavity's Gym reward
+    goal, readout = "field", "field"
+
+    @property
+    def problems(self) -> tuple[str, ...]:
+        return tuple(p.name for p in PROBLEMS.values() if p.reward_action_weight is not None)
+
+    def applies_to(self, problem: Problem) -> bool:
+        return problem.reward_action_weight is not None
 
     def per_step(self, s):
-        return s.stride * (s.field_error() / 2 + LAMBDA_A / 2 * (s.actions - s.a_ref).square())
+        return s.stride * (s.field_error() / 2 + s.reward_action_weight / 2 * (s.actions - s.a_ref).square())
 
 
 TERMS: dict[str, Callable[[], Term]] = {
@@ -288,9 +298,9 @@ class Objective:
     def check_problem(self, problem: Problem) -> None:
         """A ValueError naming the first term that means nothing for ``problem``."""
         for wt in self.terms:
-            allowed = wt.term.problems
-            if allowed is not None and problem.name not in allowed:
-                raise ValueError(f"the cost term {wt.name!r} of {self.spec!r} is {', '.join(allowed)}'s, not "
+            term = wt.term
+            if not term.applies_to(problem):
+                raise ValueError(f"the cost term {wt.name!r} of {self.spec!r} is {', '.join(term.problems)}'s, not "
                                  f"{problem.name}'s (its observables: {', '.join(sorted(problem.observables))})")
 
     def check_horizon(self, horizon: int) -> None:
@@ -299,14 +309,14 @@ class Objective:
                 step_mask(wt.steps, horizon, torch.zeros(()))
 
     def bind(self, goal: Goal, readouts: Readouts, stride: int,
-             a_ref: float) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-        """The cost of one control step: ``goal``, read through ``readouts``, one rollout step
-        being ``stride`` native steps; ``a_ref`` the problem's reference action."""
+             problem: Problem) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """The cost of one control step of ``problem``: ``goal``, read through ``readouts``, one
+        rollout step being ``stride`` native steps (the action terms centre on its a_ref)."""
         terms = [(wt, wt.term) for wt in self.terms]
         decode = any(term.decodes for _, term in terms)
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-            s = Scored(predictions, actions, goal, readouts, stride, decode, a_ref)
+            s = Scored(predictions, actions, goal, readouts, stride, decode, problem)
             total = None
             for wt, term in terms:
                 per_step = term.per_step(s)
@@ -435,44 +445,14 @@ def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: fl
     return dataclasses.replace(point, **given)
 
 
-# The paper's operating points ("Latent MPPI", "Fixed kinetic-energy regulation") as cost
-# strings, and ours on decoded fields. The two regulation weights are not given in the paper;
-# chosen so that the cost spread is O(lambda_T) and documented in docs/planning.md.
-OPERATING_POINTS: dict[str, OperatingPoint] = {
-    "latent-tracking": OperatingPoint("latent:1"),
-    "latent-reward": OperatingPoint("latent:0.05 + action:0.05"),
-    "ke-reward": OperatingPoint("ke:1 + action:0.05"),
-    "ke-tracking": OperatingPoint("ke:100 + action:0.05"),
-    "ke-aperiodic": OperatingPoint("ke:1", temperature=0.004),
-    "ke-regulate": OperatingPoint("ke:100", fixed=True, setpoint=0.232),
-    "latent-regulate": OperatingPoint("latent:1@5 + action:0.01", fixed=True),
-    "field-tracking": OperatingPoint("field:32", sigma=0.2),  # screened on seeds 100+, K < 100 (README)
-    "field-reward": OperatingPoint("reward"),
-    "field-regulate": OperatingPoint("field:16@5 + smooth:0.05", fixed=True),
-}
-# The transport PDE's points (issue 12; weights tuned on seeds 100+, docs/transport_control.md):
-# the Gym's stabilisation u -> 0 through the encoded zero state or the L2-norm probe, with the
-# reward's own control cost (the sum of |U|), and regulation of the spatial mean to a setpoint.
-# 256 candidates, half the paper's: true-model MPPI on seeds 100..109 (at 12 control steps) scores
-# 217.8 with them against 217.5 with 512 (128: 215.4), and the JEPA planner 81.0 with 1,024 against 76.3.
-# Horizons count the world model's latent steps (2 control steps each): 5 = 1 s, the delay;
-# chosen from 3, 5, 6, 8 on seeds 100+ (true-model MPPI plans its own 18 control steps:
-# eval/registry.EXACT_HORIZON).
-H_TRANSPORT = 5
-TRANSPORT_POINTS: dict[str, OperatingPoint] = {
-    "stabilise-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, fixed=True, sigma=1.0, horizon=H_TRANSPORT,
-                                       samples=256),
-    "stabilise-l2": OperatingPoint("l2:0.1 + effort:1", temperature=3.0, fixed=True, setpoint=0.0, sigma=1.0,
-                                   horizon=H_TRANSPORT, samples=256),
-    # the decoded profile's squared error to zero: field:10 is l2:0.1 on exact states (sum u^2 / nx),
-    # and a linear readout of u is exact at u = 0, where a linear probe of the norm |u| is not
-    "stabilise-field": OperatingPoint("field:10 + effort:1", temperature=3.0, fixed=True, sigma=1.0, horizon=H_TRANSPORT,
-                                      samples=256),
-    "mean-regulate": OperatingPoint("mean:1 + smooth:0.01", temperature=1.0, fixed=True, setpoint=2.0, sigma=1.0,
-                                    horizon=H_TRANSPORT, samples=256),
-    # task 2b, a moving profile (track:K): the encoded target frames, or the decoded profile's error
-    "track-latent": OperatingPoint("latent:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=H_TRANSPORT, samples=256),
-    "track-field": OperatingPoint("field:1 + effort:0.05", temperature=1.0, sigma=1.0, horizon=H_TRANSPORT, samples=256),
-}
-POINTS = {"ns2d": OPERATING_POINTS, "transport1d": TRANSPORT_POINTS}  # per problem
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)
+
+
+def operating_points(problem: str | Problem) -> dict[str, OperatingPoint]:
+    """``problem``'s named operating points (its ``points`` settings), checked."""
+    return dict(_points(get_problem(problem).name))
+
+
+@functools.lru_cache(maxsize=None)
+def _points(name: str) -> tuple[tuple[str, OperatingPoint], ...]:
+    return tuple((k, OperatingPoint(**spec)) for k, spec in get_problem(name).points.items())

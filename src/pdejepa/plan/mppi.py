@@ -15,9 +15,7 @@ from typing import Callable
 
 import torch
 
-from pdejepa.problems import DEFAULT, Problem, get_problem
-
-_BOX = get_problem(DEFAULT)
+from pdejepa.problems import Problem
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)
@@ -33,9 +31,9 @@ class MPPIConfig:
     sigma: float = 0.6
     horizon: int = 5  # H, in control steps
     temperature: float = 0.1  # lambda_T
-    a_min: float = _BOX.action_low  # the action box and the nominal plan's start (a_ref) are the
-    a_max: float = _BOX.action_high  # problem's: see :meth:`within`; these defaults are the
-    a_init: float = _BOX.a_ref  # default problem's
+    a_min: float = -1.0  # the action box and the nominal plan's start: a controller plans in its
+    a_max: float = 1.0  # problem's box from its a_ref (:meth:`within`); these defaults are a unit box
+    a_init: float = 0.0
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init)):

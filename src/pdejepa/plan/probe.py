@@ -269,3 +269,22 @@ def probe_path(directory: str | Path, observable: str, variant: str = "clean") -
     if variant not in VARIANTS:
         raise ValueError(f"readout variant must be one of {VARIANTS}, got {variant!r}")
     return Path(directory) / (f"probe-{observable}" + ("" if variant == "clean" else f"-{variant}"))
+
+
+def load_readouts(ckpt: Path, model, point, variant: str = "clean"):
+    """The :class:`~pdejepa.plan.costs.Readouts` that operating point ``point``'s cost reads (the
+    field readout, scalar probes) of checkpoint ``ckpt``, in ``variant`` (clean or robust), with a
+    JSON record of each fit."""
+    from pdejepa.plan.costs import Readouts
+
+    probes, record, field_probe = {}, {}, None
+    for name in sorted(point.objective.needs("readout")):
+        probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
+        record[name] = {"variant": variant, "corruption": probe.info.corruption, "per_step": probe.info.per_step,
+                        "r2_test": probe.info.r2_test, "ridge": probe.info.ridge}
+        if name == "field":
+            field_probe = probe
+        else:
+            probes[name] = probe
+    shape = tuple(field_probe.info.out_shape) if field_probe is not None else model.config.state_shape
+    return Readouts(field_probe, shape, probes, record)

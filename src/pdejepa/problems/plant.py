@@ -10,7 +10,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from pdejepa.problems import Problem
+from pdejepa.problems.problem import Problem
 
 
 class Plant(ABC):
@@ -37,7 +37,7 @@ class Plant(ABC):
 
     @abstractmethod
     def target(self, spec: str):
-        """A :class:`pdejepa.envs.targets.Target` by name (or file) of this problem's goals."""
+        """A :class:`pdejepa.problems.ns2d.targets.Target` by name (or file) of this problem's goals."""
 
     @abstractmethod
     def native_returns(self, frames: np.ndarray, target, actions: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from pdejepa import files
+from pdejepa.problems import DEFAULT
 from pdejepa.eval.quickstart import CHECKPOINTS, DEFAULT_CHECKPOINT
 from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
@@ -90,7 +91,7 @@ def train_policies(out: Path, steps: dict[str, int]) -> Path:
                 if (d / META).is_file():
                     for f in d.iterdir():
                         f.unlink()
-                train_policy(algo, n, 0, d, problem="ns2d", initial=initial)
+                train_policy(algo, n, 0, d, problem=DEFAULT, initial=initial)
     return out
 
 

@@ -6,13 +6,13 @@ import numpy as np
 
 from pdejepa.eval.controllers import RecordedController
 from pdejepa.eval.runner import Episodes, run_episodes
-from pdejepa.problems import get_problem
+from pdejepa.problems import DEFAULT, get_problem
 
 
 def resimulate(results: dict, seeds=None) -> Episodes:
     """The true frames and returns of ``results``' episodes (or those of ``seeds``), from the
     same initial states (the Gym's seeded ones or the zero state) under the recorded actions."""
-    problem = get_problem(results.get("problem", "ns2d"))
+    problem = get_problem(results.get("problem", DEFAULT))
     plant = problem.make_plant()
     target = plant.target(results["target"])
     by_seed = {e["seed"]: e for e in results["episodes"]}

@@ -84,7 +84,7 @@ def add_parser(sub) -> None:
         "Multi-GPU/CPU: torchrun --nproc_per_node=N -m pdejepa.train --preset paper.")
     p.add_argument("--problem", choices=sorted(PROBLEMS), default=None,
                    help="the PDE: the model's input shape, patch, stride and action scaling (default: the preset's, "
-                   f"{DEFAULT} but for transport-cpu)")
+                   f"{DEFAULT} but for a problem's own preset)")
     p.add_argument("--preset", choices=sorted(TRAIN_PRESETS), default="cpu")
     p.add_argument("--out", default=None, help="run directory (default runs/<preset>, runs/<problem>-<preset>)")
     p.add_argument("--data", default=None, help="HDF5 corpus (default data/<data_preset>.h5, data/<problem>-"

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from pdejepa import typed_config
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig, problem_fields
+from pdejepa.problems import PROBLEMS
 from pdejepa.train.masks import MaskConfig
 
 
@@ -84,19 +85,27 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         model=MODEL_PRESETS["cpu"], data_preset="paper", steps=5_600,
         continuation_steps=1_400, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
         w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
-    # The transport PDE's CPU preset: the cpu model on 20 tokens of 5 nodes (symlog inputs and
-    # latent stride 2, the problem's), windows long enough for the 10-step boundary-to-x=0 delay
-    # (horizon 8 latent steps = 16 control steps), the transport paper corpus; 5,000 steps
-    # (~21 min on 2 cores).
-    "transport-cpu": TrainConfig(
-        model=dataclasses.replace(MODEL_PRESETS["cpu"], **problem_fields("transport1d")), data_preset="paper",
-        steps=4_000, continuation_steps=1_000, batch_size=48, horizon=8, warmup_steps=500, grad_clip=1.0,
-        w_var=25.0, w_cov=25.0, log_every=50, val_every=500, val_windows=256, ckpt_every=1_000),
     "tiny": TrainConfig(
         model=MODEL_PRESETS["tiny"], data_preset="tiny", steps=12, continuation_steps=4,
         batch_size=8, horizon=3, warmup_steps=4, log_every=4, val_every=8, val_windows=16,
         ckpt_every=8, keep_periodic=2),
 }
+
+
+def _problem_presets() -> dict[str, TrainConfig]:
+    """Each problem's own presets (its ``train_presets``): a generic preset with the problem's
+    model fields and the overrides it names."""
+    out = {}
+    for problem in PROBLEMS.values():
+        for name, spec in problem.train_presets.items():
+            spec = dict(spec)
+            base = TRAIN_PRESETS[spec.pop("base")]
+            out[name] = dataclasses.replace(base, model=dataclasses.replace(base.model, **problem_fields(problem)),
+                                            **spec)
+    return out
+
+
+TRAIN_PRESETS.update(_problem_presets())
 
 
 def train_preset(name: str, problem: str | None = None) -> TrainConfig:

@@ -1,0 +1,163 @@
+"""What a PDE problem is: the interface every stage reads instead of constants of its own.
+
+A :class:`Problem` is data: the shape of one state, its native step, how long an action is
+held, the action box and reference action, the world model's input scale and patch, its
+observables, its corpus's action families and its plant. Everything else in the pipeline takes
+a problem by name (``--problem ns2d``, the default, or ``--problem transport1d``) and reads
+these fields instead of constants of its own.
+
+The plant (:class:`pdejepa.problems.plant.Plant`: the exact batched simulator, the
+benchmark's seeded initial states, its targets and native reward) is named by module path and
+imported only by those who run the simulator: evaluation, data generation and ``simulate``.
+The world model and the planner import this package, never a plant, so they cannot peek at
+the true state. Adding a problem: docs/problems.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Callable, Mapping
+
+import numpy as np
+
+Observable = Callable[[object], object]  # frames (..., *state_shape) -> (...), NumPy or torch
+
+
+@dataclass(frozen=True)
+class QuickstartRow:
+    """One row of a problem's quickstart table: an ordinary evaluation of ``controller``."""
+
+    controller: str
+    label: str
+    checkpoint: str | None = None  # a committed checkpoint's folder (None: the quickstart's --checkpoint)
+    reference: tuple[float | None, ...] = ()  # the published values beside ours, one per table column
+
+
+@dataclass(frozen=True)
+class Quickstart:
+    """A problem's main job: ``rows`` on ``target`` over ``seeds``, ours beside ``reference_name``'s
+    published values. ``columns`` are (summary key, heading, number format); the first is the
+    reward, shown with its 95% CI (and so is the reference's when ``reference_ci`` says it has one)."""
+
+    seeds: str
+    target: str
+    checkpoint: str  # the committed checkpoint the rows plan with unless a row names its own
+    rows: tuple[QuickstartRow, ...]
+    columns: tuple[tuple[str, str, str], ...] = (("native_reward", "reward", ".3f"),)
+    reference_name: str = "published"
+    reference_ci: bool = False  # the reference's first value is followed by its 95% CI in ``reference``
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class RLEnv:
+    """How the Gym's RL agents meet a problem: its gymnasium id, the native steps one env step
+    holds (None: the problem's hold), whether its raw box is rescaled to [-1, 1], the initial-state
+    protocols it has, and the Gym examples' training budget."""
+
+    env_id: str
+    entry_point: str  # ``module:Class`` (registered with gymnasium on ``import pdejepa``)
+    timesteps: int
+    env_step_hold: int | None = None
+    rescale: bool = False
+    initials: tuple[str, ...] = ("gym-seeded",)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything the pipeline needs to know of a PDE control problem, but its simulator."""
+
+    name: str
+    summary: str
+    state_shape: tuple[int, ...]  # one frame: spatial axes then channels (channels last)
+    channels: tuple[str, ...]
+    dt: float  # seconds per native step (the step the corpus stores and the runner simulates)
+    n_steps: int  # native steps per episode (n_steps + 1 frames)
+    hold: int  # native steps each controller action is held (corpus and closed loop)
+    stride: int  # native steps per latent step of the world model (its default)
+    action_low: float
+    action_high: float
+    a_ref: float  # the reference action: plan start, history padding, the action cost's centre
+    field_scale: float  # states are divided by this before encoding (a typical magnitude)
+    patch: int  # encoder patch side along every spatial axis (must tile the grid)
+    targets: tuple[str, ...]  # its named goals (the plant makes them); the first is the default ``--target``
+    regulation_target: str  # the default goal of a regulation (a fixed goal), e.g. the cavity's constant:2.5
+    plant: Callable[[], ModuleType]  # imports the plant's module (``make_plant() -> Plant``, ``SimulatorConfig``):
+    # called only where the simulator runs
+    families: tuple[str, ...]  # the corpus's action families (drawn by the plant)
+    init_kinds: tuple[str, ...]  # the corpus's kinds of initial state (drawn by the plant)
+    observables: Mapping[str, Observable] = field(default_factory=dict)  # what probes read, costs track
+    tracked: str = ""  # the observable results follow frame by frame (their figure, late RMSE, regulation)
+    tracked_label: str = ""  # its name in figures
+    action_label: str = "action"  # the action's name in figures
+    skip_frames: int = 0  # frames the tracked-observable figure leaves out (an off-scale transient)
+    corpus: Mapping[str, Mapping] = field(default_factory=dict)  # data preset -> its DataConfig settings
+    field_transform: str = "linear"  # then "symlog": sign(x) log(1 + |x|), for states spanning decades
+    tracked_key: str = ""  # the per-frame record of ``tracked`` in results.json (default: its name)
+    # --- what the generic stages do with it (its policy, kept here rather than in their code)
+    points: Mapping[str, Mapping] = field(default_factory=dict)  # operating point -> OperatingPoint settings
+    baselines: tuple[str, ...] = ()  # its baseline controllers, as evaluation lists them (constant-X: any X)
+    controllers: Callable[[], Mapping[str, Callable]] | None = None  # imports its own controllers' factories
+    true_model_point: str | None = None  # the point whose cost true-model MPPI plans with (None: the reward)
+    true_model_horizon: int | None = None  # that planner's horizon in native steps
+    optimal_iterations: int = 100  # the optimal schedule's optimiser steps
+    reward_action_weight: float | None = None  # lambda of a quadratic reward -|U-U*|^2/2 - lambda/2 (a-a_ref)^2
+    rl: RLEnv | None = None
+    train_presets: Mapping[str, Mapping] = field(default_factory=dict)
+    schedule_audit: Callable[[], ModuleType] | None = None  # imports ``data audit``'s module (named schedules)
+    reproduce: Callable[[], Mapping[str, tuple]] | None = None  # imports its ``pdejepa reproduce`` sections  # name -> {"base": a generic preset, overrides}
+    quickstart: Quickstart | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.channels) != self.state_shape[-1] or len(self.state_shape) not in (2, 3):
+            raise ValueError(f"problem {self.name}: a state is (n, C) or (ny, nx, C) with C = len(channels), "
+                             f"got {self.state_shape} for channels {self.channels}")
+        if not self.action_low <= self.a_ref <= self.action_high:
+            raise ValueError(f"problem {self.name}: a_ref {self.a_ref} outside [{self.action_low}, {self.action_high}]")
+        if any(n % self.patch for n in self.grid):
+            raise ValueError(f"problem {self.name}: patch {self.patch} does not tile the grid {self.grid}")
+        if self.tracked not in self.observables:
+            raise ValueError(f"problem {self.name}: the tracked observable {self.tracked!r} is not one of its observables")
+        if self.true_model_point is not None and self.true_model_point not in self.points:
+            raise ValueError(f"problem {self.name}: true_model_point {self.true_model_point!r} is not one of its points")
+
+    @property
+    def record_key(self) -> str:
+        """The name results.json gives the tracked observable's per-frame record."""
+        return self.tracked_key or self.tracked
+
+    @property
+    def default_target(self) -> str:
+        return self.targets[0]
+
+    @property
+    def grid(self) -> tuple[int, ...]:
+        """The spatial axes of a state."""
+        return self.state_shape[:-1]
+
+    @property
+    def action_half_range(self) -> float:
+        return (self.action_high - self.action_low) / 2
+
+    @property
+    def action_center(self) -> float:
+        return (self.action_high + self.action_low) / 2
+
+    def check_actions(self, actions, what: str = "actions") -> np.ndarray:
+        """``actions`` as a float64 array, or a ValueError when one is not finite or leaves the box."""
+        a = np.asarray(actions, dtype=np.float64)
+        if not np.isfinite(a).all() or (a.size and (a.min() < self.action_low or a.max() > self.action_high)):
+            raise ValueError(f"{what} must be finite and in [{self.action_low:g}, {self.action_high:g}] "
+                             f"for {self.name}, got {a!r}")
+        return a
+
+    def observable(self, name: str) -> Observable:
+        try:
+            return self.observables[name]
+        except KeyError:
+            raise ValueError(f"unknown observable {name!r} of {self.name}; known: {sorted(self.observables)}") from None
+
+    def make_plant(self):
+        """The simulator side (imports the simulator: evaluation, data and ``simulate`` only)."""
+        return self.plant().make_plant()

@@ -1,0 +1,90 @@
+"""The transport PDE's plant: the exact affine step map, the Gym's seeded u0 = c, the
+stabilisation goal u = 0, the moving profiles track:K and the Gym's TunedReward1D."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import torch
+
+from pdejepa.problems.transport1d import solver as tp
+from pdejepa.problems.target import Target
+from pdejepa.problems.transport1d.targets import track_index, tracking_target
+from pdejepa.problems.plant import Plant
+from pdejepa.problems.transport1d import TRANSPORT1D
+
+SimulatorConfig = tp.TransportConfig
+
+
+class TransportPlant(Plant):
+    problem = TRANSPORT1D
+    # The Gym's HyperbolicPDEExample notebook, 50 episodes (its PPO and SAC policies are trained
+    # there, ours by `pdejepa rl train`): mean episode reward.
+    published_returns = {"backstepping": 243.06, "ppo": 189.98, "sac": 179.90}
+    published_source = "PDE Control Gym, HyperbolicPDEExample.ipynb (50 episodes; gym_version 2025-01)"
+
+    def __init__(self, config: tp.TransportConfig = tp.DEFAULT_CONFIG) -> None:
+        if (config.nx, 1) != TRANSPORT1D.state_shape or config.n_steps != TRANSPORT1D.n_steps:
+            raise ValueError(f"the transport problem is {TRANSPORT1D.state_shape} over {TRANSPORT1D.n_steps} steps; "
+                             f"{config} gives ({config.nx}, 1) over {config.n_steps}")
+        self.config = config
+        self.sim = tp.solver(config)
+
+    def start(self, seeds, frames=None) -> np.ndarray:
+        """u0 = c with c drawn as the Gym's example draws it after np.random.seed(s), or ``frames``."""
+        if frames is None:
+            return tp.gym_initial_states(seeds, self.config)
+        return np.array(frames, dtype=np.float64)[..., 0]
+
+    def step(self, state, actions, k):
+        return self.sim.step(state, actions, k)
+
+    def frames(self, state) -> np.ndarray:
+        return np.asarray(state)[..., None]
+
+    def check_frames(self, frames, first_step):
+        norms = np.linalg.norm(frames.reshape(frames.shape[0], frames.shape[1], -1), axis=-1)
+        bad = ~(norms < self.config.max_state_value)
+        if bad.any():
+            step = first_step + int(np.argmax(bad.any(axis=0)))
+            raise ValueError(f"the transport state's norm reached {self.config.max_state_value:g} after step {step}, "
+                             "where the Gym truncates the episode")
+
+    def target(self, spec: str) -> Target:
+        k = track_index(spec)
+        if k is not None:
+            return tracking_target(k, self.config)
+        if spec not in TRANSPORT1D.targets:
+            raise ValueError(f"the transport problem's goal is one of {TRANSPORT1D.targets} or a moving profile "
+                             f"track:K (K an integer), got {spec!r}")
+        n = TRANSPORT1D.n_steps
+        fields, actions = np.zeros((n + 1,) + TRANSPORT1D.state_shape), np.zeros(n)
+        fields.setflags(write=False)
+        actions.setflags(write=False)
+        return Target(spec, actions, fields)
+
+    def numerics(self):
+        """The affine step maps' SHA-256 (matrix powers: their last bits depend on the BLAS) and versions."""
+        h = hashlib.sha256()
+        for m in tp.step_maps(self.config):
+            h.update(np.ascontiguousarray(m).tobytes())
+        return {"step_maps_sha256": h.hexdigest(), "numpy": np.__version__, "torch": torch.__version__}
+
+    def draw_chunk(self, cfg, chunk, lay):
+        from pdejepa.problems.transport1d import corpus as transport_corpus
+
+        return transport_corpus.draw_chunk(cfg, chunk, lay, self.config)
+
+    def simulate_chunk(self, plan):
+        from pdejepa.problems.transport1d import corpus as transport_corpus
+
+        return transport_corpus.simulate_chunk(plan, self.config)
+
+    def native_returns(self, frames, target, actions):
+        return tp.step_rewards(frames[..., 0], self.sim.prepare(frames[:, 0, :, 0], actions)[1], self.config)[0].sum(axis=-1)
+
+
+def make_plant() -> TransportPlant:
+    return TransportPlant()
+
