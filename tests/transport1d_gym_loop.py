@@ -8,7 +8,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from pdejepa.problems.transport1d.solver import DEFAULT_CONFIG, TransportConfig, gym_beta, normalize_action
+from pdejepa.problems.transport1d.solver import DEFAULT_CONFIG, TransportConfig, gym_beta, normalize_action, tuned_reward
 
 
 def backstepping_control_reference(kernel: np.ndarray, u: np.ndarray) -> float:
@@ -30,15 +30,6 @@ class ReferenceEpisode(NamedTuple):
     terminated: bool
     truncated: bool
     time_index: int
-
-
-def tuned_reward(u, t, terminate, truncate, cfg: TransportConfig) -> float:
-    """TunedReward1D(int(round(T/dt)), -1e3, 3e2).reward(u, t, terminate, truncate) as coded."""
-    if terminate and np.linalg.norm(u[t]) < cfg.terminal_norm_limit:
-        return float(cfg.terminate_reward - np.sum(abs(u[:, -1])) / 1000 - np.linalg.norm(u[t]))
-    if truncate:
-        return float(cfg.truncate_penalty * (cfg.reward_nt - t))
-    return float(np.linalg.norm(u[t - cfg.reward_window]) - np.linalg.norm(u[t]))
 
 
 def gym_reference_episode(

@@ -207,6 +207,19 @@ def backstepping_gain(cfg: TransportConfig = DEFAULT_CONFIG) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
+# The Gym's reward, as coded
+
+
+def tuned_reward(u, t, terminate, truncate, cfg: TransportConfig) -> float:
+    """TunedReward1D(int(round(T/dt)), -1e3, 3e2).reward(u, t, terminate, truncate) as coded."""
+    if terminate and np.linalg.norm(u[t]) < cfg.terminal_norm_limit:
+        return float(cfg.terminate_reward - np.sum(abs(u[:, -1])) / 1000 - np.linalg.norm(u[t]))
+    if truncate:
+        return float(cfg.truncate_penalty * (cfg.reward_nt - t))
+    return float(np.linalg.norm(u[t - cfg.reward_window]) - np.linalg.norm(u[t]))
+
+
+# --------------------------------------------------------------------------------------------
 # The exact affine step map and the batched simulator
 
 
