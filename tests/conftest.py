@@ -1,5 +1,7 @@
 """Fixtures shared by the test modules (never imported from one test module into another)."""
 
+import shutil
+
 import pytest
 import torch
 
@@ -24,14 +26,30 @@ def tiny_corpus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def tiny_checkpoint(tiny_corpus, tmp_path_factory):
-    """A tiny world model trained 2 steps (its run's best checkpoint) with a KE probe, made
-    through the real command line."""
+def _tiny_run(tiny_corpus, tmp_path_factory):
+    """The shared tiny run: its best checkpoint with a KE probe, and a copy of that checkpoint
+    taken before the probe was fitted."""
     from pdejepa.cli import main
 
     run = tmp_path_factory.mktemp("tiny-run") / "run"
     assert main(["train", "--preset", "tiny", "--data", str(tiny_corpus), "--out", str(run), "--no-progress",
                  "--threads", "1", "--set", "steps=2", "continuation_steps=0", "warmup_steps=1", "log_every=1",
                  "val_every=2"]) == 0
+    unprobed = tmp_path_factory.mktemp("tiny-unprobed") / "best"
+    shutil.copytree(run / "best", unprobed)
     assert main(["probe", "fit", "--checkpoint", str(run / "best"), "--data", str(tiny_corpus)]) == 0
-    return run / "best"
+    return run / "best", unprobed
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(_tiny_run):
+    """A tiny world model trained 2 steps (its run's best checkpoint) with a KE probe, made
+    through the real command line."""
+    return _tiny_run[0]
+
+
+@pytest.fixture(scope="session")
+def tiny_unprobed_checkpoint(_tiny_run):
+    """``tiny_checkpoint`` as it was before its KE probe was fitted (shared: a test that fits a
+    probe into it, or changes it otherwise, works on its own copy, ``shutil.copytree``)."""
+    return _tiny_run[1]

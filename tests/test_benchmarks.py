@@ -1,5 +1,8 @@
 """Every benchmark script runs for a few iterations, so none of them can rot unnoticed (the
-numbers they print are measured by running them in full; nothing here is timed)."""
+numbers they print are measured by running them in full; nothing here is timed). Each runs on
+the smallest arguments it takes (one repeat, the tiny checkpoint where it takes one), and what
+it reports is checked against what it was asked for and against values computed here
+independently of it."""
 
 import json
 import os
@@ -7,26 +10,59 @@ import subprocess
 import sys
 from pathlib import Path
 
+import h5py
+import numpy as np
+import pytest
+import torch
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+QUICKSTARTS = ("quiet, pdejepa settings", "busy, pdejepa settings", "quiet, torch defaults", "busy, torch defaults")
 
 
-def run(script, *args):
+def run(script, *args, env=None):
+    """The script's output, run on one thread (``env``: in this environment instead)."""
     out = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True,
-                         timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                         timeout=600, env=env or {**os.environ, "OMP_NUM_THREADS": "1"})
     assert out.returncode == 0, out.stderr
     return out.stdout
 
 
-def test_plan_latency():
-    res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2"))
-    assert res["candidates"] == 512 and res["fp32"]["ms_per_step_1_episode"] > 0
-    assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
-    assert res["bf16"]["planning_threads_1_episode"] == 1  # OMP_NUM_THREADS=1: nothing else to choose
-    res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--cost", "reward + field-ke:1",
-                         "--floor"))
-    assert 0 < res["fp32"]["ms_floor_1_episode_layers_only"]
-    assert res["cost"] == "reward + field-ke:1" and res["bf16"]["ms_per_step_1_episode"] > 0
+def _positive(x):
+    return isinstance(x, float) and np.isfinite(x) and x > 0
+
+
+def test_plan_latency(tiny_checkpoint):
+    """The committed checkpoint's latency is what the script reports when run in full; here the
+    tiny one's (the arithmetic differs in size only; the committed checkpoint's planning is
+    exercised in test_eval_latent.py)."""
+    from pdejepa.eval.latent import cpu_has_amx_bf16, resolve_precision
+    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.mppi import MPPIConfig
+
+    cfg = MPPIConfig()
+    for extra, point, cost in (((), "ke-reward", operating_points("ns2d")["ke-reward"].cost),
+                               (("--cost", "reward + field-ke:1", "--floor"), "ke-reward", "reward + field-ke:1")):
+        res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--checkpoint",
+                             str(tiny_checkpoint), *extra))
+        assert res["model"] == str(tiny_checkpoint) and res["threads"] == 1  # OMP_NUM_THREADS=1
+        assert (res["point"], res["cost"]) == (point, cost)
+        assert (res["candidates"], res["horizon"], res["iterations"]) == (cfg.n_samples, cfg.horizon, cfg.iterations)
+        floor = "--floor" in extra
+        for precision in ("fp32", "bf16"):
+            row = res[precision]
+            assert set(row) == {"ms_per_step_1_episode", "ms_per_episode_step_2_batched", "ms_per_step_2_batched",
+                                "planning_threads_1_episode", "planning_threads_2_batched"} | (
+                {"ms_floor_1_episode_layers_only"} if floor else set())
+            assert all(_positive(v) for k, v in row.items() if k.startswith("ms_"))
+            # the per episode-step time is the batched step's over its two episodes
+            assert row["ms_per_episode_step_2_batched"] == pytest.approx(row["ms_per_step_2_batched"] / 2, rel=1e-12)
+            # one thread to choose from: the planner's trial can pick nothing else
+            assert row["planning_threads_1_episode"] == row["planning_threads_2_batched"] == 1
+        for k in ("ms_per_step_1_episode", "ms_per_episode_step_2_batched"):
+            assert res["bf16_over_fp32"][k] == pytest.approx(res["bf16"][k] / res["fp32"][k], rel=1e-12)
+        assert res["cpu_has_amx_bf16"] == cpu_has_amx_bf16()  # this process reads the same /proc/cpuinfo
+        assert res["auto_precision"] == resolve_precision("auto", torch.device("cpu"))
+        assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
 
 
 def test_sim_throughput():
@@ -40,13 +76,37 @@ def test_train_throughput():
     assert "tiny" in out and "x" in out.splitlines()[1]
 
 
-def test_data_generation():
-    res = json.loads(run("data_generation.py", "--preset", "tiny"))
-    assert res["trajectories"] == 14 and res["pulse_A_nn_rmse"] > 0
+def test_data_generation(tmp_path, tiny_corpus):
+    """The kept corpus is the tiny preset's, bit for bit the shared one made in this process (so
+    the script runs in this process's environment: the BLAS threads move the pressure map's last
+    bits), and the audit's pulse-A distance is the one recomputed here with numpy from the file
+    and the paper's formula."""
+    kept = tmp_path / "tiny.h5"
+    res = json.loads(run("data_generation.py", "--preset", "tiny", "--keep", str(kept), env=dict(os.environ)))
+    assert (res["preset"], res["trajectories"], res["threads"]) == ("tiny", 14, 1)
+    assert res["file_gib"] == round(kept.stat().st_size / 2**30, 2)
+    s, rate = res["seconds"], res["trajectories_per_s"]  # each rounded to 0.1: 14 / the unrounded seconds
+    assert s > 0.05 and 14 / (s + 0.05) - 0.05 <= rate <= 14 / (s - 0.05) + 0.05
+    with h5py.File(kept, "r") as f, h5py.File(tiny_corpus, "r") as g:
+        assert set(f) == set(g) and dict(f.attrs) == dict(g.attrs)
+        for k in f:
+            assert np.array_equal(f[k][:], g[k][:]), k
+        train = f["actions"][:][f["split"][:] == 0].astype(np.float64)
+    t = (np.arange(199) + 1) * 1e-3
+    gauss = lambda mu, s: np.exp(-0.5 * ((t - mu) / s) ** 2)  # noqa: E731
+    pulse_a = 2.4 + 1.10 * gauss(0.040, 0.012) - 1.00 * gauss(0.095, 0.015) + 1.20 * gauss(0.155, 0.010)
+    nn = np.sqrt(((train - pulse_a) ** 2).mean(axis=1)).min()
+    assert res["pulse_A_nn_rmse"] == pytest.approx(nn, abs=5.01e-5)  # printed to 4 decimals
 
 
 def test_busy_machine(tiny_checkpoint):
-    res = json.loads(run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 4)[4])
-    assert set(res["seconds"]) == {"quiet, pdejepa settings", "busy, pdejepa settings", "quiet, torch defaults",
-                                   "busy, torch defaults"}
-    assert all(0 < t < 600 for t in res["seconds"].values())  # each quickstart ran to its end (check=True)
+    """Four whole quickstarts (one seed, one repeat, the tiny checkpoint: the least it runs);
+    each ran to its end (the script runs them with check=True) and the report is their times."""
+    lines = run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 4)
+    res = json.loads(lines[4])
+    assert (res["seeds"], res["repeats"], res["cores"]) == ("0", 1, len(os.sched_getaffinity(0)))
+    assert list(res["seconds"]) == list(QUICKSTARTS) and all(_positive(t) for t in res["seconds"].values())
+    for line, name in zip(lines[:4], QUICKSTARTS):  # the table printed as each run ended
+        assert line == f"{name:26s} {res['seconds'][name]:7.1f} s"
+    quiet = res["seconds"]["quiet, pdejepa settings"]
+    assert res["ratio_to_quiet"] == pytest.approx({k: v / quiet for k, v in res["seconds"].items()}, rel=1e-12)

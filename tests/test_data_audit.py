@@ -158,7 +158,7 @@ def test_audit_refusals_are_one_line_errors(tiny_corpus, tmp_path, capsys):
     with h5py.File(no_train, "r+") as f:
         f["split"][:] = 1
     assert main(["data", "audit", str(no_train), "--out", str(tmp_path)]) == 2
-    assert "no_train.h5 has no training trajectories to audit against" in capsys.readouterr().err
+    assert "no_train.h5 is corrupt: its split is not the one its stored config lays out" in capsys.readouterr().err
     for schedule in ("Z", str(tmp_path / "absent.npy")):
         assert main(["data", "audit", str(tiny_corpus), "--schedule", schedule, "--out", str(tmp_path)]) == 2
         assert f"target must be one of ('linear', 'A', 'B', 'C') or an existing .npy file, got '{schedule}'" \

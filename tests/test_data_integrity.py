@@ -12,7 +12,8 @@ import torch
 
 from pdejepa.cli import main
 from pdejepa.data import storage
-from pdejepa.data.config import preset
+from pdejepa.data.config import DataConfig, preset
+from pdejepa.data.plan import layout
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 from pdejepa.data.generate import generate, partial_path
 
@@ -38,7 +39,12 @@ def test_a_flipped_byte_in_fields_is_refused_wherever_it_is_read(tiny_corpus, tm
     bad = _copy(tiny_corpus, tmp_path, "flipped.h5")
     _flip_byte(bad, "fields", 5)
     with h5py.File(tiny_corpus, "r") as f:
-        intact, split_of_5 = f["fields"][3], ("train", "val")[f["split"][5]]
+        chunks = layout(DataConfig.from_json(f.attrs["config"])).chunks
+        other = next(i for i in range(f["split"].shape[0])  # a trajectory of another generation chunk than 5's
+                     if not any(lo <= i < hi and lo <= 5 < hi for lo, hi in chunks))
+        same = next(i for i in range(f["split"].shape[0]) if i != 5 and any(lo <= i < hi and lo <= 5 < hi
+                                                                             for lo, hi in chunks))
+        intact, split_of_5 = f["fields"][other], ("train", "val")[f["split"][5]]
 
     assert main(["data", "describe", str(bad), "--out", str(tmp_path / "d")]) == 2
     err = capsys.readouterr().err
@@ -48,11 +54,11 @@ def test_a_flipped_byte_in_fields_is_refused_wherever_it_is_read(tiny_corpus, tm
         TrajectoryDataset(bad, in_memory=True)
 
     lazy = TrajectoryDataset(bad, in_memory=False)  # actions and labels are intact
-    assert np.array_equal(lazy.fields([3])[0], intact)
+    assert np.array_equal(lazy.fields([other])[0], intact)  # its generation chunk is intact
     with pytest.raises(ValueError, match="fields of trajectory 5"):
-        lazy.fields([4, 5])
+        lazy.fields([same])  # read with its generation chunk, which holds 5
     sampler = WindowSampler(lazy, "train", 2, 3, 2)
-    assert torch.equal(sampler.windows([3], [0])[0][0, 0], torch.from_numpy(intact[0]))
+    assert torch.equal(sampler.windows([other], [0])[0][0, 0], torch.from_numpy(intact[0]))
     with pytest.raises(ValueError, match="fields of trajectory 5"):
         sampler.windows([5], [10])
     with pytest.raises(ValueError, match="fields of trajectory 5"):
@@ -117,7 +123,7 @@ def test_an_old_format_file_is_refused_with_the_command_that_remakes_it(tiny_cor
     ("simulator", None, "has no 'simulator' attribute"),
     ("config", "{not json", "has a malformed 'config' attribute: JSONDecodeError"),
     ("simulator", "[1, 2", "has a malformed 'simulator' attribute: JSONDecodeError"),
-    ("config", json.dumps({"seed": 0}), "has a malformed 'config' attribute: KeyError"),
+    ("config", json.dumps({"seed": 0}), "has a malformed 'config' attribute: ValueError: the stored config lacks the field"),
     ("simulator", json.dumps({"dt": 1.0}), "has a malformed 'simulator' attribute: ValueError"),
 ])
 def test_missing_or_malformed_configs_are_one_line_errors(tiny_corpus, tmp_path, capsys, attr, value, message):

@@ -130,16 +130,20 @@ def test_only_each_episodes_first_plan_runs_first_iterations(monkeypatch):
 
 
 def test_a_per_step_probe_must_match_the_planner_horizon():
+    """A probe fitted per step for H = 3 is refused at H = 5; at H = 3 it is the cost the planner
+    follows, each step with its own weights."""
     model = SpyModel()
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(3, d) / d, torch.zeros(3), ProbeInfo("ke", "x", [0.0] * 3, 0.0, per_step=True))
     with pytest.raises(ValueError, match="fitted per step for H = 3"):
         LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe),
                              mppi=MPPIConfig(horizon=5))
-    ctrl = LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe),
-                                mppi=MPPIConfig(n_samples=8, horizon=3))
-    _, acts = run(ctrl, n_steps=2)
-    assert all(np.isfinite(a).all() for a in acts)
+    torch.manual_seed(0)
+    model = WorldModel(MODEL_PRESETS["tiny"]).eval()
+    probe = LinearProbe(torch.randn(3, d), torch.zeros(3), ProbeInfo("ke", "x", [0.0] * 3, 0.0, per_step=True))
+    low, high = (_plan_to_the_reading_of(goal, model, probe, horizon=3) for goal in (0.5, 3.5))
+    _assert_follows_its_cost(low, high)
+    assert (low[2] < 2.0).all() and (high[2] > 2.0).all(), (low[2], high[2])
 
 
 def _executed_plan_cost(ctrl, t):
@@ -154,6 +158,35 @@ def _executed_plan_cost(ctrl, t):
     return cost(rollout(plan), plan), cost(rollout(nominal), nominal)
 
 
+def _plan_to_the_reading_of(goal_action, model, probe, horizon=5, precision="fp32"):
+    """Regulate ``probe``'s reading at the last of ``horizon`` rollout steps to the value the
+    model predicts under the constant action ``goal_action``, from one measurement in two
+    episodes: the executed plan's cost, the nominal plan's, and the executed actions."""
+    fields = torch.tensor(TARGET.fields[20:21], dtype=torch.float32).expand(2, -1, -1, -1)
+    with torch.no_grad():
+        z = model.encode(fields)[:, None]
+        z_hist, a_hist = model.pad_history(z, torch.zeros(2, 0))
+        reach = probe(model.rollout(z_hist, a_hist, torch.full((2, horizon), goal_action)))[:, -1]
+    point = adjust_point(OPERATING_POINTS["ke-regulate"], cost=f"ke:100@{horizon}", setpoint=float(reach[0]))
+    ctrl = LatentMPPIController(model, point, "ke-regulate", ke_readouts(probe),
+                                mppi=MPPIConfig(n_samples=256, horizon=horizon), precision=precision)
+    ctrl.reset(TARGET, 2)
+    action = ctrl.act(fields.numpy(), 0)
+    planned, nominal = _executed_plan_cost(ctrl, 0)
+    return planned, nominal, action
+
+
+def _assert_follows_its_cost(low, high):
+    """``_plan_to_the_reading_of`` for a low and a high goal action: each executed plan costs
+    under half the nominal plan's, and the two goals are reached by different actions. A
+    planner that ignored its cost (uniform weights: the plan moves only by its samples' mean
+    noise, a few hundredths) keeps 0.8 to 1.1 of the nominal's cost here and, its samples drawn
+    from the same seed, plays the same actions for both goals."""
+    for planned, nominal, _ in (low, high):
+        assert (planned < 0.5 * nominal).all(), (planned, nominal)
+    assert (high[2] - low[2] > 0.2).all(), (low[2], high[2])
+
+
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 @pytest.mark.parametrize("goal_action", [0.5, 3.5])
 def test_the_planner_follows_its_cost(goal_action, precision):
@@ -165,17 +198,7 @@ def test_the_planner_follows_its_cost(goal_action, precision):
     model = WorldModel(MODEL_PRESETS["tiny"]).eval()
     d = model.config.latent_dim
     probe = LinearProbe(torch.randn(d), torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
-    fields = torch.tensor(TARGET.fields[20:21], dtype=torch.float32).expand(2, -1, -1, -1)
-    with torch.no_grad():
-        z = model.encode(fields)[:, None]
-        z_hist, a_hist = model.pad_history(z, torch.zeros(2, 0))
-        reach = probe(model.rollout(z_hist, a_hist, torch.full((2, 5), goal_action)))[:, -1]
-    point = adjust_point(OPERATING_POINTS["ke-regulate"], cost="ke:100@5", setpoint=float(reach[0]))
-    ctrl = LatentMPPIController(model, point, "ke-regulate", ke_readouts(probe), mppi=MPPIConfig(n_samples=256),
-                                precision=precision)
-    ctrl.reset(TARGET, 2)
-    action = ctrl.act(fields.numpy(), 0)
-    planned, nominal = _executed_plan_cost(ctrl, 0)
+    planned, nominal, action = _plan_to_the_reading_of(goal_action, model, probe, precision=precision)
     assert (planned < 0.2 * nominal).all(), (planned, nominal)
     assert ((action < 2.0) if goal_action < 2 else (action > 2.0)).all(), action
 
@@ -188,6 +211,8 @@ def test_a_history_of_one_latent_plans_in_closed_loop():
     _, acts = run(ctrl, n_steps=4)
     assert all(np.isfinite(a).all() and a.shape == (2,) for a in acts)
     assert ctrl.a_seen.shape == (2, 0) and ctrl.z_seen.shape[1] == 1
+    probe = LinearProbe(torch.randn(model.config.latent_dim), torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    _assert_follows_its_cost(*(_plan_to_the_reading_of(goal, model, probe) for goal in (0.5, 3.5)))
     z, a = torch.randn(3, 1, model.config.latent_dim), torch.rand(3, 4, 5) * 4
     fast = model.candidate_rollout(z, torch.zeros(3, 0))(a)
     plain = model.rollout(z.repeat_interleave(4, 0), torch.zeros(12, 0), a.reshape(12, 5)).reshape(fast.shape)

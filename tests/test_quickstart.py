@@ -1,54 +1,97 @@
-"""The main job end to end with a tiny checkpoint: train a few steps, fit its KE probe, run
-the quickstart table on two seeds."""
+"""The main job end to end with a tiny checkpoint: fit its KE probe, run the quickstart table on
+two seeds; every row's numbers against an independent re-simulation of its recorded actions,
+and the latent planners against what a planner that ignored its cost would score."""
 
 import json
+import shutil
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from pdejepa.data.config import preset
-from pdejepa.data.generate import generate
+from pdejepa import metrics
+from pdejepa.cli import main
 from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
 from pdejepa.problems.ns2d.solver import rollout
 from pdejepa.problems.ns2d.targets import named_target
-from pdejepa.train.config import TRAIN_PRESETS
-from pdejepa.train.loop import train
 from pdejepa.problems.ns2d import reward as ns2d_reward
+from pdejepa.reproduce.resimulate import resimulate
+
+# Recorded once (this test's own steps on the conftest tiny checkpoint, fp32, one thread): per
+# seed 0, 1 of each latent row, (reward, late field RMSE, late KE RMSE). With this 2-step model
+# the latent-L2 planner drives the lid to about 3.6 and ends worse than constant 2.5 in the
+# field, so its values are what pins it down. A planner that ignored its cost (a zero cost:
+# uniform weights) wanders about its nominal 2.0 and scores (-10.91, 0.115, 0.090) and
+# (-13.74, 0.144, 0.113) here; 1 % is far wider than another CPU's rounding moves these, and
+# far narrower than that gap.
+RECORDED = {
+    "latent-tracking": [[-30.680674, 0.22914244, 0.25468931], [-31.231919, 0.23008382, 0.25620783]],
+    "ke-tracking": [[-15.604016, 0.0057006921, 0.0040264064], [-15.641810, 0.0063932860, 0.0046919599]],
+}
 
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "pdejepa.cli", *args], capture_output=True, text=True)
 
 
-def test_quickstart_with_a_tiny_checkpoint(tmp_path):
-    data = generate(preset("tiny"), tmp_path / "tiny.h5", progress=False)
-    run = train(TRAIN_PRESETS["tiny"], tmp_path / "run", data, progress=False)
-    out = _cli("quickstart", "--checkpoint", str(run), "--seeds", "0-1", "--out", str(tmp_path / "qs"))
-    assert out.returncode == 2 and "probe" in out.stderr  # no probe fitted yet: a clear error
-    fit = _cli("probe", "fit", "--checkpoint", str(run), "--data", str(data))
-    assert fit.returncode == 0, fit.stderr
-    out = _cli("quickstart", "--checkpoint", str(run), "--seeds", "0-1", "--out", str(tmp_path / "qs"))
+def _ke(fields):
+    """The cavity's kinetic energy per frame, plainly: sum(u^2 + v^2) / (2 * 21 * 21)."""
+    return (np.asarray(fields) ** 2).sum(axis=(-3, -2, -1)) / (2 * 21 * 21)
+
+
+def test_quickstart_with_a_tiny_checkpoint(tmp_path, tiny_corpus, tiny_unprobed_checkpoint, monkeypatch, capsys):
+    run = tmp_path / "ckpt"
+    shutil.copytree(tiny_unprobed_checkpoint, run)  # the probe is fitted into it below
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # probe fit and quickstart on one thread, as RECORDED ran
+    qs = ["quickstart", "--checkpoint", str(run), "--seeds", "0-1", "--out", str(tmp_path / "qs"),
+          "--precision", "fp32"]  # fp32: the same planner arithmetic on every CPU (auto is bf16 on AMX)
+    assert main(qs) == 2 and "probe" in capsys.readouterr().err  # no probe fitted yet: a clear error
+    assert not (tmp_path / "qs").exists()
+    assert main(["probe", "fit", "--checkpoint", str(run), "--data", str(tiny_corpus)]) == 0
+    out = _cli(*qs)  # the main job as a user runs it: its own process
     assert out.returncode == 0, out.stderr
     rows = json.loads((tmp_path / "qs" / "table.json").read_text())
     assert [r["controller"] for r in rows] == ["target replay (oracle)", "constant 2.5",
                                                "latent-L2 MPPI (1, 0)", "KE-probe MPPI (100, 0.05)"]
+    assert [r["precision"] for r in rows] == [None, None, "fp32", "fp32"]
     # the open-loop rows against an independent rollout of the same schedules
     t = named_target("linear")
     f0, p0 = gym_initial_conditions([0, 1])
     for row, acts in ((rows[0], np.tile(t.actions, (2, 1))), (rows[1], np.full((2, 199), 2.5))):
         ref = ns2d_reward.native_reward(rollout(f0, acts, p0), t.fields, acts).mean()
         assert row["reward"] == pytest.approx(ref, abs=1e-9)
-    for row in rows[2:]:
-        assert np.isfinite(row["reward"]) and row["late_field_rmse"] > 0
+    # every row's reward, late field RMSE and late KE RMSE are those of its recorded actions
+    # played again through the simulator from the same initial states
+    late_ke = {}
+    for row, name in zip(rows, ("replay", "constant-2.5", "latent-tracking", "ke-tracking")):
+        res = json.loads((tmp_path / "qs" / name / "results.json").read_text())
+        assert [e["seed"] for e in res["episodes"]] == [0, 1] and res["controller"] == name
+        ep = resimulate(res)
+        late_field = metrics.late_field_rmse(ep.fields, t.fields)
+        late_ke[name] = np.sqrt(np.mean((_ke(ep.fields)[:, 150:] - _ke(t.fields)[150:]) ** 2, axis=-1))
+        np.testing.assert_allclose([e["native_reward"] for e in res["episodes"]], ep.returns, rtol=1e-9)
+        np.testing.assert_allclose([e["late_field_rmse"] for e in res["episodes"]], late_field, rtol=1e-9)
+        np.testing.assert_allclose([e["late_ke_rmse"] for e in res["episodes"]], late_ke[name], rtol=1e-9)
+        assert row["reward"] == pytest.approx(ep.returns.mean(), rel=1e-9)
+        assert row["late_field_rmse"] == pytest.approx(late_field.mean(), rel=1e-9)
+        if name in RECORDED:  # the latent rows
+            np.testing.assert_allclose(np.stack([ep.returns, late_field, late_ke[name]], 1), RECORDED[name],
+                                       rtol=1e-2, err_msg=name)
+    # the KE planner tracks the target's KE: in every episode far closer than constant 2.5 does
+    # (0.025 here; a planner that ignored its cost, 0.09 to 0.11), the oracle closer still
+    assert (late_ke["ke-tracking"] < 0.3 * late_ke["constant-2.5"]).all(), late_ke
+    assert (late_ke["replay"] < late_ke["ke-tracking"]).all(), late_ke
     for name in ("replay", "ke-tracking"):
         assert (tmp_path / "qs" / name / "results.json").is_file()
         assert (tmp_path / "qs" / name / "kinetic_energy.png").stat().st_size > 0
 
 
 def test_transport_quickstart_with_the_committed_models(tmp_path):
-    """The transport table on two seeds: every row runs, backstepping's is the batched rollout's."""
+    """The transport table on two seeds: every row runs, backstepping's is the batched rollout's,
+    every row's reward is that of its recorded actions played again, and the decoded-profile
+    planner holds the state far better than the zero action (a planner that ignored its cost
+    would play about its nominal zero)."""
     from pdejepa.problems.transport1d import solver as tp
 
     out = _cli("quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs"))
@@ -60,3 +103,14 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
     assert rows[0]["reward"] == pytest.approx(ref.returns.mean(), rel=1e-12)
     assert rows[0]["reference_reward"] == 243.06
     assert all(np.isfinite(r["reward"]) for r in rows)
+    returns = {}
+    for row, name in zip(rows, ("backstepping", "constant-0", "stabilise-field", "stabilise-latent", "ppo", "sac")):
+        res = json.loads((tmp_path / "qs" / name / "results.json").read_text())
+        assert res["problem"] == "transport1d" and [e["seed"] for e in res["episodes"]] == [0, 1]
+        returns[name] = resimulate(res).returns
+        np.testing.assert_allclose([e["native_reward"] for e in res["episodes"]], returns[name], rtol=1e-9)
+        assert row["reward"] == pytest.approx(returns[name].mean(), rel=1e-9)
+    # per episode -16.9, -2.0 against the zero action's -255.4, -204.4 here, and -252.7, -209.7
+    # for this planner with a zero cost; measured in fp32 (auto's choice but on AMX-BF16 CPUs)
+    if rows[2]["precision"] == "fp32":
+        assert (returns["stabilise-field"] > returns["constant-0"] + 100).all(), returns

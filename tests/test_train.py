@@ -40,8 +40,9 @@ def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
         assert key in recs[-1] and math.isfinite(recs[-1][key])  # present, not NaN, not inf
     model = WorldModel.load(run)  # the run's best checkpoint
     assert model.encode(torch.zeros(1, 21, 21, 2)).shape == (1, TRAIN_PRESETS["tiny"].model.latent_dim)
-    subprocess.run([sys.executable, "-m", "pdejepa.cli", "plot", "training", str(run)],
-                         check=True, capture_output=True, text=True)
+    from pdejepa.cli import main
+
+    assert main(["plot", "training", str(run)]) == 0  # the same command line, in this process
     assert (run / "training.png").stat().st_size > 0
 
 

@@ -1,8 +1,12 @@
 """The run directory under real processes and crashes: one writer at a time, recovery from
 what a kill leaves, what a resume must match, a non-finite loss, and interrupted runs that end
-exactly as uninterrupted ones. The reference is always a separate, uninterrupted run."""
+exactly as uninterrupted ones. The reference is always a separate, uninterrupted run. The
+lock's holder and the writer it refuses are real processes; the other runs are the same
+command line in this process (``_train``: a subprocess costs seconds of start-up here)."""
 
+import contextlib
 import dataclasses
+import io
 import hashlib
 import json
 import os
@@ -35,6 +39,15 @@ def _train_cli(run, corpus, *args, sets=SETS):
                           capture_output=True, text=True)
 
 
+def _train(run, corpus, *args, sets=SETS):
+    """The command of ``_train_cli`` run in this process: its exit code and what it printed."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["train", "--preset", "tiny", "--data", str(corpus), "--out", str(run), "--no-progress",
+                     "--threads", "1", *args, "--set", *sets])
+    return subprocess.CompletedProcess([], code, out.getvalue(), err.getvalue())
+
+
 def _snapshot(d):
     """Every path under ``d`` with the SHA-256 of each file's bytes (None for a directory)."""
     return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
@@ -65,7 +78,7 @@ def straight(tiny_corpus, tmp_path_factory):
 
 def test_a_second_run_into_a_locked_run_directory_is_refused_before_touching_it(tmp_path, tiny_corpus):
     run = tmp_path / "run"
-    assert _train_cli(run, tiny_corpus, "--max-steps", "2").returncode == 0
+    assert _train(run, tiny_corpus, "--max-steps", "2").returncode == 0
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time\nfrom pdejepa import files\n"
          "with files.exclusive(sys.argv[1], 'training run'):\n    print('locked', flush=True)\n    time.sleep(120)",
@@ -73,7 +86,7 @@ def test_a_second_run_into_a_locked_run_directory_is_refused_before_touching_it(
     try:
         assert holder.stdout.readline().strip() == "locked"
         before = _snapshot(run)
-        out = _train_cli(run, tiny_corpus)
+        out = _train_cli(run, tiny_corpus)  # a second writer, in its own process
         assert out.returncode == 2
         assert out.stderr.strip() == (f"pdejepa train: error: training run {run} is in use by process {holder.pid}; "
                                       "wait for it to finish (or write elsewhere)")
@@ -81,19 +94,19 @@ def test_a_second_run_into_a_locked_run_directory_is_refused_before_touching_it(
     finally:
         holder.kill()
         holder.wait()
-    assert _train_cli(run, tiny_corpus).returncode == 0  # the lock died with its holder
+    assert _train(run, tiny_corpus).returncode == 0  # the lock died with its holder
 
 
 def test_a_kill_between_the_renames_of_a_save_is_recovered_bit_identically(tmp_path, tiny_corpus, straight):
     run = tmp_path / "run"
-    assert _train_cli(run, tiny_corpus, "--max-steps", "4").returncode == 0
+    assert _train(run, tiny_corpus, "--max-steps", "4").returncode == 0
     # what save_checkpoint leaves when killed between its renames, and a save killed earlier
     os.rename(run / "latest", run / ".latest.old")
     (run / ".latest.k1ll3d.tmp").mkdir()
     (run / ".latest.k1ll3d.tmp" / "model.safetensors").write_bytes(b"half a file")
     (run / ".metrics.jsonl.k1ll3d.tmp.jsonl").write_text('{"step": 2')
     logged = (run / "metrics.jsonl").read_text()
-    out = _train_cli(run, tiny_corpus)
+    out = _train(run, tiny_corpus)
     assert out.returncode == 0, out.stderr
     assert "resuming from .latest.old (step 4)" in out.stdout
     assert (run / "metrics.jsonl").read_text().startswith(logged)  # records 2 and 4 kept as written
@@ -103,15 +116,15 @@ def test_a_kill_between_the_renames_of_a_save_is_recovered_bit_identically(tmp_p
 
 def test_only_periodic_checkpoints_left_resumes_from_the_newest(tmp_path, tiny_corpus):
     sets = [*SETS, "ckpt_every=2", "keep_periodic=2"]
-    reference = _train_cli(tmp_path / "ref", tiny_corpus, sets=sets)
+    reference = _train(tmp_path / "ref", tiny_corpus, sets=sets)
     assert reference.returncode == 0
     run = tmp_path / "run"
-    assert _train_cli(run, tiny_corpus, "--max-steps", "6", sets=sets).returncode == 0
+    assert _train(run, tiny_corpus, "--max-steps", "6", sets=sets).returncode == 0
     assert sorted(p.name for p in run.glob("step_*")) == ["step_0000004", "step_0000006"]
     shutil.rmtree(run / "latest")
     shutil.rmtree(run / "best")
     logged = (run / "metrics.jsonl").read_text()
-    out = _train_cli(run, tiny_corpus, sets=sets)
+    out = _train(run, tiny_corpus, sets=sets)
     assert out.returncode == 0, out.stderr
     assert "resuming from step_0000006 (step 6)" in out.stdout
     assert (run / "metrics.jsonl").read_text().startswith(logged)
@@ -124,7 +137,7 @@ def test_only_periodic_checkpoints_left_resumes_from_the_newest(tmp_path, tiny_c
 
 def test_a_run_history_without_an_intact_checkpoint_is_refused_and_kept(tmp_path, tiny_corpus):
     run = tmp_path / "run"
-    assert _train_cli(run, tiny_corpus, "--max-steps", "4").returncode == 0
+    assert _train(run, tiny_corpus, "--max-steps", "4").returncode == 0
     shutil.rmtree(run / "latest")
     for name in ("best", "step_0000004"):  # corrupt: one flipped byte in the weights
         weights = run / name / "model.safetensors"
@@ -133,7 +146,7 @@ def test_a_run_history_without_an_intact_checkpoint_is_refused_and_kept(tmp_path
         weights.write_bytes(bytes(data))
     (run / ".best.k1ll3d.tmp").mkdir()
     before = _snapshot(run)
-    out = _train_cli(run, tiny_corpus)
+    out = _train(run, tiny_corpus)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1
     assert f"{run} holds a training run (metrics.jsonl, best, step_0000004) but no intact checkpoint" in out.stderr
@@ -143,7 +156,7 @@ def test_a_run_history_without_an_intact_checkpoint_is_refused_and_kept(tmp_path
     shutil.rmtree(run / "best")
     shutil.rmtree(run / "step_0000004")
     before = _snapshot(run)
-    out = _train_cli(run, tiny_corpus)
+    out = _train(run, tiny_corpus)
     assert out.returncode == 2 and "holds a training run (metrics.jsonl) but no intact checkpoint" in out.stderr
     assert _snapshot(run) == before
 

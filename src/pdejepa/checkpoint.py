@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 from pdejepa import typed_config
 from pdejepa.files import read_json, sha256_file, write_json
 
+COMMITTED = Path(__file__).resolve().parent / "checkpoints"  # the models and RL policies shipped with the package
 FORMAT = "pdejepa-checkpoint"
 FORMAT_VERSION = 1
 MODEL_FILE, META_FILE, STATE_FILE = "model.safetensors", "meta.json", "train_state.safetensors"

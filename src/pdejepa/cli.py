@@ -45,8 +45,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def empty_value(argv: list[str]) -> str | None:
+    """The option (or argument position) given an empty value: an empty string is never a
+    default, nor the current folder, nor a name (``--out ''`` would write into ``.``)."""
+    for i, token in enumerate(argv):
+        if not token.strip():
+            before = argv[i - 1] if i and argv[i - 1].startswith("-") else f"argument {i + 1}"
+            return before
+        if token.startswith("--") and "=" in token and not token.split("=", 1)[1].strip():
+            return token.split("=", 1)[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    empty = empty_value(argv)
+    if empty is not None:
+        command = next((a for a in argv if not a.startswith("-")), "")
+        print(f"pdejepa {command}: error: {empty}: an empty value (give a path, a name or a number)".replace(
+            "pdejepa : ", "pdejepa: "), file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

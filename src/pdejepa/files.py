@@ -111,7 +111,7 @@ def save_figure(fig, path: str | Path, **kwargs) -> Path:
 def lock_path(output: str | Path) -> Path:
     """The lock file of an output (a file or a directory, existing or not): a hidden sibling,
     so two writers agree on it whether or not the output exists yet."""
-    output = Path(output).absolute()
+    output = Path(output).resolve()  # a link and its target are one output, and share one lock
     return output.with_name(f".{output.name}.lock")
 
 

@@ -46,6 +46,10 @@ def _typed(tp, v, name: str):
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType) and len(args) == 2 and type(None) in args:
         return None if v is None else _typed(next(a for a in args if a is not type(None)), v, name)
+    if origin is dict:
+        if not isinstance(v, dict):
+            raise ValueError(f"{name} must be an object, got {v!r}")
+        return {_typed(args[0], k, f"{name} key"): _typed(args[1], x, f"{name}[{k!r}]") for k, x in v.items()}
     if origin is tuple:
         if not isinstance(v, (list, tuple)):
             raise ValueError(f"{name} must be a list, got {v!r}")

@@ -11,6 +11,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
+from pdejepa import typed_config
 from pdejepa.problems import DEFAULT, get_problem
 
 SPLITS = ("train", "val")
@@ -84,10 +85,13 @@ class DataConfig:
 
     @classmethod
     def from_json(cls, text: str) -> "DataConfig":
+        """From a stored config, every field present and type-checked (a corpus's attribute is
+        user input too)."""
         d = json.loads(text)
-        d["branch_window"] = tuple(d["branch_window"])
-        d["exclusion_targets"] = tuple(d["exclusion_targets"])
-        return cls(**d)
+        missing = [f.name for f in dataclasses.fields(cls) if not isinstance(d, dict) or f.name not in d]
+        if missing:
+            raise ValueError(f"the stored config lacks the field {missing[0]}")
+        return typed_config.from_dict(cls, d)
 
 
 PRESET_NAMES = ("paper", "small", "tiny")

@@ -42,7 +42,14 @@ class TrajectoryDataset:
             dset = f["fields"]
             nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
             self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
-            self._fields = storage.read_rows(self.path, dset, 0, n) if self.in_memory else dset
+            self._chunks = storage.layout(self.config).chunks
+            self._crcs = storage.read_rows(self.path, f["chunk_crc"], 0, len(self._chunks))
+            self._verified: set[int] = set()  # generation chunks checked against their CRC32
+            if self.in_memory:  # every reader checks what it reads against the generation CRCs
+                self._fields = storage.read_rows(self.path, dset, 0, n)
+                storage.check_loaded(self.path, f, self._chunks, self._fields, self.actions)
+            else:
+                self._fields = dset
         except BaseException:
             f.close()
             raise
@@ -68,6 +75,7 @@ class TrajectoryDataset:
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if self.in_memory:
             return self._fields[idx]
+        self._verify(np.unique(idx))
         # read runs of consecutive distinct indices as slices: h5py's list indexing is ~10x slower
         order = np.unique(idx)
         block = np.empty((len(order),) + self._fields.shape[1:], np.float32)
@@ -81,9 +89,22 @@ class TrajectoryDataset:
         nx, 2); from the file, only those frames are read."""
         if self.in_memory:
             return self._fields[traj[:, None], starts[:, None] + stride * np.arange(length)]
+        self._verify(np.unique(traj))
         stop = stride * (length - 1) + 1
         return np.stack([storage.read(self.path, self._fields, (int(i), slice(s, s + stop, stride)), int(i))
                          for i, s in zip(traj, starts)])
+
+    def _verify(self, rows: np.ndarray) -> None:
+        """Check, once each, the generation chunks holding ``rows`` against their CRC32: a file
+        changed after generation (through h5py, with valid HDF5 checksums) is refused when read."""
+        starts = np.array([lo for lo, _ in self._chunks])
+        for c in sorted(set(np.searchsorted(starts, rows, side="right") - 1) - self._verified):
+            lo, hi = self._chunks[c]
+            frames = storage.read_rows(self.path, self._fields, lo, hi)
+            if storage.crc((frames, self.actions[lo:hi])) != self._crcs[c]:
+                raise ValueError(f"{self.path} is corrupt: trajectories {lo}..{hi - 1} (generation chunk {c}) do "
+                                 "not match their CRC32 (the file was changed after generation); regenerate it")
+            self._verified.add(int(c))
 
     def close(self) -> None:
         self._file.close()

@@ -26,6 +26,7 @@ import h5py
 import numpy as np
 
 import pdejepa
+from pdejepa import typed_config
 from pdejepa.data import numerics
 from pdejepa.data.config import SPLITS, DataConfig
 from pdejepa.data.plan import ChunkPlan, Layout, layout
@@ -60,7 +61,7 @@ def _identity(cfg: DataConfig, ns) -> dict[str, str | int]:
             "version": pdejepa.__version__}
 
 
-def _crc(arrays) -> int:
+def crc(arrays) -> int:
     """CRC32 of the arrays' bytes, one after the other (a generation chunk: its frames, then
     its actions; either may come in blocks)."""
     crc = 0
@@ -154,7 +155,7 @@ def write_chunk(f: h5py.File, chunk: int, plan: ChunkPlan, frames: np.ndarray, a
     for name in PER_TRAJECTORY:
         if name not in ("split", "parent"):
             f[name][lo:hi] = getattr(plan, name)
-    f["chunk_crc"][chunk] = _crc((frames, actions))
+    f["chunk_crc"][chunk] = crc((frames, actions))
     f.flush()
     f.attrs["chunks_done"] = chunk + 1
     f.flush()
@@ -187,13 +188,23 @@ def read_rows(path: Path, dset: h5py.Dataset, lo: int, hi: int) -> np.ndarray:
     return out
 
 
+def check_loaded(path: Path, f: h5py.File, chunks, fields: np.ndarray, actions: np.ndarray) -> None:
+    """Compare each generation chunk of the loaded ``fields`` and ``actions`` with its stored CRC32
+    (no second read of the file)."""
+    crcs = read_rows(path, f["chunk_crc"], 0, len(chunks))
+    for c, (lo, hi) in enumerate(chunks):
+        if crc((fields[lo:hi], actions[lo:hi])) != crcs[c]:
+            raise ValueError(f"{path} is corrupt: trajectories {lo}..{hi - 1} (generation chunk {c}) "
+                             f"do not match their CRC32 (the file was changed after generation); regenerate it")
+
+
 def check_chunks(path: Path, f: h5py.File, chunks) -> None:
     """Compare each generation chunk ``(lo, hi)`` with its stored CRC32 (reading it, and so
     checking its HDF5 chunks' checksums on the way)."""
     crcs = read_rows(path, f["chunk_crc"], 0, len(chunks))
     for c, (lo, hi) in enumerate(chunks):
         blocks = (read_rows(path, f["fields"], a, min(a + BLOCK, hi)) for a in range(lo, hi, BLOCK))
-        if _crc(itertools.chain(blocks, [read_rows(path, f["actions"], lo, hi)])) != crcs[c]:
+        if crc(itertools.chain(blocks, [read_rows(path, f["actions"], lo, hi)])) != crcs[c]:
             raise ValueError(f"{path} is corrupt: trajectories {lo}..{hi - 1} (generation chunk {c}) "
                              f"do not match their CRC32; regenerate the file")
 
@@ -243,7 +254,7 @@ def _regenerate_hint(f: h5py.File, path: Path) -> str:
 def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, object]:
     out = []
     for name, parse in (("config", DataConfig.from_json),
-                        ("simulator", lambda s: simulator_config_type(out[0])(**json.loads(s)))):
+                        ("simulator", lambda s: typed_config.from_dict(simulator_config_type(out[0]), json.loads(s)))):
         if name not in f.attrs:
             raise ValueError(f"{path} has no {name!r} attribute (not written by pdejepa data generate?)")
         try:
@@ -288,6 +299,11 @@ def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, object]:
         for k in ("fields", "actions"):  # a chunk never written reads as zeros, unchecked
             if f[k].id.get_num_chunks() != n:
                 raise ValueError(f"{path} is corrupt: {k} holds {f[k].id.get_num_chunks()} of its {n} trajectories")
+        lay = layout(cfg)  # the split and the branch parents follow from the config alone
+        for k in ("split", "parent"):
+            if not np.array_equal(read_rows(path, f[k], 0, n), getattr(lay, k)):
+                raise ValueError(f"{path} is corrupt: its {k} is not the one its stored config lays out "
+                                 "(the file was changed after generation); regenerate it")
     except ValueError:
         f.close()
         raise

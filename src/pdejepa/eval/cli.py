@@ -17,6 +17,7 @@ from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.readout_study import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import controller_names, exact_point, load_model
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
+from pdejepa.limits import MAX_SAMPLES, MAX_SEED, check_fits, check_int
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
@@ -72,7 +73,8 @@ def add_parser(sub) -> None:
                    help="world-model checkpoint (latent-MPPI controllers), or a trained policy's directory "
                    "(--controller rl|ppo|sac: `pdejepa rl train`)")
     p.add_argument("--target", default=None,
-                   help="linear, A, B, C, FILE.npy or constant:X (default linear; constant:2.5 for *-regulate)")
+                   help="the problem's goal (default its first; its regulation target for a fixed goal): " + "; ".join(
+                       f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q in PROBLEMS.values()))
     p.add_argument("--seeds", default="0-49", help="episode seeds, e.g. 0-49 (default)")
     corrupt = p.add_mutually_exclusive_group()
     corrupt.add_argument("--noise", type=float, default=0.0, metavar="P",
@@ -194,8 +196,18 @@ def add_parser(sub) -> None:
 
 def run_evaluate(args) -> int:
     problem = get_problem(args.problem)
+    check_int(args.mppi_seed, "--mppi-seed", 0, MAX_SEED)
+    if args.samples is not None:
+        check_int(args.samples, "--samples", 1, MAX_SAMPLES)
+    if args.horizon is not None:  # latent steps of at least one native step each
+        check_int(args.horizon, "--horizon", 1, problem.n_steps)
     mppi = MPPIConfig(n_samples=MPPIConfig.n_samples if args.samples is None else args.samples)  # checked first
     point = operating_point(args)
+    seeds = tuple(parse_seeds(args.seeds))
+    if point is not None:  # the planner's candidate latents, with headroom for the predictor's activations
+        samples, horizon = point.samples or mppi.n_samples, point.horizon or mppi.horizon
+        check_fits(len(seeds) * samples * horizon * 4096, f"--samples {samples} x --horizon {horizon} x "
+                   f"{len(seeds)} episodes")
     regulating = point is not None and point.fixed
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:
@@ -209,7 +221,7 @@ def run_evaluate(args) -> int:
         problem=args.problem,
         target=resolve_target(args.target or (problem.regulation_target if regulating else problem.default_target),
                               args.problem),
-        seeds=tuple(parse_seeds(args.seeds)), corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
+        seeds=seeds, corruption=Corruption(noise=args.noise / 100, missing=args.missing / 100),
         fill=args.fill,
         zero_initial=args.zero_initial, mppi=mppi, mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
@@ -226,8 +238,8 @@ def run_rl_train(args) -> int:
     if rl is None:
         raise ValueError(f"{args.problem} has no RL env")
     timesteps = args.timesteps if args.timesteps is not None else rl.timesteps
-    if not float(timesteps).is_integer():
-        raise ValueError(f"--timesteps must be a whole number, got {timesteps}")
+    if not float(timesteps).is_integer() or not 1 <= timesteps <= 10**9:
+        raise ValueError(f"--timesteps must be a whole number in 1..1e9, got {timesteps}")
     out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
     print(json.dumps(json.loads((out / "policy.json").read_text()), indent=2))
     return 0
@@ -245,12 +257,13 @@ def run_probe_fit(args) -> int:
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
-    if args.horizon < 1 or args.max_trajectories < 2:
-        raise ValueError(f"probe fit needs --horizon >= 1 and --max-trajectories >= 2, got {args.horizon} "
-                         f"and {args.max_trajectories}")
+    if args.max_trajectories < 2:
+        raise ValueError(f"probe fit needs --max-trajectories >= 2, got {args.max_trajectories}")
+    check_int(args.seed, "--seed", 0, MAX_SEED)
     mix = parse_corruption_mix(args.corruption) if args.corruption else None
     model, ckpt = load_model(args.checkpoint)
     problem = get_problem(model.config.problem)
+    check_int(args.horizon, "--horizon", 1, problem.n_steps // model.config.stride - 1)  # rollouts inside an episode
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")

@@ -66,15 +66,16 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
     return what was written."""
     out = Path(out)
     check_output(out, force)
+    # everything that can be refused is checked before the lock and the output's folders exist
+    controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
+                                  mppi=ev.mppi, optimal_iterations=ev.optimal_iterations, point=ev.point,
+                                  readout=ev.readout, problem=ev.problem)
+    optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
+    if optimum is not None and set(ev.seeds) - set(optimum):
+        raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
+                         f"{sorted(set(ev.seeds) - set(optimum))}")
     with files.exclusive(out, "evaluation output"):
         check_output(out, force)  # again under the lock: another writer may have finished meanwhile
-        controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
-                                      mppi=ev.mppi, optimal_iterations=ev.optimal_iterations, point=ev.point, readout=ev.readout,
-                                      problem=ev.problem)
-        optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
-        if optimum is not None and set(ev.seeds) - set(optimum):
-            raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
-                             f"{sorted(set(ev.seeds) - set(optimum))}")
         initial = np.zeros((len(ev.seeds),) + ev.target.fields.shape[1:]) if ev.zero_initial else None
         episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress,
                                 fill=ev.fill)

@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pdejepa import files
+from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import build_controller
@@ -15,7 +16,7 @@ from pdejepa.eval.simulate import parse_seeds
 from pdejepa.plan.costs import operating_points
 from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
 
-CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"  # the committed models and policies
+CHECKPOINTS = COMMITTED
 DEFAULT_CHECKPOINT = CHECKPOINTS / PROBLEMS[DEFAULT].quickstart.checkpoint
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.controllers import ConstantController, Controller, ReplayController
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
@@ -52,7 +53,9 @@ def load_model(checkpoint: str | Path):
 
     ckpt = resolve_checkpoint(checkpoint)
     if not ckpt.exists():
-        raise FileNotFoundError(f"no checkpoint at {checkpoint}")
+        shipped = ", ".join(sorted(p.name for p in COMMITTED.iterdir() if (p / "meta.json").is_file()))
+        raise FileNotFoundError(f"no checkpoint at {checkpoint} (the committed ones are in {COMMITTED}: {shipped}; "
+                                "or train one with `pdejepa train`)")
     return WorldModel.load(ckpt), ckpt
 
 

@@ -128,7 +128,11 @@ def load_policy(path: str | Path):
         meta = {**meta, "problem": owners[0]}
     meta = {"initial": "gym-seeded", **meta}
     policy = _make(meta["algorithm"], int(meta.get("seed", 0)), meta["problem"], meta["initial"]).policy
-    policy.load_state_dict(load_file(path / WEIGHTS))
+    try:
+        policy.load_state_dict(load_file(path / WEIGHTS))
+    except (RuntimeError, KeyError) as e:  # a JSON that names another algorithm or problem than its weights
+        raise ValueError(f"{path / WEIGHTS} does not fit the {meta['algorithm']} policy of {meta['problem']} that "
+                         f"{META} describes ({str(e).splitlines()[0]}); the directory is inconsistent") from None
     policy.set_training_mode(False)
     return policy, meta
 

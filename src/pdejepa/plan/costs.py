@@ -41,6 +41,7 @@ from typing import Callable, Mapping
 import numpy as np
 import torch
 
+from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES, MAX_STEPS_WINDOW
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problems import PROBLEMS, Problem, get_problem
@@ -232,6 +233,9 @@ def _steps(text: str, spec: str) -> tuple[int, ...]:
         lo, _, hi = part.partition("-")
         if not lo.isdigit() or (hi and not hi.isdigit()):
             raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: expected e.g. @5, @3,4,5 or @3-5")
+        if max(int(lo), int(hi or lo)) > MAX_STEPS_WINDOW:
+            raise ValueError(f"rollout steps @{text} in cost {spec!r} go past {MAX_STEPS_WINDOW}, far beyond "
+                             "any horizon")
         steps.extend(range(int(lo), int(hi or lo) + 1))
     if not steps or min(steps) < 1 or len(set(steps)) != len(steps):
         raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: distinct steps from 1 up")
@@ -245,7 +249,7 @@ def parse_cost(spec: str) -> tuple[WeightedTerm, ...]:
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError("a cost must name at least one term, e.g. \"field:1 + action:0.05\"")
     terms = []
-    for text in spec.split("+"):
+    for text in re.split(r"(?<![0-9][eE])\+", spec):  # the '+' of an exponent (1e+2) is a weight's
         m = _TERM.match(text.strip())
         if m is None:
             raise ValueError(f"bad cost term {text.strip()!r} in {spec!r}: expected NAME[:WEIGHT][@STEPS], "
@@ -364,12 +368,14 @@ class OperatingPoint:
             raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"the MPPI horizon must be >= 1, got {self.horizon}")
-        if self.samples is not None and self.samples < 1:
-            raise ValueError(f"the MPPI sample count must be >= 1, got {self.samples}")
-        if self.iterations is not None and self.iterations < 1:
-            raise ValueError(f"the MPPI iteration count must be >= 1, got {self.iterations}")
-        if self.first_iterations is not None and self.first_iterations < 1:
-            raise ValueError(f"the MPPI first plan's iteration count must be >= 1, got {self.first_iterations}")
+        if self.samples is not None and not 1 <= self.samples <= MAX_SAMPLES:
+            raise ValueError(f"the MPPI sample count (--samples) must be in 1..{MAX_SAMPLES}, got {self.samples}")
+        if self.iterations is not None and not 1 <= self.iterations <= MAX_ITERATIONS:
+            raise ValueError(f"the MPPI iteration count (--iterations) must be in 1..{MAX_ITERATIONS}, "
+                             f"got {self.iterations}")
+        if self.first_iterations is not None and not 1 <= self.first_iterations <= MAX_ITERATIONS:
+            raise ValueError(f"the MPPI first plan's iteration count (--first-iterations) must be in "
+                             f"1..{MAX_ITERATIONS}, got {self.first_iterations}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")

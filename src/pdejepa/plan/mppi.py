@@ -15,6 +15,7 @@ from typing import Callable
 
 import torch
 
+from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES
 from pdejepa.problems import Problem
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
@@ -40,6 +41,8 @@ class MPPIConfig:
             raise ValueError(f"MPPI settings must be finite numbers: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
             raise ValueError(f"n_samples, iterations and horizon must be >= 1: {self}")
+        if self.n_samples > MAX_SAMPLES or max(self.iterations, self.first_iterations or 1) > MAX_ITERATIONS:
+            raise ValueError(f"MPPI takes at most {MAX_SAMPLES} samples and {MAX_ITERATIONS} iterations: {self}")
         if self.first_iterations is not None and self.first_iterations < 1:
             raise ValueError(f"first_iterations must be >= 1 (or None: iterations): {self}")
         if self.sigma <= 0 or self.temperature <= 0:

@@ -1,17 +1,47 @@
-"""The action of a one-input gymnasium env: one finite number, clipped to its Box (as
-gymnasium's own wrappers clip), with a clear error for anything that is not one number."""
+"""What every problem's gymnasium env and simulator check of their inputs: one finite real action
+clipped to its Box (as gymnasium's own wrappers clip), real-valued arrays, and a reset seed the
+benchmark's ``np.random.seed`` accepts, each with a clear error for anything else."""
 
 from __future__ import annotations
 
+from typing import Mapping
+
 import numpy as np
+import torch
+
+MAX_SEED = 2**32 - 1  # the Gym draws its initial states after np.random.seed(s)
+
+
+def real_array(x, what: str) -> np.ndarray:
+    """``x`` as a float64 array; a ValueError naming ``what`` for complex or non-numeric values
+    (NumPy would drop an imaginary part with only a warning)."""
+    if isinstance(x, torch.Tensor):
+        if x.is_complex() or x.dtype == torch.bool:
+            raise ValueError(f"{what} must be real numbers, got a {x.dtype} tensor")
+        return x.detach().cpu().double().numpy()
+    a = np.asarray(x)
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must be real numbers, got {a.dtype} values")
+    return a.astype(np.float64)
 
 
 def one_action(action, low: float, high: float, what: str) -> tuple[float, float]:
     """(the number given, that number clipped to [low, high]); ValueError naming ``what``
-    (e.g. "lid speed") for another shape or a NaN or infinite value."""
-    a = np.asarray(action, dtype=np.float64).reshape(-1)
+    (e.g. "lid speed") for another shape, a complex, NaN or infinite value."""
+    a = real_array(action, f"the action ({what})").reshape(-1)
     if a.size != 1:
         raise ValueError(f"the action is one {what}, got shape {np.shape(action)}")
     if not np.isfinite(a).all():
         raise ValueError(f"the action must be finite, got {a[0]}")
     return float(a[0]), float(np.clip(a[0], low, high))
+
+
+def check_reset(seed, options) -> dict:
+    """The reset's options as a dict, after checking ``seed`` (None or an integer in 0..2**32-1)
+    and ``options`` (None or a mapping): before anything of the env changes."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or not 0 <= seed <= MAX_SEED):
+        raise ValueError(f"seed must be None or an integer in 0..{MAX_SEED} (the Gym's np.random.seed), got {seed!r}")
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"options must be a dict (or None), got {type(options).__name__}")
+    return dict(options or {})

@@ -82,6 +82,7 @@ class Problem:
     field_scale: float  # states are divided by this before encoding (a typical magnitude)
     patch: int  # encoder patch side along every spatial axis (must tile the grid)
     targets: tuple[str, ...]  # its named goals (the plant makes them); the first is the default ``--target``
+    target_forms: str  # the other goals its plant makes, in words (``--target``'s help)
     regulation_target: str  # the default goal of a regulation (a fixed goal), e.g. the cavity's constant:2.5
     plant: Callable[[], ModuleType]  # imports the plant's module (``make_plant() -> Plant``, ``SimulatorConfig``):
     # called only where the simulator runs

@@ -141,6 +141,21 @@ def side_by_side(rows: list[Row]) -> Section:
     return sec
 
 
+SMOKE_TEST = ("**A smoke test (`--quick`): 2 episodes per run, 64 MPPI candidates, a 3-step optimiser and "
+              "briefly trained RL policies. It checks that every section runs end to end; its numbers mean "
+              "nothing beside the paper's, and the side-by-side count below is no comparison.**")
+
+
+def episodes_heading(settings: Settings, key: str, store: RunStore) -> str:
+    """What a section's heading adds: how many episodes its runs had (as they actually ran)."""
+    counts = sorted({len(store.runs[name].results["episodes"]) for name, _ in SECTIONS[key][0](settings)
+                     if name in store.runs})
+    if not counts:
+        return ""
+    return f" — runs of {counts[0]} episodes" if len(counts) == 1 else \
+        f" — runs of {', '.join(map(str, counts[:-1]))} and {counts[-1]} episodes"
+
+
 def write_csv(path: Path, rows: list[Row]) -> None:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -172,9 +187,12 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
             f"the runs' own wall times (below, reused ones from the invocation that ran them) sum to "
             f"{sum(r.seconds for r in store.runs.values()) / 60:.1f} min",
             f"- rerun: `pdejepa reproduce --checkpoint {shown} --out {args.out}{flags}`", ""]
+    if settings.quick:
+        head += [SMOKE_TEST, ""]
     body = []
     for sec in sections:
-        body += [f"## {sec.title}", ""]
+        count = episodes_heading(settings, sec.key, store) if sec.key in SECTIONS else ""
+        body += [f"## {sec.title}{count}", ""]
         if sec.key in SECTIONS:
             body += [f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint {shown} --out "
                      f"{args.out}{flags}`", ""]

@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from pdejepa import typed_config
+from pdejepa.data.config import PRESET_NAMES
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig, problem_fields
 from pdejepa.problems import PROBLEMS
 from pdejepa.train.masks import MaskConfig
@@ -49,7 +50,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.data_preset not in PRESET_NAMES:
+            raise ValueError(f"data_preset must be one of {', '.join(PRESET_NAMES)}, got {self.data_preset!r}")
         typed_config.check_range(self, "batch_size val_windows", at_least=2)  # VICReg, the latent std need a batch
+        typed_config.check_range(self, "batch_size val_windows", at_most=65_536)  # windows per step, in memory
         if self.horizon < 2:
             raise ValueError("horizon must be >= 2 (straightening needs three latents)")
         typed_config.check_range(self, "steps continuation_steps warmup_steps", at_least=0)

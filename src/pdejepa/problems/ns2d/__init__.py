@@ -107,7 +107,9 @@ NS2D = Problem(
     hold=2, stride=2,  # the paper's controller acts every 2 native steps; one latent step is 2 steps
     action_low=0.0, action_high=4.0, a_ref=2.0,  # the lid speed; the Gym's reward centres it on 2
     field_scale=2.5, patch=3,
-    targets=("linear", "A", "B", "C"),  # and the random:K family (targets.py)
+    targets=("linear", "A", "B", "C"),
+    target_forms="random:K (the unseen pulse family), constant:X (the state the lid holds at X) or a .npy "
+                 "schedule of 199 lid speeds",
     regulation_target="constant:2.5",  # the field the lid holds at 2.5 (the paper's k* = 0.232)
     plant=_plant,
     families=FAMILIES,

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files
+from pdejepa.limits import MAX_RANGE_MEMBERS
 from pdejepa.problems.ns2d import NS2D
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG
@@ -57,6 +58,9 @@ def expand_schedules(spec: str) -> list[str] | None:
     if not lo <= hi <= RANDOM_K_MAX:
         raise ValueError(f"bad schedule range {spec!r}: expected random:LO-HI with 0 <= LO <= HI <= 2**31-1, "
                          "e.g. random:100-109")
+    if hi - lo + 1 > MAX_RANGE_MEMBERS:
+        raise ValueError(f"schedule range {spec!r} names {hi - lo + 1} members, more than {MAX_RANGE_MEMBERS}; "
+                         "split it into several audits")
     return [f"{RANDOM_PREFIX}{k}" for k in range(lo, hi + 1)]
 
 

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pdejepa.problems.env_action import one_action
+from pdejepa.problems.env_action import check_reset, one_action, real_array
 from pdejepa.problems.ns2d.initial_conditions import gym_initial_condition
 from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG, NSConfig, require_finite_frames, solver
 from pdejepa.problems.ns2d.targets import ACTION_HIGH, ACTION_LOW, Target, load_target, target_from_actions
@@ -56,14 +56,14 @@ class NavierStokes2DEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         # Everything that can fail is checked before the env changes: a failed reset leaves
         # the env as it was (its episode, target and random stream).
-        options = dict(options or {})
+        options = check_reset(seed, options)
         unknown = set(options) - {"initial_fields", "initial_pressure", "target"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}")
         target = self._resolve_target(options["target"]) if "target" in options else self._default_target
         fields = None
         if "initial_fields" in options:
-            fields = np.array(options["initial_fields"], dtype=np.float64)
+            fields = real_array(options["initial_fields"], "initial_fields")
             if fields.shape != self.config.field_shape:
                 raise ValueError(f"initial_fields must be {self.config.field_shape}, got {fields.shape}")
             if not np.isfinite(fields).all():
@@ -84,7 +84,7 @@ class NavierStokes2DEnv(gym.Env):
     def _pressure(self, p) -> np.ndarray:
         """A pressure field (ny, nx) from a scalar or an array of that shape, finite."""
         shape = (self.config.ny, self.config.nx)
-        p = np.asarray(p, dtype=np.float64)
+        p = real_array(p, "initial_pressure")
         if p.shape not in ((), shape):
             raise ValueError(f"initial_pressure must be a number or {shape}, got shape {p.shape}")
         if not np.isfinite(p).all():

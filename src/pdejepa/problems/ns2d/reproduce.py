@@ -118,7 +118,7 @@ def plan_frontier(s: Settings) -> list:
 
 
 def build_frontier(s: Settings, runs: dict, fig_dir: Path) -> Section:
-    sec = Section("frontier", "3. The cost-scale frontier (KE planning, λ_a = 0.05, ten matched episodes)")
+    sec = Section("frontier", "3. The cost-scale frontier (KE planning, λ_a = 0.05, matched episodes)")
     lat = runs["latent-reward-10"]
     per_beta = {b: runs[_beta_name(b)] for b in betas(s)}
     figures.frontier(per_beta, lat, fig_dir / "frontier.png")

@@ -225,7 +225,14 @@ def _check_finite(name: str, x: Array) -> None:
 
 def _as_tensor(x) -> torch.Tensor:
     # copies NumPy input: targets are read-only arrays, which torch cannot wrap safely
-    return x if isinstance(x, torch.Tensor) else torch.from_numpy(np.array(x, dtype=np.float64))
+    if isinstance(x, torch.Tensor):
+        if x.is_complex():
+            raise ValueError(f"the simulator takes real numbers, got a {x.dtype} tensor")
+        return x
+    a = np.asarray(x)
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"the simulator takes real numbers, got {a.dtype} values")
+    return torch.from_numpy(np.array(a, dtype=np.float64))
 
 
 def rollout(
@@ -255,6 +262,8 @@ def rollout(
         raise ValueError(f"initial_fields must be (B, {config.ny}, {config.nx}, 2), got {tuple(fields0.shape)}")
     if acts.ndim != 2 or acts.shape[0] != fields0.shape[0]:
         raise ValueError(f"actions must be (B, T) with B={fields0.shape[0]}, got {tuple(acts.shape)}")
+    if fields0.shape[0] == 0:
+        raise ValueError("rollout of an empty batch: initial_fields must hold at least one episode")
     _check_finite("initial_fields", fields0)
     _check_finite("actions", acts)
     if torch_in:

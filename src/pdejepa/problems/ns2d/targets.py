@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG, NSConfig, rollout
+from pdejepa.problems.env_action import real_array
 from pdejepa.problems.target import MEMBER_K_MAX, Pulses, Target, member_index, pulse_signal
 from pdejepa.threads import torch_threads
 
@@ -113,7 +114,7 @@ def target_from_actions(actions: np.ndarray, initial_lid: float | None = None, n
                         cfg: NSConfig = DEFAULT_CONFIG) -> Target:
     """Roll a user-given schedule (T,) out from the quiescent cavity (lid at ``initial_lid``,
     default the first action)."""
-    acts = np.asarray(actions, dtype=np.float64)
+    acts = real_array(actions, "a target schedule")
     if acts.ndim != 1 or acts.shape[0] != cfg.n_steps:
         raise ValueError(f"a target schedule must have shape ({cfg.n_steps},), got {acts.shape}")
     if not np.isfinite(acts).all():

@@ -103,6 +103,7 @@ TRANSPORT1D = Problem(
     # small ones all encoded within noise of the zero state (docs/transport_control.md).
     field_scale=1.0, field_transform="symlog", patch=5,
     targets=("zero",),  # the Gym's: stabilise u to 0
+    target_forms="track:K (a seeded moving profile)",
     regulation_target="zero",
     plant=_plant,
     families=FAMILIES,

@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pdejepa.problems.transport1d import solver as t1d
-from pdejepa.problems.env_action import one_action
+from pdejepa.problems.env_action import check_reset, one_action
 from pdejepa.problems.transport1d.solver import DEFAULT_CONFIG, TransportConfig
 
 
@@ -57,6 +57,8 @@ class Transport1DEnv(gym.Env):
 
     def __init__(self, normalize: bool = True, config: TransportConfig = DEFAULT_CONFIG) -> None:
         self.config = config
+        if not isinstance(normalize, (bool, np.bool_)):
+            raise ValueError(f"normalize must be True or False, got {normalize!r}")
         self.normalize = bool(normalize)
         self._sim = t1d.solver(config)
         high = np.full(config.nx, config.max_state_value, dtype=np.float32)
@@ -69,7 +71,7 @@ class Transport1DEnv(gym.Env):
         self._boundary: list[float] = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if options:
+        if check_reset(seed, options):
             raise ValueError(f"unknown reset options {sorted(options)}")
         super().reset(seed=seed)
         draw_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))

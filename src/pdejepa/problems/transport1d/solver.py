@@ -365,7 +365,13 @@ def rollout(
     sim = solver(cfg)
     is_t = isinstance(u0, torch.Tensor)
     lib = torch if is_t else np
+    if (u0.is_complex() if is_t else np.asarray(u0).dtype.kind not in "iuf") or (
+            not callable(policy) and (policy.is_complex() if isinstance(policy, torch.Tensor)
+                                      else np.asarray(policy).dtype.kind not in "iuf")):
+        raise ValueError("the transport simulator takes real initial states and actions")
     u = u0 if is_t else np.asarray(u0, dtype=np.float64)
+    if not lib.isfinite(u).all():
+        raise ValueError("the initial states contain NaN or infinite values")
     states, acts = [u], []
     for k in range(cfg.n_steps):
         a = policy(u) if callable(policy) else policy[:, k]

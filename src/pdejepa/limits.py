@@ -1,0 +1,41 @@
+"""Bounds on the sizes a user passes (candidates, horizons, iterations, batches, ranges), checked
+before anything is allocated, so that a typo is a one-line error naming the option and its limit,
+never an allocator traceback or a machine swapped to death. Limits that depend on the machine are
+derived from the memory it has free."""
+
+from __future__ import annotations
+
+import os
+
+MAX_SAMPLES = 65_536  # MPPI candidates per episode
+MAX_ITERATIONS = 1_000  # MPPI refinements per plan
+MAX_STEPS_WINDOW = 10_000  # rollout steps a cost term may name (@a-b); a horizon is far shorter
+MAX_RANGE_MEMBERS = 10_000  # members of a seeded goal family audited in one command
+MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed's range
+
+
+def available_memory() -> int:
+    """Bytes this machine has free (MemAvailable), or its total memory where that is not known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_fits(nbytes: float, option: str) -> None:
+    """A ValueError naming ``option`` when about ``nbytes`` would not fit in half the free memory."""
+    free = available_memory()
+    if nbytes > free / 2:
+        raise ValueError(f"{option} asks for about {nbytes / 2**30:.1f} GiB, more than half of the "
+                         f"{free / 2**30:.1f} GiB this machine has free; choose a smaller value")
+
+
+def check_int(value: int, option: str, lo: int, hi: int) -> int:
+    """``value`` when it is an integer in lo..hi; a ValueError naming ``option`` and the range."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{option} must be an integer in {lo}..{hi}, got {value!r}")
+    return value

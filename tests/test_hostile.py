@@ -1,0 +1,261 @@
+"""What a hostile user tried, each case as it must behave: a one-line error naming the option,
+nothing written, or the right result. The concurrency and corruption cases run real processes."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+import pdejepa  # noqa: F401  (registers the envs)
+from pdejepa import files
+from pdejepa.data.dataset import TrajectoryDataset
+
+COMMITTED = Path(pdejepa.__file__).resolve().parent / "checkpoints"
+
+
+def cli(*args, cwd=None, env=None):
+    return subprocess.run([sys.executable, "-m", "pdejepa.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=env)
+
+
+def one_line_error(out, *needles):
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and "error:" in lines[0], out.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
+# ---------------------------------------------------------------- one lock per output, through links
+def test_a_link_and_its_target_share_one_lock(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "alias").symlink_to(real)
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pdejepa import files\n"
+                               f"with files.exclusive({str(real)!r}, 'run'):\n    print('held', flush=True); time.sleep(30)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(files.Busy):
+            with files.exclusive(tmp_path / "alias", "run"):
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+# ---------------------------------------------------------------- empty strings, repeated options
+@pytest.mark.parametrize("args", [
+    ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", ""],
+    ["compare", "", "somewhere"],
+    ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--target", "", "--out", "o"],
+    ["simulate", "--problem", "transport1d", "--controller", "", "--seeds", "0"],
+    ["probe", "fit", "--checkpoint", "c", "--data", "d.h5", "--corruption", ""],
+    ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out="],
+])
+def test_an_empty_value_is_refused_before_anything_runs(args, tmp_path):
+    before = snapshot(tmp_path)
+    one_line_error(cli(*args, cwd=tmp_path), "an empty value")
+    assert snapshot(tmp_path) == before and not (tmp_path / "results.json").exists()
+
+
+def test_repeated_set_options_all_apply():
+    out = cli("train", "--preset", "tiny", "--set", "steps=300", "--set", "lr=0.0005", "--print-config")
+    cfg = json.loads(out.stdout)
+    assert out.returncode == 0 and cfg["steps"] == 300 and cfg["lr"] == 0.0005
+
+
+# ---------------------------------------------------------------- sizes without a bound
+@pytest.mark.parametrize("extra, needle", [
+    (["--samples", "1000000000"], "--samples must be an integer in 1..65536"),
+    (["--horizon", "100000"], "--horizon must be an integer in 1..199"),
+    (["--mppi-seed", "1180591620717411303424"], "--mppi-seed must be an integer in 0..9223372036854775807"),
+    (["--cost", "ke:1@1-1000000000"], "go past 10000"),
+    (["--iterations", "100000"], "--iterations) must be in 1..1000"),
+])
+def test_sizes_are_bounded_before_allocating(extra, needle, tmp_path):
+    args = ["evaluate", "--controller", "latent-mppi", "--cost", "ke:1", "--checkpoint", COMMITTED / "cpu",
+            "--out", tmp_path / "deep" / "out", *extra]
+    if "--cost" in extra:
+        args = ["evaluate", "--controller", "latent-mppi", "--checkpoint", COMMITTED / "cpu",
+                "--out", tmp_path / "deep" / "out", *extra]
+    one_line_error(cli(*args), needle)
+    assert not (tmp_path / "deep").exists()
+
+
+def test_the_planners_memory_is_checked_against_the_machines(tmp_path):
+    out = cli("evaluate", "--controller", "latent-mppi", "--cost", "ke:1", "--checkpoint", COMMITTED / "cpu",
+              "--samples", "65536", "--horizon", "199", "--seeds", "0-999", "--out", tmp_path / "o")
+    one_line_error(out, "GiB", "this machine has free")
+
+
+def test_an_audit_range_and_a_training_batch_are_bounded(tmp_path):
+    from pdejepa.problems.ns2d.audit import expand_schedules
+
+    with pytest.raises(ValueError, match="more than 10000"):
+        expand_schedules("random:0-2147483647")
+    out = cli("train", "--preset", "tiny", "--set", "batch_size=100000000", "--out", tmp_path / "run")
+    one_line_error(out, "batch_size must be <= 65536")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_weight_in_scientific_notation_is_one_term():
+    from pdejepa.plan.costs import parse_cost
+
+    (term,) = parse_cost("ke:1e+2")
+    assert (term.name, term.weight) == ("ke", 100.0)
+    assert [t.name for t in parse_cost("ke:1e+2+action:0.05")] == ["ke", "action"]
+
+
+# ---------------------------------------------------------------- type- and value-checked input
+def test_stored_corpus_configs_are_type_checked(tiny_corpus, tmp_path):
+    bad = tmp_path / "bad.h5"
+    for key, value, needle in (("n_trajectories", "14", "must be an integer"),
+                               ("near_target_noise", float("nan"), "finite"), ("seed", True, "must be an integer")):
+        bad.write_bytes(Path(tiny_corpus).read_bytes())
+        with h5py.File(bad, "r+") as f:
+            cfg = json.loads(f.attrs["config"])
+            cfg[key] = value
+            f.attrs["config"] = json.dumps(cfg)
+        one_line_error(cli("data", "describe", bad, "--out", tmp_path / "d"), needle)
+    bad.write_bytes(Path(tiny_corpus).read_bytes())
+    with h5py.File(bad, "r+") as f:
+        sim = json.loads(f.attrs["simulator"])
+        sim["zzz"] = 1
+        f.attrs["simulator"] = json.dumps(sim)
+    one_line_error(cli("data", "describe", bad, "--out", tmp_path / "d"), "unknown config key zzz")
+    one_line_error(cli("train", "--preset", "tiny", "--set", "data_preset=bogus", "--out", tmp_path / "r"),
+                   "data_preset must be one of")
+
+
+def test_a_changed_corpus_is_refused_by_every_reader(tiny_corpus, tmp_path):
+    """A copy rewritten through h5py after generation (a NaN field, another split) keeps valid HDF5
+    checksums; its generation CRCs and its config's layout catch it when it is read."""
+    for name, change in (("fields", lambda f: f["fields"].__setitem__((3, 5, 0, 0, 0), np.nan)),
+                         ("split", lambda f: f["split"].__setitem__(0, 1 - f["split"][0]))):
+        bad = tmp_path / f"{name}.h5"
+        bad.write_bytes(Path(tiny_corpus).read_bytes())
+        with h5py.File(bad, "r+") as f:
+            change(f)
+        with pytest.raises(ValueError, match="corrupt"):
+            TrajectoryDataset(bad, in_memory=True)
+        with pytest.raises(ValueError, match="corrupt"):  # a lazy reader checks each generation chunk it reads
+            with TrajectoryDataset(bad, in_memory=False) as ds:
+                ds.fields(np.arange(ds.n))
+    out = cli("train", "--preset", "tiny", "--data", tmp_path / "fields.h5", "--out", tmp_path / "run")
+    one_line_error(out, "corrupt")
+
+
+def test_the_envs_check_a_reset_before_changing_anything():
+    import gymnasium as gym
+
+    for env_id in ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0"):
+        env = gym.make(env_id).unwrapped
+        env.reset(seed=3)
+        state = env.np_random.bit_generator.state
+        for bad in (dict(seed=2**32), dict(seed=-1), dict(seed=True), dict(options="abc"), dict(options=[1, 2])):
+            with pytest.raises(ValueError, match="seed must be|options must be a dict"):
+                env.reset(**bad)
+            assert env.np_random.bit_generator.state == state  # a failed reset changes nothing
+    with pytest.raises(ValueError, match="normalize must be True or False"):
+        gym.make("pdejepa/Transport1D-v0", normalize="no")
+
+
+def test_complex_values_are_refused_by_the_envs_and_the_simulators(tmp_path):
+    import gymnasium as gym
+
+    from pdejepa.problems.ns2d.solver import rollout
+    from pdejepa.problems.transport1d import solver as tp
+
+    for env_id in ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0"):
+        env = gym.make(env_id).unwrapped
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match="real numbers"):
+            env.step(np.array([0.5 + 1j]))
+    with pytest.raises(ValueError, match="real numbers"):
+        gym.make("pdejepa/NavierStokes2D-v0").unwrapped.reset(options={"initial_fields": np.zeros((21, 21, 2)) * 1j})
+    with pytest.raises(ValueError, match="real numbers"):
+        rollout(np.zeros((1, 21, 21, 2)), np.ones((1, 3)) * (1 + 1j))
+    with pytest.raises(ValueError, match="empty batch"):
+        rollout(np.zeros((0, 21, 21, 2)), np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="real"):
+        tp.rollout(np.ones((1, 100)) * 1j, np.zeros((1, 50)))
+    with pytest.raises(ValueError, match="NaN"):
+        tp.rollout(np.full((1, 100), np.nan), np.zeros((1, 50)))
+    schedule = tmp_path / "complex.npy"
+    np.save(schedule, np.full(199, 2.0 + 1j))
+    one_line_error(cli("simulate", "--target", schedule, "--seeds", "0"), "real numbers")
+
+
+def test_import_pdejepa_registers_the_envs():
+    code = "import gymnasium as gym, pdejepa; gym.make('pdejepa/NavierStokes2D-v0'); gym.make('pdejepa/Transport1D-v0')"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_policy_json_that_names_another_algorithm_than_its_weights(tmp_path):
+    from pdejepa.eval.rl import load_policy
+
+    bad = tmp_path / "policy"
+    bad.mkdir()
+    for f in (COMMITTED / "transport-ppo").iterdir():
+        (bad / f.name).write_bytes(f.read_bytes())
+    meta = json.loads((bad / "policy.json").read_text())
+    (bad / "policy.json").write_text(json.dumps({**meta, "algorithm": "sac"}))
+    with pytest.raises(ValueError, match="does not fit the sac policy"):
+        load_policy(bad)
+
+
+# ---------------------------------------------------------------- errors before the first write
+def test_a_bad_checkpoint_is_refused_before_the_output_exists(tmp_path):
+    line = one_line_error(cli("evaluate", "--controller", "ke-tracking", "--checkpoint", tmp_path / "nope",
+                              "--out", tmp_path / "a" / "b" / "c"), "no checkpoint at")
+    assert "committed ones are in" in line and "cpu" in line
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_quickstart_with_a_checkpoint_of_another_problem_writes_nothing(tmp_path):
+    out = cli("quickstart", "--checkpoint", COMMITTED / "transport-cpu", "--seeds", "0", "--out", tmp_path / "qs")
+    one_line_error(out, "transport1d world model")
+    assert not (tmp_path / "qs").exists()
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--horizon", "100000"], "--horizon must be"),
+    (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--seed", "-1"], "--seed must be"),
+])
+def test_probe_fit_names_the_option(args, needle):
+    one_line_error(cli(*args), needle)
+
+
+# ---------------------------------------------------------------- every problem's probe tools
+def test_probe_check_and_figure_run_on_the_transport_pde(tmp_path):
+    ckpt = COMMITTED / "transport-cpu"
+    out = cli("probe", "check", "--checkpoint", ckpt, "--target", "zero", "--seeds", "0-1", "--observable", "l2")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["observable"] == "l2" and len(res["rmse_by_step"]) >= 1 and np.isfinite(res["r2"])
+    out = cli("probe", "figure", "--checkpoint", ckpt, "--target", "zero", "--out", tmp_path / "f.png")
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+
+
+def test_the_evaluate_help_lists_every_target_form():
+    text = " ".join(cli("evaluate", "--help").stdout.split())
+    assert "random:K" in text and "track:K" in text and "constant:X" in text
+
+
+def test_simulate_prints_strict_json():
+    out = cli("simulate", "--seeds", "0", "--constant", "2.5")
+    res = json.loads(out.stdout, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    assert res["late_field_rmse_ci95"] is None  # one episode: no interval, null rather than NaN
