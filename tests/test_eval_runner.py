@@ -10,7 +10,7 @@ from pdejepa.problems.ns2d.solver import rollout, solver
 from pdejepa.problems.ns2d.targets import Target, load_target
 from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedController, ReplayController
 from pdejepa.problems.controller import hold
-from pdejepa.problems.ns2d.optimal import OptimalConfig, optimise_schedule
+from pdejepa.eval.optimal import optimise_schedule
 from pdejepa.eval.runner import run_episodes
 from pdejepa.problems.ns2d.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
 from pdejepa.plan.mppi import MPPIConfig
@@ -110,7 +110,8 @@ def test_optimal_control_matches_a_grid_search_on_a_short_episode():
     """Two held actions over three native steps: brute force over [0, 4]^2, refined locally."""
     target, seeds = short(LINEAR, 3), [0, 7]
     f0, p0 = gym_initial_conditions(seeds)
-    held, opt = optimise_schedule(torch.tensor(f0), torch.tensor(p0), target, OptimalConfig(iterations=150))
+    plant = NS2D.make_plant()
+    held, opt = optimise_schedule(plant, plant.start(seeds), target, NS2D.optimal, iterations=150)
 
     def grid_best(i, centre, half, n):
         g = np.linspace(max(0, centre[0] - half), min(4, centre[0] + half), n)

@@ -2,16 +2,13 @@
 nothing written, or the right result. The concurrency and corruption cases run real processes."""
 
 import json
-import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-import torch
 
 import pdejepa  # noqa: F401  (registers the envs)
 from pdejepa import files

@@ -253,17 +253,19 @@ def test_the_field_and_l2_stabilisation_costs_are_one_cost_on_exact_states():
 
 
 def test_the_optimal_schedule_plays_the_reward_it_found_and_beats_its_backstepping_start():
+    import dataclasses
+
+    from pdejepa.eval.optimal import OptimalSchedule
     from pdejepa.problems.transport1d import solver as tp
-    from pdejepa.problems.transport1d.optimal import TransportOptimal, TransportOptimalConfig
 
     seeds = [100, 101]
-    ctrl = TransportOptimal(TransportOptimalConfig(iterations=100, lr=0.2))
+    ctrl = OptimalSchedule(dataclasses.replace(TRANSPORT, optimal=dataclasses.replace(TRANSPORT.optimal, lr=0.2)), 100)
     ep = run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), seeds)
     np.testing.assert_allclose(ep.returns, ctrl.expected, rtol=1e-12)  # the runner's reward is the optimiser's
     start = tp.rollout(tp.gym_initial_states(seeds), tp.backstepping_policy()).returns
     assert (ep.returns > start + 1).all() and (np.abs(ep.actions) <= 20).all()
     with pytest.raises(ValueError, match="iterations >= 1"):
-        TransportOptimalConfig(iterations=0)
+        OptimalSchedule(TRANSPORT, 0)
 
 
 def test_point_names_true_mppis_point_and_only_its(capsys, tmp_path):

@@ -97,7 +97,7 @@ def add_parser(sub) -> None:
                    "measurements too: `probe fit --corruption`)")
     p.add_argument("--optimal-iterations", type=int, default=None,
                    help="Adam iterations of `optimal` (default the problem's: "
-                   f"{', '.join(f'{q.optimal_iterations} on {q.name}' for q in PROBLEMS.values())})")
+                   f"{', '.join(f'{q.optimal.iterations} on {q.name}' for q in PROBLEMS.values() if q.optimal)})")
     cost = p.add_argument_group("cost (latent-MPPI controllers; default: the named operating point's)")
     cost.add_argument("--point", default=None, metavar="NAME",
                       help="true-mppi on a problem whose true-model MPPI plans a cost string: the operating point "

@@ -100,7 +100,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
-                   "optimal": dataclasses.asdict(controller.config) if ev.controller == "optimal" else None,
+                   "optimal": controller.config if ev.controller == "optimal" else None,
                    "optimum": ev.optimum}
         report.write_results(out, results, records, summary)
         written = report.plot(out, records, ev.target, label or ev.controller, problem) if plots else []

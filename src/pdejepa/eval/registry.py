@@ -10,6 +10,7 @@ from pathlib import Path
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.controllers import ConstantController, Controller, ReplayController
 from pdejepa.eval.latent import LatentMPPIController
+from pdejepa.eval.optimal import OptimalSchedule
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import load_readouts
@@ -21,12 +22,11 @@ RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the pol
 @dataclass(frozen=True)
 class ControllerRequest:
     """What a problem's controller factory may read: the solver settings, the operating point
-    (true-model MPPI on a cost string), the planner's seed and the optimiser's iterations."""
+    (true-model MPPI on a cost string) and the planner's seed."""
 
     mppi: MPPIConfig
     point: OperatingPoint | None
     seed: int
-    optimal_iterations: int
 
 
 def controller_names(problem: str | Problem) -> tuple[str, ...]:
@@ -95,12 +95,13 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return _policy(name, checkpoint, problem)
     if name == "replay":
         return ReplayController(problem)
+    if name == "optimal":
+        return OptimalSchedule(problem, optimal_iterations)
     own = problem.controllers() if problem.controllers is not None else {}
     if name in own:
         if name == "true-mppi" and problem.true_model_point is not None:
             point = point or exact_point(problem)
-        iterations = problem.optimal_iterations if optimal_iterations is None else optimal_iterations
-        return own[name](ControllerRequest(mppi, point, seed, iterations))
+        return own[name](ControllerRequest(mppi, point, seed))
     if name in problem.baselines:
         raise ValueError(f"{problem.name} lists the baseline {name!r} but supplies no factory for it")
     if name == GENERIC and point is None:

@@ -49,7 +49,9 @@ def problem_table() -> str:
         ("`baselines`", lambda p: ", ".join(p.baselines)),
         ("true-model MPPI's cost", lambda p: f"{p.true_model_point}, {p.true_model_horizon} steps"
          if p.true_model_point else "the native reward"),
-        ("`optimal_iterations`", lambda p: str(p.optimal_iterations)),
+        ("optimal schedule", lambda p: "—" if p.optimal is None else f"{p.optimal.iterations} Adam steps, lr {p.optimal.lr:g}, "
+         + ("from a constant " + format(p.optimal.init, "g") if p.optimal.init is not None else "from the plant's start")
+         + (", best kept" if p.optimal.keep_best else "")),
         ("`reward` cost term", lambda p: "—" if p.reward_action_weight is None else f"λ_a = {p.reward_action_weight:g}"),
         ("RL env, budget", lambda p: "—" if p.rl is None else f"{p.rl.env_id}, {p.rl.timesteps:.0e}"),
         ("`train_presets`", lambda p: ", ".join(p.train_presets) or "—"),

@@ -43,6 +43,17 @@ class Plant(ABC):
     def native_returns(self, frames: np.ndarray, target, actions: np.ndarray) -> np.ndarray:
         """The benchmark's episode return (B,) of frames (B, T+1, ...) under actions (B, T)."""
 
+    # ------------------------------------------------------------------ the optimal schedule
+    def schedule_returns(self, state, target):
+        """A differentiable map from held actions (B, n_control) float64 to the episodes' native
+        returns (B,) from the true initial ``state``: what :mod:`pdejepa.eval.optimal` ascends."""
+        raise NotImplementedError(f"{self.problem.name}'s plant has no differentiable return")
+
+    def start_schedule(self, state, target) -> tuple[np.ndarray, np.ndarray]:
+        """(held actions (B, n_control), their returns (B,)): where the optimiser starts when the
+        problem's ``OptimalSpec`` has no constant ``init``."""
+        raise NotImplementedError(f"{self.problem.name}'s plant has no start schedule")
+
     # ------------------------------------------------------------------ the corpus
     @abstractmethod
     def numerics(self) -> dict:

@@ -51,6 +51,18 @@ class Quickstart:
 
 
 @dataclass(frozen=True)
+class OptimalSpec:
+    """How the optimal open-loop schedule is searched for on a problem (:mod:`pdejepa.eval.optimal`):
+    Adam's step size and iterations, a constant start ``init`` (None: the plant's ``start_schedule``),
+    and whether the best schedule seen is kept (a reward with jumps can make a later step worse)."""
+
+    iterations: int
+    lr: float
+    init: float | None = None
+    keep_best: bool = False
+
+
+@dataclass(frozen=True)
 class RLEnv:
     """How the Gym's RL agents meet a problem: its gymnasium id, the native steps one env step
     holds (None: the problem's hold), whether its raw box is rescaled to [-1, 1], the initial-state
@@ -102,7 +114,7 @@ class Problem:
     controllers: Callable[[], Mapping[str, Callable]] | None = None  # imports its own controllers' factories
     true_model_point: str | None = None  # the point whose cost true-model MPPI plans with (None: the reward)
     true_model_horizon: int | None = None  # that planner's horizon in native steps
-    optimal_iterations: int = 100  # the optimal schedule's optimiser steps
+    optimal: OptimalSpec | None = None  # the optimal schedule's search (None: the plant has no differentiable return)
     reward_action_weight: float | None = None  # lambda of a quadratic reward -|U-U*|^2/2 - lambda/2 (a-a_ref)^2
     rl: RLEnv | None = None
     train_presets: Mapping[str, Mapping] = field(default_factory=dict)

@@ -7,7 +7,7 @@ and a line in ``OBSERVABLES``.
 
 from pdejepa.problems.ns2d.points import POINTS
 from pdejepa.problems.ns2d.reward import LAMBDA_A, kinetic_energy  # k(U), the paper's eq. (ke): the metric itself
-from pdejepa.problems.problem import Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problems.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
 
 # The corpus's eight action families (docs/data.md says why these eight).
 FAMILIES = (
@@ -122,7 +122,7 @@ NS2D = Problem(
     points=POINTS,
     baselines=("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal"),
     controllers=_controllers,
-    optimal_iterations=100,
+    optimal=OptimalSpec(iterations=100, lr=0.1, init=2.5),
     reward_action_weight=LAMBDA_A,
     rl=RLEnv("pdejepa/NavierStokes2D-v0", "pdejepa.problems.ns2d.gym_env:NavierStokes2DEnv", timesteps=200_000,
              env_step_hold=1, rescale=True, initials=("gym-seeded", "zero")),  # the Gym's agents act every step

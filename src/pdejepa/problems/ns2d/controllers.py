@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pdejepa.problems.ns2d.optimal import OptimalConfig, OptimalController
 from pdejepa.problems.ns2d.true_model import TrueModelMPPI
 
 
@@ -11,9 +10,4 @@ def true_mppi(request):
     return TrueModelMPPI(request.mppi, seed=request.seed)
 
 
-def optimal(request):
-    """The optimised open-loop schedule from the true initial state."""
-    return OptimalController(OptimalConfig(iterations=request.optimal_iterations))
-
-
-CONTROLLERS = {"true-mppi": true_mppi, "optimal": optimal}
+CONTROLLERS = {"true-mppi": true_mppi}

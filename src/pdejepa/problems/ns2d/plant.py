@@ -8,7 +8,10 @@ import numpy as np
 import torch
 
 from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
-from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG, NSConfig, NSState, pressure_map, require_finite_frames, solver
+from pdejepa.problems.controller import hold
+from pdejepa.problems.ns2d.reward import frame_reward
+from pdejepa.problems.ns2d.solver import (DEFAULT_CONFIG, NSConfig, NSState, pressure_map, require_finite_frames,
+                                         rollout, solver)
 from pdejepa.problems.ns2d.targets import Target, load_target, target_from_actions
 from pdejepa.problems.ns2d import NS2D
 from pdejepa.problems.plant import Plant
@@ -56,6 +59,19 @@ class CavityPlant(Plant):
 
     def native_returns(self, frames, target, actions):
         return ns2d_reward.native_reward(frames, target.fields, actions)
+
+    def schedule_returns(self, state: NSState, target: Target):
+        """The Gym's episode reward of held lid speeds through the differentiable solver."""
+        fields0, pressure0 = state.fields.double().detach(), state.p.double().detach()
+        target_fields = torch.from_numpy(np.array(target.fields[1:]))
+        n_steps = target.actions.shape[0]
+
+        def returns(held: torch.Tensor) -> torch.Tensor:
+            native = hold(held, self.problem.hold, n_steps)
+            frames = rollout(fields0, native, pressure0, config=self.config)[:, 1:]
+            return frame_reward(frames, target_fields, native).sum(dim=-1)
+
+        return returns
 
     def numerics(self):
         """The pressure map's SHA-256 (binary powers of a 441x441 matrix built with NumPy

@@ -8,7 +8,7 @@ exposes the normalised a = U / 20 by default, as its RL examples do (docs/transp
 
 import numpy as np
 
-from pdejepa.problems.problem import Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problems.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
 from pdejepa.problems.transport1d.points import POINTS, TRUE_MODEL_HORIZON, TRUE_MODEL_POINT
 
 
@@ -115,7 +115,7 @@ TRANSPORT1D = Problem(
     baselines=("backstepping", "constant-0", "replay", "true-mppi", "optimal"),
     controllers=_controllers,
     true_model_point=TRUE_MODEL_POINT, true_model_horizon=TRUE_MODEL_HORIZON,
-    optimal_iterations=1000,
+    optimal=OptimalSpec(iterations=1000, lr=0.5, keep_best=True),
     rl=RLEnv("pdejepa/Transport1D-v0", "pdejepa.problems.transport1d.gym_env:Transport1DEnv", timesteps=1_000_000),
     quickstart=QUICKSTART,
     reproduce=_reproduce,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pdejepa.problems.transport1d.backstepping import BacksteppingController
-from pdejepa.problems.transport1d.optimal import TransportOptimal, TransportOptimalConfig
 from pdejepa.problems.transport1d.true_model import ExactMPPI
 
 
@@ -17,9 +16,4 @@ def true_mppi(request):
     return ExactMPPI(request.point, request.mppi, request.seed)
 
 
-def optimal(request):
-    """The optimised open-loop schedule from the true u0."""
-    return TransportOptimal(TransportOptimalConfig(iterations=request.optimal_iterations))
-
-
-CONTROLLERS = {"backstepping": backstepping, "true-mppi": true_mppi, "optimal": optimal}
+CONTROLLERS = {"backstepping": backstepping, "true-mppi": true_mppi}

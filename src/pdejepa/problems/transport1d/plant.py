@@ -64,6 +64,17 @@ class TransportPlant(Plant):
         actions.setflags(write=False)
         return Target(spec, actions, fields)
 
+    def schedule_returns(self, state, target):
+        """The Gym's reward of the 50 boundary values through the exact differentiable step map."""
+        u = torch.as_tensor(np.asarray(state, dtype=np.float64))
+        return lambda actions: tp.rollout(u, actions, self.config).returns
+
+    def start_schedule(self, state, target):
+        """Backstepping's own closed-loop schedule: the reward jumps at the terminal norm limit (the
+        bonus needs ||u_T|| < 20), so the search starts inside it."""
+        start = tp.rollout(np.asarray(state, dtype=np.float64), tp.backstepping_policy(self.config), self.config)
+        return start.actions, start.returns
+
     def numerics(self):
         """The affine step maps' SHA-256 (matrix powers: their last bits depend on the BLAS) and versions."""
         h = hashlib.sha256()
