@@ -51,6 +51,7 @@ from pdejepa.plan.costs import Readouts
 from pdejepa.plan.mppi import solve
 from pdejepa.plan.probe import LinearProbe, r2_score
 from pdejepa.plan.probe_data import dataset_rollout_latents
+from pdejepa.plan.costs import operating_points
 from pdejepa.problems import get_problem
 
 DATA = "data/transport1d-paper.h5"
@@ -270,12 +271,10 @@ def growth(checkpoint, results, seed):
 
 
 def exact_stride(stride):
-    """Make `true-mppi` plan as a stride-``stride`` model does (ExactMPPI's ``stride``)."""
+    """Make `true-mppi` plan as a stride-``stride`` model does (TrueModelMPPI's ``stride``)."""
     import functools
 
-    from pdejepa.eval import exact_mppi
-
-    exact_mppi.ExactMPPI = functools.partial(exact_mppi.ExactMPPI, stride=stride)
+    registry.TrueModelMPPI = functools.partial(registry.TrueModelMPPI, stride=stride)
 
 
 def spearman(a, b):
@@ -285,18 +284,18 @@ def spearman(a, b):
 
 
 def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
-    from pdejepa.problems.transport1d.true_model import ExactMPPI
+    from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
     from pdejepa.plan.costs import adjust_point
     from pdejepa.plan.mppi import MPPIConfig, weights
 
     problem = get_problem("transport1d")
-    point = adjust_point(registry.POINTS["transport1d"]["stabilise-field"], horizon=horizon)
+    point = adjust_point(operating_points("transport1d")["stabilise-field"], horizon=horizon)
     jepa = registry.build_controller("stabilise-field", checkpoint, point=point, problem=problem)
     stride = jepa.stride
     rows = []
 
-    class Judge(ExactMPPI):
+    class Judge(TrueModelMPPI):
         def reset(self, target, n_episodes):
             super().reset(target, n_episodes)
             jepa.reset(target, n_episodes)
@@ -307,20 +306,20 @@ def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
             z_hist, a_hist = jepa.model.pad_history(jepa.z_seen, jepa.a_seen)
             eps = torch.randn((len(measurement), n, horizon), generator=self.noise, dtype=torch.float64)
             cand = (self.plan[:, None] + self.mppi.sigma * eps).clamp(self.mppi.a_min, self.mppi.a_max)
-            exact = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem.a_ref)
-            states = self._rollout(cand)
+            exact = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
+            states = self._rollout(self.state, t)(cand)
             true = exact(states, cand)
             with torch.inference_mode():
                 model = jepa._cost(t)(jepa.model.candidate_rollout(z_hist, a_hist)(cand.float()), cand.float()).double()
                 encoded = jepa._cost(t)(jepa.model.encode(states.float()), cand.float()).double()
             updates = [(weights(c, self.mppi.temperature)[..., None] * cand).sum(1) for c in (model, true)]
-            scored = [exact(self._rollout(u[:, None]), u[:, None])[:, 0] for u in (*updates, self.plan)]
+            scored = [exact(self._rollout(self.state, t)(u[:, None]), u[:, None])[:, 0] for u in (*updates, self.plan)]
             rows.append((t, spearman(model, true), *scored, spearman(encoded, true)))
             action = super().act(measurement, t, mask)
             jepa.last_action = torch.as_tensor(action, dtype=torch.float32)
             return action
 
-    judge = Judge(point, MPPIConfig(n_samples=n), stride=stride)
+    judge = Judge(problem, MPPIConfig(n_samples=n), point=point, stride=stride)
     run_episodes(judge, problem.make_plant().target("zero"), list(seeds))
     rho = torch.stack([r[1] for r in rows])
     by_model, by_true, nominal = (torch.stack([r[k] for r in rows]) for k in (2, 3, 4))
@@ -336,17 +335,17 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
     """At each seed's first step: the model's and the exact plant's cost of a held first push a0,
     then a_ref, for a0 in ``values``; and the profile RMS by latent step, true against decoded
     from the prediction and read from the encoded true states, for the first and the fifth push."""
-    from pdejepa.problems.transport1d.true_model import ExactMPPI
+    from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
     from pdejepa.plan.costs import adjust_point
     from pdejepa.plan.mppi import MPPIConfig
 
     problem = get_problem("transport1d")
-    point = adjust_point(registry.POINTS["transport1d"]["stabilise-field"], horizon=horizon)
+    point = adjust_point(operating_points("transport1d")["stabilise-field"], horizon=horizon)
     jepa = registry.build_controller("stabilise-field", checkpoint, point=point, problem=problem)
     push = torch.tensor(values, dtype=torch.float64)
 
-    class Judge(ExactMPPI):
+    class Judge(TrueModelMPPI):
         def reset(self, target, n_episodes):
             super().reset(target, n_episodes)
             jepa.reset(target, n_episodes)
@@ -356,8 +355,8 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
             z_hist, a_hist = jepa.model.pad_history(jepa.z_seen, jepa.a_seen)
             cand = torch.full((len(measurement), len(push), horizon), problem.a_ref, dtype=torch.float64)
             cand[:, :, 0] = push
-            states = self._rollout(cand)
-            true = self.objective.bind(self._goal(t), self.readouts, self.stride, problem.a_ref)(states, cand)
+            states = self._rollout(self.state, t)(cand)
+            true = self.objective.bind(self._goal(t), self.readouts, self.stride, problem)(states, cand)
             with torch.inference_mode():
                 latents = jepa.model.candidate_rollout(z_hist, a_hist)(cand.float())
                 model, decoded = jepa._cost(t)(latents, cand.float()).double(), jepa.readouts.field(latents)
@@ -375,7 +374,7 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
             raise StopIteration  # the first step is all it reads
 
     try:
-        run_episodes(Judge(point, MPPIConfig(n_samples=len(push)), stride=jepa.stride),
+        run_episodes(Judge(problem, MPPIConfig(n_samples=len(push)), point=point, stride=jepa.stride),
                      problem.make_plant().target("zero"), list(seeds))
     except StopIteration:
         pass

@@ -124,7 +124,7 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
                      (("--controller", "constant-2.5", "--first-iterations", "4"), "apply to latent-MPPI"),
                      (("--controller", "ke-reward", "--first-iterations", "0"), "first plan's iteration count"),
                      (("--controller", "ke-reward", "--temperature", "0"), "temperature must be a finite number > 0"),
-                     (("--controller", "ke-reward", "--iterations", "0"), "iteration count must be >= 1"),
+                     (("--controller", "ke-reward", "--iterations", "0"), "iteration count (--iterations) must be in 1.."),
                      (("--controller", "ke-reward", "--cost", "ke:1@0,2"), "distinct steps from 1 up"),
                      (("--controller", "ke-reward", "--cost", "ke:1@6"), "must lie in 1..5"),
                      (("--controller", "ke-reward", "--cost", "ke:-1"), "finite number >= 0"),

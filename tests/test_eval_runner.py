@@ -12,7 +12,7 @@ from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedC
 from pdejepa.problems.controller import hold
 from pdejepa.eval.optimal import optimise_schedule
 from pdejepa.eval.runner import run_episodes
-from pdejepa.problems.ns2d.true_model import NativeRewardCost, TrueModelMPPI, simulator_rollout
+from pdejepa.eval.true_model import TrueModelMPPI
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems.ns2d import NS2D
 from pdejepa.problems.ns2d import reward as ns2d_reward
@@ -87,10 +87,10 @@ def test_true_model_rollout_and_cost_are_the_simulator_and_the_native_reward():
     f0, p0 = gym_initial_conditions([5])
     state = solver().initial_state(torch.tensor(f0), torch.tensor(p0))
     cand = torch.tensor([[[2.5, 1.0, 3.0], [0.0, 4.0, 2.0]]], dtype=torch.float64)  # (B=1, N=2, H=3)
-    frames = simulator_rollout(state, 2, torch.float64)(cand)
+    plant = NS2D.make_plant()
+    frames = plant.candidate_rollout(state, cand, 0, 2, torch.float64)
     assert frames.shape == (1, 2, 6, 21, 21, 2)
-    steps = torch.arange(1, 7)
-    cost = NativeRewardCost(torch.tensor(LINEAR.fields[1:7]), steps < 5, 2)(frames, cand)  # 4 valid steps
+    cost = plant.native_cost(short(LINEAR, 4), 0, 2, 3)(frames, cand)  # the episode ends after 4 native steps
     for n in range(2):
         native = np.repeat(cand[0, n].numpy(), 2)[None]
         ref_fields = rollout(f0, native, p0)
@@ -101,7 +101,7 @@ def test_true_model_rollout_and_cost_are_the_simulator_and_the_native_reward():
 
 def test_true_model_mppi_beats_the_constant_baselines_on_a_short_episode():
     target, seeds = short(LINEAR, 20), [0, 1]
-    mppi = reward(run_episodes(TrueModelMPPI(MPPIConfig(n_samples=64)), target, seeds), target)
+    mppi = reward(run_episodes(TrueModelMPPI(NS2D, MPPIConfig(n_samples=64)), target, seeds), target)
     for a in (2.0, 2.5, 3.5):
         assert (mppi > reward(run_episodes(ConstantController(a, NS2D), target, seeds), target)).all()
 

@@ -64,11 +64,11 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
     with pytest.raises(ValueError, match="sigma must be a finite number > 0"):
         OperatingPoint("l2:1", sigma=0.0)
     assert OperatingPoint("l2:1", samples=256).solver(MPPIConfig()) == MPPIConfig(n_samples=256)
-    with pytest.raises(ValueError, match="sample count must be >= 1"):
+    with pytest.raises(ValueError, match=r"sample count \(--samples\) must be in 1.."):
         OperatingPoint("l2:1", samples=0)
     assert OperatingPoint("l2:1", iterations=6).solver(MPPIConfig()) == MPPIConfig(iterations=6)
     assert OperatingPoint("l2:1", first_iterations=10).solver(MPPIConfig()) == MPPIConfig(first_iterations=10)
-    with pytest.raises(ValueError, match="first plan's iteration count must be >= 1"):
+    with pytest.raises(ValueError, match=r"first plan's iteration count \(--first-iterations\) must be in 1.."):
         OperatingPoint("l2:1", first_iterations=0)
 
 
@@ -144,7 +144,7 @@ def assert_rolls_out_exactly(controller, stride):
     u0 = tp.gym_initial_states([0, 1])
     controller.observe_state(u0, 0)
     cand = torch.tensor(np.random.default_rng(stride).uniform(-20, 20, (2, 3, 4)))
-    states = controller._rollout(cand)[..., 0]
+    states = controller._rollout(controller.state, 0)(cand)[..., 0]
     u = np.repeat(u0[:, None].astype(np.float64), 3, axis=1)
     for h in range(4):
         for k in range(stride):
@@ -211,27 +211,27 @@ def test_true_model_mppi_tracks_a_moving_target_step_by_step_and_beats_replay():
 def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps():
     """As a stride-2 world model plans: the rollout reads the exact state after each held pair,
     and the runner executes each planned value for two control steps."""
-    from pdejepa.problems.transport1d.true_model import ExactMPPI
+    from pdejepa.eval.true_model import TrueModelMPPI
 
-    ctrl = ExactMPPI(exact_point("transport1d"), MPPIConfig(n_samples=16), stride=2)
+    ctrl = TrueModelMPPI(TRANSPORT, MPPIConfig(n_samples=16), point=exact_point("transport1d"), stride=2)
     assert_rolls_out_exactly(ctrl, 2)
     actions = run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), [100, 101]).actions  # (B, steps)
     np.testing.assert_array_equal(actions[:, 0::2], actions[:, 1::2])
     assert not np.allclose(actions[:, 0], actions[:, 2])
     with pytest.raises(ValueError, match="stride must be >= 1"):
-        ExactMPPI(exact_point("transport1d"), stride=0)
+        TrueModelMPPI(TRANSPORT, point=exact_point("transport1d"), stride=0)
 
 
 def test_true_model_mppi_refines_each_episodes_first_plan_first_iterations_times():
     """Candidates are rolled out once per MPPI iteration: first_iterations times at the first act
     after each reset (the cold plan), R times at every later act."""
-    from pdejepa.problems.transport1d.true_model import ExactMPPI
+    from pdejepa.eval.true_model import TrueModelMPPI
 
-    ctrl = ExactMPPI(adjust_point(exact_point("transport1d"), iterations=2, first_iterations=5),
-                     MPPIConfig(n_samples=8), stride=2)
+    ctrl = TrueModelMPPI(TRANSPORT, MPPIConfig(n_samples=8), stride=2,
+                         point=adjust_point(exact_point("transport1d"), iterations=2, first_iterations=5))
     calls = []
-    rollout = ctrl._rollout
-    ctrl._rollout = lambda candidates: calls.append(1) or rollout(candidates)
+    rollout = ctrl.plant.candidate_rollout
+    ctrl.plant.candidate_rollout = lambda *args: calls.append(1) or rollout(*args)
     run_episodes(ctrl, TRANSPORT.make_plant().target("zero"), [100])
     per_plan = len(TRANSPORT.make_plant().target("zero").fields) // 2  # the episode's plans, one per held pair
     assert len(calls) == 5 + 2 * (per_plan - 1)

@@ -160,7 +160,7 @@ def add_parser(sub) -> None:
                         "the val split, and save the probe beside the checkpoint.")
     f.add_argument("--checkpoint", required=True)
     f.add_argument("--data", required=True, help="trajectory HDF5 file")
-    f.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES) + ["field"],
+    f.add_argument("--observable", default=None, choices=sorted(OBSERVABLES) + ["field"],
                    help="what the readout reads: an observable (a scalar probe) or the whole velocity field")
     f.add_argument("--corruption", default=None, metavar="MIX",
                    help="also fit on latents of corrupted measurements, e.g. noise:0.05-0.15,missing:0.05-0.25 "
@@ -180,7 +180,8 @@ def add_parser(sub) -> None:
     k.add_argument("--checkpoint", required=True)
     k.add_argument("--target", default="linear", help="linear, A, B, C, FILE.npy or constant:X")
     k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
-    k.add_argument("--observable", default="ke", choices=sorted(OBSERVABLES))
+    k.add_argument("--observable", default=None, choices=sorted(OBSERVABLES),
+                   help="default: the problem's tracked observable")
     k.set_defaults(func=run_probe_check)
     g = psub.add_parser("figure", help="decoded fields beside the true ones (the field readout)",
                         description="Replay the target's schedule (held as the planner holds actions) from one "
@@ -264,6 +265,9 @@ def run_probe_fit(args) -> int:
     model, ckpt = load_model(args.checkpoint)
     problem = get_problem(model.config.problem)
     check_int(args.horizon, "--horizon", 1, problem.n_steps // model.config.stride - 1)  # rollouts inside an episode
+    args.observable = args.observable or problem.tracked
+    if args.observable != "field":
+        problem.observable(args.observable)  # one of this problem's, before any work
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
@@ -301,7 +305,10 @@ def run_probe_check(args) -> int:
     from pdejepa.plan.probe import LinearProbe
 
     model, ckpt = load_model(args.checkpoint)
-    get = get_problem(model.config.problem).observable
+    problem = get_problem(model.config.problem)
+    args.observable = args.observable or problem.tracked
+    get = problem.observable
+    get(args.observable)  # one of this problem's, before its readout is looked for
     probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id, model.config.latent_dim)
     horizon = probe.steps or MPPIConfig.horizon
     target, seeds = resolve_target(args.target, model.config.problem), parse_seeds(args.seeds)

@@ -11,6 +11,7 @@ from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.controllers import ConstantController, Controller, ReplayController
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalSchedule
+from pdejepa.eval.true_model import TrueModelMPPI
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import load_readouts
@@ -97,10 +98,11 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return ReplayController(problem)
     if name == "optimal":
         return OptimalSchedule(problem, optimal_iterations)
+    if name == "true-mppi":
+        point = point or (exact_point(problem) if problem.true_model_point is not None else None)
+        return TrueModelMPPI(problem, mppi, seed, point)
     own = problem.controllers() if problem.controllers is not None else {}
     if name in own:
-        if name == "true-mppi" and problem.true_model_point is not None:
-            point = point or exact_point(problem)
         return own[name](ControllerRequest(mppi, point, seed))
     if name in problem.baselines:
         raise ValueError(f"{problem.name} lists the baseline {name!r} but supplies no factory for it")

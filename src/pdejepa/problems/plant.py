@@ -43,6 +43,21 @@ class Plant(ABC):
     def native_returns(self, frames: np.ndarray, target, actions: np.ndarray) -> np.ndarray:
         """The benchmark's episode return (B,) of frames (B, T+1, ...) under actions (B, T)."""
 
+    # ------------------------------------------------------------------ true-model MPPI
+    def take(self, state, episodes: slice):
+        """The state of some of the batch's episodes."""
+        return type(state)(*(x[episodes] for x in state)) if isinstance(state, tuple) else state[episodes]
+
+    def candidate_rollout(self, state, candidates, t: int, stride: int, dtype):
+        """Frames (B, N, stride * H, *state_shape) after every native step of each candidate action
+        sequence (B, N, H), each value held ``stride`` native steps, from ``state`` at native step ``t``."""
+        raise NotImplementedError(f"{self.problem.name}'s plant rolls out no candidates")
+
+    def native_cost(self, target, t: int, stride: int, horizon: int):
+        """The planner's cost (frames, actions) -> (B, N): minus the native reward of the held native
+        steps after native step ``t`` (for a problem whose true-model MPPI plans its reward)."""
+        raise NotImplementedError(f"{self.problem.name}'s plant has no native cost of candidates")
+
     # ------------------------------------------------------------------ the optimal schedule
     def schedule_returns(self, state, target):
         """A differentiable map from held actions (B, n_control) float64 to the episodes' native

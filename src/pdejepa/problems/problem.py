@@ -114,6 +114,8 @@ class Problem:
     controllers: Callable[[], Mapping[str, Callable]] | None = None  # imports its own controllers' factories
     true_model_point: str | None = None  # the point whose cost true-model MPPI plans with (None: the reward)
     true_model_horizon: int | None = None  # that planner's horizon in native steps
+    true_model_dtype: str = "float64"  # the precision its candidates are rolled out in
+    true_model_chunk: int | None = None  # episodes planned at a time (None: all; bounds the candidates' memory)
     optimal: OptimalSpec | None = None  # the optimal schedule's search (None: the plant has no differentiable return)
     reward_action_weight: float | None = None  # lambda of a quadratic reward -|U-U*|^2/2 - lambda/2 (a-a_ref)^2
     rl: RLEnv | None = None

@@ -124,6 +124,7 @@ NS2D = Problem(
     controllers=_controllers,
     optimal=OptimalSpec(iterations=100, lr=0.1, init=2.5),
     reward_action_weight=LAMBDA_A,
+    true_model_dtype="float32", true_model_chunk=10,  # 512 candidates x 10 frames per episode: chunks bound memory
     rl=RLEnv("pdejepa/NavierStokes2D-v0", "pdejepa.problems.ns2d.gym_env:NavierStokes2DEnv", timesteps=200_000,
              env_step_hold=1, rescale=True, initials=("gym-seeded", "zero")),  # the Gym's agents act every step
     quickstart=QUICKSTART,

@@ -1,13 +1,4 @@
-"""The cavity's own baselines, by name: what evaluation's controller registry adds for it."""
+"""The cavity's own baselines, by name: what evaluation's controller registry adds for it (its
+true-model MPPI and optimal schedule are the generic ones, over its plant)."""
 
-from __future__ import annotations
-
-from pdejepa.problems.ns2d.true_model import TrueModelMPPI
-
-
-def true_mppi(request):
-    """MPPI on the exact solver with the native reward as its cost."""
-    return TrueModelMPPI(request.mppi, seed=request.seed)
-
-
-CONTROLLERS = {"true-mppi": true_mppi}
+CONTROLLERS: dict = {}

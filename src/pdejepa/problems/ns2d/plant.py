@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -19,6 +20,21 @@ from pdejepa.problems.ns2d import reward as ns2d_reward
 
 
 SimulatorConfig = NSConfig
+
+
+@dataclass(frozen=True)
+class NativeRewardCost:
+    """Minus the native reward of predicted native frames against the target frames (S, ny, nx, 2)
+    at the same times; ``valid`` (S,) zeroes the steps past the episode end."""
+
+    target_frames: torch.Tensor
+    valid: torch.Tensor
+    stride: int
+
+    def __call__(self, frames: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        native = hold(actions.to(frames.dtype), self.stride, frames.shape[2])
+        r = frame_reward(frames, self.target_frames.to(frames.dtype), native)  # (B, N, S)
+        return -(r * self.valid.to(r.dtype)).sum(dim=-1)
 
 
 class CavityPlant(Plant):
@@ -59,6 +75,22 @@ class CavityPlant(Plant):
 
     def native_returns(self, frames, target, actions):
         return ns2d_reward.native_reward(frames, target.fields, actions)
+
+    def candidate_rollout(self, state: NSState, candidates, t, stride, dtype):
+        b, n, h = candidates.shape
+        s = NSState(*(x.to(dtype)[:, None].expand(b, n, *x.shape[1:]) for x in state))
+        native = hold(candidates.to(dtype), stride, stride * h)
+        frames = []
+        for k in range(native.shape[-1]):
+            s = self.sim.step(s, native[..., k])
+            frames.append(s.fields)
+        return torch.stack(frames, dim=2)
+
+    def native_cost(self, target: Target, t, stride, horizon):
+        target_fields = torch.from_numpy(np.array(target.fields))
+        steps = t + 1 + torch.arange(stride * horizon)
+        n_frames = target_fields.shape[0]
+        return NativeRewardCost(target_fields[steps.clamp(max=n_frames - 1)], steps < n_frames, stride)
 
     def schedule_returns(self, state: NSState, target: Target):
         """The Gym's episode reward of held lid speeds through the differentiable solver."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pdejepa.problems.transport1d.backstepping import BacksteppingController
-from pdejepa.problems.transport1d.true_model import ExactMPPI
 
 
 def backstepping(request):
@@ -11,9 +10,4 @@ def backstepping(request):
     return BacksteppingController()
 
 
-def true_mppi(request):
-    """MPPI on the exact plant with the point's cost string."""
-    return ExactMPPI(request.point, request.mppi, request.seed)
-
-
-CONTROLLERS = {"backstepping": backstepping, "true-mppi": true_mppi}
+CONTROLLERS = {"backstepping": backstepping}

@@ -64,6 +64,15 @@ class TransportPlant(Plant):
         actions.setflags(write=False)
         return Target(spec, actions, fields)
 
+    def candidate_rollout(self, state, candidates, t, stride, dtype):
+        u = torch.as_tensor(np.asarray(state, dtype=np.float64))[:, None].expand(*candidates.shape[:2], -1)
+        out = []
+        for h in range(candidates.shape[2]):
+            for k in range(stride):
+                u = self.sim.step(u, candidates[..., h], min(t + h * stride + k, self.config.n_steps - 1))
+                out.append(u)
+        return torch.stack(out, dim=2)[..., None]
+
     def schedule_returns(self, state, target):
         """The Gym's reward of the 50 boundary values through the exact differentiable step map."""
         u = torch.as_tensor(np.asarray(state, dtype=np.float64))
