@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every number of the README's "Goals beyond one scalar" section (issue 10), for the committed
+# Every number of the "Goals beyond one scalar" section of docs/results.md, for the committed
 # cpu checkpoint, in one script:
 #   bash experiments/goal_results.sh [CHECKPOINT] [DATA]
 # Needs the paper corpus (pdejepa data generate --preset paper --out data/paper.h5) for the

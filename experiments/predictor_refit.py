@@ -50,7 +50,7 @@ from pdejepa.model.predictor import ResidualPredictor
 from pdejepa.model.world_model import WorldModel, resolve_checkpoint
 from pdejepa.plan.probe import LinearProbe
 from pdejepa.plan.probe_data import dataset_rollout_latents
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 from pdejepa.train.losses import rollout_loss
 from pdejepa.train.objective import episode_start_pads, pad_like_episode_start
 

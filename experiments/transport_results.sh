@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every number of the README's transport section (issue 12), in one script:
+# Every number of the transport section of docs/results.md, in one script:
 #   bash experiments/transport_results.sh [PART ...]      PART: tune task1 horizon stride select refit task2a task2b task2c
 #   (default all but select and refit)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
@@ -121,7 +121,7 @@ refit)  # the refitted predictor (docs/transport_control.md): the committed tran
   fi
   fit $R field 10  # (the refit wrote it: kept)
   # the cost scores the steps from the 4th on (the boundary value reaches x = 0 after 5), each episode's
-  # cold first plan refines 10 times, T 100, σ 1.5: all chosen on 100..149 (2026-12-19); UNIFORM: before
+  # cold first plan refines 10 times, T 100, σ 1.5: all chosen on 100..149; UNIFORM: before
   RP=(--controller stabilise-field --checkpoint $R --horizon 10 --temperature 100 --sigma 1.5
       --cost "field:10@4-10 + effort:1" --first-iterations 10)
   UNIFORM=(--controller stabilise-field --checkpoint $R --horizon 10 --temperature 30 --sigma 1.5)

@@ -52,7 +52,7 @@ from pdejepa.plan.mppi import solve
 from pdejepa.plan.probe import LinearProbe, r2_score
 from pdejepa.plan.probe_data import dataset_rollout_latents
 from pdejepa.plan.costs import operating_points
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 DATA = "data/transport1d-paper.h5"
 FIELD_SHAPE = (100, 1)

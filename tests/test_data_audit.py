@@ -5,8 +5,6 @@ describe and the real CLI agree with plain re-computations."""
 import dataclasses
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -114,29 +112,25 @@ def test_config_validation():
     assert type(cfg).from_json(cfg.to_json()) == cfg
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pdejepa.cli", "data", *args], capture_output=True, text=True)
-
-
 def test_cli_generate_audit_describe(tmp_path, capsys):
-    """The real CLI in subprocesses for generate and audit; describe and the error paths
-    through the same entry point in-process (each subprocess costs seconds here)."""
+    """The real CLI's entry point, in-process (each subprocess costs seconds of start-up here;
+    test_data_generate.py runs ``data generate`` as whole processes)."""
     out = tmp_path / "tiny.h5"
-    r = _cli("generate", "--preset", "tiny", "--out", str(out), "--quiet")
-    assert r.returncode == 0, r.stderr
+    assert main(["data", "generate", "--preset", "tiny", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
     assert main(["data", "generate", "--preset", "tiny", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "already exists" in err and "--force" in err
 
-    r = _cli("audit", str(out), "--schedule", "A", "--out", str(tmp_path / "a"))
-    assert r.returncode == 0, r.stderr
+    assert main(["data", "audit", str(out), "--schedule", "A", "--out", str(tmp_path / "a")]) == 0
+    stdout = capsys.readouterr().out
     summary = json.loads((tmp_path / "a" / "audit_A.json").read_text())
     with h5py.File(out, "r") as f:
         train = f["actions"][:][f["split"][:] == 0].astype(np.float64)
         family, init_kind, split, parent = (f[k][:] for k in ("family", "init_kind", "split", "parent"))
     d = np.sqrt(((train - PULSE_A) ** 2).mean(axis=1))
     assert summary["nn_rmse"] == pytest.approx(d.min(), abs=1e-9) and summary["n_train_traces"] == len(train)
-    assert f"{d.min():.3f}" in r.stdout
+    assert f"{d.min():.3f}" in stdout
     assert (tmp_path / "a" / "audit_A.png").stat().st_size > 10_000
 
     assert main(["data", "describe", str(out), "--out", str(tmp_path / "d")]) == 0

@@ -38,10 +38,10 @@ def tiny(tiny_checkpoint):
     return tiny_checkpoint.parent.parent
 
 
-def test_constant_baseline_needs_no_checkpoint_and_writes_results_and_plots(tmp_path):
+def test_constant_baseline_needs_no_checkpoint_and_writes_results_and_plots(tmp_path, monkeypatch):
     out = tmp_path / "c25"
-    subprocess.run([sys.executable, "-m", "pdejepa.cli", "evaluate", "--controller", "constant-2.5", "--seeds", "0-2",
-                    "--out", str(out)], check=True, capture_output=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    cli("evaluate", "--controller", "constant-2.5", "--seeds", "0-2", "--out", out)
     res = json.loads((out / "results.json").read_text())
     ep = res["episodes"][2]
     rewards = [e["native_reward"] for e in res["episodes"]]

@@ -9,7 +9,7 @@ from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
 from pdejepa.problems.ns2d.solver import rollout, solver
 from pdejepa.problems.ns2d.targets import Target, load_target
 from pdejepa.eval.controllers import ConstantController, Controller, PrivilegedController, ReplayController
-from pdejepa.problems.controller import hold
+from pdejepa.controller import hold
 from pdejepa.eval.optimal import optimise_schedule
 from pdejepa.eval.runner import run_episodes
 from pdejepa.eval.true_model import TrueModelMPPI

@@ -7,7 +7,7 @@ from pdejepa.corruption import Corruption, Sensor
 from pdejepa.eval.controllers import Controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.fill import grid_laplacian, harmonic_fill
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 
 def test_on_a_1d_grid_the_fill_is_linear_interpolation_with_the_nearest_value_beyond_the_ends():

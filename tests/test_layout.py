@@ -10,12 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from pdejepa.problems import PROBLEMS, problem_table
+from pdejepa.problem import PACKAGES, PROBLEMS, problem_table
 
 ROOT = Path(__file__).resolve().parent.parent
 SRC = ROOT / "src" / "pdejepa"
 GENERIC = ("model", "train", "plan", "eval", "data", "reproduce")
-INTERFACE = ("problem", "plant", "target", "controller")  # the modules of problems/ every stage may import
 PROBLEM_WORDS = re.compile(r"\b(ns2d|transport1d|NS2D|TRANSPORT1D|cavity|Cavity|lid|transport|Transport)\b")
 
 
@@ -39,8 +38,7 @@ def generic_violations(path: Path) -> list[str]:
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             modules = [node.module] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
             for m in filter(None, modules):
-                parts = m.split(".")
-                if parts[:2] == ["pdejepa", "problems"] and len(parts) > 2 and parts[2] not in INTERFACE:
+                if m.split(".")[:2] == ["pdejepa", "problems"]:  # the interface is pdejepa.problem, .plant, ...
                     out.append(f"{path.name}:{node.lineno} imports {m}")
         elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
             if PROBLEM_WORDS.search(node.value):
@@ -60,7 +58,7 @@ def test_the_scan_catches_a_problem_named_in_generic_code(tmp_path):
     """The scan above is not vacuous: each kind of naming it looks for is caught."""
     f = tmp_path / "m.py"
     f.write_text('"""A docstring may say ns2d."""\nfrom pdejepa.problems.ns2d.solver import rollout\n'
-                 'from pdejepa.problems.problem import Problem\nX = "ns2d"\nNS2D = 1\n')
+                 'from pdejepa.problem import Problem\nX = "ns2d"\nNS2D = 1\n')
     got = generic_violations(f)
     assert len(got) == 3 and "imports pdejepa.problems.ns2d.solver" in got[0]
 
@@ -69,6 +67,7 @@ def test_each_problem_is_one_folder_named_after_it():
     for name, problem in PROBLEMS.items():
         folder = SRC / "problems" / name
         assert (folder / "__init__.py").is_file() and problem.name == name
+        assert PACKAGES[name] == f"pdejepa.problems.{name}"  # its one registry line
         assert problem.make_plant().problem is problem  # its plant is its own
     assert sorted(p.name for p in (SRC / "problems").iterdir() if p.is_dir() and p.name != "__pycache__") \
         == sorted(PROBLEMS)

@@ -10,7 +10,7 @@ import torch
 from pdejepa.plan.costs import operating_points, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 from pdejepa.problems.ns2d import enstrophy, kinetic_energy, upper_mean_u
 from pdejepa.problems.ns2d import reward as ns2d_reward
 

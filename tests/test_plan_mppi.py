@@ -6,7 +6,7 @@ import torch
 
 from pdejepa.plan.mppi import MPPIConfig as _MPPIConfig
 from pdejepa.plan.mppi import initial_plan, shift, solve, weights
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 NS2D = get_problem("ns2d")
 

@@ -16,7 +16,7 @@ from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
 from pdejepa.data.generate import generate
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.model.world_model import WorldModel
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "predictor_refit.py"
 

@@ -16,7 +16,7 @@ from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.model import WorldModel
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig, model_preset
-from pdejepa.problems import PROBLEMS, get_problem
+from pdejepa.problem import PROBLEMS, get_problem
 
 TRANSPORT = get_problem("transport1d")
 

@@ -1,11 +1,11 @@
 """The main job end to end with a tiny checkpoint: fit its KE probe, run the quickstart table on
 two seeds; every row's numbers against an independent re-simulation of its recorded actions,
-and the latent planners against what a planner that ignored its cost would score."""
+and the latent planners against what a planner that ignored its cost would score. The command
+line runs in this process (benchmarks/busy_machine.py, in test_benchmarks.py, runs the tiny
+quickstart as whole processes)."""
 
 import json
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -31,10 +31,6 @@ RECORDED = {
 }
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pdejepa.cli", *args], capture_output=True, text=True)
-
-
 def _ke(fields):
     """The cavity's kinetic energy per frame, plainly: sum(u^2 + v^2) / (2 * 21 * 21)."""
     return (np.asarray(fields) ** 2).sum(axis=(-3, -2, -1)) / (2 * 21 * 21)
@@ -49,8 +45,7 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path, tiny_corpus, tiny_unprobed_
     assert main(qs) == 2 and "probe" in capsys.readouterr().err  # no probe fitted yet: a clear error
     assert not (tmp_path / "qs").exists()
     assert main(["probe", "fit", "--checkpoint", str(run), "--data", str(tiny_corpus)]) == 0
-    out = _cli(*qs)  # the main job as a user runs it: its own process
-    assert out.returncode == 0, out.stderr
+    assert main(qs) == 0, capsys.readouterr().err
     rows = json.loads((tmp_path / "qs" / "table.json").read_text())
     assert [r["controller"] for r in rows] == ["target replay (oracle)", "constant 2.5",
                                                "latent-L2 MPPI (1, 0)", "KE-probe MPPI (100, 0.05)"]
@@ -94,8 +89,7 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
     would play about its nominal zero)."""
     from pdejepa.problems.transport1d import solver as tp
 
-    out = _cli("quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs"))
-    assert out.returncode == 0, out.stderr
+    assert main(["quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs")]) == 0
     rows = json.loads((tmp_path / "qs" / "table.json").read_text())
     assert [r["controller"] for r in rows] == ["backstepping (full model)", "zero action", "JEPA decoded-profile MPPI",
                                                "JEPA latent MPPI (zero goal)", "PPO (stable-baselines3)", "SAC (stable-baselines3)"]

@@ -10,7 +10,7 @@ import pytest
 
 from pdejepa import metrics
 from pdejepa.cli import main
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 from pdejepa.reproduce.resimulate import resimulate
 from pdejepa.reproduce.sections import SECTIONS
 from pdejepa.stats import paired, t_interval

@@ -15,7 +15,7 @@ from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import operating_points, Goal, Objective, OperatingPoint, Readouts, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 from pdejepa.problems.transport1d import l2_norm, log_l2_norm, recirculation, spatial_mean
 
 TRANSPORT, NS2D = get_problem("transport1d"), get_problem("ns2d")

@@ -12,7 +12,7 @@ def _register_envs() -> None:
         import gymnasium
     except ImportError:  # the solvers and the training path need no gymnasium
         return
-    from pdejepa.problems import PROBLEMS
+    from pdejepa.problem import PROBLEMS
 
     for problem in PROBLEMS.values():
         if problem.rl is not None and problem.rl.env_id not in gymnasium.registry:

@@ -57,9 +57,9 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     return path
 
 
-def read_meta(path: Path) -> dict:
-    """meta.json of a checkpoint directory, validated (clear errors for foreign directories and
-    for a model_config that does not type-check)."""
+def read_meta(path: Path, config_type: type | None = None) -> dict:
+    """meta.json of a checkpoint directory, validated (clear errors for foreign directories and,
+    given the model's ``config_type``, for a model_config that does not type-check)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no checkpoint at {path}")
@@ -71,12 +71,11 @@ def read_meta(path: Path) -> dict:
         raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format version {meta.get('format_version')} is not supported")
-    from pdejepa.model.config import ModelConfig  # here: pdejepa.model imports this module
-
-    try:
-        typed_config.from_dict(ModelConfig, meta.get("model_config"), "model_config.")
-    except ValueError as e:
-        raise ValueError(f"{meta_path}: {e}") from None
+    if config_type is not None:
+        try:
+            typed_config.from_dict(config_type, meta.get("model_config"), "model_config.")
+        except ValueError as e:
+            raise ValueError(f"{meta_path}: {e}") from None
     return meta
 
 
@@ -96,10 +95,11 @@ def _verified(path: Path, meta: dict, key: str) -> Path:
     return path
 
 
-def load_checkpoint(path: Path, with_train_state: bool = False):
-    """(weights, meta[, train_state]) of a checkpoint directory; verifies the files' hashes."""
+def load_checkpoint(path: Path, with_train_state: bool = False, config_type: type | None = None):
+    """(weights, meta[, train_state]) of a checkpoint directory; verifies the files' hashes (and,
+    given ``config_type``, its model config's types)."""
     path = Path(path)
-    meta = read_meta(path)
+    meta = read_meta(path, config_type)
     model_path = path / MODEL_FILE
     if not model_path.is_file():
         raise ValueError(f"{path} has no {MODEL_FILE}")

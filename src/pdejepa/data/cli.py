@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from pdejepa.data.config import PRESET_NAMES, preset
-from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
 def add_parser(sub) -> None:

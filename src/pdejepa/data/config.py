@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass, field
 
 from pdejepa import typed_config
-from pdejepa.problems import DEFAULT, get_problem
+from pdejepa.problem import DEFAULT, get_problem
 
 SPLITS = ("train", "val")
 

@@ -12,7 +12,7 @@ import numpy as np
 from pdejepa import files
 from pdejepa.data import storage
 from pdejepa.data.dataset import TrajectoryDataset
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 PER_FAMILY_SHOWN = 3
 

@@ -25,7 +25,7 @@ from pdejepa import files
 from pdejepa.data import storage
 from pdejepa.data.config import DataConfig
 from pdejepa.data.plan import Layout, layout
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 from pdejepa.threads import torch_threads
 
 

@@ -31,7 +31,7 @@ from pdejepa.data import numerics
 from pdejepa.data.config import SPLITS, DataConfig
 from pdejepa.data.plan import ChunkPlan, Layout, layout
 from pdejepa.files import Busy
-from pdejepa.problems import DEFAULT, get_problem
+from pdejepa.problem import DEFAULT, get_problem
 
 FORMAT = "pdejepa-trajectories"
 FORMAT_VERSION = 2  # 2: fletcher32 checksums on every dataset

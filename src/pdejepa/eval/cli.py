@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.problems.target import Target
+from pdejepa.target import Target
 from pdejepa.eval import report
 from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
@@ -21,7 +21,7 @@ from pdejepa.limits import MAX_SAMPLES, MAX_SEED, check_fits, check_int
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
-from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
 def resolve_target(spec: str, problem: str = DEFAULT) -> Target:

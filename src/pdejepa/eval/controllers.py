@@ -1,12 +1,12 @@
 """The open-loop baselines every problem has: a constant action, the target's replay, and a
-recording's playback (the interface: :mod:`pdejepa.problems.controller`)."""
+recording's playback (the interface: :mod:`pdejepa.controller`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from pdejepa.problems.controller import Controller, PrivilegedController
-from pdejepa.problems.problem import Problem
+from pdejepa.controller import Controller, PrivilegedController
+from pdejepa.problem import Problem
 
 __all__ = ["ConstantController", "Controller", "PrivilegedController", "RecordedController", "ReplayController"]
 

@@ -17,13 +17,13 @@ import numpy as np
 
 from pdejepa import files
 from pdejepa.corruption import Corruption
-from pdejepa.problems.target import Target
+from pdejepa.target import Target
 from pdejepa.eval import report
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.problems import DEFAULT
+from pdejepa.problem import DEFAULT
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from pdejepa import threads
 from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
-from pdejepa.problems import get_problem
+from pdejepa.problem import get_problem
 
 
 PRECISIONS = ("auto", "fp32", "bf16")

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import torch
 
-from pdejepa.problems.controller import PrivilegedController
-from pdejepa.problems.problem import OptimalSpec, Problem
+from pdejepa.controller import PrivilegedController
+from pdejepa.problem import OptimalSpec, Problem
 
 
 def optimise_schedule(plant, state, target, spec: OptimalSpec, iterations: int) -> tuple[np.ndarray, np.ndarray]:

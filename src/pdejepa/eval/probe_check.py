@@ -15,9 +15,9 @@ import torch
 
 from pdejepa.eval.controllers import RecordedController
 from pdejepa.eval.runner import run_episodes
-from pdejepa.problems import Observable, Problem, get_problem
-from pdejepa.problems.controller import hold
-from pdejepa.problems.target import Target
+from pdejepa.problem import Observable, Problem, get_problem
+from pdejepa.controller import hold
+from pdejepa.target import Target
 from pdejepa.plan.probe import r2_score
 from pdejepa.plan.probe_data import rollout_latents
 

@@ -14,7 +14,7 @@ from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.plan.costs import operating_points
-from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 CHECKPOINTS = COMMITTED
 DEFAULT_CHECKPOINT = CHECKPOINTS / PROBLEMS[DEFAULT].quickstart.checkpoint

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from pdejepa import files
-from pdejepa.problems import Observable, Problem
+from pdejepa.problem import Observable, Problem
 from pdejepa.plan.probe import LinearProbe
 
 

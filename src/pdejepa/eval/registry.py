@@ -15,7 +15,7 @@ from pdejepa.eval.true_model import TrueModelMPPI
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import load_readouts
-from pdejepa.problems import DEFAULT, Problem, get_problem
+from pdejepa.problem import DEFAULT, Problem, get_problem
 
 RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the policy's JSON names
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files, metrics
-from pdejepa.problems.target import Target
+from pdejepa.target import Target
 from pdejepa.eval.runner import Episodes
-from pdejepa.problems import PROBLEMS, Problem
+from pdejepa.problem import PROBLEMS, Problem
 from pdejepa.stats import t_half_widths
 
 # metric -> True when higher is better (for paired win counts); the tracked observable's

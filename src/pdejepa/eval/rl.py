@@ -25,7 +25,7 @@ import torch
 
 from pdejepa import files
 from pdejepa.eval.controllers import Controller
-from pdejepa.problems import PROBLEMS, get_problem
+from pdejepa.problem import PROBLEMS, get_problem
 
 ALGORITHMS = ("ppo", "sac")
 INITIALS = ("gym-seeded", "zero")

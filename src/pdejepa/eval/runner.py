@@ -9,7 +9,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pdejepa.corruption import Corruption, Sensor
-from pdejepa.problems.target import Target
+from pdejepa.target import Target
 from pdejepa.eval.controllers import Controller, PrivilegedController
 from pdejepa.fill import harmonic_fill
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import collections
 
 from pdejepa import files, metrics
-from pdejepa.problems import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
 MAX_SEEDS = 1000  # episodes per command: each keeps its 200 frames in memory (1.4 MB)

@@ -15,8 +15,8 @@ import torch
 
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
-from pdejepa.problems.controller import PrivilegedController
-from pdejepa.problems.problem import Problem
+from pdejepa.controller import PrivilegedController
+from pdejepa.problem import Problem
 
 
 class TrueModelMPPI(PrivilegedController):

@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from pdejepa import typed_config
-from pdejepa.problems import DEFAULT, Problem, get_problem
+from pdejepa.problem import DEFAULT, Problem, get_problem
 
 
 def problem_fields(problem: str | Problem) -> dict:

@@ -178,7 +178,7 @@ class WorldModel(nn.Module):
     def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "WorldModel":
         """Load a checkpoint (see :func:`resolve_checkpoint`); clear errors for foreign files."""
         ckpt = resolve_checkpoint(path)
-        weights, meta = load_checkpoint(ckpt)
+        weights, meta = load_checkpoint(ckpt, config_type=ModelConfig)
         if "model_config" not in meta:
             raise ValueError(f"{ckpt}: meta.json has no model_config")
         model = cls(ModelConfig.from_dict(meta["model_config"]))

@@ -44,7 +44,7 @@ import torch
 from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES, MAX_STEPS_WINDOW
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
-from pdejepa.problems import PROBLEMS, Problem, get_problem
+from pdejepa.problem import PROBLEMS, Problem, get_problem
 
 Readout = Callable[[torch.Tensor], torch.Tensor]  # latents (..., H, D) -> (..., H[, M])
 

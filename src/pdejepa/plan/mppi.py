@@ -16,7 +16,7 @@ from typing import Callable
 import torch
 
 from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES
-from pdejepa.problems import Problem
+from pdejepa.problem import Problem
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)

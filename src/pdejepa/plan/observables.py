@@ -7,7 +7,7 @@ string names one without naming its problem, and a controller checks it is its p
 
 from __future__ import annotations
 
-from pdejepa.problems import PROBLEMS, Observable
+from pdejepa.problem import PROBLEMS, Observable
 
 OBSERVABLES: dict[str, Observable] = {}
 for _problem in PROBLEMS.values():

@@ -15,7 +15,7 @@ import torch
 
 from pdejepa.corruption import CorruptionMix
 from pdejepa.data.actions import latent_step_actions
-from pdejepa.problems import Observable
+from pdejepa.problem import Observable
 
 
 def measured_frames(fields: torch.Tensor, stride: int, corruption: CorruptionMix,

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from pdejepa import files
-from pdejepa.problems import DEFAULT
+from pdejepa.problem import DEFAULT
 from pdejepa.eval.quickstart import CHECKPOINTS, DEFAULT_CHECKPOINT
 from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table

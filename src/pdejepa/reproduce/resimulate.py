@@ -6,7 +6,7 @@ import numpy as np
 
 from pdejepa.eval.controllers import RecordedController
 from pdejepa.eval.runner import Episodes, run_episodes
-from pdejepa.problems import DEFAULT, get_problem
+from pdejepa.problem import DEFAULT, get_problem
 
 
 def resimulate(results: dict, seeds=None) -> Episodes:

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from pdejepa.problems import PROBLEMS
+from pdejepa.problem import PROBLEMS
 from pdejepa.reproduce.report import Row, Section, Settings, build_training, plan_training, table
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from pdejepa.problems import DEFAULT, PROBLEMS
+from pdejepa.problem import DEFAULT, PROBLEMS
 from pdejepa.train.config import TRAIN_PRESETS, TrainConfig, train_preset
 
 

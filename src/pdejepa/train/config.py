@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pdejepa import typed_config
 from pdejepa.data.config import PRESET_NAMES
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig, problem_fields
-from pdejepa.problems import PROBLEMS
+from pdejepa.problem import PROBLEMS
 from pdejepa.train.masks import MaskConfig
 
 

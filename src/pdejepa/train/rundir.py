@@ -16,6 +16,7 @@ import shutil
 from pathlib import Path
 
 from pdejepa.checkpoint import load_checkpoint, read_meta
+from pdejepa.model.config import ModelConfig
 
 OWN_FILES = ("latest", "best", "step_*", "metrics.jsonl", "config.json")  # what a training run writes
 
@@ -50,7 +51,7 @@ def resume_point(run_dir: Path):
     broken, dated = {}, []
     for path in checkpoints(run_dir):
         try:
-            step = read_meta(path).get("step")
+            step = read_meta(path, ModelConfig).get("step")
             if not isinstance(step, int) or isinstance(step, bool):
                 raise ValueError(f"{path}/meta.json has no step")
             dated.append((step, path))
@@ -58,7 +59,7 @@ def resume_point(run_dir: Path):
             broken[path.name] = str(e)
     for _, path in sorted(dated, key=lambda sp: -sp[0]):  # newest first; stable: latest wins a tie
         try:
-            return (path, *load_checkpoint(path, with_train_state=True))
+            return (path, *load_checkpoint(path, with_train_state=True, config_type=ModelConfig))
         except ValueError as e:
             broken[path.name] = str(e)
     left = history(run_dir)

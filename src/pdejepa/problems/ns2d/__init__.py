@@ -7,7 +7,7 @@ and a line in ``OBSERVABLES``.
 
 from pdejepa.problems.ns2d.points import POINTS
 from pdejepa.problems.ns2d.reward import LAMBDA_A, kinetic_energy  # k(U), the paper's eq. (ke): the metric itself
-from pdejepa.problems.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
 
 # The corpus's eight action families (docs/data.md says why these eight).
 FAMILIES = (
@@ -131,3 +131,4 @@ NS2D = Problem(
     reproduce=_reproduce,
     schedule_audit=_audit,
 )
+PROBLEM = NS2D  # what the registry (pdejepa.problem.PACKAGES) reads

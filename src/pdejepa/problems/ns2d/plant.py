@@ -9,13 +9,13 @@ import numpy as np
 import torch
 
 from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
-from pdejepa.problems.controller import hold
+from pdejepa.controller import hold
 from pdejepa.problems.ns2d.reward import frame_reward
 from pdejepa.problems.ns2d.solver import (DEFAULT_CONFIG, NSConfig, NSState, pressure_map, require_finite_frames,
                                          rollout, solver)
 from pdejepa.problems.ns2d.targets import Target, load_target, target_from_actions
 from pdejepa.problems.ns2d import NS2D
-from pdejepa.problems.plant import Plant
+from pdejepa.plant import Plant
 from pdejepa.problems.ns2d import reward as ns2d_reward
 
 

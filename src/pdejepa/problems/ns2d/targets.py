@@ -28,7 +28,7 @@ import numpy as np
 
 from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG, NSConfig, rollout
 from pdejepa.problems.env_action import real_array
-from pdejepa.problems.target import MEMBER_K_MAX, Pulses, Target, member_index, pulse_signal
+from pdejepa.target import MEMBER_K_MAX, Pulses, Target, member_index, pulse_signal
 from pdejepa.threads import torch_threads
 
 # (baseline a0, [(c_k, mu_k, sigma_k), ...]) from the paper's table of pulse parameters.

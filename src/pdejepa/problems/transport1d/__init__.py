@@ -8,7 +8,7 @@ exposes the normalised a = U / 20 by default, as its RL examples do (docs/transp
 
 import numpy as np
 
-from pdejepa.problems.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
 from pdejepa.problems.transport1d.points import POINTS, TRUE_MODEL_HORIZON, TRUE_MODEL_POINT
 
 
@@ -124,3 +124,4 @@ TRANSPORT1D = Problem(
     # control steps), the transport paper corpus; 5,000 steps (~21 min on 2 cores)
     train_presets={"transport-cpu": dict(base="cpu", steps=4_000, continuation_steps=1_000)},
 )
+PROBLEM = TRANSPORT1D  # what the registry (pdejepa.problem.PACKAGES) reads

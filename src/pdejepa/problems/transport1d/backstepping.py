@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from pdejepa.problems.transport1d.solver import DEFAULT_CONFIG, TransportConfig, backstepping_gain
-from pdejepa.problems.controller import Controller
+from pdejepa.controller import Controller
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import torch
 
 from pdejepa.problems.transport1d import solver as tp
-from pdejepa.problems.target import Target
+from pdejepa.target import Target
 from pdejepa.problems.transport1d.targets import track_index, tracking_target
-from pdejepa.problems.plant import Plant
+from pdejepa.plant import Plant
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 SimulatorConfig = tp.TransportConfig

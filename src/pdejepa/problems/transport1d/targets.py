@@ -23,7 +23,7 @@ import functools
 import numpy as np
 
 from pdejepa.problems.transport1d import solver as tp
-from pdejepa.problems.target import Target, member_index, pulse_signal
+from pdejepa.target import Target, member_index, pulse_signal
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 TRACK_PREFIX = "track:"

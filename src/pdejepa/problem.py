@@ -1,4 +1,5 @@
-"""What a PDE problem is: the interface every stage reads instead of constants of its own.
+"""What a PDE problem is, and which ones pdejepa knows: the interface every stage reads instead of
+constants of its own.
 
 A :class:`Problem` is data: the shape of one state, its native step, how long an action is
 held, the action box and reference action, the world model's input scale and patch, its
@@ -6,7 +7,7 @@ observables, its corpus's action families and its plant. Everything else in the 
 a problem by name (``--problem ns2d``, the default, or ``--problem transport1d``) and reads
 these fields instead of constants of its own.
 
-The plant (:class:`pdejepa.problems.plant.Plant`: the exact batched simulator, the
+The plant (:class:`pdejepa.plant.Plant`: the exact batched simulator, the
 benchmark's seeded initial states, its targets and native reward) is named by module path and
 imported only by those who run the simulator: evaluation, data generation and ``simulate``.
 The world model and the planner import this package, never a plant, so they cannot peek at
@@ -15,9 +16,10 @@ the true state. Adding a problem: docs/problems.md.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 from types import ModuleType
-from typing import Callable, Mapping
+from typing import Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -176,3 +178,72 @@ class Problem:
     def make_plant(self):
         """The simulator side (imports the simulator: evaluation, data and ``simulate`` only)."""
         return self.plant().make_plant()
+
+
+# The problems, one line each: name -> the package of its folder, imported when first asked for (so
+# that this interface imports no problem's code, and a problem's code may use every stage's).
+PACKAGES = {"ns2d": "pdejepa.problems.ns2d", "transport1d": "pdejepa.problems.transport1d"}
+DEFAULT = "ns2d"
+
+
+class _Problems(Mapping):
+    """name -> :class:`Problem` (the ``PROBLEM`` of its package), in registration order."""
+
+    def __getitem__(self, name: str) -> Problem:
+        if name not in PACKAGES:
+            raise KeyError(name)
+        return importlib.import_module(PACKAGES[name]).PROBLEM
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(PACKAGES)
+
+    def __len__(self) -> int:
+        return len(PACKAGES)
+
+
+PROBLEMS: Mapping[str, Problem] = _Problems()
+
+
+def get_problem(name: str | Problem) -> Problem:
+    """A problem by name (a Problem passes through); a ValueError naming the known ones."""
+    if isinstance(name, Problem):
+        return name
+    try:
+        return PROBLEMS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown problem {name!r}; known: {', '.join(PROBLEMS)}") from None
+
+
+def problem_table() -> str:
+    """The Markdown table of what each problem sets (docs/problems.md holds it; a test compares)."""
+    def box(p):
+        return f"[{p.action_low:g}, {p.action_high:g}], a_ref {p.a_ref:g}"
+
+    rows = [
+        ("`state_shape`, `channels`", lambda p: f"{p.state_shape}: {', '.join(p.channels)}"),
+        ("`dt`, `n_steps`", lambda p: f"{p.dt:g} s, {p.n_steps}"),
+        ("`hold`, `stride`", lambda p: f"{p.hold}, {p.stride}"),
+        ("action box, `a_ref`", box),
+        ("`field_scale`, `field_transform`, `patch`", lambda p: f"{p.field_scale:g}, {p.field_transform}, {p.patch}"),
+        ("`targets`", lambda p: ", ".join(p.targets)),
+        ("`observables` (`tracked`)", lambda p: f"{', '.join(p.observables)} ({p.tracked})"),
+        ("`families`", lambda p: ", ".join(p.families)),
+        ("`init_kinds`", lambda p: ", ".join(p.init_kinds)),
+        ("`corpus` presets", lambda p: ", ".join(p.corpus)),
+        ("`points`", lambda p: ", ".join(p.points)),
+        ("`baselines`", lambda p: ", ".join(p.baselines)),
+        ("true-model MPPI's cost", lambda p: f"{p.true_model_point}, {p.true_model_horizon} steps"
+         if p.true_model_point else "the native reward"),
+        ("optimal schedule", lambda p: "—" if p.optimal is None else f"{p.optimal.iterations} Adam steps, lr {p.optimal.lr:g}, "
+         + ("from a constant " + format(p.optimal.init, "g") if p.optimal.init is not None else "from the plant's start")
+         + (", best kept" if p.optimal.keep_best else "")),
+        ("`reward` cost term", lambda p: "—" if p.reward_action_weight is None else f"λ_a = {p.reward_action_weight:g}"),
+        ("RL env, budget", lambda p: "—" if p.rl is None else f"{p.rl.env_id}, {p.rl.timesteps:.0e}"),
+        ("`train_presets`", lambda p: ", ".join(p.train_presets) or "—"),
+        ("quickstart rows", lambda p: "—" if p.quickstart is None else ", ".join(r.controller for r in p.quickstart.rows)),
+    ]
+    problems = list(PROBLEMS.values())
+    lines = ["| field | " + " | ".join(f"`{p.name}`" for p in problems) + " |",
+             "|---|" + "---|" * len(problems)]
+    lines += ["| " + " | ".join([name] + [value(p) for p in problems]) + " |" for name, value in rows]
+    return "\n".join(lines)

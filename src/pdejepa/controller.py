@@ -14,8 +14,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 import torch
 
-from pdejepa.problems.problem import Problem
-from pdejepa.problems.target import Target
+from pdejepa.problem import Problem
+from pdejepa.target import Target
 
 
 class Controller(ABC):

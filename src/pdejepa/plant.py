@@ -10,7 +10,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from pdejepa.problems.problem import Problem
+from pdejepa.problem import Problem
 
 
 class Plant(ABC):
