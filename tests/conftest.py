@@ -5,15 +5,21 @@ import shutil
 import pytest
 import torch
 
+from pdejepa import threads
 from pdejepa.data.config import preset
 from pdejepa.data.generate import generate
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: on a shared 2-core machine, two threads spin against other jobs."""
+def one_thread(monkeypatch):
+    """One torch thread: on a shared 2-core machine, two threads spin against other jobs. The
+    command line run in this process (``main``) takes one as well where nothing names a count
+    (no --threads, no OMP_NUM_THREADS): its measurement of the idle cores sleeps 0.2 s a call
+    and moves with the load. That measurement is test_threads.py's to check, and every command
+    run as a subprocess still makes it."""
     n = torch.get_num_threads()
     torch.set_num_threads(1)
+    monkeypatch.setattr(threads, "free_cores", lambda sample_seconds=0.2: 1)
     yield
     torch.set_num_threads(n)
 
@@ -23,6 +29,14 @@ def tiny_corpus(tmp_path_factory):
     """The ``tiny`` corpus preset (14 trajectories), generated once per test session (on one
     thread, as ``pdejepa data generate`` runs by default)."""
     return generate(preset("tiny"), tmp_path_factory.mktemp("tiny-corpus") / "tiny.h5", progress=False, threads=1)
+
+
+@pytest.fixture(scope="session")
+def tiny_transport_corpus(tmp_path_factory):
+    """The transport PDE's ``tiny`` corpus preset (14 trajectories), generated once per test
+    session, on one thread."""
+    return generate(preset("tiny", "transport1d"), tmp_path_factory.mktemp("tiny-transport-corpus") / "tiny.h5",
+                    progress=False, threads=1)
 
 
 @pytest.fixture(scope="session")

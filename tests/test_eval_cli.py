@@ -284,7 +284,7 @@ def test_optimal_records_its_settings_and_refuses_no_iterations(tmp_path):
     (("--target", "constant:abc"), "constant:X needs a lid speed X in [0, 4]"),
     (("--target", "constant:9"), "leaves the action range"),
     (("--noise", "nan"), "--noise must be a percentage"),
-    (("--samples", "0"), "n_samples, iterations and horizon must be >= 1"),
+    (("--samples", "0"), "--samples must be an integer in 1..65536"),
 ])
 def test_bad_evaluation_inputs_are_one_line_errors(tmp_path, args, msg):
     r = cli("evaluate", "--controller", "constant-2.5", "--out", tmp_path / "x", *(("--seeds", "0") if

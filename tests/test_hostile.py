@@ -1,10 +1,15 @@
 """What a hostile user tried, each case as it must behave: a one-line error naming the option,
-nothing written, or the right result. The concurrency and corruption cases run real processes."""
+nothing written, or the right result. The concurrency case runs a real second process; the
+command line runs in-process (its exit code and output are what a shell sees)."""
 
+import contextlib
+import io
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -17,9 +22,19 @@ from pdejepa.data.dataset import TrajectoryDataset
 COMMITTED = Path(pdejepa.__file__).resolve().parent / "checkpoints"
 
 
-def cli(*args, cwd=None, env=None):
-    return subprocess.run([sys.executable, "-m", "pdejepa.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=env)
+def cli(*args, cwd=None):
+    """The real command line, in-process (from ``cwd`` when given): its exit code and output."""
+    from pdejepa.cli import main
+
+    stdout, stderr, here = io.StringIO(), io.StringIO(), os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            rc = main([str(a) for a in args])
+    finally:
+        os.chdir(here)
+    return SimpleNamespace(returncode=rc, stdout=stdout.getvalue(), stderr=stderr.getvalue())
 
 
 def one_line_error(out, *needles):
@@ -248,7 +263,8 @@ def test_probe_check_and_figure_run_on_the_transport_pde(tmp_path):
 
 
 def test_the_evaluate_help_lists_every_target_form():
-    text = " ".join(cli("evaluate", "--help").stdout.split())
+    out = subprocess.run([sys.executable, "-m", "pdejepa.cli", "evaluate", "--help"], capture_output=True, text=True)
+    text = " ".join(out.stdout.split())
     assert "random:K" in text and "track:K" in text and "constant:X" in text
 
 

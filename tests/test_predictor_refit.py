@@ -11,9 +11,7 @@ import torch
 
 from pdejepa.checkpoint import load_checkpoint
 from pdejepa.cli import main
-from pdejepa.data.config import preset
 from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
-from pdejepa.data.generate import generate
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.model.world_model import WorldModel
 from pdejepa.problem import get_problem
@@ -30,10 +28,11 @@ def refit():
 
 
 @pytest.fixture(scope="module")
-def transport_run(tmp_path_factory):
-    """(corpus, checkpoint): the tiny transport corpus and a tiny model trained 2 steps on it."""
+def transport_run(tiny_transport_corpus, tmp_path_factory):
+    """(corpus, checkpoint): the tiny transport corpus (conftest.py) and a tiny model trained 2
+    steps on it."""
     root = tmp_path_factory.mktemp("refit")
-    corpus = generate(preset("tiny", "transport1d"), root / "tiny.h5", progress=False, threads=1)
+    corpus = tiny_transport_corpus
     assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--data", str(corpus), "--out",
                  str(root / "run"), "--no-progress", "--threads", "1", "--set", "steps=2", "continuation_steps=0",
                  "warmup_steps=1", "log_every=1", "val_every=2"]) == 0

@@ -81,8 +81,8 @@ def test_simulate_prints_backstepping_beside_the_notebook(capsys):
 
 
 @pytest.fixture(scope="module")
-def transport_corpus(tmp_path_factory):
-    return generate(preset("tiny", "transport1d"), tmp_path_factory.mktemp("tc") / "t.h5", progress=False)
+def transport_corpus(tiny_transport_corpus):
+    return tiny_transport_corpus
 
 
 def test_the_transport_corpus_branches_share_their_prefix_and_actions_follow_the_policies(transport_corpus):

@@ -9,6 +9,8 @@ import pytest
 
 from pdejepa import threads
 
+FREE_CORES = threads.free_cores  # the real one (conftest.py stands in for it during each test)
+
 
 def test_requested_then_environment_then_idle_cores(monkeypatch):
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
@@ -26,6 +28,7 @@ def test_requested_then_environment_then_idle_cores(monkeypatch):
 
 def test_idle_cores_from_two_cpu_samples(monkeypatch):
     """(idle, total) jiffies before and after the sample: half the time idle on 2 CPUs is one core."""
+    monkeypatch.setattr(threads, "free_cores", FREE_CORES)
     monkeypatch.setattr(threads.time, "sleep", lambda s: None)
     monkeypatch.setattr(threads.os, "cpu_count", lambda: 2)
     monkeypatch.setattr(threads.os, "sched_getaffinity", lambda pid: {0, 1})
