@@ -1,6 +1,6 @@
 """The quickstart on a quiet machine and beside one busy process, side by side in one run.
 
-    python benchmarks/busy_machine.py [--seeds 0-1] [--repeats 1] [--checkpoint CKPT]
+    python benchmarks/busy_machine.py [--seeds 0-1] [--repeats 1] [--checkpoint CKPT] [--ours-only]
 
 Times ``pdejepa quickstart --seeds S`` (a fresh output folder each run) as a whole process:
 1. quiet, with pdejepa's thread settings (passive OpenMP wait set before torch loads, threads =
@@ -9,7 +9,7 @@ Times ``pdejepa quickstart --seeds S`` (a fresh output folder each run) as a who
 3. and 4. quiet and beside the same busy process, torch's own defaults as the command had them
    before (torch imported first, so OpenMP keeps its spinning wait policy; one thread per core).
 Prints each wall time (median of ``--repeats``) and the ratios to the quiet run; the goal is
-row 2 within 1.5x of row 1. Run it on an otherwise idle machine.
+row 2 within 1.5x of row 1 (``--ours-only`` runs rows 1 and 2 alone). Run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-1")
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--checkpoint", default=None, help="world model with a KE probe (default: the committed cpu one)")
+    ap.add_argument("--ours-only", action="store_true", help="rows 1 and 2 only (pdejepa's settings, quiet and busy)")
     args = ap.parse_args()
     model = ["--checkpoint", args.checkpoint] if args.checkpoint else []
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS")}
@@ -59,6 +60,8 @@ def main() -> None:
         cores = {**env, "OMP_NUM_THREADS": str(len(os.sched_getaffinity(0)))}
         runs = {"quiet, pdejepa settings": (ours, env, False), "busy, pdejepa settings": (ours, env, True),
                 "quiet, torch defaults": (old, cores, False), "busy, torch defaults": (old, cores, True)}
+        if args.ours_only:
+            runs = {k: v for k, v in runs.items() if k.endswith("pdejepa settings")}
         seconds, i = {}, 0
         for name, (prefix, run_env, busy) in runs.items():
             times = []

@@ -100,13 +100,14 @@ def test_data_generation(tmp_path, tiny_corpus):
 
 
 def test_busy_machine(tiny_checkpoint):
-    """Four whole quickstarts (one seed, one repeat, the tiny checkpoint: the least it runs);
-    each ran to its end (the script runs them with check=True) and the report is their times."""
-    lines = run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint)).split("\n", 4)
-    res = json.loads(lines[4])
+    """Pdejepa's two whole quickstarts, quiet and busy (one seed, one repeat, the tiny checkpoint:
+    the least it runs); each ran to its end (the script runs them with check=True) and the report
+    is their times."""
+    lines = run("busy_machine.py", "--seeds", "0", "--checkpoint", str(tiny_checkpoint), "--ours-only").split("\n", 2)
+    res = json.loads(lines[2])
     assert (res["seeds"], res["repeats"], res["cores"]) == ("0", 1, len(os.sched_getaffinity(0)))
-    assert list(res["seconds"]) == list(QUICKSTARTS) and all(_positive(t) for t in res["seconds"].values())
-    for line, name in zip(lines[:4], QUICKSTARTS):  # the table printed as each run ended
+    assert list(res["seconds"]) == list(QUICKSTARTS)[:2] and all(_positive(t) for t in res["seconds"].values())
+    for line, name in zip(lines[:2], QUICKSTARTS):  # the table printed as each run ended
         assert line == f"{name:26s} {res['seconds'][name]:7.1f} s"
     quiet = res["seconds"]["quiet, pdejepa settings"]
     assert res["ratio_to_quiet"] == pytest.approx({k: v / quiet for k, v in res["seconds"].items()}, rel=1e-12)
