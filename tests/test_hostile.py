@@ -245,6 +245,8 @@ def test_a_quickstart_with_a_checkpoint_of_another_problem_writes_nothing(tmp_pa
 @pytest.mark.parametrize("args, needle", [
     (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--horizon", "100000"], "--horizon must be"),
     (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--seed", "-1"], "--seed must be"),
+    (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--max-trajectories", "10000000000"],
+     "--max-trajectories must be an integer in 2..1000000"),
 ])
 def test_probe_fit_names_the_option(args, needle):
     one_line_error(cli(*args), needle)

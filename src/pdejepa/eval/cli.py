@@ -258,8 +258,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
-    if args.max_trajectories < 2:
-        raise ValueError(f"probe fit needs --max-trajectories >= 2, got {args.max_trajectories}")
+    check_int(args.max_trajectories, "--max-trajectories", 2, 10**6)
     check_int(args.seed, "--seed", 0, MAX_SEED)
     mix = parse_corruption_mix(args.corruption) if args.corruption else None
     model, ckpt = load_model(args.checkpoint)
