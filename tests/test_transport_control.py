@@ -290,18 +290,18 @@ def test_the_steady_state_is_the_schemes_fixed_point_and_the_continuous_formula(
 
 
 def test_a_cavity_cost_on_the_transport_model_is_refused_before_its_readouts_are_sought(capsys, tmp_path):
-    from pdejepa.eval.quickstart import CHECKPOINTS
+    from pdejepa.checkpoint import COMMITTED
 
     assert main(["evaluate", "--problem", "transport1d", "--controller", "latent-mppi", "--cost", "ke:1",
-                 "--checkpoint", str(CHECKPOINTS / "transport-cpu"), "--out", str(tmp_path / "x")]) == 2
+                 "--checkpoint", str(COMMITTED / "transport-cpu"), "--out", str(tmp_path / "x")]) == 2
     assert "the cost term 'ke' of 'ke:1' is ns2d's, not transport1d's" in capsys.readouterr().err
 
 
 def test_a_policy_of_one_problem_is_refused_for_the_other():
-    from pdejepa.eval.quickstart import CHECKPOINTS
+    from pdejepa.checkpoint import COMMITTED
 
     with pytest.raises(ValueError, match="is a policy of transport1d, not of ns2d"):
-        build_controller("ppo", str(CHECKPOINTS / "transport-ppo"), problem="ns2d")
+        build_controller("ppo", str(COMMITTED / "transport-ppo"), problem="ns2d")
 
 
 def test_without_the_rl_extra_rl_commands_say_what_to_install(tmp_path, monkeypatch, capsys):

@@ -121,9 +121,9 @@ class Problem:
     optimal: OptimalSpec | None = None  # the optimal schedule's search (None: the plant has no differentiable return)
     reward_action_weight: float | None = None  # lambda of a quadratic reward -|U-U*|^2/2 - lambda/2 (a-a_ref)^2
     rl: RLEnv | None = None
-    train_presets: Mapping[str, Mapping] = field(default_factory=dict)
+    train_presets: Mapping[str, Mapping] = field(default_factory=dict)  # name -> {"base": a generic preset, overrides}
     schedule_audit: Callable[[], ModuleType] | None = None  # imports ``data audit``'s module (named schedules)
-    reproduce: Callable[[], Mapping[str, tuple]] | None = None  # imports its ``pdejepa reproduce`` sections  # name -> {"base": a generic preset, overrides}
+    reproduce: Callable[[], Mapping[str, tuple]] | None = None  # imports its ``pdejepa reproduce`` sections
     quickstart: Quickstart | None = None
 
     def __post_init__(self) -> None:
@@ -178,6 +178,17 @@ class Problem:
     def make_plant(self):
         """The simulator side (imports the simulator: evaluation, data and ``simulate`` only)."""
         return self.plant().make_plant()
+
+
+def lazy(module: str, name: str | None = None) -> Callable[[], object]:
+    """A function that imports ``module`` (and returns its ``name``) when called: how a problem's
+    definition names the parts of its folder that use the stages (its plant, sections, ...)
+    without importing them while the registry loads it."""
+    def load():
+        loaded = importlib.import_module(module)
+        return loaded if name is None else getattr(loaded, name)
+
+    return load
 
 
 # The problems, one line each: name -> the package of its folder, imported when first asked for (so

@@ -43,6 +43,7 @@ class TrajectoryDataset:
             nbytes = int(np.prod(dset.shape)) * dset.dtype.itemsize
             self.in_memory = nbytes <= memory_budget if in_memory is None else bool(in_memory)
             self._chunks = storage.layout(self.config).chunks
+            self._chunk_starts = np.array([lo for lo, _ in self._chunks])
             self._crcs = storage.read_rows(self.path, f["chunk_crc"], 0, len(self._chunks))
             self._verified: set[int] = set()  # generation chunks checked against their CRC32
             if self.in_memory:  # every reader checks what it reads against the generation CRCs
@@ -97,8 +98,7 @@ class TrajectoryDataset:
     def _verify(self, rows: np.ndarray) -> None:
         """Check, once each, the generation chunks holding ``rows`` against their CRC32: a file
         changed after generation (through h5py, with valid HDF5 checksums) is refused when read."""
-        starts = np.array([lo for lo, _ in self._chunks])
-        for c in sorted(set(np.searchsorted(starts, rows, side="right") - 1) - self._verified):
+        for c in sorted(set(np.searchsorted(self._chunk_starts, rows, side="right") - 1) - self._verified):
             lo, hi = self._chunks[c]
             frames = storage.read_rows(self.path, self._fields, lo, hi)
             if storage.crc((frames, self.actions[lo:hi])) != self._crcs[c]:

@@ -51,6 +51,13 @@ class Evaluation:
         return "zero" if self.zero_initial else "gym-seeded"
 
 
+def build(ev: Evaluation):
+    """``ev``'s controller (loading its checkpoint and readouts: everything that can refuse it)."""
+    return build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision, mppi=ev.mppi,
+                            optimal_iterations=ev.optimal_iterations, point=ev.point, readout=ev.readout,
+                            problem=ev.problem)
+
+
 def check_output(out: Path, force: bool) -> None:
     """Refuse, before anything runs, an --out that is a file or that holds earlier results."""
     if out.exists() and not out.is_dir():
@@ -61,15 +68,14 @@ def check_output(out: Path, force: bool) -> None:
 
 
 def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool = True,
-                   label: str | None = None, progress: bool = True) -> dict:
+                   label: str | None = None, progress: bool = True, controller=None) -> dict:
     """Run ``ev``, write ``out/results.json`` (and the figures unless ``plots`` is False) and
-    return what was written."""
+    return what was written. ``controller``: ``ev``'s, already built (a caller that checks several
+    evaluations before running any)."""
     out = Path(out)
     check_output(out, force)
     # everything that can be refused is checked before the lock and the output's folders exist
-    controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
-                                  mppi=ev.mppi, optimal_iterations=ev.optimal_iterations, point=ev.point,
-                                  readout=ev.readout, problem=ev.problem)
+    controller = controller or build(ev)
     optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
     if optimum is not None and set(ev.seeds) - set(optimum):
         raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "

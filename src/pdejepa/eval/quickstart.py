@@ -9,15 +9,13 @@ from pathlib import Path
 
 from pdejepa import files
 from pdejepa.checkpoint import COMMITTED
-from pdejepa.eval.evaluation import Evaluation, run_evaluation
+from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.eval.registry import build_controller
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.plan.costs import operating_points
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
-CHECKPOINTS = COMMITTED
-DEFAULT_CHECKPOINT = CHECKPOINTS / PROBLEMS[DEFAULT].quickstart.checkpoint
+DEFAULT_CHECKPOINT = COMMITTED / PROBLEMS[DEFAULT].quickstart.checkpoint
 
 
 def add_parser(sub) -> None:
@@ -30,7 +28,7 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", choices=have, default=DEFAULT, help=f"the PDE (default {DEFAULT}: the paper's table)")
     p.add_argument("--checkpoint", default=None,
                    help="world model the latent rows plan with (default: the problem's committed one; the "
-                   f"committed checkpoints are in {CHECKPOINTS})")
+                   f"committed checkpoints are in {COMMITTED})")
     p.add_argument("--seeds", default=None, help="episode seeds (default the problem's: " + ", ".join(
         f"{q.quickstart.seeds} on {q.name}" for q in PROBLEMS.values() if q.quickstart is not None) + ")")
     p.add_argument("--out", default=None, type=Path,
@@ -47,18 +45,17 @@ def run_quickstart(args) -> int:
     spec = problem.quickstart
     out = Path(args.out or "out/quickstart" + ("" if problem.name == DEFAULT else f"-{problem.name}"))
     seeds = tuple(parse_seeds(args.seeds or spec.seeds))
-    checkpoint = str(args.checkpoint or CHECKPOINTS / spec.checkpoint)
+    checkpoint = str(args.checkpoint or COMMITTED / spec.checkpoint)
     target = problem.make_plant().target(spec.target)
     points = operating_points(problem)
     evaluations = [(row, Evaluation(controller=row.controller, target=target, seeds=seeds, problem=problem.name,
-                                    checkpoint=str(CHECKPOINTS / row.checkpoint) if row.checkpoint else checkpoint,
+                                    checkpoint=str(COMMITTED / row.checkpoint) if row.checkpoint else checkpoint,
                                     point=points.get(row.controller), precision=args.precision))
                    for row in spec.rows]
-    for _, ev in evaluations:  # every row's controller loads before the first row writes anything
-        build_controller(ev.controller, ev.checkpoint, problem=problem, point=ev.point, precision=ev.precision)
+    controllers = [build(ev) for _, ev in evaluations]  # every row's loads before the first row writes
     rows = []
-    for row, ev in evaluations:
-        res = run_evaluation(ev, out / row.controller, force=True, label=row.label)
+    for (row, ev), controller in zip(evaluations, controllers):
+        res = run_evaluation(ev, out / row.controller, force=True, label=row.label, controller=controller)
         summary = res["summary"]
         rows.append(table_row(spec, row, len(seeds), summary, res["precision"]))
     print(format_table(spec, rows))

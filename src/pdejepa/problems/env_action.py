@@ -12,17 +12,23 @@ import torch
 MAX_SEED = 2**32 - 1  # the Gym draws its initial states after np.random.seed(s)
 
 
-def real_array(x, what: str) -> np.ndarray:
-    """``x`` as a float64 array; a ValueError naming ``what`` for complex or non-numeric values
-    (NumPy would drop an imaginary part with only a warning)."""
+def check_real(x, what: str):
+    """``x`` (an array, a tensor or a number) unchanged; a ValueError naming ``what`` for complex or
+    non-numeric values (NumPy would drop an imaginary part with only a warning)."""
     if isinstance(x, torch.Tensor):
         if x.is_complex() or x.dtype == torch.bool:
             raise ValueError(f"{what} must be real numbers, got a {x.dtype} tensor")
+    elif np.asarray(x).dtype.kind not in "iuf":
+        raise ValueError(f"{what} must be real numbers, got {np.asarray(x).dtype} values")
+    return x
+
+
+def real_array(x, what: str) -> np.ndarray:
+    """``x`` as a float64 array, after :func:`check_real`."""
+    check_real(x, what)
+    if isinstance(x, torch.Tensor):
         return x.detach().cpu().double().numpy()
-    a = np.asarray(x)
-    if a.dtype.kind not in "iuf":
-        raise ValueError(f"{what} must be real numbers, got {a.dtype} values")
-    return a.astype(np.float64)
+    return np.asarray(x).astype(np.float64)
 
 
 def one_action(action, low: float, high: float, what: str) -> tuple[float, float]:

@@ -18,13 +18,14 @@ from pathlib import Path
 
 from pdejepa import files
 from pdejepa.problem import DEFAULT
-from pdejepa.eval.quickstart import CHECKPOINTS, DEFAULT_CHECKPOINT
+from pdejepa.checkpoint import COMMITTED
+from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
 from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
 REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
 PAPER_CORPUS = Path("data/paper.h5")  # the audit's corpus unless --data (`pdejepa data generate --preset paper`)
-POLICIES = CHECKPOINTS / "rl"
+POLICIES = COMMITTED / "rl"
 QUICK_RL_STEPS = {"ppo": 256, "sac": 64}  # --quick: exercises RL training end to end, trains nothing useful
 FULL_RL_STEPS = {"ppo": 200_000, "sac": 10_000}  # the Gym's 2e5 for PPO; SAC cut to fit a 2-core machine
 

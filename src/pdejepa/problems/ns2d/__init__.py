@@ -7,7 +7,7 @@ and a line in ``OBSERVABLES``.
 
 from pdejepa.problems.ns2d.points import POINTS
 from pdejepa.problems.ns2d.reward import LAMBDA_A, kinetic_energy  # k(U), the paper's eq. (ke): the metric itself
-from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv, lazy
 
 # The corpus's eight action families (docs/data.md says why these eight).
 FAMILIES = (
@@ -62,30 +62,6 @@ CORPUS = {
 }
 
 
-def _plant():
-    from pdejepa.problems.ns2d import plant
-
-    return plant
-
-
-def _audit():
-    from pdejepa.problems.ns2d import audit
-
-    return audit
-
-
-def _reproduce():
-    from pdejepa.problems.ns2d.reproduce import SECTIONS
-
-    return SECTIONS
-
-
-def _controllers():
-    from pdejepa.problems.ns2d.controllers import CONTROLLERS
-
-    return CONTROLLERS
-
-
 # The paper's table of clean linear-reference results (ten matched episodes): reward, its 95% CI,
 # late field RMSE.
 QUICKSTART = Quickstart(
@@ -111,7 +87,7 @@ NS2D = Problem(
     target_forms="random:K (the unseen pulse family), constant:X (the state the lid holds at X) or a .npy "
                  "schedule of 199 lid speeds",
     regulation_target="constant:2.5",  # the field the lid holds at 2.5 (the paper's k* = 0.232)
-    plant=_plant,
+    plant=lazy(f"{__name__}.plant"),
     families=FAMILIES,
     init_kinds=("zero", "random_constant", "near_target"),
     observables=OBSERVABLES,
@@ -121,14 +97,13 @@ NS2D = Problem(
     tracked_key="kinetic_energy",  # the name results have always given it
     points=POINTS,
     baselines=("constant-2.5", "constant-2.0", "replay", "true-mppi", "optimal"),
-    controllers=_controllers,
     optimal=OptimalSpec(iterations=100, lr=0.1, init=2.5),
     reward_action_weight=LAMBDA_A,
     true_model_dtype="float32", true_model_chunk=10,  # 512 candidates x 10 frames per episode: chunks bound memory
     rl=RLEnv("pdejepa/NavierStokes2D-v0", "pdejepa.problems.ns2d.gym_env:NavierStokes2DEnv", timesteps=200_000,
              env_step_hold=1, rescale=True, initials=("gym-seeded", "zero")),  # the Gym's agents act every step
     quickstart=QUICKSTART,
-    reproduce=_reproduce,
-    schedule_audit=_audit,
+    reproduce=lazy(f"{__name__}.reproduce", "SECTIONS"),
+    schedule_audit=lazy(f"{__name__}.audit"),
 )
 PROBLEM = NS2D  # what the registry (pdejepa.problem.PACKAGES) reads

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power
+from pdejepa.problems.env_action import check_real
 
 Array = np.ndarray | torch.Tensor
 
@@ -225,14 +226,8 @@ def _check_finite(name: str, x: Array) -> None:
 
 def _as_tensor(x) -> torch.Tensor:
     # copies NumPy input: targets are read-only arrays, which torch cannot wrap safely
-    if isinstance(x, torch.Tensor):
-        if x.is_complex():
-            raise ValueError(f"the simulator takes real numbers, got a {x.dtype} tensor")
-        return x
-    a = np.asarray(x)
-    if a.dtype.kind not in "iuf":
-        raise ValueError(f"the simulator takes real numbers, got {a.dtype} values")
-    return torch.from_numpy(np.array(a, dtype=np.float64))
+    check_real(x, "the simulator's inputs")
+    return x if isinstance(x, torch.Tensor) else torch.from_numpy(np.array(x, dtype=np.float64))
 
 
 def rollout(

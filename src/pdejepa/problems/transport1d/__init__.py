@@ -8,7 +8,7 @@ exposes the normalised a = U / 20 by default, as its RL examples do (docs/transp
 
 import numpy as np
 
-from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv
+from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv, lazy
 from pdejepa.problems.transport1d.points import POINTS, TRUE_MODEL_HORIZON, TRUE_MODEL_POINT
 
 
@@ -55,23 +55,6 @@ CORPUS = {
     "tiny": dict(n_trajectories=14, n_val=2, branch_fraction=0.5, branches_per_parent=2, chunk_size=6, **_CORPUS),
 }
 
-def _plant():
-    from pdejepa.problems.transport1d import plant
-
-    return plant
-
-
-def _reproduce():
-    from pdejepa.problems.transport1d.reproduce import SECTIONS
-
-    return SECTIONS
-
-
-def _controllers():
-    from pdejepa.problems.transport1d.controllers import CONTROLLERS
-
-    return CONTROLLERS
-
 
 # The Gym's task (stabilise u -> 0 from u0 = c) on 50 seeded episodes, beside the Gym notebook's
 # 50-episode rewards (its HyperbolicPDEExample; its PPO and SAC are its own runs).
@@ -105,7 +88,7 @@ TRANSPORT1D = Problem(
     targets=("zero",),  # the Gym's: stabilise u to 0
     target_forms="track:K (a seeded moving profile)",
     regulation_target="zero",
-    plant=_plant,
+    plant=lazy(f"{__name__}.plant"),
     families=FAMILIES,
     init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines
     observables=OBSERVABLES,
@@ -113,12 +96,12 @@ TRANSPORT1D = Problem(
     corpus=CORPUS,
     points=POINTS,
     baselines=("backstepping", "constant-0", "replay", "true-mppi", "optimal"),
-    controllers=_controllers,
+    controllers=lazy(f"{__name__}.controllers", "CONTROLLERS"),
     true_model_point=TRUE_MODEL_POINT, true_model_horizon=TRUE_MODEL_HORIZON,
     optimal=OptimalSpec(iterations=1000, lr=0.5, keep_best=True),
     rl=RLEnv("pdejepa/Transport1D-v0", "pdejepa.problems.transport1d.gym_env:Transport1DEnv", timesteps=1_000_000),
     quickstart=QUICKSTART,
-    reproduce=_reproduce,
+    reproduce=lazy(f"{__name__}.reproduce", "SECTIONS"),
     # the cpu model on 20 tokens of 5 nodes (symlog inputs and latent stride 2, the problem's),
     # windows long enough for the 10-step boundary-to-x=0 delay (horizon 8 latent steps = 16
     # control steps), the transport paper corpus; 5,000 steps (~21 min on 2 cores)

@@ -28,7 +28,7 @@ REFIT_LABEL = "JEPA decoded-profile MPPI, refitted predictor, the delay in the c
 
 
 def plan_transport(s: Settings) -> list:
-    from pdejepa.eval.quickstart import CHECKPOINTS
+    from pdejepa.checkpoint import COMMITTED
     from pdejepa.eval.registry import exact_point
 
     problem = TRANSPORT1D
@@ -43,13 +43,13 @@ def plan_transport(s: Settings) -> list:
             point = adjust_point(point, samples=s.mppi.n_samples)
         out.append((f"transport/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
-            checkpoint=None if ckpt is None else str(CHECKPOINTS / ckpt), mppi=s.mppi, precision=s.precision)))
+            checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
     ckpt, settings = REFIT
     point = adjust_point(operating_points(problem)["stabilise-field"], **settings,
                          samples=s.mppi.n_samples if s.quick else None)
     out.append(("transport/stabilise-field-refit", Evaluation(
         controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=point,
-        checkpoint=str(CHECKPOINTS / ckpt), mppi=s.mppi, precision=s.precision)))
+        checkpoint=str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
     return out
 
 

@@ -61,6 +61,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power
+from pdejepa.problems.env_action import check_real
 
 Array = np.ndarray | torch.Tensor
 
@@ -87,10 +88,10 @@ class TransportConfig:
     # Which version of the Gym's env (its base_env_1d changed twice) and which kernel grid:
     #   "head"    (cd267eb, and 8843152 on): nx = X/dx = 100, nt = T/dt + 1 = 50001.
     #   "2025-01" (6d0d449 .. 8843152): nx = X/dx + 1 = 101 (x_j = j dx), nt = 50001; the
-    #             notebook's 50-episode 243.06 was printed then (c45f8a3, 2025-01-04).
+    #             notebook's 50-episode 243.06 was printed then (c45f8a3).
     #   "2024-01" (db5ac64 .. 6d0d449): nx = 100, nt = T/dt = 50000, so the last control step
     #             has 999 substeps; the notebook's table (u0 = 1: 289.84, u0 = 10: 198.38) and
-    #             its PPO/SAC averages date from then (db5ac64, 2024-01-17).
+    #             its PPO/SAC averages come from then (db5ac64).
     gym_version: str = "head"
     # Backstepping kernel grid: "notebook" = beta on linspace(dx, X, X/dx + 1) (the notebook
     # since c45f8a3 and HEAD's scripts), "script" = linspace(dx, X, X/dx) (the notebook before
@@ -365,10 +366,9 @@ def rollout(
     sim = solver(cfg)
     is_t = isinstance(u0, torch.Tensor)
     lib = torch if is_t else np
-    if (u0.is_complex() if is_t else np.asarray(u0).dtype.kind not in "iuf") or (
-            not callable(policy) and (policy.is_complex() if isinstance(policy, torch.Tensor)
-                                      else np.asarray(policy).dtype.kind not in "iuf")):
-        raise ValueError("the transport simulator takes real initial states and actions")
+    check_real(u0, "the initial states")
+    if not callable(policy):
+        check_real(policy, "the actions")
     u = u0 if is_t else np.asarray(u0, dtype=np.float64)
     if not lib.isfinite(u).all():
         raise ValueError("the initial states contain NaN or infinite values")
