@@ -3,6 +3,7 @@ for one episode, and per episode-step with 50 episodes batched, fp32 and bf16 au
 side. One control step = encode the measurement + R batched predictor rollouts + the cost.
 
     python benchmarks/plan_latency.py [--checkpoint CKPT] [--repeats 5] [--threads N] [--profile]
+                                      [--compare SETTINGS]
 
 ``--floor`` also times the arithmetic alone: the predictor's layers (torch.nn.functional.linear +
 GELU on contiguous inputs of each rollout step's width: its predicted latents and actions, the
@@ -12,6 +13,16 @@ below on this CPU with torch's kernels.
 
 ``--profile`` also prints torch.profiler's table of the operators of ten fp32 one-episode
 control steps (where the time goes: the GEMMs against everything else).
+
+Each row reports the predictor's achieved GFLOP/s (its layers' multiply-adds of one control
+step, counted from the model's shapes, over the step's time) beside this CPU's measured GEMM
+peak (a square matmul in the same precision and thread count).
+
+``--compare SETTINGS`` runs the paper's MPPI and a second planner (operating-point settings,
+e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``) side by side in this process on the
+same states: both are fed the target replay's measurements, one control step every two frames,
+and each reports its median ms per step and the mean planning cost its final plans reach (the
+same cost, the checkpoint's readouts), with the ratio of their times.
 
 Without a checkpoint (none at src/pdejepa/checkpoints/cpu) it times a randomly initialised
 model of the ``cpu`` preset's size: latency does not depend on the weights.
@@ -30,9 +41,9 @@ import torch
 from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import OperatingPoint, Readouts, operating_points
+from pdejepa.plan.costs import OperatingPoint, Readouts, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.plan.probe import LinearProbe, ProbeInfo
+from pdejepa.plan.probe import LinearProbe, ProbeInfo, load_readouts
 from pdejepa.threads import torch_threads
 
 DEFAULT_CKPT = Path(__file__).resolve().parents[1] / "src" / "pdejepa" / "checkpoints" / "cpu"
@@ -108,6 +119,63 @@ def time_floor(model, precision: str, repeats: int) -> float:
     return float(np.median(times[1:]))
 
 
+def predictor_flops(model, samples: int, horizon: int, iterations: int) -> float:
+    """Floating-point operations of the predictor's layers in one control step, as
+    ``candidate_rollout`` runs them: rollout step h's first layer reads min(h, K) predicted
+    latents and K actions (the history's slots are projected once per step), the others all."""
+    cfg = model.config
+    layers = [m for m in model.predictor.net if isinstance(m, torch.nn.Linear)]
+    rest = sum(m.in_features * m.out_features for m in layers[1:])
+    first = sum((min(h, cfg.history) * cfg.latent_dim + cfg.history) * layers[0].out_features for h in range(horizon))
+    return 2.0 * samples * iterations * (first + horizon * rest)
+
+
+def gemm_peak_gflops(precision: str) -> float:
+    """This CPU's GEMM rate under the current thread count: the best of a few square matmuls
+    (1024^3 in fp32; 512^3 in bf16, which without hardware support runs at ~1 GFLOP/s)."""
+    size = 1024 if precision == "fp32" else 512
+    dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+    a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+    times, start = [], time.perf_counter()
+    while len(times) < 3 or (time.perf_counter() - start < 1.0 and len(times) < 20):
+        tic = time.perf_counter()
+        torch.mm(a, b)
+        times.append(time.perf_counter() - tic)
+    return 2 * size ** 3 / min(times[1:]) / 1e9
+
+
+def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str) -> dict:
+    """The paper's MPPI against ``point`` with ``settings``, on the same replayed states."""
+    changes = {}
+    for item in filter(None, settings.split(",")):
+        key, _, value = item.partition("=")
+        changes[key.strip()] = float(value) if "." in value or "e" in value else int(value)
+    other = adjust_point(point, **changes)
+    target = load_target("linear")
+    readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
+                else random_readouts(point, model.config.latent_dim))
+    rows = {}
+    for name, p in (("paper", point), ("new", other)):
+        ctrl = LatentMPPIController(model, p, p.cost, readouts, precision=precision, score_plans=True)
+        ctrl.reset(target, 1)
+        times = []
+        for t in range(0, target.fields.shape[0] - 1, model.config.stride):
+            tic = time.perf_counter()
+            ctrl.act(target.fields[None, t], t)
+            times.append(time.perf_counter() - tic)
+        mppi = ctrl.mppi
+        gflop = predictor_flops(model, mppi.n_samples + mppi.elites, mppi.horizon, mppi.iterations) / 1e9
+        rows[name] = {"predictor_gflop_per_step": gflop,  # elites counted in every iteration; refinement not
+                      "settings": {k: getattr(mppi, k) for k in ("n_samples", "iterations", "horizon", "sigma",
+                                                                  "noise_beta", "sigma_decay", "elites",
+                                                                  "refine_steps")},
+                      "ms_per_step_median": 1e3 * float(np.median(times[1:])),
+                      "planning_cost_mean": float(np.mean(ctrl.plan_costs)), "steps": len(times)}
+    rows["new_over_paper_time"] = rows["new"]["ms_per_step_median"] / rows["paper"]["ms_per_step_median"]
+    rows["new_over_paper_cost"] = rows["new"]["planning_cost_mean"] / rows["paper"]["planning_cost_mean"]
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None)
@@ -118,29 +186,46 @@ def main() -> None:
     ap.add_argument("--cost", default=None, help='time this cost string instead, e.g. "field:1 + action:0.05"')
     ap.add_argument("--floor", action="store_true", help="also time the predictor's layers alone (1 episode)")
     ap.add_argument("--profile", action="store_true", help="also print the operator table of 10 fp32 steps")
+    ap.add_argument("--precisions", default="fp32,bf16", choices=("fp32,bf16", "fp32", "bf16"),
+                    help="which precisions to time (default both; bf16 without AMX is slow to time)")
+    ap.add_argument("--compare", default=None, metavar="SETTINGS",
+                    help="also run the paper's MPPI and the point with these settings side by side, e.g. "
+                    "samples=128,noise_beta=2,elites=16,refine_steps=3")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     model, source = load_model(args.checkpoint)
     point = OperatingPoint(args.cost) if args.cost else operating_points("ns2d")[args.point]
     rows = {}
-    for precision in ("fp32", "bf16"):
+    flops = predictor_flops(model, MPPIConfig.n_samples, MPPIConfig.horizon, MPPIConfig.iterations)
+    for precision in args.precisions.split(","):
         one, one_threads = time_step(model, 1, precision, args.repeats, point)
         many, many_threads = time_step(model, args.episodes, precision, args.repeats, point)
         rows[precision] = {"ms_per_step_1_episode": 1e3 * one,
                            f"ms_per_episode_step_{args.episodes}_batched": 1e3 * many / args.episodes,
                            f"ms_per_step_{args.episodes}_batched": 1e3 * many,
                            "planning_threads_1_episode": one_threads,
-                           f"planning_threads_{args.episodes}_batched": many_threads}
+                           f"planning_threads_{args.episodes}_batched": many_threads,
+                           "predictor_gflops_1_episode": flops / one / 1e9,
+                           f"predictor_gflops_{args.episodes}_batched": args.episodes * flops / many / 1e9}
+        with torch_threads(one_threads):
+            rows[precision]["gemm_peak_gflops_measured"] = gemm_peak_gflops(precision)
         if args.floor:
             with torch_threads(one_threads):
-                rows[precision]["ms_floor_1_episode_layers_only"] = 1e3 * time_floor(model, precision, args.repeats)
+                floor = time_floor(model, precision, args.repeats)
+            rows[precision]["ms_floor_1_episode_layers_only"] = 1e3 * floor
+            rows[precision]["floor_gflops"] = flops / floor / 1e9
     ratio = {k: rows["bf16"][k] / rows["fp32"][k]  # one episode, and per episode-step batched
-             for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")}
-    print(json.dumps({"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
-                      "candidates": 512, "horizon": 5, "iterations": 3, **rows, "bf16_over_fp32": ratio,
-                      "cpu_has_amx_bf16": cpu_has_amx_bf16(),
-                      "auto_precision": resolve_precision("auto", torch.device("cpu"))}, indent=2))
+             for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")
+             if {"fp32", "bf16"} <= set(rows)}
+    auto = resolve_precision("auto", torch.device("cpu"))
+    out = {"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
+           "candidates": 512, "horizon": 5, "iterations": 3, "predictor_gflop_per_step_1_episode": flops / 1e9,
+           **rows, "bf16_over_fp32": ratio, "cpu_has_amx_bf16": cpu_has_amx_bf16(), "auto_precision": auto}
+    if args.compare is not None:  # in the precision the planner picks here
+        checkpoint = source if (args.checkpoint or DEFAULT_CKPT.exists()) else None
+        out["compare"] = {"precision": auto, **compare(model, checkpoint, point, args.compare, auto)}
+    print(json.dumps(out, indent=2))
     if args.profile:
         ctrl, fields = controller(model, 1, "fp32", point)
         for i in range(3):

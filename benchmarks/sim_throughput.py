@@ -1,14 +1,17 @@
 """Simulator throughput, side by side in one run: native Navier-Stokes steps per second, or
-(``--problem transport1d``) transport-PDE episodes per second.
+(``--problem transport1d``, ``--problem reaction_diffusion1d``) 1D-PDE episodes per second.
 
-    python benchmarks/sim_throughput.py [--problem ns2d|transport1d] [--quick]
+    python benchmarks/sim_throughput.py [--problem ns2d|transport1d|reaction_diffusion1d] [--quick]
 
 ns2d rows: the plain transcription of the Gym's loop (one env, 2000 Jacobi sweeps per step),
 our gymnasium env stepping one env (NumPy), and our batched torch rollout at B = 64 and 512
 in float64 (and float32, and CUDA when present). transport1d rows: the plain transcription of
 the Gym's substep loop (1,000 upwind substeps per action, float32 storage) against our batched
-exact affine map at B = 1, 64 and 1,000, all under backstepping feedback. Ratios are to the
-plain loop.
+exact affine map at B = 1, 64 and 1,000, all under backstepping feedback. reaction_diffusion1d
+rows: the plain transcription of the Gym's substep loop (100 explicit substeps per 1-ms action,
+float32 storage) against the exact affine map stepped on the nodes (B = 64), the same episodes
+stepped on the slow modes with their states (B = 64, 256) and with their returns only (B = 1, 64,
+1,000, 4,096), all under the Gym example's backstepping every 1 ms. Ratios are to the plain loop.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pdejepa.problems.ns2d.solver import rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # the Gym-loop oracles live there
 import ns2d_gym_loop  # noqa: E402
+import reaction_diffusion1d_gym_loop  # noqa: E402
 import transport1d_gym_loop  # noqa: E402
 
 reference_rollout = ns2d_gym_loop.reference_rollout
@@ -52,6 +56,32 @@ def transport_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
              1 / timed(lambda: transport1d_gym_loop.gym_reference_episode(u0[0], policy), repeats=1))]
     for b in (1, 64) if quick else (1, 64, 1000):
         rows.append((f"pdejepa affine map, B={b}, float64", b / timed(lambda: t1d.rollout(u0[:b], policy), repeats=2)))
+    return "episodes/s", rows
+
+
+def reaction_diffusion_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
+    """Episodes per second of the reaction-diffusion PDE under backstepping every 1 ms."""
+    from pdejepa.problems.reaction_diffusion1d import backstepping as bs
+    from pdejepa.problems.reaction_diffusion1d import solver as rd
+
+    u0 = rd.gym_initial_states(range(4096)).astype(np.float64)
+    policy, k = bs.backstepping_policy(), rd.DEFAULT_CONFIG.n_steps
+
+    def held(b):
+        return u0[:b], np.ones((b, k)), np.zeros((b, k))
+
+    def with_states(b):
+        return rd.step_rewards(*bs.feedback_rollout(*held(b)))[0].sum(1)
+
+    rows = [("plain Gym loop, 1 episode (NumPy)",
+             1 / timed(lambda: reaction_diffusion1d_gym_loop.gym_reference_episode(u0[0], policy), repeats=1))]
+    rows.append(("pdejepa affine map, B=64, float64", 64 / timed(lambda: rd.rollout(u0[:64], policy), repeats=1)))
+    for b in (64,) if quick else (64, 256):
+        rows.append((f"pdejepa slow modes + states, B={b}",
+                     b / timed(lambda b=b: with_states(b), repeats=1 if quick else 2)))
+    for b in (1, 64) if quick else (1, 64, 1000, 4096):
+        rows.append((f"pdejepa slow modes, returns, B={b}",
+                     b / timed(lambda b=b: bs.feedback_returns(*held(b)), repeats=1 if quick else 2)))
     return "episodes/s", rows
 
 
@@ -86,10 +116,11 @@ def ns2d_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--problem", choices=("ns2d", "transport1d"), default="ns2d")
+    parser.add_argument("--problem", choices=("ns2d", "transport1d", "reaction_diffusion1d"), default="ns2d")
     parser.add_argument("--quick", action="store_true", help="fewer steps (for a smoke test)")
     args = parser.parse_args()
-    unit, rows = (transport_rows if args.problem == "transport1d" else ns2d_rows)(args.quick)
+    rows_of = {"ns2d": ns2d_rows, "transport1d": transport_rows, "reaction_diffusion1d": reaction_diffusion_rows}
+    unit, rows = rows_of[args.problem](args.quick)
     base = rows[0][1]
     print(f"{'configuration':44s} {unit:>12s} {'speed-up':>10s}")
     for name, sps in rows:

@@ -51,8 +51,13 @@ def test_plan_latency(tiny_checkpoint):
         for precision in ("fp32", "bf16"):
             row = res[precision]
             assert set(row) == {"ms_per_step_1_episode", "ms_per_episode_step_2_batched", "ms_per_step_2_batched",
-                                "planning_threads_1_episode", "planning_threads_2_batched"} | (
-                {"ms_floor_1_episode_layers_only"} if floor else set())
+                                "planning_threads_1_episode", "planning_threads_2_batched",
+                                "predictor_gflops_1_episode", "predictor_gflops_2_batched",
+                                "gemm_peak_gflops_measured"} | (
+                {"ms_floor_1_episode_layers_only", "floor_gflops"} if floor else set())
+            # achieved GFLOP/s is the step's counted FLOPs over its time
+            assert row["predictor_gflops_1_episode"] == pytest.approx(
+                res["predictor_gflop_per_step_1_episode"] * 1e3 / row["ms_per_step_1_episode"], rel=1e-9)
             assert all(_positive(v) for k, v in row.items() if k.startswith("ms_"))
             # the per episode-step time is the batched step's over its two episodes
             assert row["ms_per_episode_step_2_batched"] == pytest.approx(row["ms_per_step_2_batched"] / 2, rel=1e-12)
@@ -63,6 +68,30 @@ def test_plan_latency(tiny_checkpoint):
         assert res["cpu_has_amx_bf16"] == cpu_has_amx_bf16()  # this process reads the same /proc/cpuinfo
         assert res["auto_precision"] == resolve_precision("auto", torch.device("cpu"))
         assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
+
+
+def test_plan_latency_compare_runs_both_planners_on_the_same_states(tiny_checkpoint):
+    from pdejepa.model import WorldModel
+
+    res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--checkpoint", str(tiny_checkpoint),
+                         "--precisions", "fp32", "--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1"))
+    assert set(res) >= {"fp32", "compare"} and "bf16" not in res and res["bf16_over_fp32"] == {}
+    cmp = res["compare"]
+    assert cmp["paper"]["settings"] == dict(n_samples=512, iterations=3, horizon=5, sigma=0.6, noise_beta=0.0,
+                                            sigma_decay=1.0, elites=0, refine_steps=0)
+    assert cmp["new"]["settings"] == dict(n_samples=16, iterations=3, horizon=5, sigma=0.6, noise_beta=2.0,
+                                          sigma_decay=1.0, elites=2, refine_steps=1)
+    assert cmp["paper"]["steps"] == cmp["new"]["steps"] == 100  # frames 0, 2, ..., 198 of the replay
+    for k in ("time", "cost"):
+        key = "ms_per_step_median" if k == "time" else "planning_cost_mean"
+        assert cmp[f"new_over_paper_{k}"] == pytest.approx(cmp["new"][key] / cmp["paper"][key], rel=1e-12)
+    # the predictor's FLOPs per step, counted here from the layers' shapes
+    cfg = WorldModel.load(tiny_checkpoint).config
+    layers = [m for m in WorldModel.load(tiny_checkpoint).predictor.net if isinstance(m, torch.nn.Linear)]
+    per_rollout = sum(((min(h, cfg.history) * cfg.latent_dim + cfg.history) * layers[0].out_features
+                       + sum(m.in_features * m.out_features for m in layers[1:])) for h in range(5))
+    assert cmp["paper"]["predictor_gflop_per_step"] == pytest.approx(2 * 512 * 3 * per_rollout / 1e9, rel=1e-12)
+    assert cmp["new"]["predictor_gflop_per_step"] == pytest.approx(2 * 18 * 3 * per_rollout / 1e9, rel=1e-12)
 
 
 def test_sim_throughput():

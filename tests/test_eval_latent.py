@@ -116,8 +116,8 @@ def test_only_each_episodes_first_plan_runs_first_iterations(monkeypatch):
     import pdejepa.eval.latent as latent
 
     seen, real = [], latent.solve
-    monkeypatch.setattr(latent, "solve", lambda r, c, plan, config, g=None: seen.append(config.iterations)
-                        or real(r, c, plan, config, g))
+    monkeypatch.setattr(latent, "solve", lambda r, c, plan, config, g=None, *more: seen.append(config.iterations)
+                        or real(r, c, plan, config, g, *more))
     model = SpyModel()
     d = model.config.latent_dim
     probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))

@@ -152,3 +152,98 @@ def test_bad_shapes_and_configs_are_errors():
         _MPPIConfig(temperature=0.0)
     with pytest.raises(ValueError):
         _MPPIConfig(a_init=5.0)
+
+
+# ---- the sampler's options beside the paper's (iCEM) and gradient refinement
+
+def test_default_sampler_draws_the_papers_white_noise_bit_for_bit():
+    """noise_beta 0, sigma_decay 1, no elites: the paper's update (plain re-implementation) exactly."""
+    cfg = MPPIConfig(n_samples=64, iterations=3)
+    goal = torch.tensor([[[1.0, 2.0, 3.0, 2.5, 0.5]]])
+    res = solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), cfg, torch.Generator().manual_seed(3))
+    gen, plan = torch.Generator().manual_seed(3), initial_plan(1, cfg)
+    for _ in range(3):
+        cand = (plan[:, None] + 0.6 * torch.randn((1, 64, 5), generator=gen)).clamp(0.0, 4.0)
+        w = torch.softmax(-((cand - goal).square().sum(-1) - (cand - goal).square().sum(-1).min()) / 0.1, dim=-1)
+        plan = (w[..., None] * cand).sum(1).clamp(0.0, 4.0)
+    assert torch.equal(res.plan, plan) and res.carry is None
+
+
+def test_coloured_noise_has_unit_variance_and_correlates_neighbouring_steps_more_with_beta():
+    from pdejepa.plan.noise import coloured
+    gen = torch.Generator().manual_seed(0)
+    lag1 = {}
+    for beta in (0.0, 1.0, 2.0):
+        x = coloured((100_000, 8), beta, gen, torch.float64)
+        np.testing.assert_allclose(x.var(dim=0).numpy(), 1.0, atol=0.02)
+        np.testing.assert_allclose(x.mean(dim=0).numpy(), 0.0, atol=0.02)
+        lag1[beta] = float(torch.corrcoef(x.T)[0, 1])
+    assert abs(lag1[0.0]) < 0.02 and 0.2 < lag1[1.0] < lag1[2.0]
+    # white noise is the generator's randn stream itself
+    assert torch.equal(coloured((3, 5), 0.0, torch.Generator().manual_seed(1)),
+                       torch.randn((3, 5), generator=torch.Generator().manual_seed(1)))
+
+
+def test_sigma_shrinks_by_sigma_decay_each_iteration():
+    cfg = MPPIConfig(n_samples=4096, iterations=3, sigma=0.4, sigma_decay=0.5)
+    spreads = []
+
+    def rollout(c):
+        spreads.append(float((c - c.mean(dim=1, keepdim=True)).std()))
+        return c
+
+    solve(rollout, lambda p, a: torch.zeros(a.shape[:2]), initial_plan(1, cfg), cfg, torch.Generator().manual_seed(0))
+    np.testing.assert_allclose(spreads, [0.4, 0.2, 0.1], rtol=0.05)
+
+
+def test_elites_join_the_next_iteration_and_the_next_step_shifted():
+    cfg = MPPIConfig(n_samples=32, iterations=2, elites=4)
+    seen = []
+
+    def rollout(c):
+        seen.append(c.clone())
+        return c
+
+    goal = torch.tensor([[[1.0, 1.0, 3.0, 3.0, 2.0]]])
+    cost = quadratic(goal)
+    res = solve(rollout, cost, initial_plan(1, cfg), cfg, torch.Generator().manual_seed(0))
+    assert [s.shape[1] for s in seen] == [32, 36]
+    best_first = seen[0][0, cost(seen[0], seen[0])[0].argsort()[:4]]
+    torch.testing.assert_close(seen[1][0, 32:], best_first)  # the first iteration's 4 best, as candidates
+    best_last = seen[1][0, cost(seen[1], seen[1])[0].argsort()[:4]]
+    torch.testing.assert_close(res.carry[0], shift(best_last))
+    seen.clear()
+    solve(rollout, cost, res.warm_start, cfg, torch.Generator().manual_seed(1), carry=res.carry)
+    torch.testing.assert_close(seen[0][0, 32:], shift(best_last))  # the next step starts with them
+
+
+def test_gradient_refinement_never_worsens_the_plan_and_reaches_a_quadratics_optimum():
+    from pdejepa.plan.refine import refine
+    goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5], [3.9, 3.5, 0.2, 3.5, 3.5]])
+    weights_ = torch.tensor([1.0, 2.0, 0.5, 1.0, 3.0])  # a bowl of unequal curvatures
+    cost = lambda p, a: ((p - goal[:, None]).square() * weights_).sum(-1)  # noqa: E731
+    start = torch.full((2, 5), 2.0)
+    before = cost(start[:, None], start[:, None])[:, 0]
+    for steps in (1, 3, 40):
+        out = refine(identity_rollout, cost, start, steps, 0.4, 0.0, 4.0)
+        after = cost(out[:, None], out[:, None])[:, 0]
+        assert (after <= before).all() and out.min() >= 0.0 and out.max() <= 4.0
+    np.testing.assert_allclose(out.numpy(), goal.numpy(), atol=0.02)
+    # a start at the optimum stays there (every step is undone)
+    assert torch.equal(refine(identity_rollout, cost, goal, 5, 0.4, 0.0, 4.0), goal)
+
+
+def test_solver_refines_through_the_gradient_rollout_and_asks_for_one():
+    cfg = MPPIConfig(n_samples=16, iterations=1, refine_steps=20, refine_rate=0.1)
+    goal = torch.tensor([[[1.0, 1.5, 2.5, 3.0, 0.5]]])
+    plain = solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), MPPIConfig(n_samples=16, iterations=1),
+                  torch.Generator().manual_seed(0))
+    refined = solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), cfg, torch.Generator().manual_seed(0),
+                    gradient=identity_rollout)
+    assert (refined.plan - goal[0]).abs().max() < 0.5 * (plain.plan - goal[0]).abs().max()
+    with pytest.raises(ValueError, match="differentiable rollout"):
+        solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), cfg)
+    for bad in (dict(noise_beta=-1.0), dict(sigma_decay=0.0), dict(elites=600), dict(refine_rate=2.0),
+                dict(refine_steps=-1), dict(noise_beta=float("nan"))):
+        with pytest.raises(ValueError):
+            _MPPIConfig(**bad)

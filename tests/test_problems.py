@@ -21,10 +21,10 @@ from pdejepa.problem import PROBLEMS, get_problem
 TRANSPORT = get_problem("transport1d")
 
 
-def test_the_registry_names_both_problems_and_refuses_others():
-    assert set(PROBLEMS) == {"ns2d", "transport1d"}
+def test_the_registry_names_every_problem_and_refuses_others():
+    assert set(PROBLEMS) == {"ns2d", "transport1d", "reaction_diffusion1d"}
     assert get_problem("ns2d").state_shape == (21, 21, 2) and TRANSPORT.state_shape == (100, 1)
-    with pytest.raises(ValueError, match="unknown problem 'heat'; known: ns2d, transport1d"):
+    with pytest.raises(ValueError, match="unknown problem 'heat'; known: ns2d, transport1d, reaction_diffusion1d"):
         get_problem("heat")
 
 

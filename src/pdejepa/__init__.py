@@ -1,7 +1,7 @@
 """pdejepa: goal-agnostic control of PDEs with a joint-embedding world model.
 
 Importing it registers each problem's gymnasium env (``gymnasium.make("pdejepa/NavierStokes2D-v0")``,
-``"pdejepa/Transport1D-v0"``) by its entry point, without importing a simulator.
+``"pdejepa/Transport1D-v0"``, ``"pdejepa/ReactionDiffusion1D-v0"``) by its entry point, without importing a simulator.
 """
 
 __version__ = "0.1.0"

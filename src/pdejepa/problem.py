@@ -4,7 +4,7 @@ constants of its own.
 A :class:`Problem` is data: the shape of one state, its native step, how long an action is
 held, the action box and reference action, the world model's input scale and patch, its
 observables, its corpus's action families and its plant. Everything else in the pipeline takes
-a problem by name (``--problem ns2d``, the default, or ``--problem transport1d``) and reads
+a problem by name (``--problem ns2d``, the default, ``transport1d`` or ``reaction_diffusion1d``) and reads
 these fields instead of constants of its own.
 
 The plant (:class:`pdejepa.plant.Plant`: the exact batched simulator, the
@@ -193,7 +193,8 @@ def lazy(module: str, name: str | None = None) -> Callable[[], object]:
 
 # The problems, one line each: name -> the package of its folder, imported when first asked for (so
 # that this interface imports no problem's code, and a problem's code may use every stage's).
-PACKAGES = {"ns2d": "pdejepa.problems.ns2d", "transport1d": "pdejepa.problems.transport1d"}
+PACKAGES = {"ns2d": "pdejepa.problems.ns2d", "transport1d": "pdejepa.problems.transport1d",
+            "reaction_diffusion1d": "pdejepa.problems.reaction_diffusion1d"}
 DEFAULT = "ns2d"
 
 

@@ -30,17 +30,20 @@ def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
     return get_problem(problem).make_plant().target(spec)
 
 
+SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
+                "elites", "refine_steps")
+
+
 def operating_point(args) -> OperatingPoint | None:
-    """The named operating point with the command line's cost options applied (None: a
-    baseline); ``latent-mppi`` is built from them alone."""
+    """The named operating point with the command line's cost and solver options applied (None:
+    a baseline); ``latent-mppi`` is built from them alone."""
     fixed = True if (args.fixed or args.setpoint is not None) else None
-    overrides = (args.cost, args.temperature, args.setpoint, fixed, args.sigma, args.horizon)
+    changes = dict(temperature=args.temperature, setpoint=args.setpoint, fixed=fixed, integral=args.integral,
+                   **{name: getattr(args, name) for name in SOLVER_FLAGS})
     if args.controller == GENERIC:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
-        return adjust_point(OperatingPoint(args.cost), None, *overrides[1:], samples=args.samples,
-                            iterations=args.iterations, integral=args.integral,
-                            first_iterations=args.first_iterations)
+        return adjust_point(OperatingPoint(args.cost), **changes)
     problem = get_problem(args.problem)
     point = operating_points(problem).get(args.controller)
     if args.controller == "true-mppi" and problem.true_model_point is not None:  # the exact plant, a cost string
@@ -49,14 +52,14 @@ def operating_point(args) -> OperatingPoint | None:
         raise ValueError("--point names the operating point of true-mppi on a problem whose true-model MPPI plans "
                          f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
-        solver = (args.iterations, args.first_iterations, args.integral)
-        if any(v is not None for v in (*overrides, *solver)) or args.readout != "clean":
-            raise ValueError("--cost/--temperature/--setpoint/--fixed/--sigma/--horizon/--iterations/"
-                             f"--first-iterations/--integral/--readout apply to latent-MPPI controllers, not "
-                             f"{args.controller}")
+        given = [name for name, v in changes.items() if v is not None and name != "samples"]
+        if args.cost is not None or given or args.readout != "clean":
+            flags = ["cost", *changes, "readout"]
+            flags.remove("samples")
+            raise ValueError(f"{'/'.join('--' + f.replace('_', '-') for f in flags)} apply to latent-MPPI "
+                             f"controllers, not {args.controller}")
         return None
-    return adjust_point(point, *overrides, samples=args.samples, iterations=args.iterations, integral=args.integral,
-                        first_iterations=args.first_iterations)
+    return adjust_point(point, args.cost, **changes)
 
 
 BUDGETS = ", ".join(f"{p.rl.timesteps:.0e} on {p.name}" for p in PROBLEMS.values() if p.rl is not None)
@@ -117,6 +120,17 @@ def add_parser(sub) -> None:
     cost.add_argument("--first-iterations", type=int, default=None, metavar="R0",
                       help="MPPI refinement iterations at each episode's first plan, the one with no warm start "
                       "(default: the point's, else R)")
+    cost.add_argument("--noise-beta", type=float, default=None, metavar="BETA",
+                      help="coloured sampling noise, power ~ 1/f^BETA over the horizon (default: the point's, "
+                      "else 0: white, the paper's)")
+    cost.add_argument("--sigma-decay", type=float, default=None, metavar="G",
+                      help="sigma shrinks by G each refinement iteration (default: the point's, else 1)")
+    cost.add_argument("--elites", type=int, default=None, metavar="E",
+                      help="the E best candidates carried into the next iteration and, shifted, the next control "
+                      "step (default: the point's, else 0)")
+    cost.add_argument("--refine-steps", type=int, default=None, metavar="S",
+                      help="projected-gradient steps on the final plan through the frozen model (default: the "
+                      "point's, else 0)")
     cost.add_argument("--integral", type=float, default=None, metavar="K",
                       help="offset-free regulation (a point with a setpoint): at every plan (every stride control steps) "
                       "the setpoint the cost compares with moves by K x (setpoint - the measured frame's observable), "

@@ -104,6 +104,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "precision": getattr(controller, "precision", None),
                    "planning_threads": sorted(set(getattr(controller, "plan_threads", {}).values())) or None,
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
+                   "solver": dataclasses.asdict(controller.mppi) if hasattr(controller, "mppi") else None,
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
                    "optimal": controller.config if ev.controller == "optimal" else None,

@@ -53,7 +53,8 @@ class LatentMPPIController(Controller):
     """
 
     def __init__(self, model, point: OperatingPoint, name: str, readouts: Readouts = Readouts(),
-                 mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "auto") -> None:
+                 mppi: MPPIConfig = MPPIConfig(), seed: int = 0, precision: str = "auto",
+                 score_plans: bool = False) -> None:
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         self.problem = get_problem(model.config.problem)
@@ -75,12 +76,24 @@ class LatentMPPIController(Controller):
         self.device = next(model.parameters()).device
         self.seed, self.precision = seed, resolve_precision(precision, self.device)
         self.plan_threads: dict[tuple[int, int], int] = {}  # (episodes, process threads) -> planning threads
+        # with score_plans, each step's final plan's planning cost, (B,) per step: how well the solver
+        # optimised (benchmarks/plan_latency.py --compare); one more rollout of one candidate a step
+        self.plan_costs: list[np.ndarray] | None = [] if score_plans else None
 
-    @torch.inference_mode()
+    def _grad_mode(self):
+        """Inference mode, but where the solver refines plans by gradients through the model
+        (then only no_grad: inference tensors cannot enter autograd)."""
+        return torch.no_grad() if self.mppi.refine_steps else torch.inference_mode()
+
     def reset(self, target, n_episodes):
+        with self._grad_mode():
+            self._reset(target, n_episodes)
+
+    def _reset(self, target, n_episodes):
         super().reset(target, n_episodes)
         self.generator = torch.Generator(device=self.device).manual_seed(self.seed)
         self.plan = initial_plan(n_episodes, self.mppi, device=self.device)
+        self.carry = None
         self.z_seen = self.a_seen = self.last_action = None
         self.integrator = SetpointIntegrator.of(self.point, self.problem, n_episodes)
         fields = torch.as_tensor(np.array(target.fields), dtype=torch.float32, device=self.device)
@@ -114,10 +127,10 @@ class LatentMPPIController(Controller):
         """The planner's cost of control step t."""
         return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
 
-    @torch.inference_mode()
     def act(self, measurement, t, mask=None):
         key = (len(measurement), torch.get_num_threads())  # this batch, under the process's thread count
-        with threads.torch_threads(self.plan_threads.get(key)):  # the batch's choice (none yet: the process's)
+        # the batch's thread choice (none yet: the process's)
+        with self._grad_mode(), threads.torch_threads(self.plan_threads.get(key)):
             return self._act(measurement, t, mask, key)
 
     def _act(self, measurement, t, mask, key):
@@ -145,13 +158,19 @@ class LatentMPPIController(Controller):
             out = [block(candidates[i:i + step]) for i, block in blocks]
             return out[0] if len(out) == 1 else torch.cat(out)
 
+        gradient = None
+        if self.mppi.refine_steps:
+            def gradient(actions):  # (B, 1, H) -> (B, 1, H, D), differentiable, in the planner's precision
+                with torch.autocast(self.device.type, torch.bfloat16, enabled=dtype is not None):
+                    return self.model.rollout(z_hist, a_hist, actions[:, 0]).float()[:, None]
+
         cost = self._cost(t)
         if key not in self.plan_threads:
             # at the batch's first step: the faster of one thread and the process's count on one
             # MPPI iteration with its own generator (nothing else moves), kept for the batch's
             # steps. Results do not depend on it (the kernels split rows, not sums, across
             # threads; tests/test_eval_latent.py). On a GPU the process's count.
-            once = dataclasses.replace(self.mppi, iterations=1)
+            once = dataclasses.replace(self.mppi, iterations=1, refine_steps=0)
 
             def trial():
                 solve(rollout, cost, self.plan, once, torch.Generator(self.device).manual_seed(0))
@@ -159,6 +178,8 @@ class LatentMPPIController(Controller):
             self.plan_threads[key] = threads.fastest(trial, [1, key[1]]) if self.device.type == "cpu" else key[1]
         config = self.mppi if self.last_action is not None else self.mppi.first_plan()  # cold: no plan to refine
         with threads.torch_threads(self.plan_threads[key]):  # already set but at the first step
-            result = solve(rollout, cost, self.plan, config, self.generator)
-        self.plan, self.last_action = result.warm_start, result.action
+            result = solve(rollout, cost, self.plan, config, self.generator, self.carry, gradient)
+        if self.plan_costs is not None:
+            self.plan_costs.append(cost(rollout(result.plan[:, None]), result.plan[:, None])[:, 0].double().cpu().numpy())
+        self.plan, self.carry, self.last_action = result.warm_start, result.carry, result.action
         return result.action.double().cpu().numpy()

@@ -43,6 +43,9 @@ class TrueModelMPPI(PrivilegedController):
         if "latent" in self.objective.needs("goal"):
             raise ValueError(f"true-model MPPI scores true states: its cost {point.cost!r} cannot compare latents")
         self.mppi = point.solver(mppi.within(problem))
+        if self.mppi.refine_steps:
+            raise ValueError("true-model MPPI samples the simulator, which gives no gradients: refine steps "
+                             "(--refine-steps) apply to latent-MPPI controllers")
         self.readouts = Readouts(field=lambda s: s.flatten(-len(problem.state_shape)), field_shape=problem.state_shape,
                                  probes=dict(problem.observables))
 

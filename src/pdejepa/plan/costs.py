@@ -358,6 +358,10 @@ class OperatingPoint:
     iterations: int | None = None
     integral: float | None = None
     first_iterations: int | None = None
+    noise_beta: float | None = None  # the sampler's settings beside the paper's (MPPIConfig's docs)
+    sigma_decay: float | None = None
+    elites: int | None = None
+    refine_steps: int | None = None
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -396,10 +400,11 @@ class OperatingPoint:
         return Objective(self.cost)
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
-        """``mppi`` with this point's temperature (and sigma, horizon, samples and iteration counts,
-        where it has them)."""
+        """``mppi`` with this point's temperature (and its other solver settings, where it has them)."""
         own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples,
-                                     iterations=self.iterations, first_iterations=self.first_iterations).items()
+                                     iterations=self.iterations, first_iterations=self.first_iterations,
+                                     noise_beta=self.noise_beta, sigma_decay=self.sigma_decay, elites=self.elites,
+                                     refine_steps=self.refine_steps).items()
                if v is not None}
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 
@@ -438,17 +443,13 @@ class SetpointIntegrator:
         return torch.as_tensor(self.setpoint + self.offset, dtype=dtype, device=device)[:, None, None]
 
 
-def adjust_point(point: OperatingPoint, cost: str | None = None, temperature: float | None = None,
-                 setpoint: float | None = None, fixed: bool | None = None, sigma: float | None = None,
-                 horizon: int | None = None, samples: int | None = None,
-                 iterations: int | None = None, integral: float | None = None,
-                 first_iterations: int | None = None) -> OperatingPoint:
-    """A named operating point with some of its settings replaced (None keeps the named one)."""
-    given = {k: v for k, v in dict(cost=cost, temperature=temperature, setpoint=setpoint, fixed=fixed, sigma=sigma,
-                                   horizon=horizon, samples=samples, iterations=iterations,
-                                   integral=integral, first_iterations=first_iterations).items()
-             if v is not None}
-    return dataclasses.replace(point, **given)
+def adjust_point(point: OperatingPoint, cost: str | None = None, **changes) -> OperatingPoint:
+    """A named operating point with some of its settings (:class:`OperatingPoint`'s fields)
+    replaced; None keeps the named one."""
+    unknown = set(changes) - {f.name for f in dataclasses.fields(OperatingPoint)}
+    if unknown:
+        raise TypeError(f"not an operating point's setting: {', '.join(sorted(unknown))}")
+    return dataclasses.replace(point, **{k: v for k, v in dict(cost=cost, **changes).items() if v is not None})
 
 
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)

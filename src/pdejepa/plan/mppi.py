@@ -4,6 +4,14 @@ The solver is goal- and model-agnostic: it sees a ``rollout`` callable mapping c
 action sequences to predictions and a ``cost`` callable scoring them. A new goal is a new
 cost, never a new planner. Everything is batched over B episodes x N candidates: one call
 of ``rollout`` and one of ``cost`` per refinement iteration.
+
+Beside the paper's sampler (white noise of fixed sigma, the default, bit for bit) the solver
+takes the sampling improvements of iCEM (Pinneri et al. 2020), each off by default: coloured
+noise over the horizon (``noise_beta``), a sigma that shrinks over the iterations
+(``sigma_decay``), and the best candidates carried into the next iteration and, shifted, into
+the next control step (``elites``); and ``refine_steps`` of projected gradient descent on the
+final plan through a differentiable rollout (:mod:`pdejepa.plan.refine`). docs/planning.md
+says what each buys.
 """
 
 from __future__ import annotations
@@ -16,6 +24,8 @@ from typing import Callable
 import torch
 
 from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES
+from pdejepa.plan.noise import coloured
+from pdejepa.plan.refine import refine
 from pdejepa.problem import Problem
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
@@ -35,10 +45,20 @@ class MPPIConfig:
     a_min: float = -1.0  # the action box and the nominal plan's start: a controller plans in its
     a_max: float = 1.0  # problem's box from its a_ref (:meth:`within`); these defaults are a unit box
     a_init: float = 0.0
+    noise_beta: float = 0.0  # the sampling noise's spectrum 1/f^beta over the horizon (0: white, the paper's)
+    sigma_decay: float = 1.0  # sigma of iteration r: sigma * sigma_decay^r (1: fixed, the paper's)
+    elites: int = 0  # best candidates kept into the next iteration and, shifted, the next step (0: none)
+    refine_steps: int = 0  # projected-gradient steps on the final plan (0: none, the paper's)
+    refine_rate: float = 0.05  # each one's largest move, as a fraction of the box's width
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init)):
+        if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init,
+                                              self.noise_beta, self.sigma_decay, self.refine_rate)):
             raise ValueError(f"MPPI settings must be finite numbers: {self}")
+        if not 0 <= self.noise_beta <= 4 or not 0 < self.sigma_decay <= 1 or not 0 < self.refine_rate <= 1:
+            raise ValueError(f"noise_beta must lie in [0, 4], sigma_decay and refine_rate in (0, 1]: {self}")
+        if not 0 <= self.elites <= self.n_samples or not 0 <= self.refine_steps <= MAX_ITERATIONS:
+            raise ValueError(f"elites must lie in 0..n_samples and refine_steps in 0..{MAX_ITERATIONS}: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
             raise ValueError(f"n_samples, iterations and horizon must be >= 1: {self}")
         if self.n_samples > MAX_SAMPLES or max(self.iterations, self.first_iterations or 1) > MAX_ITERATIONS:
@@ -72,6 +92,7 @@ class MPPIResult:
     action: torch.Tensor  # (B,) the executed first action of the final nominal plan
     plan: torch.Tensor  # (B, H) the final nominal plan
     warm_start: torch.Tensor  # (B, H) the shifted plan for the next control step
+    carry: torch.Tensor | None = None  # (B, E, H) the shifted elites for the next control step (elites > 0)
 
 
 def initial_plan(batch: int, config: MPPIConfig, dtype: torch.dtype = torch.float32,
@@ -92,25 +113,40 @@ def weights(costs: torch.Tensor, temperature: float) -> torch.Tensor:
 
 
 def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
-          generator: torch.Generator | None = None) -> MPPIResult:
+          generator: torch.Generator | None = None, carry: torch.Tensor | None = None,
+          gradient: Rollout | None = None) -> MPPIResult:
     """R refinement iterations of MPPI from the nominal ``plan`` (B, H).
 
-    Each samples A_i = clip(plan + eps_i, a_min, a_max), eps_i ~ N(0, sigma^2 I_H), scores
-    the clipped candidates and moves the plan to their softmax-weighted mean.
+    Each samples A_i = clip(plan + eps_i, a_min, a_max), eps_i ~ N(0, sigma^2 I_H) (coloured
+    over H with noise_beta > 0), scores the clipped candidates together with the carried elites
+    (``carry``, (B, E, H), from the previous step's result) and moves the plan to their
+    softmax-weighted mean. With refine_steps > 0, ``gradient`` is a differentiable rollout that
+    :func:`pdejepa.plan.refine.refine` descends through.
     """
     if plan.ndim != 2 or plan.shape[1] != config.horizon:
         raise ValueError(f"plan must be (B, {config.horizon}), got {tuple(plan.shape)}")
+    if config.refine_steps and gradient is None:
+        raise ValueError("refine_steps > 0 needs a differentiable rollout (gradient=)")
     b, h = plan.shape
-    gen_device = generator.device if generator is not None else plan.device
+    sigma = config.sigma
+    elites = carry if config.elites else None
     for _ in range(config.iterations):
-        eps = torch.randn((b, config.n_samples, h), generator=generator, device=gen_device,
-                          dtype=plan.dtype).to(plan.device)
-        candidates = (plan[:, None, :] + config.sigma * eps).clamp(config.a_min, config.a_max)
+        eps = coloured((b, config.n_samples, h), config.noise_beta, generator, plan.dtype, plan.device)
+        candidates = (plan[:, None, :] + sigma * eps).clamp(config.a_min, config.a_max)
+        if elites is not None:
+            candidates = torch.cat((candidates, elites.to(plan.dtype)), dim=1)
         costs = cost(rollout(candidates), candidates)
-        if costs.shape != (b, config.n_samples):
-            raise ValueError(f"cost must return (B, N) = {(b, config.n_samples)}, got {tuple(costs.shape)}")
+        if costs.shape != candidates.shape[:2]:
+            raise ValueError(f"cost must return (B, N) = {tuple(candidates.shape[:2])}, got {tuple(costs.shape)}")
         w = weights(costs.to(plan.dtype), config.temperature)
         # a convex combination of in-bound candidates; the clamp only undoes float rounding
         # (a mean of candidates all at a_max can come out one ulp above it)
         plan = (w[..., None] * candidates).sum(dim=1).clamp(config.a_min, config.a_max)
-    return MPPIResult(plan[:, 0], plan, shift(plan))
+        if config.elites:
+            best = costs.topk(config.elites, dim=1, largest=False).indices
+            elites = candidates.gather(1, best[..., None].expand(-1, -1, h))
+        sigma = sigma * config.sigma_decay
+    if config.refine_steps:
+        plan = refine(gradient, cost, plan, config.refine_steps, config.refine_rate * (config.a_max - config.a_min),
+                      config.a_min, config.a_max)
+    return MPPIResult(plan[:, 0], plan, shift(plan), None if elites is None else shift(elites))

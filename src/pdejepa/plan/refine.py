@@ -1,0 +1,46 @@
+"""Projected gradient descent on a plan through the frozen, differentiable world model.
+
+Sampling finds the basin; within it the predictor and the readouts are smooth, so a few
+gradient steps move the plan further than more samples would for the same time. A step moves
+an episode's plan by at most its step size per action (the gradient scaled to a largest entry
+of one: the cost's scale differs by goal and problem), projected back onto the box; a step
+that does not lower the cost is undone and the episode's step size halved (backtracking), so
+refining never returns a plan the cost scores worse than the one it was given.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+Rollout = Callable[[torch.Tensor], object]
+Cost = Callable[[object, torch.Tensor], torch.Tensor]
+
+
+def _cost_and_gradient(rollout: Rollout, cost: Cost, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    with torch.enable_grad():
+        x = x.detach().requires_grad_(True)
+        c = cost(rollout(x[:, None]), x[:, None])[:, 0]
+        (g,) = torch.autograd.grad(c.sum(), x)
+    return c.detach(), g
+
+
+def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: float,
+           a_min: float, a_max: float) -> torch.Tensor:
+    """The best plan per episode of ``steps`` backtracking projected-gradient steps from ``plan``
+    (B, H), the first of size ``step``, under ``cost(rollout(actions (B, 1, H)), actions)`` -> (B, 1)."""
+    best = plan.detach()
+    best_cost, gradient = _cost_and_gradient(rollout, cost, best)
+    size = torch.full_like(best_cost, step)
+    for _ in range(steps):
+        scale = gradient.abs().amax(dim=-1, keepdim=True)
+        move = torch.where(scale > 0, gradient / scale.clamp_min(torch.finfo(gradient.dtype).tiny), 0.0)
+        x = (best - size[:, None] * move).clamp(a_min, a_max)
+        c, g = _cost_and_gradient(rollout, cost, x)
+        better = c < best_cost
+        best = torch.where(better[:, None], x, best)
+        best_cost = torch.where(better, c, best_cost)
+        gradient = torch.where(better[:, None], g, gradient)
+        size = torch.where(better, size, size / 2)
+    return best

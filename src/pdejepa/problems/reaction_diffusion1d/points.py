@@ -1,0 +1,22 @@
+"""The reaction-diffusion PDE's operating points, as :class:`pdejepa.plan.costs.OperatingPoint` settings.
+
+The Gym's stabilisation u -> 0 through the encoded zero state, the L2-norm probe or the decoded
+profile, with the reward's control cost (the sum of |U|: ``effort``), and tracking of a moving
+profile (``track:K``): the transport PDE's points on this PDE's observables. Their weights are
+the transport's, not tuned here (``field:20`` is ``rd-l2:0.1`` on exact states: sum u^2 / 201).
+Horizons count the world model's latent steps (one held action, 20 ms, each): 5 is 0.1 s, about
+four time constants of the slowest decaying mode (22 ms, docs/reaction_diffusion1d.md).
+"""
+
+H = 5  # latent steps
+_STABILISE = {"temperature": 3.0, "fixed": True, "sigma": 1.0, "horizon": H, "samples": 256}
+_TRACK = {"temperature": 1.0, "sigma": 1.0, "horizon": H, "samples": 256}
+POINTS: dict[str, dict] = {
+    "stabilise-latent": {**_STABILISE, "cost": "latent:1 + effort:0.05", "temperature": 1.0},
+    "stabilise-l2": {**_STABILISE, "cost": "rd-l2:0.1 + effort:1", "setpoint": 0.0},
+    "stabilise-field": {**_STABILISE, "cost": "field:20 + effort:1"},
+    "track-latent": {**_TRACK, "cost": "latent:1 + effort:0.05"},
+    "track-field": {**_TRACK, "cost": "field:1 + effort:0.05"},
+}
+# True-model MPPI plans the l2 point's cost on the exact plant over 10 held values (0.2 s).
+TRUE_MODEL_POINT, TRUE_MODEL_HORIZON = "stabilise-l2", 10
