@@ -41,7 +41,8 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path, tiny_corpus, tiny_unprobed_
     shutil.copytree(tiny_unprobed_checkpoint, run)  # the probe is fitted into it below
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # probe fit and quickstart on one thread, as RECORDED ran
     qs = ["quickstart", "--checkpoint", str(run), "--seeds", "0-1", "--out", str(tmp_path / "qs"),
-          "--precision", "fp32"]  # fp32: the same planner arithmetic on every CPU (auto is bf16 on AMX)
+          "--precision", "fp32", "--solver", "mppi"]  # fp32: the same planner arithmetic on every CPU (auto is bf16
+    # on AMX); the paper's sampler, as RECORDED ran
     assert main(qs) == 2 and "probe" in capsys.readouterr().err  # no probe fitted yet: a clear error
     assert not (tmp_path / "qs").exists()
     assert main(["probe", "fit", "--checkpoint", str(run), "--data", str(tiny_corpus)]) == 0

@@ -23,6 +23,7 @@ STAGES = [
     "pdejepa.data.cli",
     "pdejepa.train.cli",
     "pdejepa.eval.cli",
+    "pdejepa.eval.tune",
     "pdejepa.reproduce.cli",
 ]
 

@@ -50,6 +50,7 @@ class Quickstart:
     reference_name: str = "published"
     reference_ci: bool = False  # the reference's first value is followed by its 95% CI in ``reference``
     note: str = ""
+    solver: str = "mppi"  # the latent rows' sampler preset (pdejepa.plan.costs.SOLVERS), the one that wins here
 
 
 @dataclass(frozen=True)

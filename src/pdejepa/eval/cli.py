@@ -16,7 +16,8 @@ from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.readout_study import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import controller_names, exact_point, load_model
-from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
+from pdejepa.eval.tuned import planned_point
+from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_SAMPLES, MAX_SEED, check_fits, check_int
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
@@ -34,32 +35,33 @@ SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations",
                 "elites", "refine_steps")
 
 
-def operating_point(args) -> OperatingPoint | None:
-    """The named operating point with the command line's cost and solver options applied (None:
-    a baseline); ``latent-mppi`` is built from them alone."""
+def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:
+    """The named operating point as planned (None: a baseline) with where each solver setting
+    came from (:func:`pdejepa.eval.tuned.planned_point`: registered, tuned for the checkpoint,
+    the solver preset, the command line); ``latent-mppi`` is built from the command line alone."""
     fixed = True if (args.fixed or args.setpoint is not None) else None
     changes = dict(temperature=args.temperature, setpoint=args.setpoint, fixed=fixed, integral=args.integral,
-                   **{name: getattr(args, name) for name in SOLVER_FLAGS})
+                   cost=args.cost, **{name: getattr(args, name) for name in SOLVER_FLAGS})
     if args.controller == GENERIC:
         if args.cost is None:
             raise ValueError(f"--controller {GENERIC} needs --cost, e.g. --cost \"field:1 + action:0.05\"")
-        return adjust_point(OperatingPoint(args.cost), **changes)
+        return planned_point(OperatingPoint(args.cost), GENERIC, None, SOLVERS[args.solver], changes)
     problem = get_problem(args.problem)
     point = operating_points(problem).get(args.controller)
     if args.controller == "true-mppi" and problem.true_model_point is not None:  # the exact plant, a cost string
-        point = exact_point(problem, args.point)
-    elif args.point is not None:
+        return planned_point(exact_point(problem, args.point), args.controller, None, SOLVERS[args.solver], changes)
+    if args.point is not None:
         raise ValueError("--point names the operating point of true-mppi on a problem whose true-model MPPI plans "
                          f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
         given = [name for name, v in changes.items() if v is not None and name != "samples"]
-        if args.cost is not None or given or args.readout != "clean":
-            flags = ["cost", *changes, "readout"]
+        if given or args.readout != "clean" or args.solver != "mppi" or args.untuned:
+            flags = [*changes, "readout", "solver", "untuned"]
             flags.remove("samples")
             raise ValueError(f"{'/'.join('--' + f.replace('_', '-') for f in flags)} apply to latent-MPPI "
                              f"controllers, not {args.controller}")
-        return None
-    return adjust_point(point, args.cost, **changes)
+        return None, None
+    return planned_point(point, args.controller, args.checkpoint, SOLVERS[args.solver], changes, args.untuned)
 
 
 BUDGETS = ", ".join(f"{p.rl.timesteps:.0e} on {p.name}" for p in PROBLEMS.values() if p.rl is not None)
@@ -120,6 +122,13 @@ def add_parser(sub) -> None:
     cost.add_argument("--first-iterations", type=int, default=None, metavar="R0",
                       help="MPPI refinement iterations at each episode's first plan, the one with no warm start "
                       "(default: the point's, else R)")
+    cost.add_argument("--solver", choices=sorted(SOLVERS), default="mppi",
+                      help="the sampler the point's settings start from: mppi (default: the paper's), or icem (an "
+                      "eighth of the candidates, coloured noise, carried elites and 3 gradient steps: docs/planning.md); "
+                      "the flags below override it")
+    cost.add_argument("--untuned", action="store_true",
+                      help="plan with the point's registered settings even where the checkpoint has tuned ones "
+                      "(`pdejepa tune`: CKPT/tuned/POINT.json)")
     cost.add_argument("--noise-beta", type=float, default=None, metavar="BETA",
                       help="coloured sampling noise, power ~ 1/f^BETA over the horizon (default: the point's, "
                       "else 0: white, the paper's)")
@@ -217,7 +226,7 @@ def run_evaluate(args) -> int:
     if args.horizon is not None:  # latent steps of at least one native step each
         check_int(args.horizon, "--horizon", 1, problem.n_steps)
     mppi = MPPIConfig(n_samples=MPPIConfig.n_samples if args.samples is None else args.samples)  # checked first
-    point = operating_point(args)
+    point, settings_source = operating_point(args)
     seeds = tuple(parse_seeds(args.seeds))
     if point is not None:  # the planner's candidate latents, with headroom for the predictor's activations
         samples, horizon = point.samples or mppi.n_samples, point.horizon or mppi.horizon
@@ -240,7 +249,7 @@ def run_evaluate(args) -> int:
         fill=args.fill,
         zero_initial=args.zero_initial, mppi=mppi, mppi_seed=args.mppi_seed,
         precision=args.precision, readout=args.readout,
-        optimal_iterations=args.optimal_iterations, optimum=args.optimum)
+        optimal_iterations=args.optimal_iterations, optimum=args.optimum, settings_source=settings_source)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
     print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
     return 0

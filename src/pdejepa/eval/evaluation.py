@@ -45,6 +45,7 @@ class Evaluation:
     readout: str = "clean"  # which fitted readouts an observable or field cost reads
     optimal_iterations: int | None = None  # the optimal schedule's optimiser steps (None: the problem's)
     optimum: str | None = None  # results of `optimal` on the same task, for regret
+    settings_source: dict[str, str] | None = None  # solver setting -> registered, tuned, solver preset or flag
 
     @property
     def initial(self) -> str:
@@ -105,6 +106,7 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "planning_threads": sorted(set(getattr(controller, "plan_threads", {}).values())) or None,
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
                    "solver": dataclasses.asdict(controller.mppi) if hasattr(controller, "mppi") else None,
+                   "settings_source": ev.settings_source,
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
                    "optimal": controller.config if ev.controller == "optimal" else None,

@@ -12,7 +12,8 @@ from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.plan.costs import operating_points
+from pdejepa.eval.tuned import planned_point
+from pdejepa.plan.costs import SOLVERS, operating_points
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 DEFAULT_CHECKPOINT = COMMITTED / PROBLEMS[DEFAULT].quickstart.checkpoint
@@ -35,6 +36,13 @@ def add_parser(sub) -> None:
                    help="output directory (default out/quickstart; out/quickstart-PROBLEM for another problem)")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="predictor precision (default auto: bf16 where the CPU has AMX-BF16; the README's table is fp32)")
+    p.add_argument("--solver", choices=sorted(SOLVERS), default=None,
+                   help="the latent rows' sampler: mppi (the paper's) or icem (docs/planning.md); default the "
+                   "problem's: " + ", ".join(f"{q.quickstart.solver} on {q.name}" for q in PROBLEMS.values()
+                                             if q.quickstart is not None))
+    p.add_argument("--untuned", action="store_true",
+                   help="the latent rows plan with their points' registered settings even where the checkpoint has "
+                   "tuned ones (`pdejepa tune`)")
     p.set_defaults(func=run_quickstart)
 
 
@@ -48,10 +56,15 @@ def run_quickstart(args) -> int:
     checkpoint = str(args.checkpoint or COMMITTED / spec.checkpoint)
     target = problem.make_plant().target(spec.target)
     points = operating_points(problem)
-    evaluations = [(row, Evaluation(controller=row.controller, target=target, seeds=seeds, problem=problem.name,
-                                    checkpoint=str(COMMITTED / row.checkpoint) if row.checkpoint else checkpoint,
-                                    point=points.get(row.controller), precision=args.precision))
-                   for row in spec.rows]
+    solver = args.solver or spec.solver
+    evaluations = []
+    for row in spec.rows:
+        ckpt = str(COMMITTED / row.checkpoint) if row.checkpoint else checkpoint
+        point, source = (planned_point(points[row.controller], row.controller, ckpt, SOLVERS[solver], {},
+                                       args.untuned) if row.controller in points else (None, None))
+        evaluations.append((row, Evaluation(controller=row.controller, target=target, seeds=seeds,
+                                            problem=problem.name, checkpoint=ckpt, point=point,
+                                            precision=args.precision, settings_source=source)))
     controllers = [build(ev) for _, ev in evaluations]  # every row's loads before the first row writes
     rows = []
     for (row, ev), controller in zip(evaluations, controllers):
@@ -61,7 +74,8 @@ def run_quickstart(args) -> int:
     print(format_table(spec, rows))
     used = sorted({r["precision"] for r in rows if r["precision"]})
     if used:
-        print(f"latent planners ran in {', '.join(used)} (--precision {args.precision})")
+        print(f"latent planners ran in {', '.join(used)} (--precision {args.precision}) with the {solver} sampler "
+              f"(--solver; mppi is the paper's)")
     if spec.note:
         print(spec.note)
     files.write_json(out / "table.json", rows)

@@ -452,6 +452,17 @@ def adjust_point(point: OperatingPoint, cost: str | None = None, **changes) -> O
     return dataclasses.replace(point, **{k: v for k, v in dict(cost=cost, **changes).items() if v is not None})
 
 
+def fast_sampler(point: OperatingPoint) -> OperatingPoint:
+    """``point`` planned with an eighth of its candidates (at least 16), made to count by iCEM's
+    sampler (noise coloured as 1/f^2, the best eighth carried over) and three gradient steps on
+    the final plan: docs/planning.md measures it against the paper's sampler."""
+    n = max(16, (point.samples or MPPIConfig.n_samples) // 8)
+    return dataclasses.replace(point, samples=n, noise_beta=2.0, elites=max(1, n // 8), refine_steps=3)
+
+
+# the solver presets (--solver): what a point's sampling settings start from, before its flags
+SOLVERS: dict[str, Callable[[OperatingPoint], OperatingPoint]] = {"mppi": lambda point: point, "icem": fast_sampler}
+
 GENERIC = "latent-mppi"  # the operating point given entirely on the command line (--cost)
 
 

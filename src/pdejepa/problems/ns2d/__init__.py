@@ -72,6 +72,7 @@ QUICKSTART = Quickstart(
           QuickstartRow("ke-tracking", "KE-probe MPPI (100, 0.05)", reference=(-21.228, 2.005, 0.01109))),
     columns=(("native_reward", "reward", ".3f"), ("late_field_rmse", "late RMSE", ".5f")),
     reference_name="paper", reference_ci=True,
+    solver="icem",  # as good or better than the paper's sampler here at a quarter of its time: docs/planning.md
 )
 
 

@@ -1,0 +1,175 @@
+"""``pdejepa tune``: the planner's settings of one operating point, searched by Optuna on
+tuning seeds and scored by closed-loop episodes on the exact plant.
+
+Each trial is an ordinary evaluation (its results.json under OUT/trials/) of the point with the
+trial's settings, in chunks of episodes: after each chunk the running mean of the goal's metric
+is reported, so that the median pruner stops a poor trial early, and a trial whose planning
+takes more than ``--budget-ms`` per episode-step is pruned. The study lives in a database
+(``--storage``, SQLite beside the run by default, any URL Optuna accepts): a killed tune resumes,
+and several machines can share one study. The best trial is written as a tuned point
+(:mod:`pdejepa.eval.tuned`) beside the checkpoint, bound to its id, with the trials' table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pdejepa import files
+from pdejepa.eval import report
+from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
+from pdejepa.eval.simulate import parse_seeds
+from pdejepa.eval.tuned import TUNED_DIR, write_tuned
+from pdejepa.limits import check_int
+from pdejepa.model.world_model import resolve_checkpoint
+from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
+from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
+
+FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
+MAX_TRIALS = 10_000
+
+
+def suggest(trial, point: OperatingPoint, problem: Problem) -> OperatingPoint:
+    """``point`` with the trial's planner settings: temperature and sigma (log-scaled around the
+    point's and the action box), candidates, coloured noise, carried elites, gradient steps."""
+    width = problem.action_high - problem.action_low
+    samples = trial.suggest_int("samples", 16, 512, log=True)
+    elite_fraction = trial.suggest_float("elite_fraction", 0.0, 0.25)
+    return adjust_point(
+        point,
+        temperature=trial.suggest_float("temperature", point.temperature / 10, point.temperature * 10, log=True),
+        sigma=trial.suggest_float("sigma", 0.02 * width, 0.4 * width, log=True),
+        samples=samples,
+        noise_beta=trial.suggest_float("noise_beta", 0.0, 3.0),
+        elites=int(round(elite_fraction * samples)),
+        refine_steps=trial.suggest_int("refine_steps", 0, 5),
+    )
+
+
+def metric_direction(metric: str) -> str:
+    """"maximize" or "minimize" for a summary metric of an evaluation."""
+    directions = {**report.SCALARS, **report.REGULATION}
+    if directions.get(metric) is True:
+        return "maximize"
+    if directions.get(metric) is False or metric.endswith(("_rmse", "_error")):
+        return "minimize"
+    raise ValueError(f"--metric {metric!r} has no direction: one of "
+                     f"{', '.join(k for k, v in directions.items() if v is not None)} or a *_rmse / *_error metric")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("tune", help="search an operating point's planner settings with Optuna on tuning seeds",
+                       description="Search the planner's settings of one latent-MPPI operating point (temperature, "
+                       "sigma, candidates, coloured noise, elites, gradient steps) with Optuna's TPE sampler, each "
+                       "trial scored by closed-loop episodes on the exact plant, and write the best as the "
+                       "checkpoint's tuned point, which evaluate and quickstart then use.")
+    p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT)
+    p.add_argument("--checkpoint", required=True, help="the world-model checkpoint the point plans with")
+    p.add_argument("--controller", required=True, help="the operating point to tune (e.g. ke-tracking)")
+    p.add_argument("--target", default=None, help="the goal (default the problem's first)")
+    p.add_argument("--seeds", default="100-109", help=f"tuning seeds (default 100-109; all >= {FIRST_TUNING_SEED})")
+    p.add_argument("--allow-reported-seeds", action="store_true",
+                   help=f"allow seeds < {FIRST_TUNING_SEED}, the reported ones (a tune on them is not honest)")
+    p.add_argument("--metric", default="native_reward", help="the goal's metric (default native_reward)")
+    p.add_argument("--trials", type=int, default=20, help="trials this run adds to the study (default 20)")
+    p.add_argument("--chunks", type=int, default=2, help="episode chunks a trial reports after (default 2)")
+    p.add_argument("--budget-ms", type=float, default=None,
+                   help="prune trials planning slower than this, ms per episode-step")
+    p.add_argument("--storage", default=None, help="Optuna storage URL (default sqlite:///OUT/study.db)")
+    p.add_argument("--study", default=None, help="study name (default PROBLEM-CONTROLLER-CHECKPOINT_ID[:12])")
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--out", required=True, type=Path, help="run directory: trials, study.db, tune.json")
+    p.add_argument("--no-write", action="store_true", help="do not write the tuned point beside the checkpoint")
+    p.set_defaults(func=run_tune)
+
+
+def run_tune(args) -> int:
+    import optuna
+
+    problem = get_problem(args.problem)
+    seeds = tuple(parse_seeds(args.seeds))
+    if min(seeds) < FIRST_TUNING_SEED and not args.allow_reported_seeds:
+        raise ValueError(f"--seeds {args.seeds} include reported seeds (< {FIRST_TUNING_SEED}): tune on other "
+                         "seeds than those you report, or pass --allow-reported-seeds")
+    check_int(args.trials, "--trials", 1, MAX_TRIALS)
+    check_int(args.chunks, "--chunks", 1, len(seeds))
+    if args.budget_ms is not None and not (math.isfinite(args.budget_ms) and args.budget_ms > 0):
+        raise ValueError(f"--budget-ms must be a finite number > 0, got {args.budget_ms}")
+    points = operating_points(problem)
+    if args.controller not in points:
+        raise ValueError(f"--controller {args.controller!r} is not one of {problem.name}'s operating points: "
+                         f"{', '.join(points)}")
+    direction = metric_direction(args.metric)
+    base = points[args.controller]
+    target = problem.make_plant().target(args.target or problem.targets[0])
+    first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
+                       checkpoint=args.checkpoint, point=base)
+    model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
+                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed + len_trials(storage, name)),
+                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
+    chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
+
+    def objective(trial) -> float:
+        point = suggest(trial, base, problem)
+        values, ms = [], None
+        for i, chunk in enumerate(chunks):
+            ev = dataclasses.replace(first, seeds=tuple(int(s) for s in chunk), point=point)
+            res = run_evaluation(ev, out / "trials" / f"{trial.number:04d}-{i}", force=True, plots=False,
+                                 progress=False)
+            values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
+            ms = res["summary"]["plan_ms_per_episode_step"]
+            trial.set_user_attr("plan_ms_per_episode_step", ms)
+            if args.budget_ms is not None and ms > args.budget_ms:
+                trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
+                raise optuna.TrialPruned()
+            trial.report(float(np.mean(values)), i)
+            if i < len(chunks) - 1 and trial.should_prune():
+                trial.set_user_attr("pruned_for", "median pruner")
+                raise optuna.TrialPruned()
+        return float(np.mean(values))
+
+    tic = time.perf_counter()
+    study.optimize(objective, n_trials=args.trials, catch=(ValueError,))
+    wall = time.perf_counter() - tic
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if not complete:
+        raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
+    best = study.best_trial
+    record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
+              "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
+              "metric": args.metric, "direction": direction, "study": name, "storage": storage,
+              "trials_this_run": args.trials, "wall_seconds_this_run": wall,
+              "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
+                          **t.user_attrs} for t in study.trials],
+              "best": {"number": best.number, "value": best.value, "params": best.params,
+                       "point": dataclasses.asdict(suggest(optuna.trial.FixedTrial(best.params), base, problem)),
+                       "baseline_point": dataclasses.asdict(base)}}
+    files.write_json(out / "tune.json", record, indent=1)
+    print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
+          f"{wall:.0f} s; best #{best.number}: {args.metric} {best.value:.5f} with {best.params}")
+    if not args.no_write:
+        path = write_tuned(resolve_checkpoint(args.checkpoint), args.controller, model.checkpoint_id,
+                           suggest(optuna.trial.FixedTrial(best.params), base, problem), record)
+        print(f"tuned point: {path} (evaluate and quickstart use it; {TUNED_DIR}/ beside the checkpoint)")
+    return 0
+
+
+def len_trials(storage: str, name: str) -> int:
+    """Trials the study already holds (0 for a new one): a resumed tune's sampler seed moves on,
+    so that it does not propose the first trials again."""
+    import optuna
+
+    try:
+        return len(optuna.load_study(study_name=name, storage=storage).trials)
+    except KeyError:
+        return 0

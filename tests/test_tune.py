@@ -1,0 +1,106 @@
+"""``pdejepa tune`` end to end on the tiny checkpoint: an Optuna study in SQLite that resumes,
+honest seeds, the tuned point written beside the checkpoint bound to its id, and evaluate
+planning with it (flags overriding it, every setting's source in results.json)."""
+
+import contextlib
+import io
+import json
+import shutil
+from types import SimpleNamespace
+
+import pytest
+
+from pdejepa.eval.tuned import SOLVER_FIELDS
+
+
+def cli(*args):
+    from pdejepa.cli import main
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        rc = main([str(a) for a in args])
+    return SimpleNamespace(returncode=rc, stdout=stdout.getvalue(), stderr=stderr.getvalue())
+
+
+@pytest.fixture(scope="module")
+def tuned(tiny_checkpoint, tmp_path_factory):
+    """A copy of the tiny checkpoint, tuned on ke-tracking: 2 trials, then 1 more resumed."""
+    root = tmp_path_factory.mktemp("tune")
+    ckpt = root / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    runs = [cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", n,
+                "--out", root / "run") for n in (2, 1)]
+    return ckpt, root / "run", runs
+
+
+def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
+    import optuna
+
+    ckpt, run, runs = tuned
+    assert [r.returncode for r in runs] == [0, 0], [r.stderr for r in runs]
+    record = json.loads((run / "tune.json").read_text())
+    study = optuna.load_study(study_name=record["study"], storage=f"sqlite:///{run / 'study.db'}")
+    assert len(study.trials) == len(record["trials"]) == 3  # the second run added one to the first's two
+    assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
+    complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
+    assert record["best"]["value"] == max(t["value"] for t in complete)
+    # each trial's score is the mean of its episodes' rewards, in its own results.json chunks
+    best = record["best"]["number"]
+    rewards = [e["native_reward"] for i in (0, 1)
+               for e in json.loads((run / "trials" / f"{best:04d}-{i}" / "results.json").read_text())["episodes"]]
+    assert record["best"]["value"] == pytest.approx(sum(rewards) / 2, rel=1e-12)
+    trial_point = json.loads((run / "trials" / f"{best:04d}-0" / "results.json").read_text())["operating_point"]
+    assert {k: trial_point[k] for k in SOLVER_FIELDS} == {k: record["best"]["point"][k] for k in SOLVER_FIELDS}
+
+
+def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(tuned, tiny_checkpoint, tmp_path):
+    ckpt, run, _ = tuned
+    record = json.loads((run / "tune.json").read_text())
+    stored = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())
+    assert stored["checkpoint_id"] == record["checkpoint_id"] and stored["tune"]["trials"] == 3
+    assert stored["settings"] == {k: record["best"]["point"][k] for k in SOLVER_FIELDS}
+    out = tmp_path / "ev"
+    assert cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--temperature",
+               "0.3", "--out", out, "--no-plots").returncode == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["settings_source"]["temperature"] == "flag" and res["operating_point"]["temperature"] == 0.3
+    assert res["settings_source"]["sigma"] == "tuned" and res["operating_point"]["sigma"] == stored["settings"]["sigma"]
+    assert res["solver"]["n_samples"] == stored["settings"]["samples"]
+    # the solver preset on top of the tuned point: an eighth of its candidates, iCEM's sampler
+    cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--solver", "icem",
+        "--out", out, "--no-plots", "--force")
+    res = json.loads((out / "results.json").read_text())
+    n = max(16, stored["settings"]["samples"] // 8)
+    assert (res["solver"]["n_samples"], res["solver"]["elites"], res["solver"]["noise_beta"],
+            res["solver"]["refine_steps"]) == (n, max(1, n // 8), 2.0, 3)
+    preset = {"samples": n, "elites": max(1, n // 8), "noise_beta": 2.0, "refine_steps": 3}
+    assert res["settings_source"] == {k: "solver preset" if k in preset and preset[k] != stored["settings"][k]
+                                      else "tuned" for k in SOLVER_FIELDS}
+    cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--untuned",
+        "--out", out, "--no-plots", "--force")
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["settings_source"].values()) == {"registered"} and res["solver"]["n_samples"] == 512
+    # another checkpoint's tuned point, or a malformed one, is refused before anything runs
+    other = tmp_path / "other"
+    shutil.copytree(tiny_checkpoint, other)
+    (other / "tuned").mkdir()
+    (other / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "checkpoint_id": "f" * 64}))
+    r = cli("evaluate", "--controller", "ke-tracking", "--checkpoint", other, "--seeds", "0", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "was tuned on checkpoint" in r.stderr and not (tmp_path / "x").exists()
+    (other / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "settings": {"sigma": "wide"}}))
+    r = cli("evaluate", "--controller", "ke-tracking", "--checkpoint", other, "--seeds", "0", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "not a readable tuned point" in r.stderr
+
+
+def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path):
+    for args, msg in ((("--seeds", "0-9"), "include reported seeds"),
+                      (("--trials", "0"), "--trials"),
+                      (("--budget-ms", "nan"), "--budget-ms"),
+                      (("--metric", "actions"), "has no direction"),
+                      (("--controller", "constant-2.5"), "not one of ns2d's operating points")):
+        base = {"--controller": "ke-tracking", "--seeds": "100-101"}
+        flags = dict(zip(args[::2], args[1::2]))
+        argv = [x for k, v in {**base, **flags}.items() for x in (k, v)]
+        r = cli("tune", "--checkpoint", tiny_checkpoint, *argv, "--out", tmp_path / "t")
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+        assert not (tmp_path / "t").exists()
