@@ -42,6 +42,10 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     study = optuna.load_study(study_name=record["study"], storage=f"sqlite:///{run / 'study.db'}")
     assert len(study.trials) == len(record["trials"]) == 3  # the second run added one to the first's two
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
+    # the first trial is the registered point's settings: the baseline on the same seeds
+    assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
+                                             "noise_beta": 0.0, "refine_steps": 0}
+    assert record["registered"]["value"] == record["trials"][0]["value"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
     assert record["best"]["value"] == max(t["value"] for t in complete)
     # each trial's score is the mean of its episodes' rewards, in its own results.json chunks

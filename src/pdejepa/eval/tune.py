@@ -50,6 +50,18 @@ def suggest(trial, point: OperatingPoint, problem: Problem) -> OperatingPoint:
     )
 
 
+def registered_params(point: OperatingPoint, problem: Problem) -> dict:
+    """The registered point's settings as a trial's parameters (the study's first trial, so that
+    every tune reports its baseline on the same seeds), clipped into the search space."""
+    from pdejepa.plan.mppi import MPPIConfig
+
+    width = problem.action_high - problem.action_low
+    return {"samples": min(512, max(16, point.samples or MPPIConfig.n_samples)), "elite_fraction": 0.0,
+            "temperature": point.temperature,
+            "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
+            "noise_beta": point.noise_beta or 0.0, "refine_steps": point.refine_steps or 0}
+
+
 def metric_direction(metric: str) -> str:
     """"maximize" or "minimize" for a summary metric of an evaluation."""
     directions = {**report.SCALARS, **report.REGULATION}
@@ -117,6 +129,8 @@ def run_tune(args) -> int:
     study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
                                 sampler=optuna.samplers.TPESampler(seed=args.sampler_seed + len_trials(storage, name)),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
+    if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
+        study.enqueue_trial(registered_params(base, problem))
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
@@ -151,12 +165,15 @@ def run_tune(args) -> int:
               "trials_this_run": args.trials, "wall_seconds_this_run": wall,
               "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
                           **t.user_attrs} for t in study.trials],
+              "registered": {"params": study.trials[0].params, "value": study.trials[0].value,
+                             "state": study.trials[0].state.name},
               "best": {"number": best.number, "value": best.value, "params": best.params,
                        "point": dataclasses.asdict(suggest(optuna.trial.FixedTrial(best.params), base, problem)),
                        "baseline_point": dataclasses.asdict(base)}}
     files.write_json(out / "tune.json", record, indent=1)
     print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
-          f"{wall:.0f} s; best #{best.number}: {args.metric} {best.value:.5f} with {best.params}")
+          f"{wall:.0f} s; the registered settings (#0): {args.metric} {study.trials[0].value}; best #{best.number}: "
+          f"{best.value:.5f} with {best.params}")
     if not args.no_write:
         path = write_tuned(resolve_checkpoint(args.checkpoint), args.controller, model.checkpoint_id,
                            suggest(optuna.trial.FixedTrial(best.params), base, problem), record)
