@@ -272,3 +272,29 @@ def test_planning_threads_do_not_change_the_actions(precision):
         assert ctrl.plan_threads[(2, 2)] in {1, 2}
     np.testing.assert_array_equal(actions[1], actions[2])
     np.testing.assert_array_equal(actions[None], actions[1])
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_gradient_steps_lower_the_plans_cost_through_the_committed_model(precision):
+    """The same first plan (same seed, same samples) with and without three gradient steps: the
+    refined plan's planning cost is no higher (up to the two rollout paths' rounding in bf16),
+    the action in the box, and the point's iCEM settings reach the solver."""
+    from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
+    from pdejepa.model.world_model import WorldModel as WM
+    from pdejepa.plan.costs import fast_sampler
+    from pdejepa.plan.probe import load_readouts
+
+    model = WM.load(DEFAULT_CHECKPOINT)
+    icem = fast_sampler(OPERATING_POINTS["ke-tracking"])
+    readouts = load_readouts(DEFAULT_CHECKPOINT, model, icem)
+    costs = {}
+    for steps in (0, 3):
+        point = dataclasses.replace(icem, refine_steps=steps)
+        ctrl = LatentMPPIController(model, point, "ke-tracking", readouts, precision=precision, score_plans=True)
+        assert (ctrl.mppi.n_samples, ctrl.mppi.elites, ctrl.mppi.noise_beta, ctrl.mppi.refine_steps) == (64, 8, 2.0, steps)
+        ctrl.reset(TARGET, 2)
+        a = ctrl.act(TARGET.fields[None, 40].repeat(2, 0), 40)
+        assert a.shape == (2,) and (0.0 <= a).all() and (a <= 4.0).all()
+        costs[steps] = ctrl.plan_costs[0]
+    tol = 1e-4 if precision == "fp32" else 2e-2
+    assert (costs[3] <= costs[0] * (1 + tol) + 1e-9).all(), costs

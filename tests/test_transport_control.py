@@ -360,7 +360,7 @@ def test_integral_needs_a_latent_mppi_point_with_a_setpoint(capsys, tmp_path):
     base = ["evaluate", "--problem", "transport1d", "--seeds", "0", "--out", str(tmp_path / "x"), "--no-plots",
             "--integral", "0.3"]
     assert main(base + ["--controller", "backstepping"]) == 2
-    assert "--integral/--readout apply to latent-MPPI controllers, not backstepping" in capsys.readouterr().err
+    assert "the option --integral applies to latent-MPPI controllers, not backstepping" in capsys.readouterr().err
     assert main(base + ["--controller", "true-mppi", "--point", "stabilise-field"]) == 2
     assert "integral action moves a setpoint" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

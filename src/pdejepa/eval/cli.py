@@ -55,11 +55,12 @@ def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]
                          f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
         given = [name for name, v in changes.items() if v is not None and name != "samples"]
-        if given or args.readout != "clean" or args.solver != "mppi" or args.untuned:
-            flags = [*changes, "readout", "solver", "untuned"]
-            flags.remove("samples")
-            raise ValueError(f"{'/'.join('--' + f.replace('_', '-') for f in flags)} apply to latent-MPPI "
-                             f"controllers, not {args.controller}")
+        given += [name for name, unset in (("readout", "clean"), ("solver", "mppi"), ("untuned", False))
+                  if getattr(args, name) != unset]
+        if given:
+            one = len(given) == 1
+            raise ValueError(f"the option{'' if one else 's'} {', '.join('--' + f.replace('_', '-') for f in given)} "
+                             f"appl{'ies' if one else 'y'} to latent-MPPI controllers, not {args.controller}")
         return None, None
     return planned_point(point, args.controller, args.checkpoint, SOLVERS[args.solver], changes, args.untuned)
 
