@@ -13,7 +13,10 @@ DATA=${2:-data/paper.h5}
 OUT=out/goals
 export PRECISION=${PRECISION:-auto}
 MIX=noise:0.05-0.15,missing:0.05-0.25
-evaluate() { pdejepa evaluate --force --no-plots --precision "$PRECISION" --checkpoint "$CKPT" "$@"; }
+# the operating points' registered settings, as docs/results.md's tables were measured (UNTUNED= plans
+# with the checkpoint's tuned points instead: pdejepa tune)
+UNTUNED=${UNTUNED---untuned}
+evaluate() { pdejepa evaluate --force --no-plots --precision "$PRECISION" --checkpoint "$CKPT" $UNTUNED "$@"; }
 late() { python - "$@" <<'PY'
 import json, sys
 for d in sys.argv[1:]:

@@ -10,7 +10,7 @@ CKPT=${1:-src/pdejepa/checkpoints/cpu}
 DATA=${2:-data/paper.h5}
 RUNS=${3:-out/reproduce}/runs
 OUT=out/probe-study
-evaluate() { pdejepa evaluate --force --no-plots --precision fp32 "$@"; }
+evaluate() { pdejepa evaluate --force --no-plots --precision fp32 --untuned "$@"; }  # registered settings, as measured
 summary() { python -c "
 import json, sys; s = json.load(open('$1/results.json'))['summary']
 print('$1', {k: round(s[k]['mean'], 5) for k in ('native_reward', 'late_field_rmse', 'regret_to_optimum',

@@ -251,25 +251,30 @@ def controller_with_precision(precision):
     return LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe), precision=precision)
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_planning_threads_do_not_change_the_actions(precision):
+@pytest.mark.parametrize("precision, solver, episodes", [("fp32", "mppi", 10), ("bf16", "mppi", 2),
+                                                         ("fp32", "icem", 2)])
+def test_planning_threads_do_not_change_the_actions(precision, solver, episodes):
     """The controller plans with one thread or the process's count, whichever its first step
-    timed faster; the actions must be the same either way (committed checkpoint, KE probe, two
-    episodes, two steps; each count forced, so both are exercised whatever the timing says)."""
+    timed faster; the actions must be the same either way (committed checkpoint, KE probe, the
+    paper's sampler on the quickstart's ten episodes, icem on two, four steps; each count forced,
+    so both are exercised whatever the timing says). Ten episodes caught the encoder: its kernels
+    split sums by thread count, so it encodes on one. (icem's 72 candidates x 10 episodes is a GEMM
+    whose BLAS split depends on the thread count: docs/planning.md.)"""
     from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
     from pdejepa.eval.registry import build_controller
+    from pdejepa.plan.costs import SOLVERS
     from pdejepa.threads import torch_threads
 
     actions = {}
     for planning in (1, 2, None):  # None: the controller's own choice
         ctrl = build_controller("ke-tracking", str(DEFAULT_CHECKPOINT), mppi=MPPIConfig(n_samples=512),
-                                precision=precision)
-        ctrl.reset(TARGET, 2)
+                                precision=precision, point=SOLVERS[solver](OPERATING_POINTS["ke-tracking"]))
+        ctrl.reset(TARGET, episodes)
         with torch_threads(2):
             if planning is not None:
-                ctrl.plan_threads[(2, 2)] = planning
-            actions[planning] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(2, 0), 2 * i) for i in range(2)]
-        assert ctrl.plan_threads[(2, 2)] in {1, 2}
+                ctrl.plan_threads[(episodes, 2)] = planning
+            actions[planning] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(episodes, 0), 2 * i) for i in range(4)]
+        assert ctrl.plan_threads[(episodes, 2)] in {1, 2}
     np.testing.assert_array_equal(actions[1], actions[2])
     np.testing.assert_array_equal(actions[None], actions[1])
 

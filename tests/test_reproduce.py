@@ -55,7 +55,8 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     text = (out / "REPORT.md").read_text()
     for n, title in enumerate(["Training curves", "Clean linear-reference table", "cost-scale frontier",
                                "Native-reward comparison", "Aperiodic targets", "Fixed-KE regulation",
-                               "corruption diagnostic", "The transport PDE", "Side by side"], start=1):
+                               "corruption diagnostic", "sampler against `--solver icem`", "The transport PDE",
+                               "Side by side"], start=1):
         assert f"## {n}. " in text and title in text, title
     for fig in ("training", "masks", "frontier", "audit_A", "aperiodic_tracking", "reconstruction_A",
                 "regulation", "corruption"):
@@ -64,11 +65,12 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     for head in ("| controller | episodes | reward (ours) | reward (paper)", "| planner | reward | late field RMSE",
                  "| controller | reward, Gym-seeded states", "| signal | planner | reward",
                  "| controller | KE relative error (%)", "| measurement | fixed-field steady RMSE",
-                 "| controller | reward (episodes) | Gym notebook", "| section | quantity | paper | ours"):
+                 "| controller | reward (episodes) | Gym notebook", "| section | quantity | paper | ours",
+                 "| point | sampler | episodes | reward | late field RMSE | ms per episode-step |"):
         assert head in text, head
     assert "machine:" in text and "torch 2." in text and "checkpoint:" in text and "## Runs" in text
     rows = list(csv.DictReader((out / "paper_vs_ours.csv").open()))
-    assert {r["section"] for r in rows} == set(SECTIONS) - {"training", "transport"}  # not the paper's
+    assert {r["section"] for r in rows} == set(SECTIONS) - {"training", "transport", "planners"}  # not the paper's
     for r in rows:  # ours − paper is what it says
         if r["ours"]:
             assert float(r["ours_minus_paper"]) == pytest.approx(float(r["ours"]) - float(r["paper"]))

@@ -45,7 +45,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
                                              "noise_beta": 0.0, "refine_steps": 0}
-    assert record["registered"]["value"] == record["trials"][0]["value"]
+    assert record["registered"]["value"] == record["trials"][0]["value"] and record["trials"][0]["registered"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
     assert record["best"]["value"] == max(t["value"] for t in complete)
     # each trial's score is the mean of its episodes' rewards, in its own results.json chunks
@@ -108,3 +108,22 @@ def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path)
         r = cli("tune", "--checkpoint", tiny_checkpoint, *argv, "--out", tmp_path / "t")
         assert r.returncode == 2 and msg in r.stderr, r.stderr
         assert not (tmp_path / "t").exists()
+
+
+def test_every_committed_tuned_point_loads_against_its_checkpoint():
+    from pdejepa.checkpoint import COMMITTED
+    from pdejepa.eval.tuned import TUNED_DIR, checkpoint_id, load_tuned
+    from pdejepa.model.config import ModelConfig
+    from pdejepa.checkpoint import read_meta
+    from pdejepa.plan.costs import operating_points
+
+    found = sorted(COMMITTED.glob(f"*/{TUNED_DIR}/*.json"))
+    assert found  # the cavity's field-tracking point is tuned
+    for path in found:
+        ckpt = path.parent.parent
+        problem = ModelConfig.from_dict(read_meta(ckpt)["model_config"]).problem
+        point = operating_points(problem)[path.stem]
+        tuned = load_tuned(ckpt, path.stem, checkpoint_id(ckpt), point)
+        stored = json.loads(path.read_text())
+        assert {k: getattr(tuned, k) for k in SOLVER_FIELDS} == stored["settings"] and tuned.cost == point.cost
+        assert min(stored["tune"]["seeds"]) >= 100  # tuned on other seeds than the reported ones

@@ -55,8 +55,7 @@ def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]
                          f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
         given = [name for name, v in changes.items() if v is not None and name != "samples"]
-        given += [name for name, unset in (("readout", "clean"), ("solver", "mppi"), ("untuned", False))
-                  if getattr(args, name) != unset]
+        given += [name for name, unset in (("readout", "clean"), ("solver", "mppi")) if getattr(args, name) != unset]
         if given:
             one = len(given) == 1
             raise ValueError(f"the option{'' if one else 's'} {', '.join('--' + f.replace('_', '-') for f in given)} "

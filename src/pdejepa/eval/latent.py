@@ -138,7 +138,8 @@ class LatentMPPIController(Controller):
             self.integrator.update(measurement)
         fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)
         m = None if mask is None else torch.as_tensor(mask, dtype=torch.float32, device=self.device)
-        z = self.model.encode(fields, m)[:, None]  # (B, 1, D)
+        with threads.torch_threads(1):  # the encoder's kernels split sums by thread count (not the planner's)
+            z = self.model.encode(fields, m)[:, None]  # (B, 1, D)
         k = self.model.config.history
         if self.z_seen is None:
             self.z_seen, self.a_seen = z, torch.zeros(z.shape[0], 0, device=self.device)

@@ -130,7 +130,7 @@ def run_tune(args) -> int:
                                 sampler=optuna.samplers.TPESampler(seed=args.sampler_seed + len_trials(storage, name)),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
-        study.enqueue_trial(registered_params(base, problem))
+        study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
@@ -159,21 +159,23 @@ def run_tune(args) -> int:
     if not complete:
         raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
     best = study.best_trial
+    baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
               "metric": args.metric, "direction": direction, "study": name, "storage": storage,
               "trials_this_run": args.trials, "wall_seconds_this_run": wall,
               "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
                           **t.user_attrs} for t in study.trials],
-              "registered": {"params": study.trials[0].params, "value": study.trials[0].value,
-                             "state": study.trials[0].state.name},
+              "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
+                                                           "value": baseline.value, "state": baseline.state.name},
               "best": {"number": best.number, "value": best.value, "params": best.params,
                        "point": dataclasses.asdict(suggest(optuna.trial.FixedTrial(best.params), base, problem)),
                        "baseline_point": dataclasses.asdict(base)}}
     files.write_json(out / "tune.json", record, indent=1)
     print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
-          f"{wall:.0f} s; the registered settings (#0): {args.metric} {study.trials[0].value}; best #{best.number}: "
-          f"{best.value:.5f} with {best.params}")
+          f"{wall:.0f} s; the registered settings: {args.metric} "
+          f"{'not in this study' if baseline is None else baseline.value}; best #{best.number}: {best.value:.5f} "
+          f"with {best.params}")
     if not args.no_write:
         path = write_tuned(resolve_checkpoint(args.checkpoint), args.controller, model.checkpoint_id,
                            suggest(optuna.trial.FixedTrial(best.params), base, problem), record)

@@ -27,6 +27,7 @@ from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES
 from pdejepa.plan.noise import coloured
 from pdejepa.plan.refine import refine
 from pdejepa.problem import Problem
+from pdejepa.threads import torch_threads
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)
@@ -147,6 +148,9 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
             elites = candidates.gather(1, best[..., None].expand(-1, -1, h))
         sigma = sigma * config.sigma_decay
     if config.refine_steps:
-        plan = refine(gradient, cost, plan, config.refine_steps, config.refine_rate * (config.a_max - config.a_min),
-                      config.a_min, config.a_max)
+        # on one thread: the sampled candidates' GEMMs split rows across threads, but the backward
+        # pass of a few rows splits its sums, and the plan would depend on the thread count
+        with torch_threads(1):
+            plan = refine(gradient, cost, plan, config.refine_steps,
+                          config.refine_rate * (config.a_max - config.a_min), config.a_min, config.a_max)
     return MPPIResult(plan[:, 0], plan, shift(plan), None if elites is None else shift(elites))

@@ -10,7 +10,7 @@ import numpy as np
 
 from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import adjust_point, operating_points
+from pdejepa.plan.costs import adjust_point, fast_sampler, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems.ns2d import NS2D, figures, paper
 from pdejepa.reproduce.report import Row, Section, Settings, fmt, mean, paired_line, table, values
@@ -348,6 +348,36 @@ def build_corruption(s: Settings, runs: dict, fig_dir: Path) -> Section:
     return sec
 
 
+PLANNED = ("latent-tracking", "ke-tracking")  # the quickstart's latent rows
+
+
+def plan_planners(s: Settings) -> list:
+    out = []
+    for c in PLANNED:  # the paper's sampler: the linear section's runs
+        out.append((f"{c}-10", evaluation(s, c, s.seeds(10), optimum="optimal-50")))
+        out.append((f"{c}-icem-10", evaluation(s, c, s.seeds(10), point=fast_sampler(OPERATING_POINTS[c]),
+                                               optimum="optimal-50")))
+    return out
+
+
+def build_planners(s: Settings, runs: dict, fig_dir: Path) -> Section:
+    sec = Section("planners", "8. The paper's sampler against `--solver icem` (ours; the quickstart's latent rows)")
+    body = []
+    for c in PLANNED:
+        for sampler, name in (("paper's MPPI, 512 × 3", f"{c}-10"), ("icem, 64 + 8 elites × 3, 3 gradient steps",
+                                                                     f"{c}-icem-10")):
+            r = runs[name]
+            body.append([c, sampler, str(len(r["episodes"])), fmt(values(r, "native_reward")),
+                         fmt(values(r, "late_field_rmse"), 5), f"{r['summary']['plan_ms_per_episode_step']:.1f}"])
+    sec.lines += table(["point", "sampler", "episodes", "reward", "late field RMSE", "ms per episode-step"], body)
+    sec.lines += ["", "Paired, icem − the paper's sampler, on the same seeds:"]
+    for c in PLANNED:
+        a, b = runs[f"{c}-icem-10"], runs[f"{c}-10"]
+        sec.lines += [paired_line(a, b, "native_reward", True, f"{c} reward", names=("icem", "MPPI")),
+                      paired_line(a, b, "late_field_rmse", False, f"{c} late field RMSE", 5, names=("icem", "MPPI"))]
+    return sec
+
+
 SECTIONS = {
     "linear": (plan_linear, build_linear),
     "frontier": (plan_frontier, build_frontier),
@@ -355,4 +385,5 @@ SECTIONS = {
     "aperiodic": (plan_aperiodic, build_aperiodic),
     "regulation": (plan_regulation, build_regulation),
     "corruption": (plan_corruption, build_corruption),
+    "planners": (plan_planners, build_planners),
 }

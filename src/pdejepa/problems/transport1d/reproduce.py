@@ -56,7 +56,7 @@ def plan_transport(s: Settings) -> list:
 def build_transport(s: Settings, runs: dict, fig_dir: Path) -> Section:
     from pdejepa.problems.transport1d.plant import TransportPlant
 
-    sec = Section("transport", "8. The transport PDE (not in the paper): the Gym's stabilisation task")
+    sec = Section("transport", "9. The transport PDE (not in the paper): the Gym's stabilisation task")
     published = TransportPlant.published_returns
     body = []
     for c in TRANSPORT:
