@@ -40,15 +40,19 @@ def test_plan_latency(tiny_checkpoint):
     from pdejepa.plan.mppi import MPPIConfig
 
     cfg = MPPIConfig()
-    for extra, point, cost in (((), "ke-reward", operating_points("ns2d")["ke-reward"].cost),
-                               (("--cost", "reward + field-ke:1", "--floor"), "ke-reward", "reward + field-ke:1")):
+    compare = ("--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1")
+    for extra, point, cost in ((compare, "ke-reward", operating_points("ns2d")["ke-reward"].cost),
+                               (("--cost", "reward + field-ke:1", "--floor", "--precisions", "fp32"), "ke-reward",
+                                "reward + field-ke:1")):
         res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--checkpoint",
                              str(tiny_checkpoint), *extra))
         assert res["model"] == str(tiny_checkpoint) and res["threads"] == 1  # OMP_NUM_THREADS=1
         assert (res["point"], res["cost"]) == (point, cost)
         assert (res["candidates"], res["horizon"], res["iterations"]) == (cfg.n_samples, cfg.horizon, cfg.iterations)
         floor = "--floor" in extra
-        for precision in ("fp32", "bf16"):
+        precisions = ("fp32",) if "--precisions" in extra else ("fp32", "bf16")
+        assert tuple(k for k in ("fp32", "bf16") if k in res) == precisions
+        for precision in precisions:
             row = res[precision]
             assert set(row) == {"ms_per_step_1_episode", "ms_per_episode_step_2_batched", "ms_per_step_2_batched",
                                 "planning_threads_1_episode", "planning_threads_2_batched",
@@ -63,19 +67,23 @@ def test_plan_latency(tiny_checkpoint):
             assert row["ms_per_episode_step_2_batched"] == pytest.approx(row["ms_per_step_2_batched"] / 2, rel=1e-12)
             # one thread to choose from: the planner's trial can pick nothing else
             assert row["planning_threads_1_episode"] == row["planning_threads_2_batched"] == 1
-        for k in ("ms_per_step_1_episode", "ms_per_episode_step_2_batched"):
+        if len(precisions) == 1:
+            assert res["bf16_over_fp32"] == {}
+        for k in ("ms_per_step_1_episode", "ms_per_episode_step_2_batched") if len(precisions) == 2 else ():
             assert res["bf16_over_fp32"][k] == pytest.approx(res["bf16"][k] / res["fp32"][k], rel=1e-12)
         assert res["cpu_has_amx_bf16"] == cpu_has_amx_bf16()  # this process reads the same /proc/cpuinfo
         assert res["auto_precision"] == resolve_precision("auto", torch.device("cpu"))
         assert res["auto_precision"] == ("bf16" if res["cpu_has_amx_bf16"] else "fp32")
+        if "--compare" in extra:
+            _check_compare(res, tiny_checkpoint)
+        else:
+            assert "compare" not in res
 
 
-def test_plan_latency_compare_runs_both_planners_on_the_same_states(tiny_checkpoint):
+def _check_compare(res, tiny_checkpoint):
+    """``--compare samples=16,noise_beta=2.0,elites=2,refine_steps=1``: both planners on the same states."""
     from pdejepa.model import WorldModel
 
-    res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--checkpoint", str(tiny_checkpoint),
-                         "--precisions", "fp32", "--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1"))
-    assert set(res) >= {"fp32", "compare"} and "bf16" not in res and res["bf16_over_fp32"] == {}
     cmp = res["compare"]
     assert cmp["paper"]["settings"] == dict(n_samples=512, iterations=3, horizon=5, sigma=0.6, noise_beta=0.0,
                                             sigma_decay=1.0, elites=0, refine_steps=0)

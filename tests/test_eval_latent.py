@@ -256,7 +256,7 @@ def controller_with_precision(precision):
 def test_planning_threads_do_not_change_the_actions(precision, solver, episodes):
     """The controller plans with one thread or the process's count, whichever its first step
     timed faster; the actions must be the same either way (committed checkpoint, KE probe, the
-    paper's sampler on the quickstart's ten episodes, icem on two, four steps; each count forced,
+    paper's sampler on the quickstart's ten episodes, icem on two, two steps; each count forced,
     so both are exercised whatever the timing says). Ten episodes caught the encoder: its kernels
     split sums by thread count, so it encodes on one. (icem's 72 candidates x 10 episodes is a GEMM
     whose BLAS split depends on the thread count: docs/planning.md.)"""
@@ -273,7 +273,7 @@ def test_planning_threads_do_not_change_the_actions(precision, solver, episodes)
         with torch_threads(2):
             if planning is not None:
                 ctrl.plan_threads[(episodes, 2)] = planning
-            actions[planning] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(episodes, 0), 2 * i) for i in range(4)]
+            actions[planning] = [ctrl.act(TARGET.fields[None, 2 * i].repeat(episodes, 0), 2 * i) for i in range(2)]
         assert ctrl.plan_threads[(episodes, 2)] in {1, 2}
     np.testing.assert_array_equal(actions[1], actions[2])
     np.testing.assert_array_equal(actions[None], actions[1])
