@@ -75,11 +75,12 @@ def reaction_diffusion_rows(quick: bool) -> tuple[str, list[tuple[str, float]]]:
 
     rows = [("plain Gym loop, 1 episode (NumPy)",
              1 / timed(lambda: reaction_diffusion1d_gym_loop.gym_reference_episode(u0[0], policy), repeats=1))]
-    rows.append(("pdejepa affine map, B=64, float64", 64 / timed(lambda: rd.rollout(u0[:64], policy), repeats=1)))
-    for b in (64,) if quick else (64, 256):
+    n = 8 if quick else 64  # --quick: the rows run, on small batches
+    rows.append((f"pdejepa affine map, B={n}, float64", n / timed(lambda: rd.rollout(u0[:n], policy), repeats=1)))
+    for b in (n,) if quick else (64, 256):
         rows.append((f"pdejepa slow modes + states, B={b}",
                      b / timed(lambda b=b: with_states(b), repeats=1 if quick else 2)))
-    for b in (1, 64) if quick else (1, 64, 1000, 4096):
+    for b in (1, n) if quick else (1, 64, 1000, 4096):
         rows.append((f"pdejepa slow modes, returns, B={b}",
                      b / timed(lambda b=b: bs.feedback_returns(*held(b)), repeats=1 if quick else 2)))
     return "episodes/s", rows

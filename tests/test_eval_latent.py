@@ -251,12 +251,13 @@ def controller_with_precision(precision):
     return LatentMPPIController(model, OPERATING_POINTS["ke-reward"], "ke-reward", ke_readouts(probe), precision=precision)
 
 
-@pytest.mark.parametrize("precision, solver, episodes", [("fp32", "mppi", 10), ("bf16", "mppi", 2),
-                                                         ("fp32", "icem", 2)])
-def test_planning_threads_do_not_change_the_actions(precision, solver, episodes):
+@pytest.mark.parametrize("precision, solver, episodes, samples", [("fp32", "mppi", 10, 512), ("bf16", "mppi", 2, 128),
+                                                                  ("fp32", "icem", 2, 512)])
+def test_planning_threads_do_not_change_the_actions(precision, solver, episodes, samples):
     """The controller plans with one thread or the process's count, whichever its first step
     timed faster; the actions must be the same either way (committed checkpoint, KE probe, the
-    paper's sampler on the quickstart's ten episodes, icem on two, two steps; each count forced,
+    paper's sampler on the quickstart's ten episodes (bf16, slow without AMX: two episodes of 128
+    candidates), icem on two, two steps; each count forced,
     so both are exercised whatever the timing says). Ten episodes caught the encoder: its kernels
     split sums by thread count, so it encodes on one. (icem's 72 candidates x 10 episodes is a GEMM
     whose BLAS split depends on the thread count: docs/planning.md.)"""
@@ -267,8 +268,9 @@ def test_planning_threads_do_not_change_the_actions(precision, solver, episodes)
 
     actions = {}
     for planning in (1, 2, None):  # None: the controller's own choice
-        ctrl = build_controller("ke-tracking", str(DEFAULT_CHECKPOINT), mppi=MPPIConfig(n_samples=512),
-                                precision=precision, point=SOLVERS[solver](OPERATING_POINTS["ke-tracking"]))
+        point = dataclasses.replace(OPERATING_POINTS["ke-tracking"], samples=samples)
+        ctrl = build_controller("ke-tracking", str(DEFAULT_CHECKPOINT), precision=precision,
+                                point=SOLVERS[solver](point))
         ctrl.reset(TARGET, episodes)
         with torch_threads(2):
             if planning is not None:

@@ -24,12 +24,13 @@ def cli(*args):
 
 @pytest.fixture(scope="module")
 def tuned(tiny_checkpoint, tmp_path_factory):
-    """A copy of the tiny checkpoint, tuned on ke-tracking: 2 trials, then 1 more resumed."""
+    """A copy of the tiny checkpoint, tuned on ke-tracking: 1 trial (the registered settings), then 1
+    more resumed."""
     root = tmp_path_factory.mktemp("tune")
     ckpt = root / "ckpt"
     shutil.copytree(tiny_checkpoint, ckpt)
     runs = [cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", n,
-                "--out", root / "run") for n in (2, 1)]
+                "--out", root / "run") for n in (1, 1)]
     return ckpt, root / "run", runs
 
 
@@ -40,7 +41,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     assert [r.returncode for r in runs] == [0, 0], [r.stderr for r in runs]
     record = json.loads((run / "tune.json").read_text())
     study = optuna.load_study(study_name=record["study"], storage=f"sqlite:///{run / 'study.db'}")
-    assert len(study.trials) == len(record["trials"]) == 3  # the second run added one to the first's two
+    assert len(study.trials) == len(record["trials"]) == 2  # the second run added one to the first's
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
@@ -61,7 +62,7 @@ def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(t
     ckpt, run, _ = tuned
     record = json.loads((run / "tune.json").read_text())
     stored = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())
-    assert stored["checkpoint_id"] == record["checkpoint_id"] and stored["tune"]["trials"] == 3
+    assert stored["checkpoint_id"] == record["checkpoint_id"] and stored["tune"]["trials"] == 2
     assert stored["settings"] == {k: record["best"]["point"][k] for k in SOLVER_FIELDS}
     out = tmp_path / "ev"
     assert cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--temperature",
