@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -123,9 +124,13 @@ def run_tune(args) -> int:
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    storage = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
     name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # trials beat every 30 s: a trial of a killed run is marked failed by the next run's first trial
+    with warnings.catch_warnings():  # (heartbeats are an experimental argument of Optuna's)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        storage = optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
     study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
                                 sampler=optuna.samplers.TPESampler(seed=args.sampler_seed + len_trials(storage, name)),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
@@ -162,7 +167,7 @@ def run_tune(args) -> int:
     baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
-              "metric": args.metric, "direction": direction, "study": name, "storage": storage,
+              "metric": args.metric, "direction": direction, "study": name, "storage": url,
               "trials_this_run": args.trials, "wall_seconds_this_run": wall,
               "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
                           **t.user_attrs} for t in study.trials],
@@ -183,7 +188,7 @@ def run_tune(args) -> int:
     return 0
 
 
-def len_trials(storage: str, name: str) -> int:
+def len_trials(storage, name: str) -> int:
     """Trials the study already holds (0 for a new one): a resumed tune's sampler seed moves on,
     so that it does not propose the first trials again."""
     import optuna
