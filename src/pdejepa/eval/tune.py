@@ -132,8 +132,9 @@ def run_tune(args) -> int:
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         storage = optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
     study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
-                                sampler=optuna.samplers.TPESampler(seed=args.sampler_seed + len_trials(storage, name)),
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
+    # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
+    study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials))
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
@@ -164,6 +165,7 @@ def run_tune(args) -> int:
     if not complete:
         raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
     best = study.best_trial
+    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem)
     baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
@@ -174,7 +176,7 @@ def run_tune(args) -> int:
               "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
                                                            "value": baseline.value, "state": baseline.state.name},
               "best": {"number": best.number, "value": best.value, "params": best.params,
-                       "point": dataclasses.asdict(suggest(optuna.trial.FixedTrial(best.params), base, problem)),
+                       "point": dataclasses.asdict(best_point),
                        "baseline_point": dataclasses.asdict(base)}}
     files.write_json(out / "tune.json", record, indent=1)
     print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
@@ -183,17 +185,7 @@ def run_tune(args) -> int:
           f"with {best.params}")
     if not args.no_write:
         path = write_tuned(resolve_checkpoint(args.checkpoint), args.controller, model.checkpoint_id,
-                           suggest(optuna.trial.FixedTrial(best.params), base, problem), record)
+                           best_point, record)
         print(f"tuned point: {path} (evaluate and quickstart use it; {TUNED_DIR}/ beside the checkpoint)")
     return 0
 
-
-def len_trials(storage, name: str) -> int:
-    """Trials the study already holds (0 for a new one): a resumed tune's sampler seed moves on,
-    so that it does not propose the first trials again."""
-    import optuna
-
-    try:
-        return len(optuna.load_study(study_name=name, storage=storage).trials)
-    except KeyError:
-        return 0

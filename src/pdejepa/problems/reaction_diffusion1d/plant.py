@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from pdejepa.controller import hold
-from pdejepa.plant import Plant
+from pdejepa.problems.gym1d import Gym1DPlant
 from pdejepa.problems.reaction_diffusion1d import REACTION_DIFFUSION1D
 from pdejepa.problems.reaction_diffusion1d import solver as rd
 from pdejepa.problems.reaction_diffusion1d.backstepping import feedback_returns
@@ -21,39 +21,14 @@ SimulatorConfig = rd.ReactionDiffusionConfig
 P = REACTION_DIFFUSION1D
 
 
-class ReactionDiffusionPlant(Plant):
+class ReactionDiffusionPlant(Gym1DPlant):
     problem = P
     # The Gym's ParabolicPDEExample notebook, 50 unseeded episodes (its PPO and SAC policies are
     # trained there): mean episode reward.
     published_returns: ClassVar[dict[str, float]] = {"backstepping": 298.9836057573114, "ppo": 293.1945725610494, "sac": 233.1117089444494}
     published_source = "PDE Control Gym, ParabolicPDEExample.ipynb (50 unseeded episodes)"
 
-    def __init__(self, config: rd.ReactionDiffusionConfig = rd.DEFAULT_CONFIG) -> None:
-        if (config.nx, 1) != P.state_shape or config.n_steps != P.n_steps:
-            raise ValueError(f"the reaction-diffusion problem is {P.state_shape} over {P.n_steps} steps; "
-                             f"{config} gives ({config.nx}, 1) over {config.n_steps}")
-        self.config = config
-        self.sim = rd.solver(config)
-
-    def start(self, seeds, frames=None) -> np.ndarray:
-        """u0 = c with c drawn as the Gym's example draws it after np.random.seed(s), or ``frames``."""
-        if frames is None:
-            return rd.gym_initial_states(seeds, self.config)
-        return np.array(frames, dtype=np.float64)[..., 0]
-
-    def step(self, state, actions, k):
-        return self.sim.step(state, actions, k)
-
-    def frames(self, state) -> np.ndarray:
-        return np.asarray(state)[..., None]
-
-    def check_frames(self, frames, first_step):
-        norms = np.linalg.norm(frames.reshape(frames.shape[0], frames.shape[1], -1), axis=-1)
-        bad = ~(norms < self.config.max_state_value)
-        if bad.any():
-            step = first_step + int(np.argmax(bad.any(axis=0)))
-            raise ValueError(f"the reaction-diffusion state's norm reached {self.config.max_state_value:g} after "
-                             f"step {step}, where the Gym truncates the episode")
+    solver_module, label = rd, "reaction-diffusion"
 
     def target(self, spec: str) -> Target:
         k = track_index(spec)

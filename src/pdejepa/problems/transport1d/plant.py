@@ -11,45 +11,20 @@ import torch
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.target import Target
 from pdejepa.problems.transport1d.targets import track_index, tracking_target
-from pdejepa.plant import Plant
+from pdejepa.problems.gym1d import Gym1DPlant
 from pdejepa.problems.transport1d import TRANSPORT1D
 
 SimulatorConfig = tp.TransportConfig
 
 
-class TransportPlant(Plant):
+class TransportPlant(Gym1DPlant):
     problem = TRANSPORT1D
     # The Gym's HyperbolicPDEExample notebook, 50 episodes (its PPO and SAC policies are trained
     # there, ours by `pdejepa rl train`): mean episode reward.
     published_returns = {"backstepping": 243.06, "ppo": 189.98, "sac": 179.90}
     published_source = "PDE Control Gym, HyperbolicPDEExample.ipynb (50 episodes; gym_version 2025-01)"
 
-    def __init__(self, config: tp.TransportConfig = tp.DEFAULT_CONFIG) -> None:
-        if (config.nx, 1) != TRANSPORT1D.state_shape or config.n_steps != TRANSPORT1D.n_steps:
-            raise ValueError(f"the transport problem is {TRANSPORT1D.state_shape} over {TRANSPORT1D.n_steps} steps; "
-                             f"{config} gives ({config.nx}, 1) over {config.n_steps}")
-        self.config = config
-        self.sim = tp.solver(config)
-
-    def start(self, seeds, frames=None) -> np.ndarray:
-        """u0 = c with c drawn as the Gym's example draws it after np.random.seed(s), or ``frames``."""
-        if frames is None:
-            return tp.gym_initial_states(seeds, self.config)
-        return np.array(frames, dtype=np.float64)[..., 0]
-
-    def step(self, state, actions, k):
-        return self.sim.step(state, actions, k)
-
-    def frames(self, state) -> np.ndarray:
-        return np.asarray(state)[..., None]
-
-    def check_frames(self, frames, first_step):
-        norms = np.linalg.norm(frames.reshape(frames.shape[0], frames.shape[1], -1), axis=-1)
-        bad = ~(norms < self.config.max_state_value)
-        if bad.any():
-            step = first_step + int(np.argmax(bad.any(axis=0)))
-            raise ValueError(f"the transport state's norm reached {self.config.max_state_value:g} after step {step}, "
-                             "where the Gym truncates the episode")
+    solver_module, label = tp, "transport"
 
     def target(self, spec: str) -> Target:
         k = track_index(spec)
