@@ -107,7 +107,7 @@ def test_the_refit_can_fit_its_field_readout_on_corpus_rollouts_and_branch_windo
                                                                                   monkeypatch):
     """--readout-branches writes a per-step field readout over the refit's horizon that loads for
     the refitted weights (not the source's), scored on the corpus's validation rollouts."""
-    from pdejepa.eval.readout_study import readout_targets
+    from pdejepa.plan.probe_data import readout_targets
     from pdejepa.plan.probe import LinearProbe
     from pdejepa.plan.probe_data import dataset_rollout_latents
 

@@ -14,7 +14,7 @@ from pdejepa.eval import report
 from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
-from pdejepa.eval.readout_study import READOUT_TRAJECTORIES
+from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import controller_names, exact_point, load_model
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
@@ -277,7 +277,8 @@ def run_compare(args) -> int:
 def run_probe_fit(args) -> int:
     from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
-    from pdejepa.eval.readout_study import observable_errors, readout_split, readout_targets
+    from pdejepa.eval.readout_study import observable_errors
+    from pdejepa.plan.probe_data import readout_split, readout_targets
     from pdejepa.plan.probe import LinearProbe, r2_score
     from pdejepa.plan.probe_data import dataset_rollout_latents
 

@@ -15,33 +15,8 @@ import numpy as np
 import torch
 
 from pdejepa import files
-from pdejepa.problem import Observable, Problem
+from pdejepa.problem import Observable
 from pdejepa.plan.probe import LinearProbe
-
-
-def _identity(fields):
-    return fields
-
-
-def readout_targets(name: str, problem: Problem):
-    """What a readout of ``name`` is fitted to predict from the true fields: ``problem``'s
-    observable, or (``field``) the fields themselves."""
-    return _identity if name == "field" else problem.observable(name)
-
-
-READOUT_TRAJECTORIES = 600  # probe fit's default cap on the train trajectories a readout reads
-
-
-def readout_split(data, max_trajectories: int = READOUT_TRAJECTORIES) -> tuple[list[int], list[int], list[int]]:
-    """The trajectories a readout is fitted on, chooses its ridge on and is scored on (``probe
-    fit``'s rule): the first 80 % of the first ``max_trajectories`` train trajectories, the rest
-    of them, and every validation trajectory."""
-    train = sorted(int(i) for i in data.indices("train"))[:max_trajectories]
-    test = sorted(int(i) for i in data.indices("val"))
-    n_fit = max(1, int(round(0.8 * len(train))))
-    if n_fit >= len(train) or not test:
-        raise ValueError("the probe needs at least 2 train and 1 val trajectories")
-    return train[:n_fit], train[n_fit:], test
 
 
 def _by_step(err: torch.Tensor) -> dict:
@@ -77,11 +52,11 @@ def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarr
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pdejepa.plan.probe_data import rollout_latents
+    from pdejepa.plan.probe_data import identity, rollout_latents
 
     stride = model.config.stride
     horizon = field_probe.steps or max(horizons)
-    z, y = rollout_latents(model, torch.as_tensor(fields)[None], torch.as_tensor(actions)[None], _identity, horizon)
+    z, y = rollout_latents(model, torch.as_tensor(fields)[None], torch.as_tensor(actions)[None], identity, horizon)
     decoded = field_probe(z.float()).reshape(y.shape).numpy()  # (starts, H, *grid, C)
     magnitude = lambda f: np.sqrt((np.asarray(f) ** 2).sum(axis=-1))  # noqa: E731
     frames = [max(int(round(f * len(fields))), stride * max(horizons)) for f in fractions]

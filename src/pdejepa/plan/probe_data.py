@@ -15,7 +15,7 @@ import torch
 
 from pdejepa.corruption import CorruptionMix
 from pdejepa.data.actions import latent_step_actions
-from pdejepa.problem import Observable
+from pdejepa.problem import Observable, Problem
 
 
 def measured_frames(fields: torch.Tensor, stride: int, corruption: CorruptionMix,
@@ -100,3 +100,29 @@ def dataset_rollout_latents(model, dataset, indices, observable: Observable, hor
         zs.append(z)
         qs.append(q)
     return torch.cat(zs), torch.cat(qs)
+
+
+def identity(fields):
+    """The field readout's target: the fields themselves."""
+    return fields
+
+
+def readout_targets(name: str, problem: Problem):
+    """What a readout of ``name`` is fitted to predict from the true fields: ``problem``'s
+    observable, or (``field``) the fields themselves."""
+    return identity if name == "field" else problem.observable(name)
+
+
+READOUT_TRAJECTORIES = 600  # probe fit's default cap on the train trajectories a readout reads
+
+
+def readout_split(data, max_trajectories: int = READOUT_TRAJECTORIES) -> tuple[list[int], list[int], list[int]]:
+    """The trajectories a readout is fitted on, chooses its ridge on and is scored on (``probe
+    fit``'s rule): the first 80 % of the first ``max_trajectories`` train trajectories, the rest
+    of them, and every validation trajectory."""
+    train = sorted(int(i) for i in data.indices("train"))[:max_trajectories]
+    test = sorted(int(i) for i in data.indices("val"))
+    n_fit = max(1, int(round(0.8 * len(train))))
+    if n_fit >= len(train) or not test:
+        raise ValueError("the probe needs at least 2 train and 1 val trajectories")
+    return train[:n_fit], train[n_fit:], test

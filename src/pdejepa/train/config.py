@@ -13,9 +13,49 @@ from pdejepa.train.masks import MaskConfig
 
 
 @dataclass(frozen=True)
+class BranchStageConfig:
+    """The branch stage (:mod:`pdejepa.train.branch_stage`), after the two main stages: the
+    predictor alone trained on the planner's windows, some of them branches simulated by the
+    problem's plant. ``steps`` 0: no stage."""
+
+    steps: int = 0
+    horizon: int = 10  # latent steps of its windows: the planner's horizon
+    batch_size: int = 256
+    lr: float = 3e-4  # cosine to 0 over the stage
+    branch_fraction: float = 0.5  # of each batch: branch windows (the rest corpus windows)
+    # branches are simulated and encoded in pools of ``pool``, each drawn from for ``pool_steps``
+    # steps (a branch costs the plant's steps and H encodings; a step reads 128 of them)
+    pool: int = 20_000
+    pool_steps: int = 4_000
+    # a branch's future actions: the corpus's latent actions (or, in a share open_loop, the
+    # problem's a_ref) plus held noise of a per-window scale ~ U(sigma_min, sigma_max), in units
+    # of the action box's half range, clipped to the box
+    sigma_min: float = 0.025
+    sigma_max: float = 0.2
+    open_loop: float = 0.0
+    early: float = 0.0  # share of branches at an episode's first plans (the history padded)
+    # the per-step field readout over ``horizon``, fitted at the end on the corpus rollouts that
+    # ``probe fit`` reads plus this many fresh branch windows, written beside ``latest`` (0: none)
+    readout_branches: int = 0
+
+    def __post_init__(self) -> None:
+        typed_config.check_range(self, "steps readout_branches", at_least=0)
+        typed_config.check_range(self, "pool pool_steps", at_least=1)
+        typed_config.check_range(self, "pool readout_branches", at_most=200_000)  # simulated and held at once
+        typed_config.check_range(self, "horizon", at_least=1, at_most=1_000)
+        typed_config.check_range(self, "batch_size", at_least=2, at_most=65_536)
+        typed_config.check_range(self, "lr", above=0)
+        typed_config.check_range(self, "branch_fraction open_loop early", at_least=0, at_most=1)
+        typed_config.check_range(self, "sigma_min sigma_max", at_least=0, at_most=10)
+        if self.sigma_max < self.sigma_min:
+            raise ValueError(f"sigma_max {self.sigma_max} < sigma_min {self.sigma_min}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     mask: MaskConfig = field(default_factory=MaskConfig)
+    branch: BranchStageConfig = field(default_factory=BranchStageConfig)
     data_preset: str = "paper"  # the corpus generated when no --data file is given
     # optimisation: stage 1 warm-up + cosine; stage 2 a continuation from a lower peak, cosine to 0
     steps: int = 50_000
@@ -63,12 +103,17 @@ class TrainConfig:
         typed_config.check_range(self, "continuation_lr min_lr weight_decay grad_clip w_var w_cov w_str w_act",
                                  at_least=0)
         typed_config.check_range(self, "pad_prob", at_least=0, at_most=1)
-        if self.total_steps < 1:
+        if self.main_steps < 1:
             raise ValueError("steps + continuation_steps must be >= 1")
 
     @property
-    def total_steps(self) -> int:
+    def main_steps(self) -> int:
+        """Steps of the two main stages (the branch stage follows them)."""
         return self.steps + self.continuation_steps
+
+    @property
+    def total_steps(self) -> int:
+        return self.main_steps + self.branch.steps
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -104,8 +149,9 @@ def _problem_presets() -> dict[str, TrainConfig]:
         for name, spec in problem.train_presets.items():
             spec = dict(spec)
             base = TRAIN_PRESETS[spec.pop("base")]
-            out[name] = dataclasses.replace(base, model=dataclasses.replace(base.model, **problem_fields(problem)),
-                                            **spec)
+            model = dataclasses.replace(base.model, **{**problem_fields(problem), **spec.pop("model", {})})
+            branch = BranchStageConfig(**spec.pop("branch", {}))
+            out[name] = dataclasses.replace(base, model=model, branch=branch, **spec)
     return out
 
 
@@ -118,6 +164,6 @@ def train_preset(name: str, problem: str | None = None) -> TrainConfig:
     if name not in TRAIN_PRESETS:
         raise ValueError(f"unknown training preset {name!r}; expected one of {tuple(TRAIN_PRESETS)}")
     cfg = TRAIN_PRESETS[name]
-    if problem is None:
+    if problem is None or problem == cfg.model.problem:  # (a problem's own preset keeps its model fields)
         return cfg
     return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, **problem_fields(problem)))

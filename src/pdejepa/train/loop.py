@@ -210,6 +210,9 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     steps. The main process holds the run directory's lock throughout."""
     run_dir = Path(run_dir)
     dd = setup_distributed(device)
+    if cfg.branch.steps and dd.world > 1:
+        raise ValueError("the branch stage (branch.steps > 0) runs in one process: train without torchrun, "
+                         "or set branch.steps=0")
     with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext():
         _train(cfg, run_dir, Path(data_path), dd, device, max_steps, progress)
     if dd.world > 1:
@@ -250,9 +253,10 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
         if ckpt.name != "latest" and dd.main:
             print(f"{run_dir / 'latest'} is missing or broken: resuming from {ckpt.name} (step {meta['step']})")
         model.load_weights({k2: v.to(device) for k2, v in weights.items()}, source=str(ckpt))
-        _restore_optimizer(opt, state, meta["optim_param_groups"])
-        torch.set_rng_state(state["rng.torch"])
         step = meta["step"]
+        if step < cfg.main_steps:  # (past them the optimizer state is the branch stage's)
+            _restore_optimizer(opt, state, meta["optim_param_groups"])
+        torch.set_rng_state(state["rng.torch"])
         best = float("inf") if meta.get("best_val_roll") is None else meta["best_val_roll"]  # null: none yet
         acc = {name[len("log.sum."):]: v.item() for name, v in state.items() if name.startswith("log.sum.")}
         n_acc = int(state["log.steps"])
@@ -269,12 +273,14 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
     gather = global_gather if dd.world > 1 else None
     autocast = torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
 
-    def save(name: str, extra: dict | None = None) -> None:
-        tensors, groups = _optimizer_tensors(opt)
+    def save(name: str, extra: dict | None = None, optimizer: torch.optim.Optimizer = opt,
+             log: tuple[dict, int] | None = None, at: int | None = None) -> None:
+        """Checkpoint ``name`` of step ``at`` (default the main stages' current step)."""
+        tensors, groups = _optimizer_tensors(optimizer)
         tensors["rng.torch"] = torch.get_rng_state()
-        tensors.update(_log_window(acc, n_acc))
+        tensors.update(_log_window(*(log or (acc, n_acc))))
         save_checkpoint(run_dir / name, model.state_dict(),
-                        _meta(cfg, step, data_path, fingerprint,
+                        _meta(cfg, step if at is None else at, data_path, fingerprint,
                               {"optim_param_groups": groups, "best_val_roll": best, **(extra or {})}), tensors)
 
     end = cfg.total_steps if max_steps is None else min(cfg.total_steps, step + max_steps)
@@ -285,7 +291,7 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
 
         bar = tqdm(total=end, initial=step, desc="train", unit="step")
     t0, timed = time.time(), 0
-    while step < end:
+    while step < min(end, cfg.main_steps):
         lr = learning_rate(step, cfg)
         for g in opt.param_groups:
             g["lr"] = lr
@@ -310,7 +316,7 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
             bar.update(1)
         # records and validations at their periods and at the run's last step only (not where
         # --max-steps stops), so an interrupted and resumed run logs what an uninterrupted one does
-        validating = step % cfg.val_every == 0 or step == cfg.total_steps
+        validating = step % cfg.val_every == 0 or step == cfg.main_steps
         if step % cfg.log_every == 0 or validating:
             record = {f"train/{key}": v / n_acc for key, v in acc.items()}
             record.update(lr=lr, seconds_per_step=(time.time() - t0) / timed)
@@ -329,5 +335,65 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
             if step % cfg.ckpt_every == 0:
                 save(f"step_{step:07d}")
                 rundir.prune_periodic(run_dir, cfg.keep_periodic, step)
+    if cfg.branch.steps and step >= cfg.main_steps:
+        _branch_stage(cfg, run_dir, model, dataset, device, step, end, state if resume and resume[2]["step"] == step
+                      else None, resume[2] if resume else None, save, logger, bar)
     if bar:
         bar.close()
+
+
+def _branch_stage(cfg: TrainConfig, run_dir: Path, model: WorldModel, dataset, device: str, step: int, end: int,
+                  state, meta, save, logger, bar) -> None:
+    """The branch stage (:mod:`pdejepa.train.branch_stage`) from ``step`` to ``end``, its optimizer
+    restored from a checkpoint's ``state`` when resuming inside it; at the run's end, the field
+    readout it fits, beside ``latest``."""
+    from pdejepa.problem import get_problem
+    from pdejepa.train import branch_stage as bs
+
+    if device != "cpu":
+        raise ValueError("the branch stage simulates its branches on the CPU: train with --device cpu")
+    problem = get_problem(cfg.model.problem)
+    plant = problem.make_plant()
+    model.eval()  # (no dropout; the encoder is frozen)
+    opt = torch.optim.AdamW(bs.freeze_all_but_predictor(model), lr=cfg.branch.lr, weight_decay=0.0)
+    if state is not None and step > cfg.main_steps:
+        _restore_optimizer(opt, state, meta["optim_param_groups"])
+    windows = bs.BranchWindows(model, cfg, bs.DecisionFrames(model, dataset, "train", problem.hold), plant)
+    val = bs.validation_windows(model, cfg, dataset, plant)
+    gen, acc, n_acc, t0 = torch.Generator(), 0.0, 0, time.time()
+    if state is not None and step > cfg.main_steps:  # the log window a killed run had open
+        acc, n_acc = float(state.get("log.sum.branch_roll", torch.tensor(0.0))), int(state["log.steps"])
+    while step < end:
+        lr = bs.stage_lr(step, cfg)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        gen.manual_seed(((cfg.seed * 1_000_003 + step) * 1024 + 1023) % (2**63))  # the step's batch alone
+        loss = bs.stage_loss(model, windows.draw(cfg.branch.batch_size, gen, step))
+        if not torch.isfinite(loss):
+            raise ValueError(f"the branch stage's loss at step {step + 1} is not finite ({float(loss):.4g}); stopped "
+                             f"before its update, the checkpoints in {run_dir} are from earlier steps")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step, n_acc, acc = step + 1, n_acc + 1, acc + float(loss.detach())
+        if bar:
+            bar.update(1)
+        validating = step % cfg.val_every == 0 or step == cfg.total_steps
+        if step % cfg.log_every == 0 or validating:
+            record = {"train/branch_roll": acc / n_acc, "lr": lr, "seconds_per_step": (time.time() - t0) / n_acc}
+            if validating:
+                record.update(bs.validate(model, val))
+            logger.log(step, record)
+            acc, n_acc, t0 = 0.0, 0, time.time()
+        if step % cfg.ckpt_every == 0 or step == end:
+            save("latest", optimizer=opt, log=({"branch_roll": acc}, n_acc), at=step)
+            if step % cfg.ckpt_every == 0:
+                save(f"step_{step:07d}", optimizer=opt, log=({"branch_roll": acc}, n_acc), at=step)
+                rundir.prune_periodic(run_dir, cfg.keep_periodic, step)
+    latest = run_dir / "latest"
+    if step == cfg.total_steps and cfg.branch.readout_branches and not (latest / "probe-field.json").exists():
+        saved = WorldModel.load(latest)  # its checkpoint id names the readout's weights
+        readout = bs.fit_field_readout(saved, cfg, dataset, bs.BranchWindows(saved, cfg, windows.frames, plant))
+        readout.save(latest)
+        logger.log(step, {"branch/readout_r2_validation": readout.info.r2_validation,
+                          "branch/readout_r2_test": readout.info.r2_test})

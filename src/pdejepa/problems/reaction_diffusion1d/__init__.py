@@ -73,5 +73,8 @@ REACTION_DIFFUSION1D = Problem(
     # the Gym's RL agents act every 1-ms step; its notebook trains PPO for 1e6 steps (then 2e6 more)
     rl=RLEnv("pdejepa/ReactionDiffusion1D-v0", f"{__name__}.gym_env:ReactionDiffusion1DEnv", timesteps=1_000_000,
              env_step_hold=1),
+    # the cpu model on 67 tokens of 3 nodes (0.75 s a step here at horizon 6: the transport's 20
+    # tokens take 0.25 s), windows of 6 latent steps (0.12 s, past the points' horizon), 2,500 steps
+    train_presets={"rd-cpu": dict(base="cpu", steps=2_000, continuation_steps=500, horizon=6, warmup_steps=300)},
 )
 PROBLEM = REACTION_DIFFUSION1D  # what the registry (pdejepa.problem.PACKAGES) reads

@@ -105,6 +105,16 @@ TRANSPORT1D = Problem(
     # the cpu model on 20 tokens of 5 nodes (symlog inputs and latent stride 2, the problem's),
     # windows long enough for the 10-step boundary-to-x=0 delay (horizon 8 latent steps = 16
     # control steps), the transport paper corpus; 5,000 steps (~21 min on 2 cores)
-    train_presets={"transport-cpu": dict(base="cpu", steps=4_000, continuation_steps=1_000)},
+    train_presets={
+        "transport-cpu": dict(base="cpu", steps=4_000, continuation_steps=1_000),
+        # the same two stages on states /10 without the final LayerNorm (which hides a state's
+        # amplitude), then the branch stage over 10 latent steps: half the branches open loop,
+        # noise up to 0.4 of the box, a quarter at first plans, the field readout fitted on them
+        "transport-branch-cpu": dict(
+            base="cpu", steps=4_000, continuation_steps=1_000,
+            model=dict(final_norm=False, field_transform="linear", field_scale=10.0),
+            branch=dict(steps=16_000, horizon=10, batch_size=256, open_loop=0.5, sigma_min=0.025, sigma_max=0.4,
+                        early=0.25, pool=40_000, pool_steps=8_000, readout_branches=20_000)),
+    },
 )
 PROBLEM = TRANSPORT1D  # what the registry (pdejepa.problem.PACKAGES) reads
