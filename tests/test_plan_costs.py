@@ -45,6 +45,18 @@ def test_latent_term_is_the_papers_formula_with_a_step_subset():
         np.testing.assert_allclose(got, plain_latent_cost(z, goals, a, alpha, lam, steps or range(1, H + 1)))
 
 
+def test_cost_from_scores_the_state_terms_from_a_step_on_and_every_action():
+    """Objective(spec, state_from=K): the state terms score steps K..H (the formula with that step
+    subset), the action terms every step; K outside 1..H is refused before planning."""
+    z, goal, a = rng.normal(size=(B, N, H, D)), rng.normal(size=(H, D)), rng.uniform(0, 4, (B, N, H))
+    got = Objective("latent:2 + action:0.5", state_from=3).bind(Goal(latents=torch.tensor(goal)), Readouts(), 2, NS2D)(
+        torch.tensor(z), torch.tensor(a)).numpy()
+    np.testing.assert_allclose(got, plain_latent_cost(z, np.broadcast_to(goal, (B, H, D)), a, 2.0, 0.5, (3, 4, 5)))
+    assert OperatingPoint("latent:1", cost_from=4).objective.state_from == 4
+    with pytest.raises(ValueError, match="cost-from 6"):
+        Objective("latent:1", state_from=6).check_horizon(H)
+
+
 def test_fixed_latent_goal_broadcasts_over_the_horizon():
     z, a = rng.normal(size=(B, N, H, D)), rng.uniform(0, 4, (B, N, H))
     star = rng.normal(size=D)

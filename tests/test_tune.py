@@ -45,7 +45,8 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
-                                             "noise_beta": 0.0, "refine_steps": 0}
+                                             "noise_beta": 0.0, "refine_steps": 0, "horizon": 5, "cost_from": 1,
+                                             "first_iterations": 3}
     assert record["registered"]["value"] == record["trials"][0]["value"] and record["trials"][0]["registered"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
     assert record["best"]["value"] == max(t["value"] for t in complete)

@@ -32,7 +32,7 @@ def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
-                "elites", "refine_steps")
+                "elites", "refine_steps", "cost_from")
 
 
 def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:
@@ -122,6 +122,9 @@ def add_parser(sub) -> None:
     cost.add_argument("--first-iterations", type=int, default=None, metavar="R0",
                       help="MPPI refinement iterations at each episode's first plan, the one with no warm start "
                       "(default: the point's, else R)")
+    cost.add_argument("--cost-from", type=int, default=None, metavar="K",
+                      help="the cost's state terms score the rollout steps from K on (default: the point's, else 1; "
+                      "the action terms score every step)")
     cost.add_argument("--solver", choices=sorted(SOLVERS), default="mppi",
                       help="the sampler the point's settings start from: mppi (default: the paper's), or icem (an "
                       "eighth of the candidates, coloured noise, carried elites and 3 gradient steps: docs/planning.md); "

@@ -34,12 +34,30 @@ FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/resul
 MAX_TRIALS = 10_000
 
 
-def suggest(trial, point: OperatingPoint, problem: Problem) -> OperatingPoint:
+MAX_FIRST_ITERATIONS = 12
+
+
+def horizons(point: OperatingPoint, readouts) -> tuple[int, int]:
+    """The horizons a tune searches: fixed at a per-step readout's (it reads exactly its H),
+    else half to twice the point's."""
+    from pdejepa.plan.mppi import MPPIConfig
+
+    h = point.horizon or MPPIConfig.horizon
+    fitted = {getattr(r, "steps", None) for r in [readouts.field, *readouts.probes.values()] if r is not None}
+    fitted.discard(None)
+    return (h, h) if fitted else (max(2, (h + 1) // 2), 2 * h)
+
+
+def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple[int, int]) -> OperatingPoint:
     """``point`` with the trial's planner settings: temperature and sigma (log-scaled around the
-    point's and the action box), candidates, coloured noise, carried elites, gradient steps."""
+    point's and the action box), candidates, coloured noise, carried elites, gradient steps, the
+    horizon (within ``horizon_range``), the state terms' first scored step, and the first plan's
+    iterations."""
     width = problem.action_high - problem.action_low
     samples = trial.suggest_int("samples", 16, 512, log=True)
     elite_fraction = trial.suggest_float("elite_fraction", 0.0, 0.25)
+    horizon = trial.suggest_int("horizon", *horizon_range)
+    cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
     return adjust_point(
         point,
         temperature=trial.suggest_float("temperature", point.temperature / 10, point.temperature * 10, log=True),
@@ -48,6 +66,9 @@ def suggest(trial, point: OperatingPoint, problem: Problem) -> OperatingPoint:
         noise_beta=trial.suggest_float("noise_beta", 0.0, 3.0),
         elites=int(round(elite_fraction * samples)),
         refine_steps=trial.suggest_int("refine_steps", 0, 5),
+        horizon=horizon,
+        cost_from=cost_from,
+        first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
     )
 
 
@@ -57,10 +78,13 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     from pdejepa.plan.mppi import MPPIConfig
 
     width = problem.action_high - problem.action_low
+    iterations = point.first_iterations or point.iterations or MPPIConfig.iterations
     return {"samples": min(512, max(16, point.samples or MPPIConfig.n_samples)), "elite_fraction": 0.0,
+            "horizon": point.horizon or MPPIConfig.horizon, "cost_from": point.cost_from or 1,
             "temperature": point.temperature,
             "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
-            "noise_beta": point.noise_beta or 0.0, "refine_steps": point.refine_steps or 0}
+            "noise_beta": point.noise_beta or 0.0, "refine_steps": point.refine_steps or 0,
+            "first_iterations": min(MAX_FIRST_ITERATIONS, iterations)}
 
 
 def metric_direction(metric: str) -> str:
@@ -121,7 +145,8 @@ def run_tune(args) -> int:
     target = problem.make_plant().target(args.target or problem.targets[0])
     first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
-    model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
+    controller = build(first)  # refuses a bad checkpoint or missing readouts before the study exists
+    model, horizon_range = controller.model, horizons(base, controller.readouts)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
@@ -140,7 +165,7 @@ def run_tune(args) -> int:
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
-        point = suggest(trial, base, problem)
+        point = suggest(trial, base, problem, horizon_range)
         values, ms = [], None
         for i, chunk in enumerate(chunks):
             ev = dataclasses.replace(first, seeds=tuple(int(s) for s in chunk), point=point)
@@ -165,7 +190,7 @@ def run_tune(args) -> int:
     if not complete:
         raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
     best = study.best_trial
-    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem)
+    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem, horizon_range)
     baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),

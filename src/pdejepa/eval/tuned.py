@@ -17,7 +17,8 @@ from pdejepa.plan.costs import OperatingPoint
 
 TUNED_DIR = "tuned"
 SOLVER_FIELDS = ("temperature", "sigma", "horizon", "samples", "iterations", "first_iterations", "noise_beta",
-                 "sigma_decay", "elites", "refine_steps")  # what a tune may set; cost and goal stay the point's
+                 "sigma_decay", "elites", "refine_steps", "cost_from")  # what a tune may set; the cost's terms,
+# weights and goal stay the point's
 
 
 def tuned_path(checkpoint: Path, controller: str) -> Path:

@@ -117,6 +117,11 @@ class Term:
     def applies_to(self, problem: Problem) -> bool:
         return self.problems is None or problem.name in self.problems
 
+    @property
+    def reads_state(self) -> bool:
+        """Whether the term reads the predicted states (not the actions alone)."""
+        return self.goal is not None or self.readout is not None
+
     def per_step(self, s: Scored) -> torch.Tensor:
         raise NotImplementedError
 
@@ -281,6 +286,9 @@ class Objective:
     """A parsed cost string; :meth:`bind` makes the planner's cost for one control step."""
 
     spec: str
+    # the state terms (those reading predictions) score rollout steps from this one on: the
+    # steps before are set by the current state more than by the plan (a delay, a slow mode)
+    state_from: int = 1
 
     @property
     def terms(self) -> tuple[WeightedTerm, ...]:
@@ -311,6 +319,8 @@ class Objective:
         for wt in self.terms:
             if wt.steps is not None:
                 step_mask(wt.steps, horizon, torch.zeros(()))
+        if not 1 <= self.state_from <= horizon:
+            raise ValueError(f"the cost's first scored step (--cost-from {self.state_from}) must lie in 1..{horizon}")
 
     def bind(self, goal: Goal, readouts: Readouts, stride: int,
              problem: Problem) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
@@ -318,6 +328,7 @@ class Objective:
         rollout step being ``stride`` native steps (the action terms centre on its a_ref)."""
         terms = [(wt, wt.term) for wt in self.terms]
         decode = any(term.decodes for _, term in terms)
+        late = {id(term) for _, term in terms if self.state_from > 1 and term.reads_state}
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             s = Scored(predictions, actions, goal, readouts, stride, decode, problem)
@@ -326,6 +337,9 @@ class Objective:
                 per_step = term.per_step(s)
                 if wt.steps is not None:
                     per_step = per_step * step_mask(wt.steps, per_step.shape[-1], per_step)
+                if id(term) in late:
+                    per_step = per_step * step_mask(tuple(range(self.state_from, per_step.shape[-1] + 1)),
+                                                    per_step.shape[-1], per_step)
                 value = wt.weight * per_step.sum(dim=-1)
                 total = value if total is None else total + value.to(total.dtype)
             return total
@@ -334,7 +348,8 @@ class Objective:
 
     def describe(self) -> list[dict]:
         """The terms as JSON records (results.json names every weight)."""
-        return [dataclasses.asdict(wt) for wt in self.terms]
+        return [{**dataclasses.asdict(wt), **({"from_step": self.state_from} if self.state_from > 1
+                                              and wt.term.reads_state else {})} for wt in self.terms]
 
 
 @dataclass(frozen=True)
@@ -362,6 +377,7 @@ class OperatingPoint:
     sigma_decay: float | None = None
     elites: int | None = None
     refine_steps: int | None = None
+    cost_from: int | None = None  # the state terms' first scored rollout step (Objective.state_from)
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -370,6 +386,9 @@ class OperatingPoint:
             raise ValueError(f"the MPPI temperature must be a finite number > 0, got {self.temperature}")
         if self.sigma is not None and not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
+        if self.cost_from is not None and not 1 <= self.cost_from <= MAX_STEPS_WINDOW:
+            raise ValueError(f"the cost's first scored step (--cost-from) must be in 1..{MAX_STEPS_WINDOW}, "
+                             f"got {self.cost_from}")
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"the MPPI horizon must be >= 1, got {self.horizon}")
         if self.samples is not None and not 1 <= self.samples <= MAX_SAMPLES:
@@ -397,7 +416,7 @@ class OperatingPoint:
 
     @property
     def objective(self) -> Objective:
-        return Objective(self.cost)
+        return Objective(self.cost, self.cost_from or 1)
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
         """``mppi`` with this point's temperature (and its other solver settings, where it has them)."""

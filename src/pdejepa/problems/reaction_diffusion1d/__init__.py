@@ -70,8 +70,8 @@ REACTION_DIFFUSION1D = Problem(
     # 256 candidates x 200 native steps x 201 nodes in float64 are 82 MB an episode
     true_model_point=TRUE_MODEL_POINT, true_model_horizon=TRUE_MODEL_HORIZON, true_model_chunk=4,
     optimal=OptimalSpec(iterations=300, lr=0.5, keep_best=True),
-    # the Gym's RL agents act every 1-ms step; its notebook trains PPO for 1e6 steps (then 2e6 more)
-    rl=RLEnv("pdejepa/ReactionDiffusion1D-v0", f"{__name__}.gym_env:ReactionDiffusion1DEnv", timesteps=1_000_000,
+    # the Gym's RL agents act every 1-ms step; its reactionDiffusion1Dppo.py and ...sac.py train 1e5 steps
+    rl=RLEnv("pdejepa/ReactionDiffusion1D-v0", f"{__name__}.gym_env:ReactionDiffusion1DEnv", timesteps=100_000,
              env_step_hold=1),
     # the cpu model on 67 tokens of 3 nodes (0.75 s a step here at horizon 6: the transport's 20
     # tokens take 0.25 s), windows of 6 latent steps (0.12 s, past the points' horizon), 2,500 steps
