@@ -12,6 +12,7 @@ import pytest
 
 from pdejepa import metrics
 from pdejepa.cli import main
+from pdejepa.problem import PROBLEMS
 from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
 from pdejepa.problems.ns2d.solver import rollout
 from pdejepa.problems.ns2d.targets import named_target
@@ -109,3 +110,27 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
     # for this planner with a zero cost; measured in fp32 (auto's choice but on AMX-BF16 CPUs)
     if rows[2]["precision"] == "fp32":
         assert (returns["stabilise-field"] > returns["constant-0"] + 100).all(), returns
+
+
+def test_reaction_diffusion_quickstart_with_the_committed_models(tmp_path):
+    """The reaction-diffusion table on two seeds: backstepping's row is the batched rollout's,
+    every row's reward is that of its recorded actions played again, and the JEPA rows, planned
+    with their tuned points, end far nearer zero than the zero action (which grows)."""
+    from pdejepa.problems.reaction_diffusion1d import backstepping as rb
+    from pdejepa.problems.reaction_diffusion1d import solver as rs
+
+    assert main(["quickstart", "--problem", "reaction_diffusion1d", "--seeds", "0-1", "--out", str(tmp_path / "qs")]) == 0
+    rows = json.loads((tmp_path / "qs" / "table.json").read_text())
+    names = [r.controller for r in PROBLEMS["reaction_diffusion1d"].quickstart.rows]
+    ref = rs.rollout(rs.gym_initial_states([0, 1]), rb.backstepping_policy())
+    assert rows[0]["reward"] == pytest.approx(ref.returns.mean(), rel=1e-12)
+    final = {}
+    for row, name in zip(rows, names, strict=True):
+        res = json.loads((tmp_path / "qs" / name / "results.json").read_text())
+        assert res["problem"] == "reaction_diffusion1d" and [e["seed"] for e in res["episodes"]] == [0, 1]
+        returns = resimulate(res).returns
+        np.testing.assert_allclose([e["native_reward"] for e in res["episodes"]], returns, rtol=1e-9)
+        assert row["reward"] == pytest.approx(returns.mean(), rel=1e-9)
+        final[name] = np.array([e["final_rd-l2"] for e in res["episodes"]])
+    for name in ("stabilise-latent", "stabilise-field"):
+        assert (final[name] < final["constant-0"] / 10).all(), final

@@ -56,7 +56,7 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     for n, title in enumerate(["Training curves", "Clean linear-reference table", "cost-scale frontier",
                                "Native-reward comparison", "Aperiodic targets", "Fixed-KE regulation",
                                "corruption diagnostic", "sampler against `--solver icem`", "The transport PDE",
-                               "Side by side"], start=1):
+                               "The reaction-diffusion PDE", "Side by side"], start=1):
         assert f"## {n}. " in text and title in text, title
     for fig in ("training", "masks", "frontier", "audit_A", "aperiodic_tracking", "reconstruction_A",
                 "regulation", "corruption"):
@@ -70,7 +70,8 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
         assert head in text, head
     assert "machine:" in text and "torch 2." in text and "checkpoint:" in text and "## Runs" in text
     rows = list(csv.DictReader((out / "paper_vs_ours.csv").open()))
-    assert {r["section"] for r in rows} == set(SECTIONS) - {"training", "transport", "planners"}  # not the paper's
+    assert {r["section"] for r in rows} == set(SECTIONS) - {"training", "transport", "planners",
+                                                             "reaction_diffusion"}  # not the paper's
     for r in rows:  # ours − paper is what it says
         if r["ours"]:
             assert float(r["ours_minus_paper"]) == pytest.approx(float(r["ours"]) - float(r["paper"]))

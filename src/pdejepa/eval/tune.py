@@ -24,10 +24,11 @@ from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.eval.tuned import TUNED_DIR, write_tuned
+from pdejepa.eval.tuned import TUNED_DIR, readout_horizon, write_tuned
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
+from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 
 FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
@@ -40,8 +41,6 @@ MAX_FIRST_ITERATIONS = 12
 def horizons(point: OperatingPoint, readouts) -> tuple[int, int]:
     """The horizons a tune searches: fixed at a per-step readout's (it reads exactly its H),
     else half to twice the point's."""
-    from pdejepa.plan.mppi import MPPIConfig
-
     h = point.horizon or MPPIConfig.horizon
     fitted = {getattr(r, "steps", None) for r in [readouts.field, *readouts.probes.values()] if r is not None}
     fitted.discard(None)
@@ -75,8 +74,6 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple
 def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     """The registered point's settings as a trial's parameters (the study's first trial, so that
     every tune reports its baseline on the same seeds), clipped into the search space."""
-    from pdejepa.plan.mppi import MPPIConfig
-
     width = problem.action_high - problem.action_low
     iterations = point.first_iterations or point.iterations or MPPIConfig.iterations
     return {"samples": min(512, max(16, point.samples or MPPIConfig.n_samples)), "elite_fraction": 0.0,
@@ -142,6 +139,8 @@ def run_tune(args) -> int:
                          f"{', '.join(points)}")
     direction = metric_direction(args.metric)
     base = points[args.controller]
+    fitted = readout_horizon(resolve_checkpoint(args.checkpoint), base)  # per-step readouts read that H only
+    base = base if fitted in (None, base.horizon or MPPIConfig.horizon) else adjust_point(base, horizon=fitted)
     target = problem.make_plant().target(args.target or problem.targets[0])
     first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from pdejepa import files
 from pdejepa.plan.costs import OperatingPoint
+from pdejepa.plan.mppi import MPPIConfig
 
 TUNED_DIR = "tuned"
 SOLVER_FIELDS = ("temperature", "sigma", "horizon", "samples", "iterations", "first_iterations", "noise_beta",
@@ -63,17 +64,38 @@ def checkpoint_id(checkpoint: str | Path) -> str:
     return read_meta(Path(checkpoint))["model_sha256"]
 
 
+def readout_horizon(checkpoint: Path, point: OperatingPoint) -> int | None:
+    """The horizon the checkpoint's per-step readouts of ``point``'s cost were fitted for (their
+    JSON records: one ridge per step), None when none of them is per step (or none is there)."""
+    from pdejepa.plan.probe import probe_path
+
+    steps = set()
+    for name in point.objective.needs("readout"):
+        meta = probe_path(checkpoint, name).with_suffix(".json")
+        try:
+            record = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            continue  # (a missing or broken readout is the loader's to name)
+        if isinstance(record, dict) and record.get("per_step") and isinstance(record.get("ridge"), list):
+            steps.add(len(record["ridge"]))
+    return steps.pop() if len(steps) == 1 else None
+
+
 def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path | None, solver,
                   flags: dict, untuned: bool = False) -> tuple[OperatingPoint, dict[str, str]]:
     """The point a latent controller plans, and where each solver setting came from: the
-    registered point, its tuned settings for ``checkpoint`` (unless ``untuned``), the solver
+    registered point (its horizon that of the checkpoint's per-step readouts, which read that
+    many steps only), its tuned settings for ``checkpoint`` (unless ``untuned``), the solver
     preset ``solver`` (a point -> point map) on top, then the command line's ``flags``."""
     source = dict.fromkeys(SOLVER_FIELDS, "registered")
-    if checkpoint is not None and not untuned:
+    if checkpoint is not None:
         from pdejepa.model.world_model import resolve_checkpoint
 
         ckpt = resolve_checkpoint(checkpoint)
-        if tuned_path(ckpt, controller).is_file():  # (a missing checkpoint is the model loader's to name)
+        fitted = readout_horizon(ckpt, point) if ckpt.is_dir() else None
+        if fitted is not None and fitted != (point.horizon or MPPIConfig.horizon):
+            point, source["horizon"] = dataclasses.replace(point, horizon=fitted), "readout"
+        if not untuned and tuned_path(ckpt, controller).is_file():  # (a missing checkpoint is the loader's to name)
             point = load_tuned(ckpt, controller, checkpoint_id(ckpt), point)
             source = dict.fromkeys(SOLVER_FIELDS, "tuned")
     preset = solver(point)

@@ -127,7 +127,7 @@ def machine() -> str:
 
 
 def side_by_side(rows: list[Row]) -> Section:
-    sec = Section("side-by-side", "10. Side by side: every number the paper reports")
+    sec = Section("side-by-side", "11. Side by side: every number the paper reports")
     body = []
     for r in rows:
         verdict = {True: "yes", False: "no", None: "—"}[r.at_least_as_good]

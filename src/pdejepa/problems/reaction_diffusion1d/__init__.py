@@ -8,7 +8,7 @@ in [-20, 20], as the Gym's backstepping example applies it; the gymnasium env ex
 normalised a = U / 20 by default, as its RL examples do.
 """
 
-from pdejepa.problem import OptimalSpec, Problem, RLEnv, lazy
+from pdejepa.problem import OptimalSpec, Problem, Quickstart, QuickstartRow, RLEnv, lazy
 from pdejepa.problems.reaction_diffusion1d.points import (
     POINTS,
     TRUE_MODEL_HORIZON,
@@ -40,6 +40,22 @@ CORPUS = {
 }
 
 
+# The Gym's task (stabilise u -> 0 from u0 = c) on 50 seeded episodes with the committed models;
+# the Gym publishes no 50-episode table for this PDE (docs/reaction_diffusion1d.md).
+QUICKSTART = Quickstart(
+    seeds="0-49", target="zero", checkpoint="rd-cpu",
+    rows=(QuickstartRow("backstepping", "backstepping (full model)"),
+          QuickstartRow("constant-0", "zero action"),
+          QuickstartRow("stabilise-latent", "JEPA latent MPPI (zero goal)"),
+          QuickstartRow("stabilise-field", "JEPA decoded-profile MPPI"),
+          QuickstartRow("ppo", "PPO (stable-baselines3)", "rd-ppo"),
+          QuickstartRow("sac", "SAC (stable-baselines3)", "rd-sac")),
+    columns=(("native_reward", "reward", ".3f"), ("final_rd-l2", "final ||u||", ".4f")),
+    reference_name="Gym",
+    note="The Gym's example code gives backstepping 298.9-299.1 on seeds 0..2 (run in its own loop)",
+)
+
+
 REACTION_DIFFUSION1D = Problem(
     name="reaction_diffusion1d",
     summary="1D reaction-diffusion PDE u_t = u_xx + lambda(x) u, Dirichlet control at x = 1 "
@@ -66,6 +82,8 @@ REACTION_DIFFUSION1D = Problem(
     corpus=CORPUS,
     points=POINTS,
     baselines=("backstepping", "constant-0", "replay", "true-mppi", "optimal"),
+    quickstart=QUICKSTART,
+    reproduce=lazy(f"{__name__}.reproduce", "SECTIONS"),
     controllers=lazy(f"{__name__}.controllers", "CONTROLLERS"),
     # 256 candidates x 200 native steps x 201 nodes in float64 are 82 MB an episode
     true_model_point=TRUE_MODEL_POINT, true_model_horizon=TRUE_MODEL_HORIZON, true_model_chunk=4,
