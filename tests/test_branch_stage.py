@@ -146,6 +146,19 @@ def test_a_run_stopped_inside_the_stage_resumes_bit_for_bit(stage_run, tiny_tran
     assert records(out) == records(stage_run)
 
 
+def test_a_stage_added_to_a_finished_run_ends_as_a_run_that_had_it_from_the_start(stage_run, tiny_transport_corpus,
+                                                                                  tmp_path):
+    """Until the branch stage starts its settings may change on resume (the main stages do not
+    read them); once it has started, they may not."""
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--data", str(tiny_transport_corpus), "--out",
+                 str(out), "--no-progress", "--threads", "1"]) == 0  # no stage
+    train(tiny_transport_corpus, out)
+    assert (out / "latest" / "model.safetensors").read_bytes() == (stage_run / "latest" / "model.safetensors").read_bytes()
+    assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--data", str(tiny_transport_corpus), "--out",
+                 str(out), "--no-progress", "--set", *STAGE, "branch.steps=7"]) == 2
+
+
 @pytest.mark.parametrize("change, message", [("branch.sigma_min=0.5", "sigma_max"),
                                              ("branch.pool=0", "pool must be >= 1"),
                                              ("branch.early=2", "early must be <= 1")])

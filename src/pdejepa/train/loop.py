@@ -12,6 +12,7 @@ training before its update.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import time
@@ -190,6 +191,8 @@ def _check_resumable(ckpt: Path, meta: dict, cfg: TrainConfig, data_path: Path, 
         stored = TrainConfig.from_dict(meta.get("train_config"))
     except ValueError as e:
         raise ValueError(f"{ckpt / 'meta.json'}: train_config: {e}") from None
+    if meta.get("step", 0) <= cfg.main_steps:  # the branch stage has not started: its settings may change
+        stored = dataclasses.replace(stored, branch=cfg.branch)
     if stored != cfg:
         raise ValueError(f"{ckpt.parent} holds a run with another config; use a new --out directory "
                          f"(or delete {ckpt.parent})")
