@@ -45,7 +45,7 @@ from pdejepa.checkpoint import load_checkpoint, save_checkpoint
 from pdejepa.corruption import Corruption, Sensor
 from pdejepa.data.actions import latent_step_actions
 from pdejepa.data.dataset import TrajectoryDataset
-from pdejepa.eval.readout_study import readout_split, readout_targets
+from pdejepa.plan.probe_data import readout_split, readout_targets
 from pdejepa.model.predictor import ResidualPredictor
 from pdejepa.model.world_model import WorldModel, resolve_checkpoint
 from pdejepa.plan.probe import LinearProbe

@@ -46,7 +46,7 @@ import torch
 import pdejepa.eval.registry as registry
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.eval.latent import LatentMPPIController
-from pdejepa.eval.readout_study import readout_targets
+from pdejepa.plan.probe_data import readout_targets
 from pdejepa.plan.costs import Readouts
 from pdejepa.plan.mppi import solve
 from pdejepa.plan.probe import LinearProbe, r2_score
