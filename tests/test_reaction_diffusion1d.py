@@ -359,3 +359,16 @@ def test_the_throughput_benchmark_runs():
                          capture_output=True, text=True, timeout=600, check=True,
                          env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout.splitlines()
     assert "episodes/s" in out[0] and sum(ln.rstrip().endswith("x") for ln in out) == 5
+
+
+def test_the_steady_state_is_the_schemes_fixed_point_and_the_equilibrium_action_its_mean():
+    """u* = (I - M)^{-1} e is left unchanged by a control step under U = 1 (the substeps applied
+    by hand), zero at x = 0 and 1 at x = 1; equilibrium_action(m) holds the mean m."""
+    m, e = rd.substep_map()
+    u = rd.steady_state()
+    after = u.copy()
+    for _ in range(rd.DEFAULT_CONFIG.n_substeps):
+        after = m @ after + e
+    np.testing.assert_allclose(after, u, rtol=0, atol=1e-9 * np.abs(u).max())
+    assert u[0] == 0 and u[-1] == pytest.approx(1.0)
+    assert rd.equilibrium_action(1.0) * u.mean() == pytest.approx(1.0)

@@ -22,3 +22,8 @@ def affine_power(m: np.ndarray, e: np.ndarray, n: int) -> tuple[np.ndarray, np.n
         if n:
             pow_m, pow_e = pow_m @ pow_m, pow_m @ pow_e + pow_e
     return acc_m, acc_e
+
+
+def fixed_point(m: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The state x* = M x* + E that the map holds under a unit input: (I - M)^{-1} E."""
+    return np.linalg.solve(np.eye(m.shape[0]) - m, e)

@@ -15,6 +15,10 @@ POINTS: dict[str, dict] = {
     "stabilise-latent": {**_STABILISE, "cost": "latent:1 + effort:0.05", "temperature": 1.0},
     "stabilise-l2": {**_STABILISE, "cost": "rd-l2:0.1 + effort:1", "setpoint": 0.0},
     "stabilise-field": {**_STABILISE, "cost": "field:20 + effort:1"},
+    # the spatial mean held at 1 (an unstable equilibrium: U* = equilibrium_action(1.0) = -0.192,
+    # ||u*|| = 18.7), the transport's regulation point on this PDE's mean
+    "mean-regulate": {"cost": "rd-mean:1 + smooth:0.01", "temperature": 1.0, "fixed": True, "setpoint": 1.0,
+                      "sigma": 1.0, "horizon": H, "samples": 256},
     "track-latent": {**_TRACK, "cost": "latent:1 + effort:0.05"},
     "track-field": {**_TRACK, "cost": "field:1 + effort:0.05"},
 }

@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from pdejepa.problems.affine import affine_power
+from pdejepa.problems.affine import affine_power, fixed_point
 from pdejepa.problems.env_action import check_real
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.problems.transport1d.solver import Episodes
@@ -220,6 +220,18 @@ def modal_map(cfg: ReactionDiffusionConfig = DEFAULT_CONFIG) -> ModalMap:
     for x in out:
         x.setflags(write=False)
     return ModalMap(*out)
+
+
+def steady_state(cfg: ReactionDiffusionConfig = DEFAULT_CONFIG) -> np.ndarray:
+    """The state held by a unit boundary value, u* = (I - M)^{-1} e (nx,): the scheme's discrete
+    u'' + lambda u = 0 with u(0) = 0, u(1) = 1; u*(U) = U u*. Open loop it is unstable (the
+    0.85 s^-1 mode grows about it): holding it takes feedback."""
+    return fixed_point(*substep_map(cfg))
+
+
+def equilibrium_action(mean: float, cfg: ReactionDiffusionConfig = DEFAULT_CONFIG) -> float:
+    """The boundary value U whose equilibrium has spatial mean ``mean`` (the nodes' mean)."""
+    return float(mean / steady_state(cfg).mean())
 
 
 def open_loop_rates(cfg: ReactionDiffusionConfig = DEFAULT_CONFIG) -> np.ndarray:

@@ -60,7 +60,7 @@ from typing import Callable, Iterable, NamedTuple
 import numpy as np
 import torch
 
-from pdejepa.problems.affine import affine_power
+from pdejepa.problems.affine import affine_power, fixed_point
 from pdejepa.problems.env_action import check_real
 
 Array = np.ndarray | torch.Tensor
@@ -260,8 +260,7 @@ def steady_state(cfg: TransportConfig = DEFAULT_CONFIG) -> np.ndarray:
     """The state held by a unit boundary value, u* = (I - M)^{-1} e (nx,): the scheme's
     equilibrium, u*(U) = U u*, the discrete u_ss(x) = U [1 + int_x^1 beta / (1 - int_0^1 beta)].
     Open loop it is unstable; holding it takes feedback."""
-    m, e = substep_map(cfg)
-    return np.linalg.solve(np.eye(len(e)) - m, e)
+    return fixed_point(*substep_map(cfg))
 
 
 def equilibrium_action(mean: float, cfg: TransportConfig = DEFAULT_CONFIG) -> float:
