@@ -48,8 +48,9 @@ def horizons(point: OperatingPoint, readouts) -> tuple[int, int]:
 
 
 def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple[int, int]) -> OperatingPoint:
-    """``point`` with the trial's planner settings: temperature and sigma (log-scaled around the
-    point's and the action box), candidates, coloured noise, carried elites, gradient steps, the
+    """``point`` with the trial's planner settings: temperature (log-scaled, two decades either
+    side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
+    it is the problem's) and sigma (log-scaled over the action box), candidates, coloured noise, carried elites, gradient steps, the
     horizon (within ``horizon_range``), the state terms' first scored step, and the first plan's
     iterations."""
     width = problem.action_high - problem.action_low
@@ -59,7 +60,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
     return adjust_point(
         point,
-        temperature=trial.suggest_float("temperature", point.temperature / 10, point.temperature * 10, log=True),
+        temperature=trial.suggest_float("temperature", point.temperature / 100, point.temperature * 100, log=True),
         sigma=trial.suggest_float("sigma", 0.02 * width, 0.4 * width, log=True),
         samples=samples,
         noise_beta=trial.suggest_float("noise_beta", 0.0, 3.0),
