@@ -106,10 +106,10 @@ def test_transport_quickstart_with_the_committed_models(tmp_path):
         returns[name] = resimulate(res).returns
         np.testing.assert_allclose([e["native_reward"] for e in res["episodes"]], returns[name], rtol=1e-9)
         assert row["reward"] == pytest.approx(returns[name].mean(), rel=1e-9)
-    # per episode -16.9, -2.0 against the zero action's -255.4, -204.4 here, and -252.7, -209.7
-    # for this planner with a zero cost; measured in fp32 (auto's choice but on AMX-BF16 CPUs)
+    # per episode 205.7, 215.8 against the zero action's -255.4, -204.4 here (backstepping 247.9 on
+    # 0..49); measured in fp32 (auto's choice but on AMX-BF16 CPUs)
     if rows[2]["precision"] == "fp32":
-        assert (returns["stabilise-field"] > returns["constant-0"] + 100).all(), returns
+        assert (returns["stabilise-field"] > returns["constant-0"] + 300).all(), returns
 
 
 def test_reaction_diffusion_quickstart_with_the_committed_models(tmp_path):

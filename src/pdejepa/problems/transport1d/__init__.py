@@ -59,7 +59,7 @@ CORPUS = {
 # The Gym's task (stabilise u -> 0 from u0 = c) on 50 seeded episodes, beside the Gym notebook's
 # 50-episode rewards (its HyperbolicPDEExample; its PPO and SAC are its own runs).
 QUICKSTART = Quickstart(
-    seeds="0-49", target="zero", checkpoint="transport-cpu",
+    seeds="0-49", target="zero", checkpoint="transport-branch-cpu",
     rows=(QuickstartRow("backstepping", "backstepping (full model)", reference=(243.06,)),
           QuickstartRow("constant-0", "zero action"),
           QuickstartRow("stabilise-field", "JEPA decoded-profile MPPI"),
