@@ -42,18 +42,19 @@ CORPUS = {
 
 # The Gym's task (stabilise u -> 0 from u0 = c) on 50 seeded episodes with the committed models,
 # beside the Gym notebook's 50-episode rewards (its ParabolicPDEExample: one unseeded draw; its
-# PPO and SAC are its own policies, trained longer than the scripts' 1e5 steps ours take).
+# PPO and SAC are its own policies; ours train its scripts' 1e5 steps).
 QUICKSTART = Quickstart(
     seeds="0-49", target="zero", checkpoint="rd-cpu",
     rows=(QuickstartRow("backstepping", "backstepping (full model)", reference=(298.98,)),
           QuickstartRow("constant-0", "zero action"),
           QuickstartRow("stabilise-latent", "JEPA latent MPPI (zero goal)"),
           QuickstartRow("stabilise-field", "JEPA decoded-profile MPPI"),
-          QuickstartRow("ppo", "PPO (stable-baselines3, 1e5 steps)", "rd-ppo", reference=(293.19,)),
-          QuickstartRow("sac", "SAC (stable-baselines3, 1e5 steps)", "rd-sac", reference=(233.11,))),
+          QuickstartRow("ppo", "PPO (stable-baselines3)", "rd-ppo", reference=(293.19,)),
+          QuickstartRow("sac", "SAC (stable-baselines3)", "rd-sac", reference=(233.11,))),
     columns=(("native_reward", "reward", ".3f"), ("final_rd-l2", "final ||u||", ".4f")),
     reference_name="Gym notebook",
-    note="Gym notebook: PDE Control Gym's ParabolicPDEExample (50 unseeded episodes; its PPO and SAC are its own runs)",
+    note="Gym notebook: PDE Control Gym's ParabolicPDEExample (50 unseeded episodes; its PPO and SAC are its "
+         "own runs; ours train its scripts' 1e5 steps)",
 )
 
 

@@ -2,8 +2,9 @@
 
 The Gym's stabilisation u -> 0 through the encoded zero state, the L2-norm probe or the decoded
 profile, with the reward's control cost (the sum of |U|: ``effort``), and tracking of a moving
-profile (``track:K``): the transport PDE's points on this PDE's observables. Their weights are
-the transport's, not tuned here (``field:20`` is ``rd-l2:0.1`` on exact states: sum u^2 / 201).
+profile (``track:K``): the transport PDE's costs on this PDE's observables (``field:20`` is
+``rd-l2:0.1`` on exact states: sum u^2 / 201). The planner settings below are a start: those the
+results use are ``pdejepa tune``'s, beside the committed model (checkpoints/rd-cpu/tuned).
 Horizons count the world model's latent steps (one held action, 20 ms, each): 5 is 0.1 s, about
 four time constants of the slowest decaying mode (22 ms, docs/reaction_diffusion1d.md).
 """
