@@ -8,7 +8,7 @@ on matched seeds (:mod:`pdejepa.stats`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,15 @@ class Settings:
     @property
     def mppi(self) -> MPPIConfig:
         return MPPIConfig(n_samples=64 if self.quick else MPPIConfig.n_samples)
+
+    def sized(self, point):
+        """``point`` at this scale: with ``quick``, the quick candidates and the same share of them
+        carried as elites (a tuned point may carry more elites than the quick run has candidates)."""
+        if not self.quick:
+            return point
+        n = self.mppi.n_samples
+        elites = point.elites and min(n, round(point.elites * n / (point.samples or MPPIConfig.n_samples)))
+        return replace(point, samples=n, elites=elites)
 
 
 @dataclass

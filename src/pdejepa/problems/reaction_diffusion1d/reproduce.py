@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import SOLVERS, adjust_point, operating_points
+from pdejepa.plan.costs import SOLVERS, operating_points
 from pdejepa.problems.reaction_diffusion1d import QUICKSTART, REACTION_DIFFUSION1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
@@ -33,8 +33,8 @@ def plan_reaction_diffusion(s: Settings) -> list:
             point = exact_point(problem.name)
         elif point is not None:  # its tuned settings, the quickstart's sampler
             point, _ = planned_point(point, c, COMMITTED / ckpt, SOLVERS[QUICKSTART.solver], {})
-        if point is not None and s.quick:
-            point = adjust_point(point, samples=s.mppi.n_samples)
+        if point is not None:
+            point = s.sized(point)
         out.append((f"reaction_diffusion/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
             checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))

@@ -39,14 +39,13 @@ def plan_transport(s: Settings) -> list:
         ckpt = {"ppo": "transport-ppo", "sac": "transport-sac"}.get(c, "transport-cpu" if point else None)
         if c == "true-mppi":
             point = exact_point(problem.name)
-        if point is not None and s.quick:
-            point = adjust_point(point, samples=s.mppi.n_samples)
+        if point is not None:
+            point = s.sized(point)
         out.append((f"transport/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
             checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
     ckpt, settings = REFIT
-    point = adjust_point(operating_points(problem)["stabilise-field"], **settings,
-                         samples=s.mppi.n_samples if s.quick else None)
+    point = s.sized(adjust_point(operating_points(problem)["stabilise-field"], **settings))
     out.append(("transport/stabilise-field-refit", Evaluation(
         controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=point,
         checkpoint=str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
