@@ -371,4 +371,8 @@ def test_the_steady_state_is_the_schemes_fixed_point_and_the_equilibrium_action_
         after = m @ after + e
     np.testing.assert_allclose(after, u, rtol=0, atol=1e-9 * np.abs(u).max())
     assert u[0] == 0 and u[-1] == pytest.approx(1.0)
-    assert rd.equilibrium_action(1.0) * u.mean() == pytest.approx(1.0)
+    U = rd.equilibrium_action(1.0)
+    held = U * u
+    for _ in range(rd.DEFAULT_CONFIG.n_substeps):  # the profile U u* held by U through a control step
+        held = m @ held + e * U
+    assert held.mean() == pytest.approx(1.0, rel=1e-9) and U == pytest.approx(-0.1922, abs=1e-4)

@@ -38,13 +38,11 @@ MAX_TRIALS = 10_000
 MAX_FIRST_ITERATIONS = 12
 
 
-def horizons(point: OperatingPoint, readouts) -> tuple[int, int]:
-    """The horizons a tune searches: fixed at a per-step readout's (it reads exactly its H),
-    else half to twice the point's."""
+def horizons(point: OperatingPoint, fitted: int | None) -> tuple[int, int]:
+    """The horizons a tune searches: fixed at the per-step readouts' ``fitted`` horizon (they read
+    exactly that many steps; :func:`readout_horizon`), else half to twice the point's."""
     h = point.horizon or MPPIConfig.horizon
-    fitted = {getattr(r, "steps", None) for r in [readouts.field, *readouts.probes.values()] if r is not None}
-    fitted.discard(None)
-    return (h, h) if fitted else (max(2, (h + 1) // 2), 2 * h)
+    return (h, h) if fitted is not None else (max(2, (h + 1) // 2), 2 * h)
 
 
 def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple[int, int]) -> OperatingPoint:
@@ -145,8 +143,8 @@ def run_tune(args) -> int:
     target = problem.make_plant().target(args.target or problem.targets[0])
     first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
-    controller = build(first)  # refuses a bad checkpoint or missing readouts before the study exists
-    model, horizon_range = controller.model, horizons(base, controller.readouts)
+    model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
+    horizon_range = horizons(base, fitted)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"

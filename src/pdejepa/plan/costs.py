@@ -328,7 +328,6 @@ class Objective:
         rollout step being ``stride`` native steps (the action terms centre on its a_ref)."""
         terms = [(wt, wt.term) for wt in self.terms]
         decode = any(term.decodes for _, term in terms)
-        late = {id(term) for _, term in terms if self.state_from > 1 and term.reads_state}
 
         def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
             s = Scored(predictions, actions, goal, readouts, stride, decode, problem)
@@ -337,7 +336,7 @@ class Objective:
                 per_step = term.per_step(s)
                 if wt.steps is not None:
                     per_step = per_step * step_mask(wt.steps, per_step.shape[-1], per_step)
-                if id(term) in late:
+                if self.state_from > 1 and term.reads_state:
                     per_step = per_step * step_mask(tuple(range(self.state_from, per_step.shape[-1] + 1)),
                                                     per_step.shape[-1], per_step)
                 value = wt.weight * per_step.sum(dim=-1)
