@@ -36,12 +36,18 @@ class Settings:
     def mppi(self) -> MPPIConfig:
         return MPPIConfig(n_samples=64 if self.quick else MPPIConfig.n_samples)
 
-    def sized(self, point):
-        """``point`` at this scale: with ``quick``, the quick candidates and the same share of them
-        carried as elites (a tuned point may carry more elites than the quick run has candidates)."""
+    @property
+    def true_mppi(self) -> MPPIConfig:
+        """True-model MPPI's solver: with ``quick``, 16 candidates (each is a simulation)."""
+        return MPPIConfig(n_samples=16) if self.quick else self.mppi
+
+    def sized(self, point, true_model: bool = False):
+        """``point`` at this scale: with ``quick``, the quick candidates (``true_model``: true-model
+        MPPI's) and the same share of them carried as elites (a tuned point may carry more elites
+        than the quick run has candidates)."""
         if not self.quick:
             return point
-        n = self.mppi.n_samples
+        n = (self.true_mppi if true_model else self.mppi).n_samples
         elites = point.elites and min(n, round(point.elites * n / (point.samples or MPPIConfig.n_samples)))
         return replace(point, samples=n, elites=elites)
 

@@ -11,7 +11,6 @@ import numpy as np
 from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation
 from pdejepa.plan.costs import adjust_point, fast_sampler, operating_points
-from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problems.ns2d import NS2D, figures, paper
 from pdejepa.reproduce.report import Row, Section, Settings, fmt, mean, paired_line, table, values
 
@@ -39,8 +38,7 @@ def evaluation(s: Settings, controller: str, seeds: tuple[int, ...], target: str
     kw.setdefault("point", OPERATING_POINTS.get(controller))
     kw.setdefault("checkpoint", s.checkpoint if kw["point"] is not None else None)
     optimal = 3 if s.quick else None
-    true_mppi = controller == "true-mppi"
-    mppi = MPPIConfig(n_samples=16) if (true_mppi and s.quick) else s.mppi
+    mppi = s.true_mppi if controller == "true-mppi" else s.mppi
     return Evaluation(controller=controller, target=make_target(target), seeds=seeds, mppi=mppi,
                       precision=s.precision, optimal_iterations=optimal, **kw)
 

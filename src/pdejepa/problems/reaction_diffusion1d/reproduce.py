@@ -30,11 +30,9 @@ def plan_reaction_diffusion(s: Settings) -> list:
         point = operating_points(problem).get(c)
         ckpt = POLICIES.get(c, model if point else None)
         if c == "true-mppi":
-            point = exact_point(problem.name)
+            point = s.sized(exact_point(problem.name), true_model=True)
         elif point is not None:  # its tuned settings, the quickstart's sampler
-            point, _ = planned_point(point, c, COMMITTED / ckpt, SOLVERS[QUICKSTART.solver], {})
-        if point is not None:
-            point = s.sized(point)
+            point = s.sized(planned_point(point, c, COMMITTED / ckpt, SOLVERS[QUICKSTART.solver], {})[0])
         out.append((f"reaction_diffusion/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
             checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))

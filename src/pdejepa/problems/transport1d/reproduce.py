@@ -38,8 +38,8 @@ def plan_transport(s: Settings) -> list:
         point = operating_points(problem).get(c)
         ckpt = {"ppo": "transport-ppo", "sac": "transport-sac"}.get(c, "transport-cpu" if point else None)
         if c == "true-mppi":
-            point = exact_point(problem.name)
-        if point is not None:
+            point = s.sized(exact_point(problem.name), true_model=True)
+        elif point is not None:
             point = s.sized(point)
         out.append((f"transport/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
