@@ -60,6 +60,7 @@ import torch
 
 from pdejepa.problems.affine import affine_power, fixed_point
 from pdejepa.problems.env_action import check_real
+from pdejepa.problems.gym1d_config import Gym1DConfig
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.problems.transport1d.solver import Episodes
 
@@ -69,7 +70,7 @@ Array = np.ndarray | torch.Tensor
 
 
 @dataclass(frozen=True)
-class ReactionDiffusionConfig:
+class ReactionDiffusionConfig(Gym1DConfig):
     """The Gym's reaction-diffusion example parameters (ParabolicPDEExample.ipynb and its scripts)."""
 
     T: float = 1.0
@@ -77,16 +78,8 @@ class ReactionDiffusionConfig:
     X: float = 1.0
     dx: float = 5e-3
     control_sample_rate: float = 1e-3
-    beta_amplitude: float = 50.0  # lambda(x) = 50 cos(gamma arccos x)
+    beta_amplitude: float = 50.0
     gamma: float = 8.0
-    max_control_value: float = 20.0  # normalize=True: U = (a + 1) * 20 - 20
-    c_low: float = 1.0  # u(x, 0) = c, c ~ U(1, 10)
-    c_high: float = 10.0
-    truncate_penalty: float = -1e3  # TunedReward1D(int(round(T/dt)), -1e3, 3e2)
-    terminate_reward: float = 300.0
-    terminal_norm_limit: float = 20.0  # TunedReward1D's hard-coded "< 20"
-    reward_sample_rate: float = 0.01  # TunedReward1D.reward's default, never overridden
-    max_state_value: float = 1e10  # limit_pde_state_size=True
     # Backstepping kernel grid: "notebook" = beta on linspace(dx, X, X/dx) (ParabolicPDEExample.ipynb),
     # "script" = linspace(dx, X, X/dx + 1) (reactionDiffusion1DBackstepping.py).
     kernel_grid: str = "notebook"
@@ -112,24 +105,12 @@ class ReactionDiffusionConfig:
         return round(self.T / self.dt) + 1
 
     @property
-    def reward_nt(self) -> int:
-        return round(self.T / self.dt)
-
-    @property
-    def n_substeps(self) -> int:
-        return round(self.control_sample_rate / self.dt)
-
-    @property
     def n_steps(self) -> int:
         return (self.nt - 1) // self.n_substeps
 
     def step_substeps(self, k: int) -> int:
         """Substeps of control step k (the transport's env asks): all of them, the episode being whole steps."""
         return self.n_substeps
-
-    @property
-    def reward_window(self) -> int:
-        return int(1 / self.reward_sample_rate)
 
 
 DEFAULT_CONFIG = ReactionDiffusionConfig()

@@ -62,12 +62,13 @@ import torch
 
 from pdejepa.problems.affine import affine_power, fixed_point
 from pdejepa.problems.env_action import check_real
+from pdejepa.problems.gym1d_config import Gym1DConfig
 
 Array = np.ndarray | torch.Tensor
 
 
 @dataclass(frozen=True)
-class TransportConfig:
+class TransportConfig(Gym1DConfig):
     """The Gym's hyperbolic example parameters (HyperbolicPDEExample.ipynb)."""
 
     T: float = 5.0
@@ -75,16 +76,8 @@ class TransportConfig:
     X: float = 1.0
     dx: float = 1e-2
     control_sample_rate: float = 0.1
-    beta_amplitude: float = 5.0  # beta(x) = 5 cos(gamma arccos x)
+    beta_amplitude: float = 5.0
     gamma: float = 7.35
-    max_control_value: float = 20.0  # normalize=True: U = (a + 1) * 20 - 20
-    c_low: float = 1.0  # u(x, 0) = c, c ~ U(1, 10)
-    c_high: float = 10.0
-    truncate_penalty: float = -1e3  # TunedReward1D(int(round(T/dt)), -1e3, 3e2)
-    terminate_reward: float = 300.0
-    terminal_norm_limit: float = 20.0  # TunedReward1D's hard-coded "< 20"
-    reward_sample_rate: float = 0.01  # TunedReward1D.reward's default, never overridden
-    max_state_value: float = 1e10  # limit_pde_state_size=True
     # Which version of the Gym's env (its base_env_1d changed twice) and which kernel grid:
     #   "head"    (cd267eb, and 8843152 on): nx = X/dx = 100, nt = T/dt + 1 = 50001.
     #   "2025-01" (6d0d449 .. 8843152): nx = X/dx + 1 = 101 (x_j = j dx), nt = 50001; the
@@ -118,24 +111,12 @@ class TransportConfig:
         return int(round(self.T / self.dt)) + (0 if self.gym_version == "2024-01" else 1)
 
     @property
-    def reward_nt(self) -> int:
-        return int(round(self.T / self.dt))
-
-    @property
-    def n_substeps(self) -> int:
-        return int(round(self.control_sample_rate / self.dt))
-
-    @property
     def n_steps(self) -> int:
         return math.ceil((self.nt - 1) / self.n_substeps)
 
     def step_substeps(self, k: int) -> int:
         """Substeps of control step k (the Gym stops at time index nt - 1)."""
         return min(self.n_substeps, self.nt - 1 - k * self.n_substeps)
-
-    @property
-    def reward_window(self) -> int:
-        return int(1 / self.reward_sample_rate)
 
 
 DEFAULT_CONFIG = TransportConfig()
