@@ -148,3 +148,31 @@ def test_busy_machine(tiny_checkpoint):
         assert line == f"{name:26s} {res['seconds'][name]:7.1f} s"
     quiet = res["seconds"]["quiet, pdejepa settings"]
     assert res["ratio_to_quiet"] == pytest.approx({k: v / quiet for k, v in res["seconds"].items()}, rel=1e-12)
+
+
+def _load(script):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(script, BENCH / f"{script}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_timings_names_the_machine_kinds_from_the_cpu_flags_and_refuses_unknown_problems():
+    """The timing table's row names each kind the README lists from its CPU flags (its quickstarts
+    and latency are the quickstart's and plan_latency.py's, run in full, not here)."""
+    t = _load("timings")
+    assert t.machine_kind("GenuineIntel", {"avx2", "avx512f", "amx_bf16"}) == "Intel Xeon with AMX-BF16"
+    assert t.machine_kind("GenuineIntel", {"avx2", "avx512f"}) == "Intel Xeon, AVX-512, no AMX"
+    assert t.machine_kind("AuthenticAMD", {"avx2", "avx512f"}) == "AMD EPYC Zen 4, AVX-512"
+    assert t.machine_kind("AuthenticAMD", {"avx2"}) == "AMD EPYC, AVX2 only"
+    vendor, flags = t.cpu_flags()
+    assert t.machine_kind(vendor, flags) and (not flags or "fpu" in flags)  # this machine's, read from /proc
+    assert (t.minutes(59.6), t.minutes(143.2), t.minutes(600)) == ("1 min 0 s", "2 min 23 s", "10 min 0 s")
+    assert t.SUITE[2:] == ["pytest", "-q", "-n", "2", "--dist", "loadfile", "tests"]
+    for file in ("README.md", ".ci/run"):  # the command it times is the README's, which CI runs
+        assert " ".join(t.SUITE[1:]) in (BENCH.parent / file).read_text(), file
+    out = subprocess.run([sys.executable, str(BENCH / "timings.py"), "--problems", "ns2d,heat"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode != 0 and "--problems: unknown heat" in out.stderr
