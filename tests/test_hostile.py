@@ -73,6 +73,9 @@ def test_a_link_and_its_target_share_one_lock(tmp_path):
     ["compare", "", "somewhere"],
     ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--target", "", "--out", "o"],
     ["simulate", "--problem", "transport1d", "--controller", "", "--seeds", "0"],
+    ["simulate", "--problem", "reaction_diffusion1d", "--controller", "", "--seeds", "0"],
+    ["evaluate", "--problem", "reaction_diffusion1d", "--controller", "backstepping", "--seeds", "0", "--target", "",
+     "--out", "o"],
     ["probe", "fit", "--checkpoint", "c", "--data", "d.h5", "--corruption", ""],
     ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out="],
 ])
@@ -89,20 +92,24 @@ def test_repeated_set_options_all_apply():
 
 
 # ---------------------------------------------------------------- sizes without a bound
-@pytest.mark.parametrize("extra, needle", [
-    (["--samples", "1000000000"], "--samples must be an integer in 1..65536"),
-    (["--horizon", "100000"], "--horizon must be an integer in 1..199"),
-    (["--mppi-seed", "1180591620717411303424"], "--mppi-seed must be an integer in 0..9223372036854775807"),
-    (["--cost", "ke:1@1-1000000000"], "go past 10000"),
-    (["--iterations", "100000"], "--iterations) must be in 1..1000"),
+NS2D_MPPI = ["--controller", "latent-mppi", "--checkpoint", COMMITTED / "cpu"]
+RD_MPPI = ["--problem", "reaction_diffusion1d", "--controller", "stabilise-field", "--checkpoint", COMMITTED / "rd-cpu"]
+
+
+@pytest.mark.parametrize("base, extra, needle", [
+    (NS2D_MPPI, ["--samples", "1000000000"], "--samples must be an integer in 1..65536"),
+    (NS2D_MPPI, ["--horizon", "100000"], "--horizon must be an integer in 1..199"),
+    (NS2D_MPPI, ["--mppi-seed", "1180591620717411303424"], "--mppi-seed must be an integer in 0..9223372036854775807"),
+    (NS2D_MPPI, ["--cost", "ke:1@1-1000000000"], "go past 10000"),
+    (NS2D_MPPI, ["--iterations", "100000"], "--iterations) must be in 1..1000"),
+    (RD_MPPI, ["--samples", "1000000000"], "--samples must be an integer in 1..65536"),
+    (RD_MPPI, ["--horizon", "100000"], "--horizon must be an integer in 1..1000"),
+    (RD_MPPI, ["--mppi-seed", "1180591620717411303424"], "--mppi-seed must be an integer in 0..9223372036854775807"),
+    (RD_MPPI, ["--seeds", "0", "--cost", "ke:1"], "rd-flux0, rd-l2, rd-log-l2, rd-mean"),  # another problem's observable
 ])
-def test_sizes_are_bounded_before_allocating(extra, needle, tmp_path):
-    args = ["evaluate", "--controller", "latent-mppi", "--cost", "ke:1", "--checkpoint", COMMITTED / "cpu",
-            "--out", tmp_path / "deep" / "out", *extra]
-    if "--cost" in extra:
-        args = ["evaluate", "--controller", "latent-mppi", "--checkpoint", COMMITTED / "cpu",
-                "--out", tmp_path / "deep" / "out", *extra]
-    one_line_error(cli(*args), needle)
+def test_sizes_are_bounded_before_allocating(base, extra, needle, tmp_path):
+    cost = [] if "--cost" in extra or base is RD_MPPI else ["--cost", "ke:1"]
+    one_line_error(cli("evaluate", *base, *cost, "--out", tmp_path / "deep" / "out", *extra), needle)
     assert not (tmp_path / "deep").exists()
 
 
@@ -169,10 +176,13 @@ def test_a_changed_corpus_is_refused_by_every_reader(tiny_corpus, tmp_path):
     one_line_error(out, "corrupt")
 
 
+ENV_IDS = ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0", "pdejepa/ReactionDiffusion1D-v0")
+
+
 def test_the_envs_check_a_reset_before_changing_anything():
     import gymnasium as gym
 
-    for env_id in ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0"):
+    for env_id in ENV_IDS:
         env = gym.make(env_id).unwrapped
         env.reset(seed=3)
         state = env.np_random.bit_generator.state
@@ -180,23 +190,34 @@ def test_the_envs_check_a_reset_before_changing_anything():
             with pytest.raises(ValueError, match="seed must be|options must be a dict"):
                 env.reset(**bad)
             assert env.np_random.bit_generator.state == state  # a failed reset changes nothing
-    with pytest.raises(ValueError, match="normalize must be True or False"):
-        gym.make("pdejepa/Transport1D-v0", normalize="no")
+        fresh = gym.make(env_id).unwrapped
+        fresh.reset(seed=3)
+        assert np.array_equal(env.reset()[0], fresh.reset()[0])  # the next draw is the one it would have been
+    for env_id in ("pdejepa/Transport1D-v0", "pdejepa/ReactionDiffusion1D-v0"):
+        with pytest.raises(ValueError, match="normalize must be True or False"):
+            gym.make(env_id, normalize="no")
 
 
 def test_complex_values_are_refused_by_the_envs_and_the_simulators(tmp_path):
     import gymnasium as gym
 
     from pdejepa.problems.ns2d.solver import rollout
+    from pdejepa.problems.reaction_diffusion1d import solver as rd
     from pdejepa.problems.transport1d import solver as tp
 
-    for env_id in ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0"):
+    for env_id in ENV_IDS:
         env = gym.make(env_id).unwrapped
         env.reset(seed=0)
         with pytest.raises(ValueError, match="real numbers"):
             env.step(np.array([0.5 + 1j]))
+        with pytest.raises(ValueError, match="finite"):
+            env.step(np.array([np.nan]))
     with pytest.raises(ValueError, match="real numbers"):
         gym.make("pdejepa/NavierStokes2D-v0").unwrapped.reset(options={"initial_fields": np.zeros((21, 21, 2)) * 1j})
+    for env_id in ("pdejepa/Transport1D-v0", "pdejepa/ReactionDiffusion1D-v0"):  # the 1D envs take no reset options
+        for key in ("initial_fields", "target"):
+            with pytest.raises(ValueError, match=f"unknown reset options \\['{key}'\\]"):
+                gym.make(env_id).unwrapped.reset(options={key: np.zeros(201) * 1j})
     with pytest.raises(ValueError, match="real numbers"):
         rollout(np.zeros((1, 21, 21, 2)), np.ones((1, 3)) * (1 + 1j))
     with pytest.raises(ValueError, match="empty batch"):
@@ -205,13 +226,24 @@ def test_complex_values_are_refused_by_the_envs_and_the_simulators(tmp_path):
         tp.rollout(np.ones((1, 100)) * 1j, np.zeros((1, 50)))
     with pytest.raises(ValueError, match="NaN"):
         tp.rollout(np.full((1, 100), np.nan), np.zeros((1, 50)))
+    for sim, nx, k in ((tp, 100, 50), (rd, 201, 1000)):  # the 1D simulators' batched episodes
+        with pytest.raises(ValueError, match="real"):
+            sim.rollout(np.ones((1, nx)) * 1j, np.zeros((1, k)))
+        with pytest.raises(ValueError, match="real"):
+            sim.rollout(np.ones((1, nx)), np.zeros((1, k)) * 1j)
+        with pytest.raises(ValueError, match="NaN"):
+            sim.rollout(np.full((1, nx), np.nan), np.zeros((1, k)))
+        with pytest.raises(ValueError, match="the actions contain NaN"):
+            sim.rollout(np.ones((1, nx)), np.full((1, k), np.nan))
+        with pytest.raises(ValueError, match="empty batch"):
+            sim.rollout(np.zeros((0, nx)), np.zeros((0, k)))
     schedule = tmp_path / "complex.npy"
     np.save(schedule, np.full(199, 2.0 + 1j))
     one_line_error(cli("simulate", "--target", schedule, "--seeds", "0"), "real numbers")
 
 
 def test_import_pdejepa_registers_the_envs():
-    code = "import gymnasium as gym, pdejepa; gym.make('pdejepa/NavierStokes2D-v0'); gym.make('pdejepa/Transport1D-v0')"
+    code = f"import gymnasium as gym, pdejepa\nfor e in {ENV_IDS!r}: gym.make(e)"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -236,10 +268,22 @@ def test_a_bad_checkpoint_is_refused_before_the_output_exists(tmp_path):
     assert not (tmp_path / "a").exists()
 
 
-def test_a_quickstart_with_a_checkpoint_of_another_problem_writes_nothing(tmp_path):
-    out = cli("quickstart", "--checkpoint", COMMITTED / "transport-cpu", "--seeds", "0", "--out", tmp_path / "qs")
-    one_line_error(out, "transport1d world model")
+@pytest.mark.parametrize("problem, checkpoint, needle", [
+    ("ns2d", "transport-cpu", "transport1d world model"),
+    ("reaction_diffusion1d", "cpu", "ns2d world model"),
+])
+def test_a_quickstart_with_a_checkpoint_of_another_problem_writes_nothing(problem, checkpoint, needle, tmp_path):
+    out = cli("quickstart", "--problem", problem, "--checkpoint", COMMITTED / checkpoint, "--seeds", "0",
+              "--out", tmp_path / "qs")
+    one_line_error(out, needle)
     assert not (tmp_path / "qs").exists()
+
+
+def test_tuning_on_reported_seeds_is_refused_before_writing(tmp_path):
+    out = cli("tune", "--problem", "reaction_diffusion1d", "--checkpoint", COMMITTED / "rd-cpu",
+              "--controller", "stabilise-field", "--seeds", "0-3", "--out", tmp_path / "tune")
+    one_line_error(out, "--seeds 0-3", "reported seeds (< 100)")
+    assert not (tmp_path / "tune").exists()
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -253,12 +297,13 @@ def test_probe_fit_names_the_option(args, needle):
 
 
 # ---------------------------------------------------------------- every problem's probe tools
-def test_probe_check_and_figure_run_on_the_transport_pde(tmp_path):
-    ckpt = COMMITTED / "transport-cpu"
-    out = cli("probe", "check", "--checkpoint", ckpt, "--target", "zero", "--seeds", "0-1", "--observable", "l2")
+@pytest.mark.parametrize("checkpoint, observable", [("transport-cpu", "l2"), ("rd-cpu", "rd-mean")])
+def test_probe_check_and_figure_run_on_the_1d_pdes(checkpoint, observable, tmp_path):
+    ckpt = COMMITTED / checkpoint
+    out = cli("probe", "check", "--checkpoint", ckpt, "--target", "zero", "--seeds", "0-1", "--observable", observable)
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
-    assert res["observable"] == "l2" and len(res["rmse_by_step"]) >= 1 and np.isfinite(res["r2"])
+    assert res["observable"] == observable and len(res["rmse_by_step"]) >= 1 and np.isfinite(res["r2"])
     out = cli("probe", "figure", "--checkpoint", ckpt, "--target", "zero", "--out", tmp_path / "f.png")
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "f.png").stat().st_size > 10_000

@@ -31,6 +31,28 @@ def real_array(x, what: str) -> np.ndarray:
     return np.asarray(x).astype(np.float64)
 
 
+def check_episodes(u0, policy, n_steps: int):
+    """The 1D simulators' ``rollout`` input: ``u0`` (B >= 1, nx) real and finite, as float64 NumPy
+    (a tensor as it is); ``policy`` a callable or real, finite actions (B, K >= n_steps)."""
+    check_real(u0, "the initial states")
+    lib = torch if isinstance(u0, torch.Tensor) else np
+    u = u0 if lib is torch else np.asarray(u0, dtype=np.float64)
+    if u.ndim != 2:
+        raise ValueError(f"the initial states must be (B, nx), got shape {tuple(u.shape)}")
+    if u.shape[0] == 0:
+        raise ValueError("rollout of an empty batch: the initial states must hold at least one episode")
+    if not lib.isfinite(u).all():
+        raise ValueError("the initial states contain NaN or infinite values")
+    if not callable(policy):
+        check_real(policy, "the actions")
+        a = policy if isinstance(policy, torch.Tensor) else np.asarray(policy)
+        if a.ndim != 2 or a.shape[0] != u.shape[0] or a.shape[1] < n_steps:
+            raise ValueError(f"the actions must be (B, K) with B = {u.shape[0]} and K >= {n_steps}, got {tuple(a.shape)}")
+        if not (torch.isfinite(a) if isinstance(a, torch.Tensor) else np.isfinite(a)).all():
+            raise ValueError("the actions contain NaN or infinite values")
+    return u
+
+
 def one_action(action, low: float, high: float, what: str) -> tuple[float, float]:
     """(the number given, that number clipped to [low, high]); ValueError naming ``what``
     (e.g. "lid speed") for another shape, a complex, NaN or infinite value."""

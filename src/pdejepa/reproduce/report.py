@@ -41,6 +41,11 @@ class Settings:
         """True-model MPPI's solver: with ``quick``, 16 candidates (each is a simulation)."""
         return MPPIConfig(n_samples=16) if self.quick else self.mppi
 
+    @property
+    def optimal_iterations(self) -> int | None:
+        """The optimal schedule's optimiser steps: with ``quick``, 3; else the problem's."""
+        return 3 if self.quick else None
+
     def sized(self, point, true_model: bool = False):
         """``point`` at this scale: with ``quick``, the quick candidates (``true_model``: true-model
         MPPI's) and the same share of them carried as elites (a tuned point may carry more elites

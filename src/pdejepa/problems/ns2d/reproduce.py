@@ -37,10 +37,9 @@ def evaluation(s: Settings, controller: str, seeds: tuple[int, ...], target: str
     """An evaluation of the cavity under these settings (``point`` defaults to the named one)."""
     kw.setdefault("point", OPERATING_POINTS.get(controller))
     kw.setdefault("checkpoint", s.checkpoint if kw["point"] is not None else None)
-    optimal = 3 if s.quick else None
     mppi = s.true_mppi if controller == "true-mppi" else s.mppi
     return Evaluation(controller=controller, target=make_target(target), seeds=seeds, mppi=mppi,
-                      precision=s.precision, optimal_iterations=optimal, **kw)
+                      precision=s.precision, optimal_iterations=s.optimal_iterations, **kw)
 
 
 def ke_relative_error(res: dict, setpoint: float) -> np.ndarray:

@@ -11,9 +11,10 @@ from pdejepa.plan.costs import SOLVERS, operating_points
 from pdejepa.problems.reaction_diffusion1d import QUICKSTART, REACTION_DIFFUSION1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
-ROWS = (*(row.controller for row in QUICKSTART.rows), "true-mppi")
+ROWS = (*(row.controller for row in QUICKSTART.rows), "true-mppi", "optimal")
 LABELS = {**{row.controller: row.label for row in QUICKSTART.rows},
-          "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)"}
+          "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)",
+          "optimal": "optimal open-loop schedule (exact plant, the Gym's reward)"}
 POLICIES = {row.controller: row.checkpoint for row in QUICKSTART.rows if row.checkpoint}
 
 
@@ -35,7 +36,8 @@ def plan_reaction_diffusion(s: Settings) -> list:
             point = s.sized(planned_point(point, c, COMMITTED / ckpt, SOLVERS[QUICKSTART.solver], {})[0])
         out.append((f"reaction_diffusion/{c}", Evaluation(
             controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
-            checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
+            checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision,
+            optimal_iterations=s.optimal_iterations if c == "optimal" else None)))
     return out
 
 

@@ -59,7 +59,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power, fixed_point
-from pdejepa.problems.env_action import check_real
+from pdejepa.problems.env_action import check_episodes
 from pdejepa.problems.gym1d_config import Gym1DConfig
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.problems.transport1d.solver import Episodes
@@ -286,12 +286,7 @@ def rollout(
     """
     sim = solver(cfg)
     lib = torch if isinstance(u0, torch.Tensor) else np
-    check_real(u0, "the initial states")
-    if not callable(policy):
-        check_real(policy, "the actions")
-    u = u0 if lib is torch else np.asarray(u0, dtype=np.float64)
-    if not lib.isfinite(u).all():
-        raise ValueError("the initial states contain NaN or infinite values")
+    u = check_episodes(u0, policy, cfg.n_steps)
     states, acts = [u], []
     for k in range(cfg.n_steps):
         a = policy(u) if callable(policy) else policy[:, k]
