@@ -300,19 +300,21 @@ def test_probe_fit_names_the_option(args, needle):
 @pytest.mark.parametrize("checkpoint, observable", [("transport-cpu", "l2"), ("rd-cpu", "rd-mean")])
 def test_probe_check_and_figure_run_on_the_1d_pdes(checkpoint, observable, tmp_path):
     ckpt = COMMITTED / checkpoint
-    out = cli("probe", "check", "--checkpoint", ckpt, "--target", "zero", "--seeds", "0-1", "--observable", observable)
+    out = cli("probe", "check", "--checkpoint", ckpt, "--seeds", "0-1", "--observable", observable)  # its goal
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["observable"] == observable and len(res["rmse_by_step"]) >= 1 and np.isfinite(res["r2"])
+    assert res["target"] == "zero"  # the problem's default goal, not the cavity's
     out = cli("probe", "figure", "--checkpoint", ckpt, "--target", "zero", "--out", tmp_path / "f.png")
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "f.png").stat().st_size > 10_000
 
 
-def test_the_evaluate_help_lists_every_target_form():
-    out = subprocess.run([sys.executable, "-m", "pdejepa.cli", "evaluate", "--help"], capture_output=True, text=True)
+@pytest.mark.parametrize("command", [("evaluate",), ("probe", "check"), ("probe", "figure")])
+def test_the_help_lists_every_target_form(command):
+    out = subprocess.run([sys.executable, "-m", "pdejepa.cli", *command, "--help"], capture_output=True, text=True)
     text = " ".join(out.stdout.split())
-    assert "random:K" in text and "track:K" in text and "constant:X" in text
+    assert "random:K" in text and "track:K" in text and "constant:X" in text and "zero" in text
 
 
 def test_simulate_prints_strict_json():

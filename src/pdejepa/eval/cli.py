@@ -25,10 +25,14 @@ from pdejepa.plan.probe import VARIANTS
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
-def resolve_target(spec: str, problem: str = DEFAULT) -> Target:
+def resolve_target(spec: str | None, problem: str = DEFAULT) -> Target:
     """One of ``problem``'s targets (the cavity's: linear, A, B, C, random:K, a .npy schedule or
-    constant:X), made by its plant."""
-    return get_problem(problem).make_plant().target(spec)
+    constant:X; None: its default), made by its plant."""
+    problem = get_problem(problem)
+    return problem.make_plant().target(problem.default_target if spec is None else spec)
+
+
+TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q in PROBLEMS.values())
 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
@@ -78,8 +82,7 @@ def add_parser(sub) -> None:
                    help="world-model checkpoint (latent-MPPI controllers), or a trained policy's directory "
                    "(--controller rl|ppo|sac: `pdejepa rl train`)")
     p.add_argument("--target", default=None,
-                   help="the problem's goal (default its first; its regulation target for a fixed goal): " + "; ".join(
-                       f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q in PROBLEMS.values()))
+                   help="the problem's goal (default its first; its regulation target for a fixed goal): " + TARGETS)
     p.add_argument("--seeds", default="0-49", help="episode seeds, e.g. 0-49 (default)")
     corrupt = p.add_mutually_exclusive_group()
     corrupt.add_argument("--noise", type=float, default=0.0, metavar="P",
@@ -204,7 +207,7 @@ def add_parser(sub) -> None:
                         "Gym's seeded initial states, roll the predictor from every start and print the probe's "
                         "bias and RMS error by rollout step, overall and over the episode's quarters.")
     k.add_argument("--checkpoint", required=True)
-    k.add_argument("--target", default="linear", help="linear, A, B, C, FILE.npy or constant:X")
+    k.add_argument("--target", default=None, help="the checkpoint's problem's goal (default its first): " + TARGETS)
     k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
     k.add_argument("--observable", default=None, choices=sorted(OBSERVABLES),
                    help="default: the problem's tracked observable")
@@ -214,7 +217,7 @@ def add_parser(sub) -> None:
                         "seeded initial state and draw, at a few frames, the target's field, the true one, and "
                         "the field readout of the predictor's rollout latents at h = 1 and 5.")
     g.add_argument("--checkpoint", required=True)
-    g.add_argument("--target", default="linear", help="linear, A, B, C, random:K, FILE.npy or constant:X")
+    g.add_argument("--target", default=None, help="the checkpoint's problem's goal (default its first): " + TARGETS)
     g.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     g.add_argument("--readout", default="clean", choices=VARIANTS)
     g.add_argument("--out", type=Path, default=Path("docs/figures/decoded_fields.png"))
