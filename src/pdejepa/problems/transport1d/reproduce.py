@@ -7,8 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import adjust_point, operating_points
-from pdejepa.problems.transport1d import TRANSPORT1D
+from pdejepa.plan.costs import SOLVERS, adjust_point, operating_points
+from pdejepa.problems.transport1d import QUICKSTART, TRANSPORT1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
 # The transport PDE's task 1, beside the Gym notebook's numbers, with the committed
@@ -25,11 +25,15 @@ TRANSPORT_LABELS = {"backstepping": "backstepping (full model)", "constant-0": "
 REFIT = ("transport-cpu-refit", dict(cost="field:10@4-10 + effort:1", temperature=100.0, sigma=1.5, horizon=10,
                                      first_iterations=10))
 REFIT_LABEL = "JEPA decoded-profile MPPI, refitted predictor, the delay in the cost (H 10)"
+# The quickstart's model (`pdejepa train --preset transport-branch-cpu`) at the point `pdejepa tune`
+# wrote beside it (tuning seeds 100+).
+BRANCH_LABEL = "JEPA decoded-profile MPPI, branch-stage model, tuned point (the quickstart's)"
 
 
 def plan_transport(s: Settings) -> list:
     from pdejepa.checkpoint import COMMITTED
     from pdejepa.eval.registry import exact_point
+    from pdejepa.eval.tuned import planned_point
 
     problem = TRANSPORT1D
     target = problem.make_plant().target("zero")
@@ -49,6 +53,12 @@ def plan_transport(s: Settings) -> list:
     out.append(("transport/stabilise-field-refit", Evaluation(
         controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=point,
         checkpoint=str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
+    ckpt = COMMITTED / QUICKSTART.checkpoint
+    point, _ = planned_point(operating_points(problem)["stabilise-field"], "stabilise-field", ckpt,
+                             SOLVERS[QUICKSTART.solver], {})
+    out.append(("transport/stabilise-field-branch", Evaluation(
+        controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=s.sized(point),
+        checkpoint=str(ckpt), mppi=s.mppi, precision=s.precision)))
     return out
 
 
@@ -63,13 +73,15 @@ def build_transport(s: Settings, runs: dict, fig_dir: Path) -> Section:
         pub = published.get(c)
         body.append([TRANSPORT_LABELS[c], f"{fmt(values(r, 'native_reward'), 2)} ({len(r['episodes'])})",
                      "" if pub is None else f"{pub:.2f}", fmt(values(r, "final_l2"), 2)])
-    refit = runs["transport/stabilise-field-refit"]
-    body.append([REFIT_LABEL, f"{fmt(values(refit, 'native_reward'), 2)} ({len(refit['episodes'])})", "",
-                 fmt(values(refit, "final_l2"), 2)])
+    refit, branch = runs["transport/stabilise-field-refit"], runs["transport/stabilise-field-branch"]
+    for label, r in ((REFIT_LABEL, refit), (BRANCH_LABEL, branch)):
+        body.append([label, f"{fmt(values(r, 'native_reward'), 2)} ({len(r['episodes'])})", "",
+                     fmt(values(r, "final_l2"), 2)])
     sec.lines += table(["controller", "reward (episodes)", "Gym notebook", "final ‖u‖"], body)
     jepa = runs["transport/stabilise-field"]  # the interface that stabilises (docs/transport_control.md)
     sec.lines.append("")
-    for run, name in ((jepa, "JEPA decoded-profile MPPI"), (refit, "JEPA refitted, delay in the cost")):
+    for run, name in ((jepa, "JEPA decoded-profile MPPI"), (refit, "JEPA refitted, delay in the cost"),
+                      (branch, "JEPA branch-stage model, tuned")):
         sec.lines += [paired_line(run, runs["transport/ppo"], "native_reward", True, f"{name} − PPO, reward", 2,
                                   ("JEPA", "PPO")),
                       paired_line(run, runs["transport/backstepping"], "native_reward", True,
