@@ -104,6 +104,10 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     assert "(3 ran now)" in capsys.readouterr().out
     meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
     assert meta["config"]["precision"] == "fp32"
+    assert main(args + ["--only", "reaction_diffusion"]) == 0  # a section with no number of the paper
+    assert "(0 ran now)" in capsys.readouterr().out
+    text = (out / "REPORT.md").read_text()
+    assert "## 10. The reaction-diffusion PDE" in text and "Side by side" not in text
 
 
 @pytest.mark.parametrize("run", ["replay-10", "ke-tracking-10", "native/ppo-zero-50", "native/optimal-zero-50",

@@ -239,7 +239,8 @@ def run_reproduce(args) -> int:
             store.close()
         sections = [SECTIONS[k][1](settings, results, fig_dir) for k in keys]
         rows = [r for s in sections for r in s.rows]
-        sections.append(side_by_side(rows))
+        if rows:  # a section of the paper ran
+            sections.append(side_by_side(rows))
         write_csv(args.out / CSV, rows)
         files.write_text(args.out / REPORT, report_text(args, settings, sections, store, time.perf_counter() - tic))
     print(f"{args.out / REPORT}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
