@@ -25,12 +25,12 @@ def cli(*args):
 @pytest.fixture(scope="module")
 def tuned(tiny_checkpoint, tmp_path_factory):
     """A copy of the tiny checkpoint, tuned on ke-tracking: 1 trial (the registered settings), then 1
-    more resumed."""
+    more resumed, with the multivariate sampler."""
     root = tmp_path_factory.mktemp("tune")
     ckpt = root / "ckpt"
     shutil.copytree(tiny_checkpoint, ckpt)
-    runs = [cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", n,
-                "--out", root / "run") for n in (1, 1)]
+    runs = [cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", 1,
+                "--out", root / "run", *extra) for extra in ((), ("--multivariate",))]
     return ckpt, root / "run", runs
 
 
@@ -43,6 +43,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     study = optuna.load_study(study_name=record["study"], storage=f"sqlite:///{run / 'study.db'}")
     assert len(study.trials) == len(record["trials"]) == 2  # the second run added one to the first's
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
+    assert record["sampler"] == {"name": "TPE", "multivariate": True, "seed": 0}  # the last run's sampler
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
                                              "noise_beta": 0.0, "refine_steps": 0, "horizon": 5, "cost_from": 1,

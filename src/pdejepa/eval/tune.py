@@ -115,6 +115,9 @@ def add_parser(sub) -> None:
     p.add_argument("--storage", default=None, help="Optuna storage URL (default sqlite:///OUT/study.db)")
     p.add_argument("--study", default=None, help="study name (default PROBLEM-CONTROLLER-CHECKPOINT_ID[:12])")
     p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--multivariate", action="store_true",
+                   help="Optuna's multivariate TPE: one joint density over the settings, for settings that "
+                   "act together (temperature with candidates, noise with elites)")
     p.add_argument("--out", required=True, type=Path, help="run directory: trials, study.db, tune.json")
     p.add_argument("--no-write", action="store_true", help="do not write the tuned point beside the checkpoint")
     p.set_defaults(func=run_tune)
@@ -157,7 +160,10 @@ def run_tune(args) -> int:
     study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
                                 pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
     # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
-    study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials))
+    with warnings.catch_warnings():  # (multivariate is an experimental argument of Optuna's)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials),
+                                                   multivariate=args.multivariate)
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
@@ -193,6 +199,7 @@ def run_tune(args) -> int:
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
               "metric": args.metric, "direction": direction, "study": name, "storage": url,
+              "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
               "trials_this_run": args.trials, "wall_seconds_this_run": wall,
               "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
                           **t.user_attrs} for t in study.trials],
