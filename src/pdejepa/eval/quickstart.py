@@ -46,6 +46,26 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run_quickstart)
 
 
+def quickstart_evaluations(problem, seeds, checkpoint: str | None = None, solver: str | None = None,
+                           untuned: bool = False, precision: str = "auto") -> list:
+    """(row, Evaluation) for each row of ``problem``'s quickstart: its latent rows at their points as
+    planned with ``checkpoint`` (default the committed one; tuned settings unless ``untuned``) and
+    the sampler ``solver`` (default the problem's), its policy rows with their committed policies."""
+    spec = problem.quickstart
+    checkpoint = str(checkpoint or COMMITTED / spec.checkpoint)
+    target = problem.make_plant().target(spec.target)
+    points = operating_points(problem)
+    out = []
+    for row in spec.rows:
+        ckpt = str(COMMITTED / row.checkpoint) if row.checkpoint else checkpoint
+        point, source = (planned_point(points[row.controller], row.controller, ckpt, SOLVERS[solver or spec.solver],
+                                       {}, untuned) if row.controller in points else (None, None))
+        out.append((row, Evaluation(controller=row.controller, target=target, seeds=tuple(seeds),
+                                    problem=problem.name, checkpoint=ckpt, point=point, precision=precision,
+                                    settings_source=source)))
+    return out
+
+
 def run_quickstart(args) -> int:
     """Each row is an ordinary evaluation (the same results.json as ``pdejepa evaluate``) into
     DIR/<controller>; the quickstart owns DIR and replaces what an earlier run left there."""
@@ -53,18 +73,8 @@ def run_quickstart(args) -> int:
     spec = problem.quickstart
     out = Path(args.out or "out/quickstart" + ("" if problem.name == DEFAULT else f"-{problem.name}"))
     seeds = tuple(parse_seeds(args.seeds or spec.seeds))
-    checkpoint = str(args.checkpoint or COMMITTED / spec.checkpoint)
-    target = problem.make_plant().target(spec.target)
-    points = operating_points(problem)
     solver = args.solver or spec.solver
-    evaluations = []
-    for row in spec.rows:
-        ckpt = str(COMMITTED / row.checkpoint) if row.checkpoint else checkpoint
-        point, source = (planned_point(points[row.controller], row.controller, ckpt, SOLVERS[solver], {},
-                                       args.untuned) if row.controller in points else (None, None))
-        evaluations.append((row, Evaluation(controller=row.controller, target=target, seeds=seeds,
-                                            problem=problem.name, checkpoint=ckpt, point=point,
-                                            precision=args.precision, settings_source=source)))
+    evaluations = quickstart_evaluations(problem, seeds, args.checkpoint, solver, args.untuned, args.precision)
     controllers = [build(ev) for _, ev in evaluations]  # every row's loads before the first row writes
     rows = []
     for (row, ev), controller in zip(evaluations, controllers):

@@ -4,10 +4,10 @@ stabilisation task with the committed model (its points as ``pdejepa tune`` chos
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import SOLVERS, operating_points
 from pdejepa.problems.reaction_diffusion1d import QUICKSTART, REACTION_DIFFUSION1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
@@ -15,30 +15,24 @@ ROWS = (*(row.controller for row in QUICKSTART.rows), "true-mppi", "optimal")
 LABELS = {**{row.controller: row.label for row in QUICKSTART.rows},
           "true-mppi": "true-model MPPI (exact plant, stabilise-l2's cost)",
           "optimal": "optimal open-loop schedule (exact plant, the Gym's reward)"}
-POLICIES = {row.controller: row.checkpoint for row in QUICKSTART.rows if row.checkpoint}
 
 
 def plan_reaction_diffusion(s: Settings) -> list:
-    from pdejepa.checkpoint import COMMITTED
+    """The quickstart's rows (its points as tuned, its sampler), then true-model MPPI and the
+    optimal schedule, on the same seeds."""
+    from pdejepa.eval.quickstart import quickstart_evaluations
     from pdejepa.eval.registry import exact_point
-    from pdejepa.eval.tuned import planned_point
 
     problem = REACTION_DIFFUSION1D
-    target = problem.make_plant().target(QUICKSTART.target)
-    model = str(COMMITTED / QUICKSTART.checkpoint)
-    out = []
-    for c in ROWS:
-        point = operating_points(problem).get(c)
-        ckpt = POLICIES.get(c, model if point else None)
-        if c == "true-mppi":
-            point = s.sized(exact_point(problem.name), true_model=True)
-        elif point is not None:  # its tuned settings, the quickstart's sampler
-            point = s.sized(planned_point(point, c, COMMITTED / ckpt, SOLVERS[QUICKSTART.solver], {})[0])
-        out.append((f"reaction_diffusion/{c}", Evaluation(
-            controller=c, target=target, seeds=s.seeds(50), problem=problem.name, point=point,
-            checkpoint=None if ckpt is None else str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision,
-            optimal_iterations=s.optimal_iterations if c == "optimal" else None)))
-    return out
+    rows = [replace(ev, point=ev.point and s.sized(ev.point), mppi=s.mppi)
+            for _, ev in quickstart_evaluations(problem, s.seeds(50), precision=s.precision)]
+    target = rows[0].target
+    rows += [Evaluation(controller="true-mppi", target=target, seeds=s.seeds(50), problem=problem.name,
+                        point=s.sized(exact_point(problem.name), true_model=True), mppi=s.mppi),
+             Evaluation(controller="optimal", target=target, seeds=s.seeds(50), problem=problem.name,
+                        optimal_iterations=s.optimal_iterations)]
+    assert tuple(ev.controller for ev in rows) == ROWS
+    return [(f"reaction_diffusion/{ev.controller}", ev) for ev in rows]
 
 
 def build_reaction_diffusion(s: Settings, runs: dict, fig_dir: Path) -> Section:

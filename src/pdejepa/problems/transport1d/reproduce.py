@@ -4,11 +4,12 @@ notebook's numbers (docs/transport_control.md)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import SOLVERS, adjust_point, operating_points
-from pdejepa.problems.transport1d import QUICKSTART, TRANSPORT1D
+from pdejepa.plan.costs import adjust_point, operating_points
+from pdejepa.problems.transport1d import TRANSPORT1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
 # The transport PDE's task 1, beside the Gym notebook's numbers, with the committed
@@ -33,7 +34,7 @@ BRANCH_LABEL = "JEPA decoded-profile MPPI, branch-stage model, tuned point (the 
 def plan_transport(s: Settings) -> list:
     from pdejepa.checkpoint import COMMITTED
     from pdejepa.eval.registry import exact_point
-    from pdejepa.eval.tuned import planned_point
+    from pdejepa.eval.quickstart import quickstart_evaluations
 
     problem = TRANSPORT1D
     target = problem.make_plant().target("zero")
@@ -53,12 +54,9 @@ def plan_transport(s: Settings) -> list:
     out.append(("transport/stabilise-field-refit", Evaluation(
         controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=point,
         checkpoint=str(COMMITTED / ckpt), mppi=s.mppi, precision=s.precision)))
-    ckpt = COMMITTED / QUICKSTART.checkpoint
-    point, _ = planned_point(operating_points(problem)["stabilise-field"], "stabilise-field", ckpt,
-                             SOLVERS[QUICKSTART.solver], {})
-    out.append(("transport/stabilise-field-branch", Evaluation(
-        controller="stabilise-field", target=target, seeds=s.seeds(50), problem=problem.name, point=s.sized(point),
-        checkpoint=str(ckpt), mppi=s.mppi, precision=s.precision)))
+    branch = next(ev for row, ev in quickstart_evaluations(problem, s.seeds(50), precision=s.precision)
+                  if row.controller == "stabilise-field")
+    out.append(("transport/stabilise-field-branch", replace(branch, point=s.sized(branch.point), mppi=s.mppi)))
     return out
 
 
