@@ -45,8 +45,8 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
     assert record["sampler"] == {"name": "TPE", "multivariate": True, "seed": 0}  # the last run's sampler
     # the first trial is the registered point's settings: the baseline on the same seeds
-    assert record["trials"][0]["params"] == {"samples": 512, "elite_fraction": 0.0, "temperature": 0.1, "sigma": 0.6,
-                                             "noise_beta": 0.0, "refine_steps": 0, "horizon": 5, "cost_from": 1,
+    assert record["trials"][0]["params"] == {"samples": 512, "elites": "none", "noise": "white", "temperature": 0.1,
+                                             "sigma": 0.6, "refine_steps": 0, "horizon": 5, "cost_from": 1,
                                              "first_iterations": 3}
     assert record["registered"]["value"] == record["trials"][0]["value"] and record["trials"][0]["registered"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
@@ -97,6 +97,43 @@ def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(t
     (other / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "settings": {"sigma": "wide"}}))
     r = cli("evaluate", "--controller", "ke-tracking", "--checkpoint", other, "--seeds", "0", "--out", tmp_path / "x")
     assert r.returncode == 2 and "not a readable tuned point" in r.stderr
+
+
+def test_white_noise_and_no_elites_are_choices_of_the_search():
+    """The paper's sampler (white noise, no carried elites) is a point the search can draw, not a
+    measure-zero corner of the continuous β and elite-share ranges."""
+    from optuna.trial import FixedTrial
+
+    from pdejepa.eval.tune import registered_params, suggest
+    from pdejepa.plan.costs import operating_points
+    from pdejepa.problem import get_problem
+
+    problem = get_problem("transport1d")
+    base = operating_points(problem)["stabilise-field"]
+    common = {"samples": 200, "horizon": 10, "cost_from": 4, "temperature": 50.0, "sigma": 1.5, "refine_steps": 0,
+              "first_iterations": 10}
+    plain = suggest(FixedTrial({**common, "elites": "none", "noise": "white"}), base, problem, (10, 10))
+    assert (plain.noise_beta, plain.elites, plain.samples, plain.cost_from) == (0.0, 0, 200, 4)
+    shaped = suggest(FixedTrial({**common, "elites": "carried", "elite_fraction": 0.1, "noise": "coloured",
+                                 "noise_beta": 2.5}), base, problem, (10, 10))
+    assert (shaped.noise_beta, shaped.elites) == (2.5, 20)
+    # the registered point round-trips through its own parameters
+    again = suggest(FixedTrial(registered_params(base, problem)), base, problem, (2, 20))
+    assert (again.noise_beta or 0.0, again.elites or 0, again.temperature) == (base.noise_beta or 0.0,
+                                                                               base.elites or 0, base.temperature)
+
+
+def test_a_study_of_another_search_space_is_refused(tiny_checkpoint, tmp_path):
+    import optuna
+
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    old = optuna.create_study(study_name="old", storage=url, direction="maximize")
+    old.enqueue_trial({"samples": 64})
+    old.optimize(lambda t: float(t.suggest_int("samples", 16, 512)), n_trials=1)
+    r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
+            "--storage", url, "--study", "old", "--out", tmp_path / "t")
+    assert r.returncode == 2 and "another version of the settings' space" in r.stderr, r.stderr
+    assert len(optuna.load_study(study_name="old", storage=url).trials) == 1  # nothing added
 
 
 def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path):

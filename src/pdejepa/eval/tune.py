@@ -36,6 +36,7 @@ MAX_TRIALS = 10_000
 
 
 MAX_FIRST_ITERATIONS = 12
+SEARCH_SPACE = 2  # suggest()'s parameters; a study of another space cannot be resumed
 
 
 def horizons(point: OperatingPoint, fitted: int | None) -> tuple[int, int]:
@@ -48,12 +49,17 @@ def horizons(point: OperatingPoint, fitted: int | None) -> tuple[int, int]:
 def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple[int, int]) -> OperatingPoint:
     """``point`` with the trial's planner settings: temperature (log-scaled, two decades either
     side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
-    it is the problem's) and sigma (log-scaled over the action box), candidates, coloured noise, carried elites, gradient steps, the
-    horizon (within ``horizon_range``), the state terms' first scored step, and the first plan's
-    iterations."""
+    it is the problem's) and sigma (log-scaled over the action box), candidates, the noise, the
+    carried elites, gradient steps, the horizon (within ``horizon_range``), the state terms' first
+    scored step, and the first plan's iterations. White noise and no carried elites are choices of
+    their own (``noise``, ``elites``), β and the elite share asked only when coloured or carried:
+    as points of a continuous range they would have no weight, and the paper's sampler is white
+    with no elites."""
     width = problem.action_high - problem.action_low
     samples = trial.suggest_int("samples", 16, 512, log=True)
-    elite_fraction = trial.suggest_float("elite_fraction", 0.0, 0.25)
+    carried = trial.suggest_categorical("elites", ["none", "carried"]) == "carried"
+    elite_fraction = trial.suggest_float("elite_fraction", 0.01, 0.25) if carried else 0.0
+    coloured = trial.suggest_categorical("noise", ["white", "coloured"]) == "coloured"
     horizon = trial.suggest_int("horizon", *horizon_range)
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
     return adjust_point(
@@ -61,8 +67,8 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple
         temperature=trial.suggest_float("temperature", point.temperature / 100, point.temperature * 100, log=True),
         sigma=trial.suggest_float("sigma", 0.02 * width, 0.4 * width, log=True),
         samples=samples,
-        noise_beta=trial.suggest_float("noise_beta", 0.0, 3.0),
-        elites=int(round(elite_fraction * samples)),
+        noise_beta=trial.suggest_float("noise_beta", 0.25, 3.0) if coloured else 0.0,
+        elites=max(1, int(round(elite_fraction * samples))) if carried else 0,
         refine_steps=trial.suggest_int("refine_steps", 0, 5),
         horizon=horizon,
         cost_from=cost_from,
@@ -75,12 +81,18 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     every tune reports its baseline on the same seeds), clipped into the search space."""
     width = problem.action_high - problem.action_low
     iterations = point.first_iterations or point.iterations or MPPIConfig.iterations
-    return {"samples": min(512, max(16, point.samples or MPPIConfig.n_samples)), "elite_fraction": 0.0,
-            "horizon": point.horizon or MPPIConfig.horizon, "cost_from": point.cost_from or 1,
-            "temperature": point.temperature,
-            "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
-            "noise_beta": point.noise_beta or 0.0, "refine_steps": point.refine_steps or 0,
-            "first_iterations": min(MAX_FIRST_ITERATIONS, iterations)}
+    samples = min(512, max(16, point.samples or MPPIConfig.n_samples))
+    params = {"samples": samples, "elites": "carried" if point.elites else "none",
+              "noise": "coloured" if point.noise_beta else "white",
+              "horizon": point.horizon or MPPIConfig.horizon, "cost_from": point.cost_from or 1,
+              "temperature": point.temperature,
+              "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
+              "refine_steps": point.refine_steps or 0, "first_iterations": min(MAX_FIRST_ITERATIONS, iterations)}
+    if point.elites:
+        params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
+    if point.noise_beta:
+        params["noise_beta"] = min(3.0, max(0.25, point.noise_beta))
+    return params
 
 
 def metric_direction(metric: str) -> str:
@@ -165,7 +177,12 @@ def run_tune(args) -> int:
         study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials),
                                                    multivariate=args.multivariate)
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
+        study.set_user_attr("search_space", SEARCH_SPACE)
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
+    elif study.user_attrs.get("search_space") != SEARCH_SPACE:
+        raise ValueError(f"study {name!r} in {url} was searched over another version of the settings' space "
+                         f"({study.user_attrs.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): "
+                         "pass a new --study or --out")
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
