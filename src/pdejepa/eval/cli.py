@@ -71,6 +71,14 @@ def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]
 BUDGETS = ", ".join(f"{p.rl.timesteps:.0e} on {p.name}" for p in PROBLEMS.values() if p.rl is not None)
 
 
+def replay_parser(psub, name: str, **texts):
+    """A probe subcommand that replays a target of a checkpoint's problem: its two shared options."""
+    p = psub.add_parser(name, **texts)
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--target", default=None, help="the checkpoint's problem's goal (default its first): " + TARGETS)
+    return p
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="run a controller in closed loop on the simulator",
                        description="Run a controller on the Gym's seeded episodes with the exact simulator "
@@ -202,22 +210,18 @@ def add_parser(sub) -> None:
     f.add_argument("--shared", action="store_true",
                    help="the paper's single probe for every rollout step (default: one per step)")
     f.set_defaults(func=run_probe_fit)
-    k = psub.add_parser("check", help="probe error along a target's replay (the latents a planner scores)",
-                        description="Replay the target's schedule (held as the planner holds actions) from the "
-                        "Gym's seeded initial states, roll the predictor from every start and print the probe's "
-                        "bias and RMS error by rollout step, overall and over the episode's quarters.")
-    k.add_argument("--checkpoint", required=True)
-    k.add_argument("--target", default=None, help="the checkpoint's problem's goal (default its first): " + TARGETS)
+    k = replay_parser(psub, "check", help="probe error along a target's replay (the latents a planner scores)",
+                      description="Replay the target's schedule (held as the planner holds actions) from the "
+                      "Gym's seeded initial states, roll the predictor from every start and print the probe's "
+                      "bias and RMS error by rollout step, overall and over the episode's quarters.")
     k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
     k.add_argument("--observable", default=None, choices=sorted(OBSERVABLES),
                    help="default: the problem's tracked observable")
     k.set_defaults(func=run_probe_check)
-    g = psub.add_parser("figure", help="decoded fields beside the true ones (the field readout)",
-                        description="Replay the target's schedule (held as the planner holds actions) from one "
-                        "seeded initial state and draw, at a few frames, the target's field, the true one, and "
-                        "the field readout of the predictor's rollout latents at h = 1 and 5.")
-    g.add_argument("--checkpoint", required=True)
-    g.add_argument("--target", default=None, help="the checkpoint's problem's goal (default its first): " + TARGETS)
+    g = replay_parser(psub, "figure", help="decoded fields beside the true ones (the field readout)",
+                      description="Replay the target's schedule (held as the planner holds actions) from one "
+                      "seeded initial state and draw, at a few frames, the target's field, the true one, and "
+                      "the field readout of the predictor's rollout latents at h = 1 and 5.")
     g.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     g.add_argument("--readout", default="clean", choices=VARIANTS)
     g.add_argument("--out", type=Path, default=Path("docs/figures/decoded_fields.png"))
