@@ -136,6 +136,26 @@ def test_a_study_of_another_search_space_is_refused(tiny_checkpoint, tmp_path):
     assert len(optuna.load_study(study_name="old", storage=url).trials) == 1  # nothing added
 
 
+def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
+    ckpt, run, _ = tuned
+    earlier = json.loads((run / "tune.json").read_text())
+    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102-103", "--trials", 2,
+            "--warm-start", run / "tune.json", "--no-write", "--out", tmp_path / "warm")
+    assert r.returncode == 0, r.stderr
+    record = json.loads((tmp_path / "warm" / "tune.json").read_text())
+    best = max((t for t in earlier["trials"] if t["state"] == "COMPLETE"), key=lambda t: t["value"])
+    assert record["trials"][0]["registered"] and record["trials"][1]["params"] == best["params"]
+    assert record["trials"][1]["warm_start"] == str(run / "tune.json")
+    # a tune.json of another search space, or not one at all, is refused before anything is written
+    (tmp_path / "old.json").write_text(json.dumps({**earlier, "search_space": 1}))
+    (tmp_path / "bad.json").write_text("{")
+    for path, needle in ((tmp_path / "old.json", "another version"), (tmp_path / "bad.json", "not a readable")):
+        r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102-103",
+                "--warm-start", path, "--out", tmp_path / "refused")
+        assert r.returncode == 2 and needle in r.stderr, r.stderr
+        assert not (tmp_path / "refused").exists()
+
+
 def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path):
     for args, msg in ((("--seeds", "0-9"), "include reported seeds"),
                       (("--trials", "0"), "--trials"),

@@ -37,6 +37,7 @@ MAX_TRIALS = 10_000
 
 MAX_FIRST_ITERATIONS = 12
 SEARCH_SPACE = 2  # suggest()'s parameters; a study of another space cannot be resumed
+WARM_TRIALS = 3
 
 
 def horizons(point: OperatingPoint, fitted: int | None) -> tuple[int, int]:
@@ -95,6 +96,25 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     return params
 
 
+def warm_trials(path: Path, direction: str) -> list[dict]:
+    """The :data:`WARM_TRIALS` best complete trials' parameters of an earlier tune's tune.json,
+    for a new study to try first; refused if it was searched over another space."""
+    try:
+        record = files.read_json(path)
+        trials = [t for t in record["trials"] if t["state"] == "COMPLETE"]
+        space = record.get("search_space", 1)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"--warm-start {path}: not a readable tune.json ({e})") from None
+    if space != SEARCH_SPACE:
+        raise ValueError(f"--warm-start {path}: its trials were searched over another version of the settings' "
+                         f"space ({space}, this tune's is {SEARCH_SPACE})")
+    if record.get("direction") != direction:
+        raise ValueError(f"--warm-start {path}: its tune {record.get('direction')}d {record.get('metric')}, "
+                         f"this one must {direction} its metric")
+    trials.sort(key=lambda t: t["value"], reverse=direction == "maximize")
+    return [t["params"] for t in trials[:WARM_TRIALS]]
+
+
 def metric_direction(metric: str) -> str:
     """"maximize" or "minimize" for a summary metric of an evaluation."""
     directions = {**report.SCALARS, **report.REGULATION}
@@ -130,6 +150,9 @@ def add_parser(sub) -> None:
     p.add_argument("--multivariate", action="store_true",
                    help="Optuna's multivariate TPE: one joint density over the settings, for settings that "
                    "act together (temperature with candidates, noise with elites)")
+    p.add_argument("--warm-start", type=Path, default=None, metavar="TUNE_JSON",
+                   help=f"a new study's first trials after the registered one: the {WARM_TRIALS} best complete "
+                   "trials of an earlier tune.json (e.g. of the model before a retraining)")
     p.add_argument("--out", required=True, type=Path, help="run directory: trials, study.db, tune.json")
     p.add_argument("--no-write", action="store_true", help="do not write the tuned point beside the checkpoint")
     p.set_defaults(func=run_tune)
@@ -152,6 +175,7 @@ def run_tune(args) -> int:
         raise ValueError(f"--controller {args.controller!r} is not one of {problem.name}'s operating points: "
                          f"{', '.join(points)}")
     direction = metric_direction(args.metric)
+    warm = [] if args.warm_start is None else warm_trials(args.warm_start, direction)
     base = points[args.controller]
     fitted = readout_horizon(resolve_checkpoint(args.checkpoint), base)  # per-step readouts read that H only
     base = base if fitted in (None, base.horizon or MPPIConfig.horizon) else adjust_point(base, horizon=fitted)
@@ -179,6 +203,8 @@ def run_tune(args) -> int:
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
         study.set_user_attr("search_space", SEARCH_SPACE)
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
+        for params in warm:
+            study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
     elif study.user_attrs.get("search_space") != SEARCH_SPACE:
         raise ValueError(f"study {name!r} in {url} was searched over another version of the settings' space "
                          f"({study.user_attrs.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): "
@@ -216,6 +242,7 @@ def run_tune(args) -> int:
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
               "metric": args.metric, "direction": direction, "study": name, "storage": url,
+              "search_space": SEARCH_SPACE,
               "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
               "trials_this_run": args.trials, "wall_seconds_this_run": wall,
               "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
