@@ -128,7 +128,7 @@ CASES = [
     ("evaluate --controller constant-2.5 --target constant:abc --seeds 0 --out {root}/x", "constant:X needs a lid speed"),
     ("evaluate --controller constant-2.5 --seeds 0,0,0 --out {root}/x", "each episode must be counted once"),
     ("evaluate --controller constant-2.5 --seeds 0-1000000000 --out {root}/x", "more than 1000"),
-    ("evaluate --controller optimal --optimal-iterations 0 --seeds 0 --out {root}/x", "iterations >= 1"),
+    ("evaluate --controller optimal --optimal-iterations 0 --seeds 0 --out {root}/x", "--optimal-iterations must be an integer in 1..100000"),
     ("evaluate --controller ke-reward --checkpoint {ckpt} --cost ke:nan --seeds 0 --out {root}/x",
      "must be a finite number >= 0"),
     ("evaluate --controller ke-reward --checkpoint {ckpt} --cost ke:1@9 --seeds 0 --out {root}/x", "1..5"),

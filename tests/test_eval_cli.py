@@ -266,7 +266,8 @@ def test_one_episode_results_are_strict_json(tmp_path):
 def test_optimal_records_its_settings_and_refuses_no_iterations(tmp_path):
     r = cli("evaluate", "--controller", "optimal", "--optimal-iterations", "0", "--seeds", "0", "--out",
             tmp_path / "x", check=False)
-    assert r.returncode == 2 and "iterations >= 1" in r.stderr and not (tmp_path / "x").exists()
+    assert r.returncode == 2 and "--optimal-iterations must be an integer in 1..100000" in r.stderr
+    assert not (tmp_path / "x").exists()
     opt = tmp_path / "opt"
     cli("evaluate", "--controller", "optimal", "--optimal-iterations", "2", "--seeds", "0", "--out", opt, "--no-plots")
     assert json.loads((opt / "results.json").read_text())["optimal"]["iterations"] == 2

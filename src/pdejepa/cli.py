@@ -79,8 +79,14 @@ def main(argv: list[str] | None = None) -> int:
         # an optional dependency not installed
         if os.environ.get("PDEJEPA_DEBUG"):
             raise
+        if isinstance(e, OSError) and e.filename is not None and e.strerror:  # the file, not errno's text
+            e = f"{e.filename}: {e.strerror}"
         print(f"pdejepa {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # every writer is atomic or resumable: nothing half-written is left as done
+        print(f"pdejepa {args.command}: interrupted (what was written completely is kept; rerun to resume or "
+              "redo the rest)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -37,7 +37,8 @@ def atomic_write(path: str | Path):
     """Yield the path of a temporary sibling of ``path`` to write; on success it is fsynced and
     renamed onto ``path``, on an exception it is removed and ``path`` is left as it was."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    check_writable_file(path)
+    make_folder(path.parent)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix)
     os.fchmod(fd, 0o666 & ~_umask())  # the permissions a plain open() would give (mkstemp's are 0600)
     os.close(fd)
@@ -103,8 +104,21 @@ def read_json(path: str | Path):
 def save_figure(fig, path: str | Path, **kwargs) -> Path:
     """``fig.savefig`` through :func:`atomic_write` (the temporary name keeps the suffix, which
     matplotlib reads the format from)."""
-    with atomic_write(path) as tmp:
-        fig.savefig(tmp, **kwargs)
+    with atomic_write(check_figure_path(path)) as tmp:
+        fig.savefig(tmp, format=Path(path).suffix.lower()[1:], **kwargs)
+    return Path(path)
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")  # matplotlib's Agg
+
+
+def check_figure_path(path: str | Path) -> Path:
+    """``path``, if its suffix names a format matplotlib writes (checked before the figure is
+    computed); else a one-line error."""
+    if Path(path).suffix.lower()[1:] not in FIGURE_FORMATS:
+        raise ValueError(f"{path}: a figure's file name must end in its format, one of "
+                         f"{', '.join('.' + f for f in FIGURE_FORMATS)}")
+    check_writable_file(path)
     return Path(path)
 
 
@@ -115,14 +129,56 @@ def lock_path(output: str | Path) -> Path:
     return output.with_name(f".{output.name}.lock")
 
 
+def make_folder(path: str | Path) -> Path:
+    """``mkdir -p path``, with a one-line error naming the file that stands where a folder must."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
+        raise ValueError(f"cannot make the folder {path}: {blocker} is a file, not a folder") from None
+    except OSError as e:
+        raise ValueError(f"cannot make the folder {path}: {e.strerror}") from None
+    return path
+
+
+def check_writable_file(path: str | Path) -> None:
+    """A one-line error where ``path`` (a file about to be written) is a folder."""
+    if Path(path).is_dir():
+        raise ValueError(f"{path} is a folder, where a file is to be written: move it away or write elsewhere")
+
+
+# the files that say what a folder holds, by what wrote it
+OUTPUT_KINDS = {"training run": ("metrics.jsonl", "latest", "config.json"),
+                "checkpoint": ("meta.json", "model.safetensors"), "evaluation": ("results.json",),
+                "tune": ("tune.json", "study.db"), "RL policy": ("policy.json",)}
+
+
+def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None:
+    """A one-line error where folder ``out`` holds another command's output than ``kind``'s (an
+    evaluation written into a training run, a run trained into a checkpoint): ``--force`` replaces
+    an output of its own kind, never another's."""
+    out = Path(out)
+    if not out.is_dir():
+        return
+    for other, markers in OUTPUT_KINDS.items():
+        found = [m for m in markers if (out / m).exists()]
+        if other != kind and found and not set(found) <= set(OUTPUT_KINDS[kind]):
+            raise ValueError(f"{option} {out} holds {other} output ({', '.join(found)}), not {kind} output: "
+                             "choose another folder")
+
+
 @contextlib.contextmanager
 def exclusive(output: str | Path, what: str):
     """Hold the advisory lock of ``output`` for the block; raise :class:`Busy` at once (before
     anything is written) when another process holds it. The lock dies with its process, so a
     killed writer never leaves a stale lock behind."""
     path = lock_path(output)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    make_folder(path.parent)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise ValueError(f"cannot write {what} {output}: its lock {path}: {e.strerror}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

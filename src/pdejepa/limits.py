@@ -9,9 +9,17 @@ import os
 
 MAX_SAMPLES = 65_536  # MPPI candidates per episode
 MAX_ITERATIONS = 1_000  # MPPI refinements per plan
+MAX_OPTIMAL_ITERATIONS = 100_000  # Adam steps of the optimal schedule (100x the largest default)
+MAX_TRAIN_STEPS = 10_000_000  # optimiser steps of one training run (the paper's preset: 60,000)
 MAX_STEPS_WINDOW = 10_000  # rollout steps a cost term may name (@a-b); a horizon is far shorter
 MAX_RANGE_MEMBERS = 10_000  # members of a seeded goal family audited in one command
 MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed's range
+
+
+def max_threads() -> int:
+    """The most intra-op threads a command may ask torch for: four per core of this machine (past
+    the cores, threads only wait on each other; thousands would exhaust its memory)."""
+    return 4 * (os.cpu_count() or 1)
 
 
 def available_memory() -> int:

@@ -14,6 +14,8 @@ import contextlib
 import os
 import time
 
+from pdejepa.limits import max_threads
+
 PASSIVE = {"OMP_WAIT_POLICY": "PASSIVE"}
 
 
@@ -54,6 +56,8 @@ def choose_threads(requested: int | None = None) -> int:
     if requested is not None:
         if requested < 1:
             raise ValueError(f"--threads must be >= 1, got {requested}")
+        if requested > max_threads():
+            raise ValueError(f"--threads must be <= {max_threads()} (four per core of this machine), got {requested}")
         return requested
     env = os.environ.get("OMP_NUM_THREADS", "").strip()
     if env:

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import json
-
+from pdejepa import files
 from pdejepa.data.config import PRESET_NAMES, preset
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
@@ -64,7 +63,7 @@ def _audit(args) -> int:
                          f"schedules with its corpus's actions, and {problem.name} has none")
     audit = problem.schedule_audit()
     if audit.expand_schedules(args.schedule) is not None:
-        print(json.dumps(audit.audit_range(args.file, args.schedule, args.out), indent=2))
+        print(files.dumps_json(audit.audit_range(args.file, args.schedule, args.out)))
     else:
         print(audit.summary_text(audit.audit(args.file, args.schedule, args.out)))
     return 0
@@ -73,5 +72,5 @@ def _audit(args) -> int:
 def _describe(args) -> int:
     from pdejepa.data.describe import describe
 
-    print(json.dumps(describe(args.file, args.out), indent=2))
+    print(files.dumps_json(describe(args.file, args.out)))
     return 0

@@ -142,8 +142,9 @@ class WindowSampler:
         align = self.dataset.config.stride
         self.n_starts = (self.dataset.n_frames - 1 - span) // align + 1 if span < self.dataset.n_frames else 0
         if self.n_starts < 1 or len(self.trajectories) == 0:
-            raise ValueError(f"no {split} window of {self.length} frames at stride {stride} fits "
-                             f"{len(self.trajectories)} trajectories of {self.dataset.n_frames} frames")
+            raise ValueError(f"no {split} window of {history} history + {horizon} horizon latents ({span + 1} frames "
+                             f"at stride {stride}) fits {len(self.trajectories)} trajectories of "
+                             f"{self.dataset.n_frames} frames: choose a shorter horizon")
         self._align = align
         self._local = self.dataset.fields(self.trajectories) if in_memory and not self.dataset.in_memory else None
 

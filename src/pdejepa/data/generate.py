@@ -26,7 +26,7 @@ from pdejepa.data import storage
 from pdejepa.data.config import DataConfig
 from pdejepa.data.plan import Layout, layout
 from pdejepa.problem import get_problem
-from pdejepa.threads import torch_threads
+from pdejepa.threads import choose_threads, torch_threads
 
 
 def partial_path(out: str | Path) -> Path:
@@ -41,8 +41,8 @@ def generate(config: DataConfig, out: str | Path, force: bool = False, progress:
     2-core machine it was ~9x faster than two competing with other jobs (17k vs 2k native
     steps/s at B=256, the cavity)."""
     out = Path(out)
-    if threads is not None and threads < 1:
-        raise ValueError(f"threads must be >= 1, got {threads}")
+    if threads is not None:
+        choose_threads(threads)  # 1 .. four per core, or a one-line error
     if out.is_dir():
         raise IsADirectoryError(f"{out} is a directory; give the corpus file's path, e.g. {out / 'corpus.h5'}")
     with files.exclusive(out, "corpus"):

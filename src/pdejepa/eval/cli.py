@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pdejepa import files
+
 
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.target import Target
@@ -15,10 +17,10 @@ from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
-from pdejepa.eval.registry import controller_names, exact_point, load_model
+from pdejepa.eval.registry import check_checkpoint_problem, controller_names, exact_point, load_model
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
-from pdejepa.limits import MAX_SAMPLES, MAX_SEED, check_fits, check_int
+from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_fits, check_int
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
@@ -65,6 +67,7 @@ def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]
             raise ValueError(f"the option{'' if one else 's'} {', '.join('--' + f.replace('_', '-') for f in given)} "
                              f"appl{'ies' if one else 'y'} to latent-MPPI controllers, not {args.controller}")
         return None, None
+    check_checkpoint_problem(args.checkpoint, problem)
     return planned_point(point, args.controller, args.checkpoint, SOLVERS[args.solver], changes, args.untuned)
 
 
@@ -248,8 +251,8 @@ def run_evaluate(args) -> int:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
     if args.fill and not args.missing:
         raise ValueError("--fill fills the hidden points of --missing P; pass --missing too")
-    if args.optimal_iterations is not None and args.optimal_iterations < 1:
-        raise ValueError(f"--optimal-iterations: the optimiser needs iterations >= 1, got {args.optimal_iterations}")
+    if args.optimal_iterations is not None:
+        check_int(args.optimal_iterations, "--optimal-iterations", 1, MAX_OPTIMAL_ITERATIONS)
     ev = Evaluation(
         controller=args.controller, checkpoint=args.checkpoint, point=point,
         problem=args.problem,
@@ -261,7 +264,7 @@ def run_evaluate(args) -> int:
         precision=args.precision, readout=args.readout,
         optimal_iterations=args.optimal_iterations, optimum=args.optimum, settings_source=settings_source)
     res = run_evaluation(ev, args.out, force=args.force, plots=not args.no_plots)
-    print(json.dumps({"results": res["results"], **res["summary"]}, indent=2))
+    print(files.dumps_json({"results": res["results"], **res["summary"]}))
     return 0
 
 
@@ -275,12 +278,12 @@ def run_rl_train(args) -> int:
     if not float(timesteps).is_integer() or not 1 <= timesteps <= 10**9:
         raise ValueError(f"--timesteps must be a whole number in 1..1e9, got {timesteps}")
     out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
-    print(json.dumps(json.loads((out / "policy.json").read_text()), indent=2))
+    print(files.dumps_json(json.loads((out / "policy.json").read_text())))
     return 0
 
 
 def run_compare(args) -> int:
-    print(json.dumps(report.compare(report.load_results(args.a), report.load_results(args.b)), indent=2))
+    print(files.dumps_json(report.compare(report.load_results(args.a), report.load_results(args.b))))
     return 0
 
 
@@ -329,7 +332,7 @@ def run_probe_fit(args) -> int:
         state_axes = (0,) + tuple(range(2, y_test.ndim))
         report["heldout_field_rmse_by_step"] = (pred - y_test).square().mean(dim=state_axes).sqrt().tolist()
         report["observables"] = observable_errors(probe, problem.observables, *sets[0], *sets[1], z_test, y_test)
-    print(json.dumps(report, indent=2))
+    print(files.dumps_json(report))
     return 0
 
 
@@ -346,8 +349,8 @@ def run_probe_check(args) -> int:
     horizon = probe.steps or MPPIConfig.horizon
     target, seeds = resolve_target(args.target, model.config.problem), parse_seeds(args.seeds)
     errors, truths = replay_probe_errors(model, probe, target, seeds, get(args.observable), horizon)
-    print(json.dumps({"probe": str(ckpt), "observable": args.observable, "target": target.name, "seeds": len(seeds),
-                      **summarise_errors(errors, truths, model.config.stride)}, indent=2))
+    print(files.dumps_json({"probe": str(ckpt), "observable": args.observable, "target": target.name,
+                            "seeds": len(seeds), **summarise_errors(errors, truths, model.config.stride)}))
     return 0
 
 
@@ -356,6 +359,7 @@ def run_probe_figure(args) -> int:
     from pdejepa.eval.readout_study import plot_decoded_fields
     from pdejepa.plan.probe import LinearProbe
 
+    files.check_figure_path(args.out)
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
     target = resolve_target(args.target, model.config.problem)

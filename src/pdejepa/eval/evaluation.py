@@ -63,6 +63,7 @@ def check_output(out: Path, force: bool) -> None:
     """Refuse, before anything runs, an --out that is a file or that holds earlier results."""
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} is a file, not a directory")
+    files.check_output_kind(out, "evaluation")
     if (out / report.RESULTS).exists() and not force:
         raise FileExistsError(f"{out} holds the results of an earlier evaluation; pass --force to replace "
                               "them, or choose another --out")

@@ -11,6 +11,7 @@ from pdejepa import files
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
+from pdejepa.eval.registry import check_checkpoint_problem
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import SOLVERS, operating_points
@@ -53,6 +54,7 @@ def quickstart_evaluations(problem, seeds, checkpoint: str | None = None, solver
     the sampler ``solver`` (default the problem's), its policy rows with their committed policies."""
     spec = problem.quickstart
     checkpoint = str(checkpoint or COMMITTED / spec.checkpoint)
+    check_checkpoint_problem(checkpoint, problem)
     target = problem.make_plant().target(spec.target)
     points = operating_points(problem)
     out = []

@@ -47,6 +47,30 @@ def exact_point(problem: str | Problem, name: str | None = None) -> OperatingPoi
     return adjust_point(points[name], horizon=problem.true_model_horizon)
 
 
+def committed_checkpoints() -> str:
+    """Where the committed world models lie, and their names: for an error that asks for one."""
+    shipped = ", ".join(sorted(p.name for p in COMMITTED.iterdir() if (p / "meta.json").is_file()))
+    return f"the committed ones are in {COMMITTED}: {shipped}"
+
+
+def check_checkpoint_problem(checkpoint: str | Path | None, problem: Problem) -> None:
+    """Refuse a checkpoint of another problem from its metadata alone, before its tuned points or
+    readouts are read (their errors would hide the real one)."""
+    from pdejepa.checkpoint import read_meta
+    from pdejepa.model.config import ModelConfig
+    from pdejepa.model.world_model import resolve_checkpoint
+
+    if checkpoint is None or not resolve_checkpoint(checkpoint).is_dir():
+        return  # (missing: load_model says where the committed ones are)
+    try:
+        other = ModelConfig.from_dict(read_meta(resolve_checkpoint(checkpoint))["model_config"]).problem
+    except (ValueError, KeyError, TypeError):
+        return  # (a damaged one: the loader names what is wrong with it)
+    if other != problem.name:
+        raise ValueError(f"{checkpoint} is a {other} world model; this evaluation is of {problem.name} "
+                         f"(pass --problem {other})")
+
+
 def load_model(checkpoint: str | Path):
     """(frozen WorldModel, its checkpoint directory) from a checkpoint or training-run path."""
     from pdejepa.model import WorldModel
@@ -54,8 +78,7 @@ def load_model(checkpoint: str | Path):
 
     ckpt = resolve_checkpoint(checkpoint)
     if not ckpt.exists():
-        shipped = ", ".join(sorted(p.name for p in COMMITTED.iterdir() if (p / "meta.json").is_file()))
-        raise FileNotFoundError(f"no checkpoint at {checkpoint} (the committed ones are in {COMMITTED}: {shipped}; "
+        raise FileNotFoundError(f"no checkpoint at {checkpoint} ({committed_checkpoints()}; "
                                 "or train one with `pdejepa train`)")
     return WorldModel.load(ckpt), ckpt
 
@@ -109,7 +132,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if name == GENERIC and point is None:
         raise ValueError(f"controller {GENERIC} needs its cost: pass --cost, e.g. --cost \"field:1 + action:0.05\"")
     if checkpoint is None:
-        raise ValueError(f"controller {name} plans with a world model: pass --checkpoint")
+        raise ValueError(f"controller {name} plans with a world model: pass --checkpoint ({committed_checkpoints()})")
     model, ckpt = load_model(checkpoint)
     if model.config.problem != problem.name:
         raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "

@@ -3,6 +3,7 @@ optimum, the paper-style figures, and paired comparisons of two runs on matched 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,10 @@ def plot(out: Path, records: list[dict], target: Target, label: str, problem: Pr
     return paths
 
 
+def _finite_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def compare(a: dict, b: dict) -> dict:
     """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric.
     Episodes pair only within one task: the same target and the same initial-state protocol."""
@@ -201,6 +206,13 @@ def compare(a: dict, b: dict) -> dict:
     for key, higher_better in _metric_directions(a["episodes"]).items():
         if key not in ea[seeds[0]] or key not in eb[seeds[0]]:
             continue
+        if any(ep[s][key] is None for ep in (ea, eb) for s in seeds):
+            continue  # undefined for some episode (written as null): no pairs
+        for name, ep in (("A", ea), ("B", eb)):
+            bad = next((s for s in seeds if not _finite_number(ep[s][key])), None)
+            if bad is not None:
+                raise ValueError(f"run {name}'s episode of seed {bad} has {key} {ep[bad][key]!r}, not a finite number: "
+                                 "its pairs would be undefined (a results.json edited or damaged by hand?)")
         d = np.array([ea[s][key] - eb[s][key] for s in seeds])
         mean, ci = metrics.mean_ci95(d)
         entry = {"mean_difference": mean, "ci95": ci}

@@ -89,6 +89,7 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
     out = Path(out)
     if (out / META).exists():
         raise FileExistsError(f"{out} holds a trained policy already; choose another --out")
+    files.check_output_kind(out, "RL policy")
     with files.exclusive(out, "RL policy"):
         model = _make(name, seed, problem, initial)
         tic = time.perf_counter()

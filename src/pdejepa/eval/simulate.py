@@ -52,8 +52,9 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
     p.add_argument("--target", default=None,
                    help="one of the problem's targets (" + "; ".join(
-                       f"{name}: {', '.join(problem.targets)}" for name, problem in PROBLEMS.items())
-                   + ", or the plant's other forms, e.g. a .npy schedule); default the problem's first")
+                       f"{name}: {', '.join(problem.targets)}" + (f", {problem.target_forms}" if problem.target_forms
+                                                                  else "") for name, problem in PROBLEMS.items())
+                   + "); default the problem's first")
     p.add_argument("--seeds", default="0-49", help="seed range, e.g. 0-49 or 0,3,5 (default 0-49)")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--constant", type=float, default=None, help="a constant action in the problem's box")

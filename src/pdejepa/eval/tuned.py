@@ -102,4 +102,10 @@ def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path
     source.update({k: "solver preset" for k in SOLVER_FIELDS if getattr(preset, k) != getattr(point, k)})
     given = {k: v for k, v in flags.items() if v is not None}
     source.update({k: "flag" for k in given if k in source})
+    if "samples" in given and "elites" not in given and preset.elites and preset.elites >= given["samples"]:
+        # fewer candidates than the carried elites of the point below: keep their share
+        share = preset.elites / (preset.samples or MPPIConfig.n_samples)
+        given["elites"] = max(1, min(given["samples"] - 1, round(share * given["samples"]))) if given["samples"] > 1 \
+            else 0
+        source["elites"] = f"kept its share of --samples ({source['elites']})"
     return dataclasses.replace(preset, **given), source

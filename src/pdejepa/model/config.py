@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from pdejepa import typed_config
+from pdejepa.limits import check_fits
 from pdejepa.problem import DEFAULT, Problem, get_problem
 
 
@@ -22,6 +23,7 @@ def problem_fields(problem: str | Problem) -> dict:
 _DEFAULT = problem_fields(DEFAULT)
 FIELD_TRANSFORMS = ("linear", "symlog")
 POOLS = ("mean", "concat")
+MAX_SIZE = 65_536  # the most units a layer may have
 
 
 @dataclass(frozen=True)
@@ -67,9 +69,14 @@ class ModelConfig:
     def __post_init__(self) -> None:
         typed_config.check_range(self, "grid channels patch width depth heads latent_dim decoder_hidden "
                                  "history stride", at_least=1)
+        typed_config.check_range(self, "width latent_dim decoder_hidden grid", at_most=MAX_SIZE)
+        typed_config.check_range(self, "depth heads history channels stride", at_most=1_024)
         typed_config.check_range(self, "mlp_ratio field_scale action_half_range", above=0)
+        typed_config.check_range(self, "mlp_ratio", at_most=64)
         if not all(n >= 1 for n in self.predictor_hidden):
             raise ValueError(f"predictor_hidden sizes must be >= 1, got {self.predictor_hidden}")
+        if not all(n <= MAX_SIZE for n in self.predictor_hidden) or len(self.predictor_hidden) > 64:
+            raise ValueError(f"predictor_hidden must be at most 64 sizes of at most {MAX_SIZE}, got {self.predictor_hidden}")
         if self.pool not in POOLS:
             raise ValueError(f"pool must be one of {POOLS}, got {self.pool!r}")
         if self.field_transform not in FIELD_TRANSFORMS:
@@ -84,6 +91,18 @@ class ModelConfig:
         if self.state_shape != shape:
             raise ValueError(f"a model of problem {self.problem} takes states {shape}, this config {self.state_shape} "
                              "(a checkpoint or config of another problem?)")
+        # weights, gradients and Adam's two moments, before any of them is allocated
+        check_fits(16 * self.approx_parameters(), "the model's size (width, depth, latent_dim, predictor_hidden)")
+
+    def approx_parameters(self) -> int:
+        """About how many weights the model has: the encoder's blocks and head, the predictor's
+        layers and the decoder (the largest matrices; biases and norms left out)."""
+        tokens = (self.grid // self.patch) ** self.dims
+        head = (tokens if self.pool == "concat" else 1) * self.width * self.latent_dim
+        encoder = self.depth * (4 + 2 * self.mlp_ratio) * self.width**2 + head
+        sizes = (self.history * (self.latent_dim + 1), *self.predictor_hidden, self.latent_dim)
+        predictor = sum(a * b for a, b in zip(sizes, sizes[1:]))
+        return int(encoder + predictor + 2 * self.latent_dim * self.decoder_hidden)
 
     @property
     def state_shape(self) -> tuple[int, ...]:

@@ -5,6 +5,7 @@ It knows nothing of goals or of the simulator: tensors in, latents out.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Callable
 
@@ -19,14 +20,28 @@ from pdejepa.model.predictor import ActionDecoder, ResidualPredictor
 
 def resolve_checkpoint(path: str | Path) -> Path:
     """A checkpoint directory from a checkpoint dir, its model.safetensors, or a training run
-    directory (its ``best`` checkpoint, else ``latest``)."""
+    directory: its ``best`` checkpoint (of the main stages' validation), else ``latest``, and
+    ``latest`` once the run's branch stage has begun (it trains on past the main stages, whose
+    ``best`` it leaves behind)."""
     path = Path(path)
     if path.is_file() and path.name == MODEL_FILE:
         return path.parent
+    if (path / "latest").is_dir() and _in_branch_stage(path / "latest"):
+        return path / "latest"
     for name in ("best", "latest"):
         if (path / name).is_dir():
             return path / name
     return path
+
+
+def _in_branch_stage(ckpt: Path) -> bool:
+    """Whether checkpoint ``ckpt`` of a training run was saved inside its branch stage."""
+    try:
+        meta = json.loads((ckpt / "meta.json").read_text())
+        cfg = meta["train_config"]
+        return meta["step"] > cfg["steps"] + cfg["continuation_steps"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False  # (an unreadable one is refused when it is loaded)
 
 
 class WorldModel(nn.Module):

@@ -220,6 +220,7 @@ class LinearProbe(torch.nn.Module):
         mismatched probe that it reads."""
         stem = probe_path(directory, self.info.observable, self.info.variant)
         weights = stem.with_suffix(".safetensors")
+        files.check_writable_file(stem.with_suffix(".json"))  # before the first of the pair is written
         with files.atomic_write(weights) as tmp:
             save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, str(tmp))
         files.write_json(stem.with_suffix(".json"), {**asdict(self.info), "weights_sha256": files.sha256_file(weights)})

@@ -53,6 +53,18 @@ def check_episodes(u0, policy, n_steps: int):
     return u
 
 
+def step_actions(policy, u, k: int):
+    """Control step ``k``'s actions of a rollout: the callable ``policy``'s answer to states ``u``
+    (B, nx), checked to be B real, finite values, or column ``k`` of the checked action array."""
+    if not callable(policy):
+        return policy[:, k]
+    a = check_real(policy(u), f"the policy's actions at step {k}")
+    finite = torch.isfinite(a).all() if isinstance(a, torch.Tensor) else np.isfinite(np.asarray(a)).all()
+    if not finite:
+        raise ValueError(f"the policy's actions at step {k} contain NaN or infinite values")
+    return a
+
+
 def one_action(action, low: float, high: float, what: str) -> tuple[float, float]:
     """(the number given, that number clipped to [low, high]); ValueError naming ``what``
     (e.g. "lid speed") for another shape, a complex, NaN or infinite value."""

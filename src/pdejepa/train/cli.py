@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from pdejepa import files
 from pdejepa.problem import DEFAULT, PROBLEMS
 from pdejepa.train.config import TRAIN_PRESETS, TrainConfig, train_preset
 
@@ -115,7 +116,7 @@ def run_train(args) -> int:
 
     cfg = apply_overrides(train_preset(args.preset, args.problem), args.set)
     if args.print_config:
-        print(json.dumps(dataclasses.asdict(cfg), indent=2))
+        print(files.dumps_json(dataclasses.asdict(cfg)))
         return 0
     device = resolve_device(args.device)  # (--threads was applied, and checked, by pdejepa.cli)
     if args.max_steps is not None and args.max_steps < 1:
@@ -130,6 +131,8 @@ def run_train(args) -> int:
 def run_plot_training(args) -> int:
     from pdejepa.train.plots import plot_training
 
+    if args.out:
+        files.check_figure_path(args.out)
     out = plot_training(Path(args.run_dir), args.out)
     print(out)
     return 0

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from pdejepa import typed_config
 from pdejepa.data.config import PRESET_NAMES
+from pdejepa.limits import MAX_TRAIN_STEPS
 from pdejepa.model.config import MODEL_PRESETS, ModelConfig, problem_fields
 from pdejepa.problem import PROBLEMS
 from pdejepa.train.masks import MaskConfig
@@ -40,6 +41,7 @@ class BranchStageConfig:
 
     def __post_init__(self) -> None:
         typed_config.check_range(self, "steps readout_branches", at_least=0)
+        typed_config.check_range(self, "steps pool_steps", at_most=MAX_TRAIN_STEPS)
         typed_config.check_range(self, "pool pool_steps", at_least=1)
         typed_config.check_range(self, "pool readout_branches", at_most=200_000)  # simulated and held at once
         typed_config.check_range(self, "horizon", at_least=1, at_most=1_000)
@@ -96,7 +98,8 @@ class TrainConfig:
         typed_config.check_range(self, "batch_size val_windows", at_most=65_536)  # windows per step, in memory
         if self.horizon < 2:
             raise ValueError("horizon must be >= 2 (straightening needs three latents)")
-        typed_config.check_range(self, "steps continuation_steps warmup_steps", at_least=0)
+        typed_config.check_range(self, "horizon", at_most=1_000)
+        typed_config.check_range(self, "steps continuation_steps warmup_steps", at_least=0, at_most=MAX_TRAIN_STEPS)
         typed_config.check_range(self, "seed", at_least=0, at_most=2**63 - 1)  # torch's seed range
         typed_config.check_range(self, "log_every val_every ckpt_every keep_periodic", at_least=1)
         typed_config.check_range(self, "lr gamma vicreg_eps cos_eps", above=0)

@@ -212,6 +212,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     """Train (or resume) in ``run_dir``; stop at ``cfg.total_steps`` or after ``max_steps`` more
     steps. The main process holds the run directory's lock throughout."""
     run_dir = Path(run_dir)
+    files.check_output_kind(run_dir, "training run")
     dd = setup_distributed(device)
     if cfg.branch.steps and dd.world > 1:
         raise ValueError("the branch stage (branch.steps > 0) runs in one process: train without torchrun, "

@@ -19,13 +19,22 @@ def read_metrics(run_dir: Path) -> list[dict]:
     path = run_dir / "metrics.jsonl"
     if not path.is_file():
         raise FileNotFoundError(f"no metrics.jsonl in {run_dir}")
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    records = []
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{path} line {i} is not a JSON record ({e.msg}): a damaged metrics file") from None
+    return records
 
 
 def plot_training(run_dir: Path, out: str | None = None) -> Path:
     """(a) total objective, (b) rollout and action-decoding losses, (c) train vs validation,
     (d) validation effective rank and mean per-coordinate latent std."""
-    recs = read_metrics(run_dir)
+    recs = [r for r in read_metrics(run_dir) if isinstance(r, dict) and "train/total" in r]  # the main stages'
+    if not recs:
+        raise ValueError(f"{run_dir / 'metrics.jsonl'} holds no training record yet: nothing to plot")
     steps = [r["step"] for r in recs]
     val = [r for r in recs if "val/roll" in r]
     vs = [r["step"] for r in val]

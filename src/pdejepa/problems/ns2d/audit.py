@@ -24,6 +24,7 @@ import numpy as np
 from pdejepa import files
 from pdejepa.limits import MAX_RANGE_MEMBERS
 from pdejepa.problems.ns2d import NS2D
+from pdejepa.data import storage
 from pdejepa.data.dataset import TrajectoryDataset
 from pdejepa.problems.ns2d.solver import DEFAULT_CONFIG
 from pdejepa.problems.ns2d.targets import RANDOM_K_MAX, RANDOM_PREFIX, TARGET_NAMES, load_target, random_index, schedule
@@ -65,7 +66,9 @@ def expand_schedules(spec: str) -> list[str] | None:
 
 
 def _train_traces(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(train indices, their actions (N, T), family codes, parents) of corpus ``path``."""
+    """(train indices, their actions (N, T), family codes, parents) of corpus ``path``, verified
+    first (the actions alone have no checksum of their own: a chunk's CRC covers its fields too)."""
+    storage.verify(path)
     with TrajectoryDataset(path, in_memory=False) as ds:
         if ds.config.problem != "ns2d":
             raise ValueError(f"{path} is a {ds.config.problem} corpus; data audit compares the cavity's target "

@@ -51,7 +51,7 @@ class NavierStokes2DEnv(gym.Env):
             return target
         if isinstance(target, str):
             return load_target(target, self.config)
-        return target_from_actions(np.asarray(target, dtype=np.float64), cfg=self.config)
+        return target_from_actions(real_array(target, "the target's actions"), cfg=self.config)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         # Everything that can fail is checked before the env changes: a failed reset leaves

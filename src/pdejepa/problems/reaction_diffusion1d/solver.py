@@ -59,7 +59,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power, fixed_point
-from pdejepa.problems.env_action import check_episodes
+from pdejepa.problems.env_action import check_episodes, step_actions
 from pdejepa.problems.gym1d_config import Gym1DConfig
 from pdejepa.problems.transport1d import solver as tp
 from pdejepa.problems.transport1d.solver import Episodes
@@ -289,7 +289,7 @@ def rollout(
     u = check_episodes(u0, policy, cfg.n_steps)
     states, acts = [u], []
     for k in range(cfg.n_steps):
-        a = policy(u) if callable(policy) else policy[:, k]
+        a = step_actions(policy, u, k)
         u, a = sim.prepare(u, tp.normalize_action(a, cfg) if normalize else a)
         u = sim.step(u, a, k)
         states.append(u)

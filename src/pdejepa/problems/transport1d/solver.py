@@ -61,7 +61,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power, fixed_point
-from pdejepa.problems.env_action import check_episodes
+from pdejepa.problems.env_action import check_episodes, step_actions
 from pdejepa.problems.gym1d_config import Gym1DConfig
 
 Array = np.ndarray | torch.Tensor
@@ -349,7 +349,7 @@ def rollout(
     u = check_episodes(u0, policy, cfg.n_steps)
     states, acts = [u], []
     for k in range(cfg.n_steps):
-        a = policy(u) if callable(policy) else policy[:, k]
+        a = step_actions(policy, u, k)
         if normalize:
             a = normalize_action(a, cfg)
         _, a = sim.prepare(u, a)
