@@ -113,8 +113,8 @@ TRANSPORT1D = Problem(
         "transport-branch-cpu": dict(
             base="cpu", steps=4_000, continuation_steps=1_000,
             model=dict(final_norm=False, field_transform="linear", field_scale=10.0),
-            branch=dict(steps=8_000, horizon=10, batch_size=256, open_loop=0.5, sigma_min=0.025, sigma_max=0.4,
-                        early=0.25, pool=40_000, pool_steps=8_000, readout_branches=20_000)),
+            branch=dict(steps=24_000, horizon=10, batch_size=256, open_loop=0.5, sigma_min=0.025, sigma_max=0.4,
+                        early=0.25, pool=60_000, pool_steps=8_000, readout_branches=20_000)),
     },
 )
 PROBLEM = TRANSPORT1D  # what the registry (pdejepa.problem.PACKAGES) reads
