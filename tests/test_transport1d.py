@@ -8,6 +8,7 @@ import torch
 
 from pdejepa.problems.transport1d import solver as t
 import transport1d_gym_loop
+from pdejepa.checkpoint import COMMITTED
 
 HEAD, V2024, V2025 = t.DEFAULT_CONFIG, t.CONFIG_2024_01, t.CONFIG_2025_01
 
@@ -111,3 +112,23 @@ def test_seeded_initial_draw_is_the_gyms():
     np.testing.assert_array_equal(a, b)
     assert a.dtype == np.float32 and (a.min(1) == a.max(1)).all() and 1 <= a.min() and a.max() <= 10
     assert len(np.unique(a[:, 0])) == 50
+
+
+def test_the_default_points_episodes_replay_in_the_gym_loop(tmp_path):
+    """The quickstart's JEPA row (the committed branch-stage model at its tuned point) on two reported
+    seeds: its recorded applied actions, stepped through the transcription of the Gym's own loop,
+    earn the rewards its results.json records."""
+    import json
+
+    from pdejepa.cli import main
+    from pdejepa.problems.transport1d import solver as tp
+
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--problem", "transport1d", "--controller", "stabilise-field", "--checkpoint",
+                 str(COMMITTED / "transport-branch-cpu"), "--seeds", "0-1", "--out", str(out), "--no-plots"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["settings_source"].values()) == {"tuned"}
+    for ep in res["episodes"]:
+        ref = transport1d_gym_loop.gym_reference_episode(tp.gym_initial_state(ep["seed"]), np.array(ep["actions"]))
+        assert float(np.sum(ref.rewards)) == pytest.approx(ep["native_reward"], abs=1e-2)
+        assert ep["native_reward"] > 150  # stabilised: the zero action earns < 0 on these seeds
