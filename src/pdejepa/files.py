@@ -163,7 +163,7 @@ def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None
         return
     for other, markers in OUTPUT_KINDS.items():
         found = [m for m in markers if (out / m).exists()]
-        if other != kind and found and not set(found) <= set(OUTPUT_KINDS[kind]):
+        if other != kind and found:
             raise ValueError(f"{option} {out} holds {other} output ({', '.join(found)}), not {kind} output: "
                              "choose another folder")
 

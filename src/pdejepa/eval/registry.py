@@ -133,10 +133,8 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         raise ValueError(f"controller {GENERIC} needs its cost: pass --cost, e.g. --cost \"field:1 + action:0.05\"")
     if checkpoint is None:
         raise ValueError(f"controller {name} plans with a world model: pass --checkpoint ({committed_checkpoints()})")
+    check_checkpoint_problem(checkpoint, problem)
     model, ckpt = load_model(checkpoint)
-    if model.config.problem != problem.name:
-        raise ValueError(f"{checkpoint} is a {model.config.problem} world model; this evaluation is of {problem.name} "
-                         f"(pass --problem {model.config.problem})")
     point = point or operating_points(problem)[name]
     point.objective.check_problem(problem)  # before its readouts are looked for
     return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)

@@ -105,7 +105,6 @@ def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path
     if "samples" in given and "elites" not in given and preset.elites and preset.elites >= given["samples"]:
         # fewer candidates than the carried elites of the point below: keep their share
         share = preset.elites / (preset.samples or MPPIConfig.n_samples)
-        given["elites"] = max(1, min(given["samples"] - 1, round(share * given["samples"]))) if given["samples"] > 1 \
-            else 0
+        given["elites"] = min(given["samples"] - 1, max(1, round(share * given["samples"])))
         source["elites"] = f"kept its share of --samples ({source['elites']})"
     return dataclasses.replace(preset, **given), source
