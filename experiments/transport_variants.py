@@ -1,5 +1,5 @@
-"""Planner and readout variants tried on the transport PDE (docs/transport_control.md, "Readouts,
-replanning and ensembles"), each a `pdejepa evaluate` of `stabilise-field` with one piece swapped:
+"""Planner and readout variants tried on the transport PDE (docs/transport_control.md, "Costs" and
+"The default point and its ceiling"), each a `pdejepa evaluate` of `stabilise-field` with one piece swapped:
 
   python experiments/transport_variants.py mlp-readout CKPT {raw,symlog} HIDDEN EVALUATE_ARGS...
       an MLP field readout (latent + step one-hot -> u, or -> sign(u) log(1 + |u|)) fitted on the
