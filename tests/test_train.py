@@ -46,21 +46,50 @@ def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
     assert (run / "training.png").stat().st_size > 0
 
 
-def test_resume_is_bit_identical(tmp_path, corpus):
+@pytest.mark.parametrize("attention", ["default", "math"])
+def test_resume_is_bit_identical(tmp_path, corpus, attention):
     torch.set_num_threads(1)
-    straight = train(TINY, tmp_path / "a", corpus, progress=False)
-    train(TINY, tmp_path / "b", corpus, max_steps=4, progress=False)
+    cfg = apply_overrides(TINY, [f'attention="{attention}"'])
+    straight = train(cfg, tmp_path / "a", corpus, progress=False)
+    train(cfg, tmp_path / "b", corpus, max_steps=4, progress=False)
     assert load_checkpoint(tmp_path / "b" / "latest")[1]["step"] == 4
-    resumed = train(TINY, tmp_path / "b", corpus, progress=False)
+    resumed = train(cfg, tmp_path / "b", corpus, progress=False)
     wa, ma = load_checkpoint(straight / "latest")
     wb, mb = load_checkpoint(resumed / "latest")
-    assert ma["step"] == mb["step"] == TINY.total_steps
+    assert ma["step"] == mb["step"] == cfg.total_steps and mb["train_config"]["attention"] == attention
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     la = (tmp_path / "a" / "metrics.jsonl").read_text()
     lb = (tmp_path / "b" / "metrics.jsonl").read_text()
     strip = lambda text: [{k: v for k, v in json.loads(x).items() if k != "seconds_per_step"}  # noqa: E731
                           for x in text.splitlines()]
     assert strip(la) == strip(lb)
+
+
+def test_the_math_attention_setting_computes_the_same_step_by_the_plain_kernel():
+    """``attention = "math"`` changes the kernel (the fused flash one is not called), not the
+    arithmetic's meaning: loss and gradients agree with the default kernel's to float rounding."""
+    from torch.profiler import profile
+
+    from pdejepa.train.loop import attention_kernel
+
+    g = torch.Generator().manual_seed(0)
+    k, h = TINY.model.history, TINY.horizon
+    batch = (torch.randn(4, k + h, 21, 21, 2, generator=g), torch.rand(4, k + h - 1, generator=g) * 4,
+             (torch.rand(4, k, 21, 21, generator=g) > 0.3).float(), torch.tensor([0, 1, 0, 2]))
+    results = {}
+    for attention in ("default", "math"):
+        cfg = apply_overrides(TINY, [f'attention="{attention}"'])
+        torch.manual_seed(0)
+        objective = TrainingObjective(WorldModel(cfg.model), cfg)
+        with profile() as prof, attention_kernel(cfg, "cpu"):
+            loss = objective(*batch)["total"]
+            loss.backward()
+        ops = {e.key for e in prof.key_averages()}
+        results[attention] = loss.detach(), [p.grad.clone() for p in objective.parameters() if p.grad is not None]
+        assert any("flash_attention" in op for op in ops) == (attention == "default"), sorted(ops)
+    (la, ga), (lb, gb) = results["default"], results["math"]
+    assert torch.allclose(la, lb, rtol=1e-5)
+    assert len(ga) == len(gb) and all(torch.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(ga, gb))
 
 
 def test_resume_refuses_another_config(tmp_path, corpus):

@@ -90,6 +90,7 @@ def test_configs_round_trip_through_json_and_k1_stays_legal(tmp_path, tiny_corpu
     ("model.predictor_hidden=[32,0]", "model: predictor_hidden sizes must be >= 1, got (32, 0)"),
     ("mask.frac_low=0.95", "mask: frac_low 0.95 is above frac_high 0.9"),
     ("mask.p_full=-0.1", "mask: p_full must be >= 0, got -0.1"),
+    ('attention="flash"', "attention must be default or math, got 'flash'"),
     ("steps=0", None),  # legal: a continuation-only schedule
 ])
 def test_set_overrides_are_type_and_range_checked(override, message):

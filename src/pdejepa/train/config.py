@@ -82,6 +82,10 @@ class TrainConfig:
     cos_eps: float = 1e-8
     # run
     precision: str = "fp32"  # fp32 | bf16 (autocast)
+    # the attention kernel on the CPU: torch's default (fused flash) or its plain math one, which
+    # is faster on short token sequences (benchmarks/train_throughput.py); the two round
+    # differently, so it is a setting of the run (resumes keep it), not a timing of the machine
+    attention: str = "default"  # default | math
     seed: int = 0
     log_every: int = 100  # a metrics record every log_every steps, at each validation and at the end
     val_every: int = 1_000
@@ -92,6 +96,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.attention not in ("default", "math"):
+            raise ValueError(f"attention must be default or math, got {self.attention!r}")
         if self.data_preset not in PRESET_NAMES:
             raise ValueError(f"data_preset must be one of {', '.join(PRESET_NAMES)}, got {self.data_preset!r}")
         typed_config.check_range(self, "batch_size val_windows", at_least=2)  # VICReg, the latent std need a batch

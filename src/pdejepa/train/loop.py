@@ -201,6 +201,13 @@ def _check_resumable(ckpt: Path, meta: dict, cfg: TrainConfig, data_path: Path, 
                          f"resume with that corpus or use a new --out directory")
 
 
+def attention_kernel(cfg: TrainConfig, device: str):
+    """The attention kernel the run computes with (``cfg.attention``, on the CPU)."""
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+
+    return sdpa_kernel(SDPBackend.MATH) if cfg.attention == "math" and device == "cpu" else contextlib.nullcontext()
+
+
 def _log_window(sums: dict[str, float], steps: int) -> dict[str, torch.Tensor]:
     """The logging accumulators as training state (float64 holds a Python float exactly)."""
     return {"log.steps": torch.tensor(steps), **{f"log.sum.{k}": torch.tensor(v, dtype=torch.float64)
@@ -217,7 +224,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     if cfg.branch.steps and dd.world > 1:
         raise ValueError("the branch stage (branch.steps > 0) runs in one process: train without torchrun, "
                          "or set branch.steps=0")
-    with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext():
+    with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext(), attention_kernel(cfg, device):
         _train(cfg, run_dir, Path(data_path), dd, device, max_steps, progress)
     if dd.world > 1:
         dist.barrier()
