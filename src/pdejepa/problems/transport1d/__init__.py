@@ -111,9 +111,9 @@ TRANSPORT1D = Problem(
         # amplitude), then the branch stage over 10 latent steps: half the branches open loop,
         # noise up to 0.4 of the box, a quarter at first plans, the field readout fitted on them
         "transport-branch-cpu": dict(
-            base="cpu", steps=4_000, continuation_steps=1_000,
+            base="cpu", steps=4_000, continuation_steps=1_000, attention="math",
             model=dict(final_norm=False, field_transform="linear", field_scale=10.0),
-            branch=dict(steps=24_000, horizon=10, batch_size=256, open_loop=0.5, sigma_min=0.025, sigma_max=0.4,
+            branch=dict(steps=16_000, horizon=10, batch_size=256, open_loop=0.5, sigma_min=0.025, sigma_max=0.4,
                         early=0.25, pool=60_000, pool_steps=8_000, readout_branches=20_000)),
     },
 )
