@@ -70,11 +70,9 @@ def main() -> None:
     for device in devices:
         for preset in args.presets.split(","):
             batch = args.batch if device == "cpu" else train_preset(preset).batch_size
-            run = lambda precision, attention: windows_per_second(preset, precision, attention, device,  # noqa: E731
-                                                                  batch, args.steps)
-            default, math = run("fp32", "default"), run("fp32", "math")
             own = train_preset(preset).attention  # the preset's kernel: bf16 against its fp32
-            bf16 = run("bf16", own)
+            default, math, bf16 = (windows_per_second(preset, precision, attention, device, batch, args.steps)
+                                   for precision, attention in (("fp32", "default"), ("fp32", "math"), ("bf16", own)))
             print(f"{device:6s} {preset:22s} {batch:5d} {default:12.1f} {math:9.1f} {math / default:8.2f}x "
                   f"{bf16:11.1f} {bf16 / (math if own == 'math' else default):8.2f}x")
     print(f"torch {torch.__version__}, {torch.get_num_threads()} CPU threads")
