@@ -172,8 +172,10 @@ def test_a_changed_corpus_is_refused_by_every_reader(tiny_corpus, tmp_path):
         with pytest.raises(ValueError, match="corrupt"):  # a lazy reader checks each generation chunk it reads
             with TrajectoryDataset(bad, in_memory=False) as ds:
                 ds.fields(np.arange(ds.n))
+    before = sorted(tmp_path.iterdir())
     out = cli("train", "--preset", "tiny", "--data", tmp_path / "fields.h5", "--out", tmp_path / "run")
     one_line_error(out, "corrupt")
+    assert sorted(tmp_path.iterdir()) == before  # refused before the run's lock: nothing written, not even it
 
 
 ENV_IDS = ("pdejepa/NavierStokes2D-v0", "pdejepa/Transport1D-v0", "pdejepa/ReactionDiffusion1D-v0")

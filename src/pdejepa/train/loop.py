@@ -218,24 +218,31 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
           max_steps: int | None = None, progress: bool = True) -> Path:
     """Train (or resume) in ``run_dir``; stop at ``cfg.total_steps`` or after ``max_steps`` more
     steps. The main process holds the run directory's lock throughout."""
-    run_dir = Path(run_dir)
+    from pdejepa.data.dataset import TrajectoryDataset
+
+    run_dir, data_path = Path(run_dir), Path(data_path)
     files.check_output_kind(run_dir, "training run")
     dd = setup_distributed(device)
     if cfg.branch.steps and dd.world > 1:
         raise ValueError("the branch stage (branch.steps > 0) runs in one process: train without torchrun, "
                          "or set branch.steps=0")
+    # the corpus is checked before the run's lock is taken: a refused corpus leaves nothing behind
+    fingerprint = storage.fingerprint(data_path)
+    dataset = TrajectoryDataset(data_path)
+    if dataset.config.problem != cfg.model.problem:
+        raise ValueError(f"{data_path} holds {dataset.config.problem} trajectories, the model is of {cfg.model.problem}; "
+                         f"pass --problem {dataset.config.problem} (or the {cfg.model.problem} corpus)")
     with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext(), attention_kernel(cfg, device):
-        _train(cfg, run_dir, Path(data_path), dd, device, max_steps, progress)
+        _train(cfg, run_dir, data_path, dataset, fingerprint, dd, device, max_steps, progress)
     if dd.world > 1:
         dist.barrier()
     return run_dir
 
 
-def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: str,
+def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprint: str, dd: Dist, device: str,
            max_steps: int | None, progress: bool) -> None:
-    from pdejepa.data.dataset import TrajectoryDataset, WindowSampler
+    from pdejepa.data.dataset import WindowSampler
 
-    fingerprint = storage.fingerprint(data_path)
     resume = rundir.resume_point(run_dir)  # refuses a run's history without an intact checkpoint
     if resume:
         _check_resumable(resume[0], resume[2], cfg, data_path, fingerprint)
@@ -248,10 +255,6 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dd: Dist, device: s
                               "weight_decay": cfg.weight_decay},
                              {"params": [p for n, p in model.named_parameters() if not decays[n]],
                               "weight_decay": 0.0}], lr=cfg.lr)
-    dataset = TrajectoryDataset(data_path)
-    if dataset.config.problem != cfg.model.problem:
-        raise ValueError(f"{data_path} holds {dataset.config.problem} trajectories, the model is of {cfg.model.problem}; "
-                         f"pass --problem {dataset.config.problem} (or the {cfg.model.problem} corpus)")
     k, h = cfg.model.history, cfg.horizon
     train_sampler = WindowSampler(dataset, "train", history=k, horizon=h, stride=cfg.model.stride)
     val_sampler = WindowSampler(dataset, "val", history=k, horizon=h, stride=cfg.model.stride)
