@@ -57,3 +57,35 @@ def test_a_second_writer_is_refused_while_the_first_holds_the_lock(tmp_path):
         holder.wait()
     with files.exclusive(out, "output"):  # released with its process: no stale lock
         assert not out.exists()
+
+
+def test_a_refused_block_removes_the_lock_file_it_made_and_keeps_one_it_found(tmp_path):
+    out = tmp_path / "result"
+    with pytest.raises(ValueError, match="refused"):
+        with files.exclusive(out, "output"):
+            assert files.lock_path(out).exists()
+            raise ValueError("refused")
+    assert list(tmp_path.iterdir()) == []  # as it found the folder
+    with files.exclusive(out, "output"):  # a run that succeeds keeps its lock file beside its output
+        out.write_text("done")
+    with pytest.raises(ValueError, match="refused"):
+        with files.exclusive(out, "output"):
+            raise ValueError("refused")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".result.lock", "result"]
+
+
+def test_a_lock_file_removed_between_open_and_lock_is_not_taken_for_the_lock(tmp_path, monkeypatch):
+    """A writer that opened the lock file of a writer that then failed and removed it must not
+    lock the removed file (a third writer would lock a new one beside it): it opens again."""
+    out, flock, calls = tmp_path / "result", files.fcntl.flock, []
+
+    def flock_after_a_removal(fd, op):
+        if not calls:
+            files.lock_path(out).unlink()  # the failed writer's cleanup, just before our lock
+        calls.append(fd)
+        return flock(fd, op)
+
+    monkeypatch.setattr(files.fcntl, "flock", flock_after_a_removal)
+    with files.exclusive(out, "output"):
+        assert len(calls) == 2 and files.lock_path(out).exists()
+        assert os.fstat(calls[-1]).st_ino == os.stat(files.lock_path(out)).st_ino

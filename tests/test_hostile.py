@@ -67,6 +67,19 @@ def test_a_link_and_its_target_share_one_lock(tmp_path):
         holder.wait()
 
 
+def test_an_output_given_as_a_link_to_a_folder_not_made_yet_is_written_through_it(tmp_path, tiny_corpus):
+    """--out a dangling link: the folder it names is made, and the output lands there."""
+    for command, out in ((["evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0",
+                           "--no-plots"], "results.json"),
+                         (["train", "--preset", "tiny", "--data", tiny_corpus, "--max-steps", "1", "--no-progress",
+                           "--threads", "1"], "config.json")):
+        link = tmp_path / f"{command[0]}-link"
+        link.symlink_to(tmp_path / f"{command[0]}-real")
+        done = cli(*command, "--out", link)
+        assert done.returncode == 0, done.stderr
+        assert (tmp_path / f"{command[0]}-real" / out).is_file() and link.is_symlink()
+
+
 # ---------------------------------------------------------------- empty strings, repeated options
 @pytest.mark.parametrize("args", [
     ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", ""],

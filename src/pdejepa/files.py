@@ -130,10 +130,11 @@ def lock_path(output: str | Path) -> Path:
 
 
 def make_folder(path: str | Path) -> Path:
-    """``mkdir -p path``, with a one-line error naming the file that stands where a folder must."""
+    """``mkdir -p path``, with a one-line error naming the file that stands where a folder must. A
+    link to a folder not made yet makes that folder (the lock already follows links)."""
     path = Path(path)
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        (path.resolve() if path.is_symlink() else path).mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
         blocker = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), path)
         raise ValueError(f"cannot make the folder {path}: {blocker} is a file, not a folder") from None
@@ -172,22 +173,49 @@ def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None
 def exclusive(output: str | Path, what: str):
     """Hold the advisory lock of ``output`` for the block; raise :class:`Busy` at once (before
     anything is written) when another process holds it. The lock dies with its process, so a
-    killed writer never leaves a stale lock behind."""
+    killed writer never leaves a stale lock behind; a block that fails removes the lock file it
+    made, so a refused command leaves the folder as it found it."""
     path = lock_path(output)
     make_folder(path.parent)
+    fd, made = _locked(path, what, output)
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as e:
-        raise ValueError(f"cannot write {what} {output}: its lock {path}: {e.strerror}") from None
-    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        try:
+            yield
+        except BaseException:
+            if made:  # still held: a writer that opened this file meanwhile is refused, one after it makes its own
+                path.unlink(missing_ok=True)
+            raise
+    finally:
+        os.close(fd)
+
+
+def _locked(path: Path, what: str, output) -> tuple[int, bool]:
+    """The descriptor of lock file ``path``, locked, and whether this call made the file. A file
+    that a failed writer removed between our open and our lock is not the lock any more: retried."""
+    for _ in range(10):
+        try:
+            try:
+                fd, made = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644), True
+            except FileExistsError:
+                fd, made = os.open(path, os.O_RDWR), False
+        except FileNotFoundError:  # removed between the two opens
+            continue
+        except OSError as e:
+            raise ValueError(f"cannot write {what} {output}: its lock {path}: {e.strerror}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
             raise Busy(f"{what} {output} is in use by process {holder}; wait for it to finish "
                        f"(or write elsewhere)") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
-        yield
-    finally:
+        try:
+            current = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            return fd, made
         os.close(fd)
+    raise Busy(f"{what} {output}: its lock {path} keeps changing; another writer is starting or stopping")

@@ -95,7 +95,7 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
         tic = time.perf_counter()
         model.learn(total_timesteps=int(timesteps))
         seconds = time.perf_counter() - tic
-        out.mkdir(parents=True, exist_ok=True)
+        files.make_folder(out)
         from safetensors.torch import save_file
 
         save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, out / WEIGHTS)

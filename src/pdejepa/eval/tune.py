@@ -185,7 +185,7 @@ def run_tune(args) -> int:
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
     horizon_range = horizons(base, fitted)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    files.make_folder(out)
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
     name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
     optuna.logging.set_verbosity(optuna.logging.WARNING)

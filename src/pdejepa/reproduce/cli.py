@@ -210,7 +210,7 @@ def run_reproduce(args) -> int:
     keys = selected(args.only)
     if args.data is not None and not args.data.is_file():
         raise FileNotFoundError(f"--data {args.data}: no such corpus")
-    args.out.mkdir(parents=True, exist_ok=True)
+    files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data
         if data is None and "aperiodic" in keys:

@@ -276,7 +276,7 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
         n_acc = int(state["log.steps"])
     logger = None
     if dd.main:
-        run_dir.mkdir(parents=True, exist_ok=True)
+        files.make_folder(run_dir)
         rundir.remove_temporaries(run_dir)
         logger = Logger(run_dir)
         logger.truncate_after(step)
