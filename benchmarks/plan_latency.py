@@ -22,7 +22,9 @@ peak (a square matmul in the same precision and thread count).
 e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``) side by side in this process on the
 same states: both are fed the target replay's measurements, one control step every two frames,
 and each reports its median ms per step and the mean planning cost its final plans reach (the
-same cost, the checkpoint's readouts), with the ratio of their times.
+same cost, the checkpoint's readouts), with the ratio of their times; then both again with
+``--compare-episodes`` episodes (default 10, the quickstart's rows) planned in one batch, ms per
+episode-step and its ratio.
 
 Without a checkpoint (none at src/pdejepa/checkpoints/cpu) it times a randomly initialised
 model of the ``cpu`` preset's size: latency does not depend on the weights.
@@ -144,8 +146,11 @@ def gemm_peak_gflops(precision: str) -> float:
     return 2 * size ** 3 / min(times[1:]) / 1e9
 
 
-def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str) -> dict:
-    """The paper's MPPI against ``point`` with ``settings``, on the same replayed states."""
+def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str,
+            batched: int) -> dict:
+    """The paper's MPPI against ``point`` with ``settings``, on the same replayed states: one
+    episode (ms per step, planning cost), and ``batched`` episodes planned together (ms per
+    episode-step, the quickstart's way of planning its rows)."""
     changes = {}
     for item in filter(None, settings.split(",")):
         key, _, value = item.partition("=")
@@ -171,7 +176,19 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
                                                                   "refine_steps")},
                       "ms_per_step_median": 1e3 * float(np.median(times[1:])),
                       "planning_cost_mean": float(np.mean(ctrl.plan_costs)), "steps": len(times)}
+        if batched > 1:
+            ctrl = LatentMPPIController(model, p, p.cost, readouts, precision=precision)
+            ctrl.reset(target, batched)
+            times = []
+            for t in range(0, 20, model.config.stride):
+                tic = time.perf_counter()
+                ctrl.act(np.repeat(target.fields[None, t], batched, axis=0), t)
+                times.append(time.perf_counter() - tic)
+            rows[name][f"ms_per_episode_step_{batched}_batched"] = 1e3 * float(np.median(times[1:])) / batched
     rows["new_over_paper_time"] = rows["new"]["ms_per_step_median"] / rows["paper"]["ms_per_step_median"]
+    if batched > 1:
+        key = f"ms_per_episode_step_{batched}_batched"
+        rows[f"new_over_paper_time_{batched}_batched"] = rows["new"][key] / rows["paper"][key]
     rows["new_over_paper_cost"] = rows["new"]["planning_cost_mean"] / rows["paper"]["planning_cost_mean"]
     return rows
 
@@ -191,6 +208,9 @@ def main() -> None:
     ap.add_argument("--compare", default=None, metavar="SETTINGS",
                     help="also run the paper's MPPI and the point with these settings side by side, e.g. "
                     "samples=128,noise_beta=2,elites=16,refine_steps=3")
+    ap.add_argument("--compare-episodes", type=int, default=10, metavar="N",
+                    help="--compare also times both planners with N episodes batched (default 10, the "
+                    "quickstart's rows; 1: one episode only)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -224,7 +244,8 @@ def main() -> None:
            **rows, "bf16_over_fp32": ratio, "cpu_has_amx_bf16": cpu_has_amx_bf16(), "auto_precision": auto}
     if args.compare is not None:  # in the precision the planner picks here
         checkpoint = source if (args.checkpoint or DEFAULT_CKPT.exists()) else None
-        out["compare"] = {"precision": auto, **compare(model, checkpoint, point, args.compare, auto)}
+        out["compare"] = {"precision": auto, **compare(model, checkpoint, point, args.compare, auto,
+                                                             args.compare_episodes)}
     print(json.dumps(out, indent=2))
     if args.profile:
         ctrl, fields = controller(model, 1, "fp32", point)

@@ -93,6 +93,9 @@ def _check_compare(res, tiny_checkpoint):
     for k in ("time", "cost"):
         key = "ms_per_step_median" if k == "time" else "planning_cost_mean"
         assert cmp[f"new_over_paper_{k}"] == pytest.approx(cmp["new"][key] / cmp["paper"][key], rel=1e-12)
+    key = "ms_per_episode_step_10_batched"  # --compare-episodes' default: the quickstart's batch
+    assert _positive(cmp["paper"][key]) and _positive(cmp["new"][key])
+    assert cmp["new_over_paper_time_10_batched"] == pytest.approx(cmp["new"][key] / cmp["paper"][key], rel=1e-12)
     # the predictor's FLOPs per step, counted here from the layers' shapes
     cfg = WorldModel.load(tiny_checkpoint).config
     layers = [m for m in WorldModel.load(tiny_checkpoint).predictor.net if isinstance(m, torch.nn.Linear)]
