@@ -18,7 +18,13 @@ Rollout = Callable[[torch.Tensor], object]
 Cost = Callable[[object, torch.Tensor], torch.Tensor]
 
 
-def _cost_and_gradient(rollout: Rollout, cost: Cost, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _cost_and_gradient(rollout: Rollout, cost: Cost, x: torch.Tensor,
+                       gradient: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The cost of plans ``x`` (B, H) and, with ``gradient``, its gradient (the same forward pass
+    either way, so the cost is the same number to the bit)."""
+    if not gradient:
+        with torch.no_grad():
+            return cost(rollout(x[:, None]), x[:, None])[:, 0], None
     with torch.enable_grad():
         x = x.detach().requires_grad_(True)
         c = cost(rollout(x[:, None]), x[:, None])[:, 0]
@@ -33,14 +39,15 @@ def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: f
     best = plan.detach()
     best_cost, gradient = _cost_and_gradient(rollout, cost, best)
     size = torch.full_like(best_cost, step)
-    for _ in range(steps):
+    for i in range(steps):
         scale = gradient.abs().amax(dim=-1, keepdim=True)
         move = torch.where(scale > 0, gradient / scale.clamp_min(torch.finfo(gradient.dtype).tiny), 0.0)
         x = (best - size[:, None] * move).clamp(a_min, a_max)
-        c, g = _cost_and_gradient(rollout, cost, x)
+        c, g = _cost_and_gradient(rollout, cost, x, gradient=i < steps - 1)  # the last step's gradient is unused
         better = c < best_cost
         best = torch.where(better[:, None], x, best)
-        best_cost = torch.where(better, c, best_cost)
-        gradient = torch.where(better[:, None], g, gradient)
-        size = torch.where(better, size, size / 2)
+        if g is not None:
+            best_cost = torch.where(better, c, best_cost)
+            gradient = torch.where(better[:, None], g, gradient)
+            size = torch.where(better, size, size / 2)
     return best
