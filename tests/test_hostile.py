@@ -315,7 +315,9 @@ def test_probe_fit_names_the_option(args, needle):
 @pytest.mark.parametrize("checkpoint, observable", [("transport-cpu", "l2"), ("rd-cpu", "rd-mean")])
 def test_probe_check_and_figure_run_on_the_1d_pdes(checkpoint, observable, tmp_path):
     ckpt = COMMITTED / checkpoint
-    out = cli("probe", "check", "--checkpoint", ckpt, "--seeds", "0-1", "--observable", observable)  # its goal
+    # no --observable: the tracked one where the checkpoint has its probe (transport), else the first it has
+    # (rd-cpu has no probe of the tracked rd-l2)
+    out = cli("probe", "check", "--checkpoint", ckpt, "--seeds", "0-1")
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout)
     assert res["observable"] == observable and len(res["rmse_by_step"]) >= 1 and np.isfinite(res["r2"])

@@ -219,7 +219,8 @@ def add_parser(sub) -> None:
                       "bias and RMS error by rollout step, overall and over the episode's quarters.")
     k.add_argument("--seeds", default="0-9", help="episode seeds (default 0-9)")
     k.add_argument("--observable", default=None, choices=sorted(OBSERVABLES),
-                   help="default: the problem's tracked observable")
+                   help="default: the problem's tracked observable, else the first of its observables "
+                   "the checkpoint has a probe of")
     k.set_defaults(func=run_probe_check)
     g = replay_parser(psub, "figure", help="decoded fields beside the true ones (the field readout)",
                       description="Replay the target's schedule (held as the planner holds actions) from one "
@@ -338,11 +339,14 @@ def run_probe_fit(args) -> int:
 
 def run_probe_check(args) -> int:
     from pdejepa.eval.probe_check import replay_probe_errors, summarise_errors
-    from pdejepa.plan.probe import LinearProbe
+    from pdejepa.plan.probe import LinearProbe, probe_path
 
     model, ckpt = load_model(args.checkpoint)
     problem = get_problem(model.config.problem)
-    args.observable = args.observable or problem.tracked
+    if args.observable is None:  # the tracked observable, else the first of the problem's the checkpoint has a probe of
+        fitted = [o for o in (problem.tracked, *problem.observables)
+                  if probe_path(ckpt, o).with_suffix(".json").exists()]
+        args.observable = fitted[0] if fitted else problem.tracked
     get = problem.observable
     get(args.observable)  # one of this problem's, before its readout is looked for
     probe = LinearProbe.load(ckpt, args.observable, model.checkpoint_id, model.config.latent_dim)
