@@ -66,6 +66,10 @@ def test_a_refused_block_removes_the_lock_file_it_made_and_keeps_one_it_found(tm
             assert files.lock_path(out).exists()
             raise ValueError("refused")
     assert list(tmp_path.iterdir()) == []  # as it found the folder
+    with pytest.raises(ValueError, match="refused"):
+        with files.exclusive(tmp_path / "a" / "b" / "result", "output"):
+            raise ValueError("refused")
+    assert list(tmp_path.iterdir()) == []  # and the folders it made for the lock
     with files.exclusive(out, "output"):  # a run that succeeds keeps its lock file beside its output
         out.write_text("done")
     with pytest.raises(ValueError, match="refused"):

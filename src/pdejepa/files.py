@@ -176,6 +176,7 @@ def exclusive(output: str | Path, what: str):
     killed writer never leaves a stale lock behind; a block that fails removes the lock file it
     made, so a refused command leaves the folder as it found it."""
     path = lock_path(output)
+    new_folders = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # deepest first
     make_folder(path.parent)
     fd, made = _locked(path, what, output)
     try:
@@ -186,6 +187,9 @@ def exclusive(output: str | Path, what: str):
         except BaseException:
             if made:  # still held: a writer that opened this file meanwhile is refused, one after it makes its own
                 path.unlink(missing_ok=True)
+                for folder in new_folders:  # the folders made for the lock, where nothing else came to be
+                    with contextlib.suppress(OSError):
+                        folder.rmdir()
             raise
     finally:
         os.close(fd)
