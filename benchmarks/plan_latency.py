@@ -147,10 +147,10 @@ def gemm_peak_gflops(precision: str) -> float:
 
 
 def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str,
-            batched: int) -> dict:
+            batched: int, repeats: int) -> dict:
     """The paper's MPPI against ``point`` with ``settings``, on the same replayed states: one
     episode (ms per step, planning cost), and ``batched`` episodes planned together (ms per
-    episode-step, the quickstart's way of planning its rows)."""
+    episode-step, the quickstart's way of planning its rows: :func:`time_step`)."""
     changes = {}
     for item in filter(None, settings.split(",")):
         key, _, value = item.partition("=")
@@ -177,14 +177,8 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
                       "ms_per_step_median": 1e3 * float(np.median(times[1:])),
                       "planning_cost_mean": float(np.mean(ctrl.plan_costs)), "steps": len(times)}
         if batched > 1:
-            ctrl = LatentMPPIController(model, p, p.cost, readouts, precision=precision)
-            ctrl.reset(target, batched)
-            times = []
-            for t in range(0, 20, model.config.stride):
-                tic = time.perf_counter()
-                ctrl.act(np.repeat(target.fields[None, t], batched, axis=0), t)
-                times.append(time.perf_counter() - tic)
-            rows[name][f"ms_per_episode_step_{batched}_batched"] = 1e3 * float(np.median(times[1:])) / batched
+            seconds, _ = time_step(model, batched, precision, repeats, p)
+            rows[name][f"ms_per_episode_step_{batched}_batched"] = 1e3 * seconds / batched
     rows["new_over_paper_time"] = rows["new"]["ms_per_step_median"] / rows["paper"]["ms_per_step_median"]
     if batched > 1:
         key = f"ms_per_episode_step_{batched}_batched"
@@ -245,7 +239,7 @@ def main() -> None:
     if args.compare is not None:  # in the precision the planner picks here
         checkpoint = source if (args.checkpoint or DEFAULT_CKPT.exists()) else None
         out["compare"] = {"precision": auto, **compare(model, checkpoint, point, args.compare, auto,
-                                                             args.compare_episodes)}
+                                                             args.compare_episodes, args.repeats)}
     print(json.dumps(out, indent=2))
     if args.profile:
         ctrl, fields = controller(model, 1, "fp32", point)

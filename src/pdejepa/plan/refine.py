@@ -46,8 +46,8 @@ def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: f
         c, g = _cost_and_gradient(rollout, cost, x, gradient=i < steps - 1)  # the last step's gradient is unused
         better = c < best_cost
         best = torch.where(better[:, None], x, best)
+        best_cost = torch.where(better, c, best_cost)
         if g is not None:
-            best_cost = torch.where(better, c, best_cost)
             gradient = torch.where(better[:, None], g, gradient)
             size = torch.where(better, size, size / 2)
     return best
