@@ -4,6 +4,7 @@ it writes re-simulating exactly from its recorded actions."""
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -100,6 +101,16 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     assert main(args) == 0
     assert "(0 ran now)" in capsys.readouterr().out
     assert {p: p.read_bytes() for p in (out / "runs").rglob("results.json")} == before
+    doc = out.parent / "docs" / "results.md"  # a report elsewhere links the figures of DIR from where it is
+    doc.parent.mkdir()
+    assert main(args + ["--report", str(doc)]) == 0
+    assert "(0 ran now)" in capsys.readouterr().out
+    links = re.findall(r"!\[[^]]*\]\(([^)]+)\)", doc.read_text())
+    assert links and all(link.startswith("../quick/figures/") and (doc.parent / link).is_file() for link in links)
+    rerun = next(ln for ln in doc.read_text().splitlines() if ln.startswith("- rerun:"))
+    assert f"--out {out} " in rerun and rerun.endswith(f"--report {doc}`")
+    assert main(args + ["--report", str(out.parent / "none" / "r.md")]) == 2
+    assert "no folder" in capsys.readouterr().err
     assert main(args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]) == 0
     assert "(3 ran now)" in capsys.readouterr().out
     meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
@@ -176,6 +187,42 @@ def test_a_run_scored_against_an_optimum_reruns_when_the_optimum_does(tmp_path):
     assert not changed["opt"].reused and not changed["c"].reused  # its regret is against the new optimum
     regret = [r["c"].results["summary"]["regret_to_optimum"]["mean"] for r in (first, changed)]
     assert regret[0] != regret[1]
+
+
+def test_a_stored_run_is_reused_whatever_its_provenance_fields_say(tmp_path):
+    """Only what decides the results is compared: the record of where a setting came from, and
+    the weights of a checkpoint that a baseline never reads, do not rerun a stored run."""
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.reproduce.runs import RunStore
+
+    target = get_problem("ns2d").make_plant().target("linear")
+    ev = Evaluation("constant-2.5", target, (0,))
+    RunStore(tmp_path, progress=False).get("c", ev)
+    meta = tmp_path / "runs" / "c" / "run.json"
+    stored = json.loads(meta.read_text())
+    stored["config"].update(settings_source={"sigma": "tuned"}, weights={"model": "another"})
+    meta.write_text(json.dumps(stored))
+    store = RunStore(tmp_path, progress=False)
+    store.get("c", ev)
+    assert store.runs["c"].reused
+    stored["config"]["target"]["actions_sha256"] = "0" * 64  # what does decide it
+    meta.write_text(json.dumps(stored))
+    store = RunStore(tmp_path, progress=False)
+    store.get("c", ev)
+    assert not store.runs["c"].reused
+
+
+def test_only_controllers_that_read_a_checkpoint_have_their_weights_in_the_configuration(tiny_checkpoint):
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.eval.registry import reads_checkpoint
+    from pdejepa.reproduce.runs import configuration
+
+    target = get_problem("ns2d").make_plant().target("linear")
+    assert [reads_checkpoint(c, "ns2d") for c in ("ppo", "latent-tracking", "latent-mppi", "constant-2.5",
+                                                   "optimal", "true-mppi", "replay")] == [True] * 3 + [False] * 4
+    assert reads_checkpoint("backstepping", "transport1d") is False
+    assert configuration(Evaluation("latent-tracking", target, (0,), checkpoint=str(tiny_checkpoint)))["weights"]
+    assert configuration(Evaluation("optimal", target, (0,), checkpoint=str(tiny_checkpoint)))["weights"] is None
 
 
 def test_evaluate_runs_a_policy_as_controller_rl(quick, tmp_path, monkeypatch):

@@ -36,6 +36,13 @@ def controller_names(problem: str | Problem) -> tuple[str, ...]:
     return problem.baselines + RL + tuple(problem.points) + (GENERIC,)
 
 
+def reads_checkpoint(name: str, problem: str | Problem) -> bool:
+    """Whether controller ``name`` reads its checkpoint (a world model, or an RL policy's weights):
+    the baselines and the privileged controllers ignore one."""
+    problem = get_problem(problem)
+    return name in RL or name in problem.points or name == GENERIC
+
+
 def exact_point(problem: str | Problem, name: str | None = None) -> OperatingPoint:
     """The operating point ``name`` (default the problem's ``true_model_point``) as true-model MPPI
     plans it: the same cost, temperature, sigma and samples, over ``true_model_horizon`` native steps."""

@@ -20,6 +20,7 @@ from pdejepa import files
 from pdejepa.problem import DEFAULT
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
+from pdejepa.reproduce.report import shown as _shown
 from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
@@ -37,6 +38,8 @@ def add_parser(sub) -> None:
                        "DIR/paper_vs_ours.csv.")
     p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="world model (default: the committed cpu one)")
     p.add_argument("--out", type=Path, default=Path("out/reproduce"), help="output directory (default out/reproduce)")
+    p.add_argument("--report", type=Path, default=None,
+                   help="where the report goes (default DIR/REPORT.md); its figure links are made relative to it")
     p.add_argument("--quick", action="store_true",
                    help="2 seeds, 64 MPPI samples, a 3-step optimiser, briefly trained RL policies: every "
                    "section end to end in minutes (any checkpoint, the tiny one included)")
@@ -168,10 +171,8 @@ def write_csv(path: Path, rows: list[Row]) -> None:
     files.write_text(path, buf.getvalue())
 
 
-def _shown(path: Path) -> str:
-    """A path as the report prints it: relative to the working directory when inside it."""
-    p = Path(path).resolve()
-    return os.path.relpath(p) if p.is_relative_to(Path.cwd()) else str(p)
+def report_path(args) -> Path:
+    return args.report if args.report is not None else args.out / REPORT
 
 
 def report_text(args, settings: Settings, sections: list[Section], store: RunStore, seconds: float) -> str:
@@ -180,6 +181,8 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
     model, _ = load_model(settings.checkpoint)
     shown = _shown(Path(settings.checkpoint))
     flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
+    to = f" --report {args.report}" if args.report is not None else ""  # the whole report's, not a section's
+    here = report_path(args).resolve().parent  # figure links are relative to the report
     head = [f"# pdejepa reproduce{' (quick)' if settings.quick else ''}", "",
             f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
             f"- machine: {machine()}",
@@ -187,7 +190,7 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
             f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min; "
             f"the runs' own wall times (below, reused ones from the invocation that ran them) sum to "
             f"{sum(r.seconds for r in store.runs.values()) / 60:.1f} min",
-            f"- rerun: `pdejepa reproduce --checkpoint {shown} --out {args.out}{flags}`", ""]
+            f"- rerun: `pdejepa reproduce --checkpoint {shown} --out {args.out}{flags}{to}`", ""]
     if settings.quick:
         head += [SMOKE_TEST, ""]
     body = []
@@ -198,7 +201,8 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
             body += [f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint {shown} --out "
                      f"{args.out}{flags}`", ""]
         body += sec.lines + [""]
-        body += [f"![{Path(f).stem}]({f})" for f in sec.figures] + [""]
+        body += [f"![{Path(f).stem}]({Path(os.path.relpath((args.out / f).resolve(), here)).as_posix()})"
+                 for f in sec.figures] + [""]
     runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
              str(r.results.get("precision"))] for n, r in store.runs.items()]
     body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision"], runs)
@@ -210,6 +214,9 @@ def run_reproduce(args) -> int:
     keys = selected(args.only)
     if args.data is not None and not args.data.is_file():
         raise FileNotFoundError(f"--data {args.data}: no such corpus")
+    if args.report is not None and (args.report.is_dir() or not args.report.parent.is_dir()):
+        raise ValueError(f"--report {args.report}: " + ("a directory, not a file" if args.report.is_dir()
+                                                        else f"no folder {args.report.parent}"))
     files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data
@@ -242,7 +249,7 @@ def run_reproduce(args) -> int:
         if rows:  # a section of the paper ran
             sections.append(side_by_side(rows))
         write_csv(args.out / CSV, rows)
-        files.write_text(args.out / REPORT, report_text(args, settings, sections, store, time.perf_counter() - tic))
-    print(f"{args.out / REPORT}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
+        files.write_text(report_path(args), report_text(args, settings, sections, store, time.perf_counter() - tic))
+    print(f"{report_path(args)}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
           f"{len(plan)} runs ({sum(not r.reused for r in store.runs.values())} ran now)")
     return 0

@@ -8,6 +8,7 @@ on matched seeds (:mod:`pdejepa.stats`).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -84,6 +85,12 @@ class Section:
 
 
 # ---------------------------------------------------------------------------- helpers
+def shown(path: Path) -> str:
+    """A path as the report prints it: relative to the working directory when inside it."""
+    p = Path(path).resolve()
+    return os.path.relpath(p) if p.is_relative_to(Path.cwd()) else str(p)
+
+
 def values(res: dict, key: str) -> np.ndarray:
     return np.array([e[key] for e in res["episodes"]], dtype=np.float64)
 
@@ -138,7 +145,7 @@ def build_training(s: Settings, runs: dict, fig_dir: Path) -> Section:
                            [[str(recs[-1]["step"]), f"{last.get('val/roll', float('nan')):.4f}",
                              f"{last.get('val/effective_rank', float('nan')):.1f}",
                              f"{last.get('val/latent_std', float('nan')):.3f}"]])
-        sec.lines.append(f"\nFrom `{logs[0] / 'metrics.jsonl'}`.")
+        sec.lines.append(f"\nFrom `{shown(logs[0] / 'metrics.jsonl')}`.")
     else:
         sec.lines.append(f"No training log (metrics.jsonl) beside {ckpt}: the curves cannot be drawn.")
     plot_masks(fig_dir / "masks.png")

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
+from pdejepa.eval.registry import reads_checkpoint
 
 RUN_META = "run.json"
 
@@ -49,9 +50,24 @@ def configuration(ev: Evaluation) -> dict:
     out["seeds"] = list(ev.seeds)
     out["target"] = {"name": ev.target.name,
                      "actions_sha256": hashlib.sha256(ev.target.actions.tobytes()).hexdigest()}
-    out["weights"] = _weights_id(ev.checkpoint)
+    out["weights"] = _weights_id(ev.checkpoint) if reads_checkpoint(ev.controller, ev.problem) else None
     out["optimum"] = ev.optimum  # the name of a run of the same store (RunStore adds its configuration)
     return files.json_safe(out)
+
+
+PROVENANCE = ("settings_source",)  # recorded with a run, but what they say is already in its other fields
+
+
+def deciding(config: dict) -> dict:
+    """The part of a stored or planned configuration that decides the results: without the
+    provenance fields, and without the weights of a controller that reads no checkpoint (stores
+    written before either rule still compare equal)."""
+    out = {k: v for k, v in config.items() if k not in PROVENANCE}
+    if not reads_checkpoint(out["controller"], out["problem"]):
+        out.pop("weights", None)
+    if isinstance(out.get("optimum"), dict):  # the optimum run's own configuration
+        out["optimum"] = {**out["optimum"], "config": deciding(out["optimum"]["config"])}
+    return out
 
 
 @dataclass
@@ -60,6 +76,11 @@ class Run:
     results: dict  # results.json as written
     seconds: float  # wall time of the evaluation that wrote it
     reused: bool
+
+
+def _stored_matches(meta: Path, config: dict) -> bool:
+    stored = files.read_json(meta).get("config")
+    return isinstance(stored, dict) and "controller" in stored and deciding(stored) == deciding(config)
 
 
 class RunStore:
@@ -95,7 +116,7 @@ class RunStore:
             config["optimum"] = {"run": ev.optimum, "config": self.configs[ev.optimum]}
         self.configs[name] = config
         meta = out / RUN_META
-        reused = (out / report.RESULTS).is_file() and meta.is_file() and files.read_json(meta).get("config") == config
+        reused = (out / report.RESULTS).is_file() and meta.is_file() and _stored_matches(meta, config)
         if reused:
             results, seconds = report.load_results(out), float(files.read_json(meta)["seconds"])
         else:
