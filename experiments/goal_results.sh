@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every number of the "Goals beyond one scalar" section of docs/results.md, for the committed
+# Every number of docs/planning.md's "Goals beyond one scalar: measured", for the committed
 # cpu checkpoint, in one script:
 #   bash experiments/goal_results.sh [CHECKPOINT] [DATA]
 # Needs the paper corpus (pdejepa data generate --preset paper --out data/paper.h5) for the
@@ -13,7 +13,7 @@ DATA=${2:-data/paper.h5}
 OUT=out/goals
 export PRECISION=${PRECISION:-auto}
 MIX=noise:0.05-0.15,missing:0.05-0.25
-# the operating points' registered settings, as docs/results.md's tables were measured (UNTUNED= plans
+# the operating points' registered settings, as docs/planning.md's tables were measured (UNTUNED= plans
 # with the checkpoint's tuned points instead: pdejepa tune)
 UNTUNED=${UNTUNED---untuned}
 evaluate() { pdejepa evaluate --force --no-plots --precision "$PRECISION" --checkpoint "$CKPT" $UNTUNED "$@"; }

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every number of the transport section of docs/results.md, in one script:
+# Every number of docs/transport_control.md, in one script:
 #   bash experiments/transport_results.sh [PART ...]      PART: tune task1 horizon stride select refit task2a task2b task2c
 #   (default all but select and refit)
 # CKPT=DIR picks the world model (default the committed one). With it the script fits no readout
