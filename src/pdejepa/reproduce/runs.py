@@ -79,8 +79,10 @@ class Run:
 
 
 def _stored_matches(meta: Path, config: dict) -> bool:
+    """Whether the run.json at ``meta`` was written for ``config`` (one of another layout: no)."""
     stored = files.read_json(meta).get("config")
-    return isinstance(stored, dict) and "controller" in stored and deciding(stored) == deciding(config)
+    return (isinstance(stored, dict) and {"controller", "problem"} <= stored.keys()
+            and deciding(stored) == deciding(config))
 
 
 class RunStore:
