@@ -111,6 +111,10 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     assert f"--out {out} " in rerun and rerun.endswith(f"--report {doc}`")
     assert main(args + ["--report", str(out.parent / "none" / "r.md")]) == 2
     assert "no folder" in capsys.readouterr().err
+    notes = out.parent / "notes.md"  # a file that is not a report is never replaced
+    notes.write_text("# my notes\n")
+    assert main(args + ["--report", str(notes)]) == 2
+    assert "is not a pdejepa reproduce report" in capsys.readouterr().err and notes.read_text() == "# my notes\n"
     assert main(args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]) == 0
     assert "(3 ran now)" in capsys.readouterr().out
     meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())

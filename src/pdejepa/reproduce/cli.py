@@ -171,6 +171,18 @@ def write_csv(path: Path, rows: list[Row]) -> None:
     files.write_text(path, buf.getvalue())
 
 
+def check_report(path: Path) -> None:
+    """Refuse, before any run, a --report that cannot be written or would replace another file."""
+    if path.is_dir() or not path.parent.is_dir():
+        why = "a directory, not a file" if path.is_dir() else f"no folder {path.parent}"
+        raise ValueError(f"--report {path}: {why}")
+    if path.exists():
+        with open(path, "rb") as f:
+            first = f.readline()
+        if not first.startswith(b"# pdejepa reproduce"):
+            raise FileExistsError(f"--report {path} exists and is not a pdejepa reproduce report; choose another path")
+
+
 def report_path(args) -> Path:
     return args.report if args.report is not None else args.out / REPORT
 
@@ -214,9 +226,8 @@ def run_reproduce(args) -> int:
     keys = selected(args.only)
     if args.data is not None and not args.data.is_file():
         raise FileNotFoundError(f"--data {args.data}: no such corpus")
-    if args.report is not None and (args.report.is_dir() or not args.report.parent.is_dir()):
-        raise ValueError(f"--report {args.report}: " + ("a directory, not a file" if args.report.is_dir()
-                                                        else f"no folder {args.report.parent}"))
+    if args.report is not None:
+        check_report(args.report)
     files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data
