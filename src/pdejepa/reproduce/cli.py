@@ -20,7 +20,7 @@ from pdejepa import files
 from pdejepa.problem import DEFAULT
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
-from pdejepa.reproduce.report import shown as _shown
+from pdejepa.reproduce.report import shown
 from pdejepa.reproduce.runs import RunStore, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
@@ -191,18 +191,18 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
     from pdejepa.eval.registry import load_model
 
     model, _ = load_model(settings.checkpoint)
-    shown = _shown(Path(settings.checkpoint))
+    checkpoint = shown(Path(settings.checkpoint))
     flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
     to = f" --report {args.report}" if args.report is not None else ""  # the whole report's, not a section's
     here = report_path(args).resolve().parent  # figure links are relative to the report
     head = [f"# pdejepa reproduce{' (quick)' if settings.quick else ''}", "",
             f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
             f"- machine: {machine()}",
-            f"- checkpoint: `{shown}` (id {model.checkpoint_id[:16]}), RL policies `{_shown(settings.policies)}`",
+            f"- checkpoint: `{checkpoint}` (id {model.checkpoint_id[:16]}), RL policies `{shown(settings.policies)}`",
             f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min; "
             f"the runs' own wall times (below, reused ones from the invocation that ran them) sum to "
             f"{sum(r.seconds for r in store.runs.values()) / 60:.1f} min",
-            f"- rerun: `pdejepa reproduce --checkpoint {shown} --out {args.out}{flags}{to}`", ""]
+            f"- rerun: `pdejepa reproduce --checkpoint {checkpoint} --out {args.out}{flags}{to}`", ""]
     if settings.quick:
         head += [SMOKE_TEST, ""]
     body = []
@@ -210,7 +210,7 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
         count = episodes_heading(settings, sec.key, store) if sec.key in SECTIONS else ""
         body += [f"## {sec.title}{count}", ""]
         if sec.key in SECTIONS:
-            body += [f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint {shown} --out "
+            body += [f"Rerun: `pdejepa reproduce --only {sec.key} --checkpoint {checkpoint} --out "
                      f"{args.out}{flags}`", ""]
         body += sec.lines + [""]
         body += [f"![{Path(f).stem}]({Path(os.path.relpath((args.out / f).resolve(), here)).as_posix()})"
