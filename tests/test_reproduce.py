@@ -240,3 +240,12 @@ def test_evaluate_runs_a_policy_as_controller_rl(quick, tmp_path, monkeypatch):
     ref = json.loads((out / "runs" / "native" / "ppo-zero-50" / "results.json").read_text())
     assert [e["native_reward"] for e in ours["episodes"]] == [e["native_reward"] for e in ref["episodes"]]
     assert [e["actions"] for e in ours["episodes"]] == [e["actions"] for e in ref["episodes"]]
+
+
+def test_at_least_as_good_follows_the_numbers_direction():
+    from pdejepa.reproduce.report import Row
+
+    cases = [(-10.0, -9.0, True, True), (-10.0, -11.0, True, False), (0.02, 0.01, False, True),
+             (0.02, 0.03, False, False), (2.5, 2.5, False, True), (2.5, 2.4, None, None), (2.5, None, True, None)]
+    for paper, ours, higher, verdict in cases:
+        assert Row("s", "q", paper, ours, higher).at_least_as_good is verdict, (paper, ours, higher)
