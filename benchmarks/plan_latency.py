@@ -21,7 +21,8 @@ peak (a square matmul in the same precision and thread count).
 ``--compare SETTINGS`` runs the paper's MPPI and a second planner (operating-point settings,
 e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``) side by side in this process on the
 same states: both are fed the target replay's measurements, one control step every two frames,
-and each reports its median ms per step and the mean planning cost its final plans reach (the
+in two rounds (paper, new, new, paper: a slow spell of the machine falls on both), and each
+reports its median ms per step and the mean planning cost its final plans reach (the
 same cost, the checkpoint's readouts), with the ratio of their times; then both again with
 ``--compare-episodes`` episodes (default 10, the quickstart's rows) planned in one batch, ms per
 episode-step and its ratio.
@@ -160,22 +161,30 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
                 else random_readouts(point, model.config.latent_dim))
     rows = {}
-    for name, p in (("paper", point), ("new", other)):
-        ctrl = LatentMPPIController(model, p, p.cost, readouts, precision=precision, score_plans=True)
+    ctrls = {name: LatentMPPIController(model, p, p.cost, readouts, precision=precision, score_plans=True)
+             for name, p in (("paper", point), ("new", other))}
+    times = {name: [] for name in ctrls}
+    # two rounds of one episode each, in turn first (paper, new, new, paper): a slow spell of the
+    # machine falls on both, and each planner's steps run back to back, with its weights and
+    # buffers in cache as they would be in use
+    for name in ("paper", "new", "new", "paper"):
+        ctrl = ctrls[name]
         ctrl.reset(target, 1)
-        times = []
         for t in range(0, target.fields.shape[0] - 1, model.config.stride):
             tic = time.perf_counter()
             ctrl.act(target.fields[None, t], t)
-            times.append(time.perf_counter() - tic)
+            times[name].append(time.perf_counter() - tic)
+    for name, p in (("paper", point), ("new", other)):
+        ctrl = ctrls[name]
         mppi = ctrl.mppi
         gflop = predictor_flops(model, mppi.n_samples + mppi.elites, mppi.horizon, mppi.iterations) / 1e9
         rows[name] = {"predictor_gflop_per_step": gflop,  # elites counted in every iteration; refinement not
                       "settings": {k: getattr(mppi, k) for k in ("n_samples", "iterations", "horizon", "sigma",
                                                                   "noise_beta", "sigma_decay", "elites",
                                                                   "refine_steps")},
-                      "ms_per_step_median": 1e3 * float(np.median(times[1:])),
-                      "planning_cost_mean": float(np.mean(ctrl.plan_costs)), "steps": len(times)}
+                      "ms_per_step_median": 1e3 * float(np.median(times[name])),  # both rounds' steps
+                      "planning_cost_mean": float(np.mean(ctrl.plan_costs)),
+                      "steps": len(times[name]) // 2, "rounds": 2}
         if batched > 1:
             seconds, _ = time_step(model, batched, precision, repeats, p)
             rows[name][f"ms_per_episode_step_{batched}_batched"] = 1e3 * seconds / batched

@@ -90,6 +90,7 @@ def _check_compare(res, tiny_checkpoint):
     assert cmp["new"]["settings"] == dict(n_samples=16, iterations=3, horizon=5, sigma=0.6, noise_beta=2.0,
                                           sigma_decay=1.0, elites=2, refine_steps=1)
     assert cmp["paper"]["steps"] == cmp["new"]["steps"] == 100  # frames 0, 2, ..., 198 of the replay
+    assert cmp["paper"]["rounds"] == cmp["new"]["rounds"] == 2
     for k in ("time", "cost"):
         key = "ms_per_step_median" if k == "time" else "planning_cost_mean"
         assert cmp[f"new_over_paper_{k}"] == pytest.approx(cmp["new"][key] / cmp["paper"][key], rel=1e-12)

@@ -174,6 +174,49 @@ def test_candidate_rollout_equals_rollout_on_repeated_history(h):
         roll(torch.rand(3, n, h))
 
 
+def _plan_and_gradient(rollout, z_hist, a_hist, acts, weight):
+    """A rollout's latents of plans ``acts`` and the gradient of sum(weight * latents) by autograd."""
+    x = acts.clone().requires_grad_(True)
+    z = rollout(z_hist, a_hist, x)
+    (g,) = torch.autograd.grad((weight * z).sum(), x)
+    return z.detach(), g
+
+
+@pytest.mark.parametrize("h", [1, 3, 5, 9])  # shorter than, equal to and beyond the history window
+@pytest.mark.parametrize("history", [1, 4])
+def test_plan_rollout_and_its_gradient_equal_autograd_through_rollout(h, history):
+    """The reference is autograd through the plain ``rollout``: the hand-written reverse pass must
+    give its gradient (for a loss that weighs every latent of every step differently)."""
+    m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 24), "history": history}))
+    b, k, d = 3, history, CFG.latent_dim
+    z_hist, a_hist = torch.randn(b, k, d), torch.rand(b, k - 1) * 4
+    roll = m.plan_rollout(z_hist, a_hist)
+    for acts in (torch.rand(b, h) * 4, torch.rand(b, h) * 4):  # one preparation, many calls
+        weight = torch.randn(b, h, d)
+        z_ref, g_ref = _plan_and_gradient(m.rollout, z_hist, a_hist, acts, weight)
+        z, g = _plan_and_gradient(lambda _z, _a, x: roll(x), z_hist, a_hist, acts, weight)
+        torch.testing.assert_close(z, z_ref, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-5)
+        assert g.abs().max() > 0
+        with torch.no_grad():  # without autograd: the latents alone, no graph
+            plain = roll(acts)
+        assert not plain.requires_grad and torch.equal(plain, z)
+    with pytest.raises(ValueError, match=r"actions must be \(3, H\)"):
+        roll(torch.rand(2, h))
+
+
+def test_plan_rollout_in_bf16_follows_the_fp32_gradient():
+    m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
+    b, k, d = 2, CFG.history, CFG.latent_dim
+    z_hist, a_hist, acts, weight = torch.randn(b, k, d), torch.rand(b, k - 1) * 4, torch.rand(b, 5) * 4, torch.randn(b, 5, d)
+    z_ref, g_ref = _plan_and_gradient(m.rollout, z_hist, a_hist, acts, weight)
+    roll = m.plan_rollout(z_hist, a_hist, torch.bfloat16)
+    z, g = _plan_and_gradient(lambda _z, _a, x: roll(x), z_hist, a_hist, acts, weight)
+    assert z.dtype == g.dtype == torch.float32 and not torch.equal(z, z_ref)  # bf16 did run
+    assert torch.allclose(z, z_ref, atol=0.05 * z_ref.abs().max().item())
+    assert torch.nn.functional.cosine_similarity(g.flatten(), g_ref.flatten(), dim=0) > 0.99
+
+
 def test_candidate_rollout_in_bf16_matches_the_plain_rollout():
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
     b, n, k, d = 2, 5, CFG.history, CFG.latent_dim

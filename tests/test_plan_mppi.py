@@ -196,25 +196,43 @@ def test_sigma_shrinks_by_sigma_decay_each_iteration():
     np.testing.assert_allclose(spreads, [0.4, 0.2, 0.1], rtol=0.05)
 
 
+def _plain_elite_mppi(cost, plan, cfg, generator, carry=None):
+    """The reference: every iteration scores all its candidates, the carried elites included."""
+    elites = carry
+    for _ in range(cfg.iterations):
+        cands = (plan[:, None] + cfg.sigma * torch.randn(plan.shape[0], cfg.n_samples, plan.shape[1],
+                                                          generator=generator)).clamp(cfg.a_min, cfg.a_max)
+        if elites is not None:
+            cands = torch.cat((cands, elites), dim=1)
+        c = cost(cands, cands)
+        plan = (weights(c, cfg.temperature)[..., None] * cands).sum(1).clamp(cfg.a_min, cfg.a_max)
+        elites = cands.gather(1, c.topk(cfg.elites, dim=1, largest=False).indices[..., None].expand(-1, -1, plan.shape[1]))
+    return plan, shift(elites)
+
+
 def test_elites_join_the_next_iteration_and_the_next_step_shifted():
-    cfg = MPPIConfig(n_samples=32, iterations=2, elites=4)
+    """The E best candidates of an iteration join the next one, and, shifted, the next control
+    step's first. A candidate's cost is the same number all step, so an iteration scores only its
+    new samples and reuses the elites' costs: the plan is the plain loop's that rescores them."""
+    cfg = MPPIConfig(n_samples=32, iterations=3, elites=4)
     seen = []
 
     def rollout(c):
         seen.append(c.clone())
         return c
 
-    goal = torch.tensor([[[1.0, 1.0, 3.0, 3.0, 2.0]]])
+    goal = torch.tensor([[[1.0, 1.0, 3.0, 3.0, 2.0]], [[0.5, 3.0, 1.0, 2.0, 3.5]]])
     cost = quadratic(goal)
-    res = solve(rollout, cost, initial_plan(1, cfg), cfg, torch.Generator().manual_seed(0))
-    assert [s.shape[1] for s in seen] == [32, 36]
-    best_first = seen[0][0, cost(seen[0], seen[0])[0].argsort()[:4]]
-    torch.testing.assert_close(seen[1][0, 32:], best_first)  # the first iteration's 4 best, as candidates
-    best_last = seen[1][0, cost(seen[1], seen[1])[0].argsort()[:4]]
-    torch.testing.assert_close(res.carry[0], shift(best_last))
+    res = solve(rollout, cost, initial_plan(2, cfg), cfg, torch.Generator().manual_seed(0))
+    assert [s.shape[1] for s in seen] == [32, 32, 32]  # only new samples are scored within a step
+    plan, carry = _plain_elite_mppi(cost, initial_plan(2, cfg), cfg, torch.Generator().manual_seed(0))
+    assert torch.equal(res.plan, plan) and torch.equal(res.carry, carry)
     seen.clear()
-    solve(rollout, cost, res.warm_start, cfg, torch.Generator().manual_seed(1), carry=res.carry)
-    torch.testing.assert_close(seen[0][0, 32:], shift(best_last))  # the next step starts with them
+    res2 = solve(rollout, cost, res.warm_start, cfg, torch.Generator().manual_seed(1), carry=res.carry)
+    assert [s.shape[1] for s in seen] == [36, 32, 32]  # the carried ones are new at this step's state
+    torch.testing.assert_close(seen[0][:, 32:], res.carry)
+    plan, carry = _plain_elite_mppi(cost, res.warm_start, cfg, torch.Generator().manual_seed(1), res.carry)
+    assert torch.equal(res2.plan, plan) and torch.equal(res2.carry, carry)
 
 
 def test_gradient_refinement_never_worsens_the_plan_and_reaches_a_quadratics_optimum():

@@ -161,9 +161,10 @@ class LatentMPPIController(Controller):
 
         gradient = None
         if self.mppi.refine_steps:
+            plan_rollout = self.model.plan_rollout(z_hist, a_hist, dtype)
+
             def gradient(actions):  # (B, 1, H) -> (B, 1, H, D), differentiable, in the planner's precision
-                with torch.autocast(self.device.type, torch.bfloat16, enabled=dtype is not None):
-                    return self.model.rollout(z_hist, a_hist, actions[:, 0]).float()[:, None]
+                return plan_rollout(actions[:, 0])[:, None]
 
         cost = self._cost(t)
         if key not in self.plan_threads:

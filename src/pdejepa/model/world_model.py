@@ -6,6 +6,7 @@ It knows nothing of goals or of the simulator: tensors in, latents out.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Callable
 
@@ -175,6 +176,86 @@ class WorldModel(nn.Module):
 
         return rollout
 
+    @torch.no_grad()
+    def plan_rollout(self, z_history: torch.Tensor, a_history: torch.Tensor,
+                     dtype: torch.dtype | None = None) -> Callable[[torch.Tensor], torch.Tensor]:
+        """``rollout`` of one plan per episode from a fixed history, as a differentiable function
+        of the plan alone, prepared once per control step: returns f(actions (B, H)) -> (B, H, D),
+        equal to ``rollout`` up to float rounding, with its gradient.
+
+        Gradient refinement calls f a few times per control step on one plan per episode, where
+        every layer is a matrix-vector product: autograd's reverse pass through ``rollout`` runs
+        some sixty small operators per step, each with its bookkeeping, and reads the history's
+        slots of the first layer forward and backward. f projects the history once (as
+        :meth:`candidate_rollout` does), keeps each step's pre-activations, and runs the reverse
+        pass by hand as one node of autograd's graph: the same formulas in fewer, larger operators.
+        ``dtype`` runs the layers in that precision, as :meth:`candidate_rollout`'s.
+        """
+        k, d = self.config.history, self.config.latent_dim
+        b = z_history.shape[0]
+        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
+            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
+                             f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
+        cd = dtype or z_history.dtype
+        linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]
+        w, bias = linears[0].weight.detach().to(cd), linears[0].bias.detach().to(cd)
+        head = [(m.weight.detach().to(cd), m.bias.detach().to(cd)) for m in linears[1:]]  # GELU before each
+        zc = z_history.detach().to(cd)
+        # step s < K: the bias and history latents s..K-1 through the first K-s latent slots
+        shared = [bias + sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k)) for s in range(k)]
+        last = z_history[:, -1].detach()
+
+        w_act, w_pred = w[:, k * d:], [w[:, (k - m) * d:k * d] for m in range(k + 1)]  # action, m predicted slots
+        w_act_t, w_pred_t, head_t = w_act.T, [x.T for x in w_pred], [(wi.T, bi) for wi, bi in head]
+
+        def forward(actions: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+            """The predicted latents (B, H*D) and each hidden layer's pre-activations (H, B, F)."""
+            h = actions.shape[1]
+            a = self._scale_actions(torch.cat([a_history, actions.detach()], dim=1)).to(cd)
+            z = last.new_empty(b, h * d)
+            low = z if cd == z.dtype else z.new_empty(b, h * d, dtype=cd)
+            pre = [a.new_empty(h, b, wi.shape[1]) for wi, _ in head]
+            for step in range(h):
+                m = min(step, k)
+                x = torch.addmm(shared[step] if step < k else bias, a[:, step:step + k], w_act_t, out=pre[0][step])
+                if m:
+                    x.addmm_(low[:, (step - m) * d:step * d], w_pred_t[m])
+                for i, (wt, bi) in enumerate(head_t):
+                    y = torch.nn.functional.gelu(x)
+                    x = torch.addmm(bi, y, wt, out=pre[i + 1][step]) if i + 1 < len(pre) else torch.addmm(bi, y, wt)
+                new = z[:, step * d:(step + 1) * d]
+                torch.add(last if step == 0 else z[:, (step - 1) * d:step * d], x, out=new)
+                if low is not z and step < h - 1:
+                    low[:, step * d:(step + 1) * d] = new
+            return z, pre
+
+        def backward(grad: torch.Tensor, pre: list[torch.Tensor]) -> torch.Tensor:
+            """d cost / d actions (B, H) from d cost / d latents (B, H, D)."""
+            h = grad.shape[1]
+            slopes = [_gelu_slope(x) for x in pre]  # all steps' at once: they need only the forward pass
+            g_z = grad.reshape(b, h * d).to(cd, copy=True)  # gathers each latent's gradient, latest first
+            g_a = g_z.new_zeros(b, k - 1 + h)
+            for step in reversed(range(h)):
+                g = g_z[:, step * d:(step + 1) * d]
+                if step:
+                    g_z[:, (step - 1) * d:step * d] += g  # z_step = z_{step-1} + delta
+                for (wi, _), slope in zip(reversed(head), reversed(slopes)):
+                    g = (g @ wi).mul_(slope[step])
+                g_a[:, step:step + k].addmm_(g, w_act)
+                m = min(step, k)
+                if m:
+                    g_z[:, (step - m) * d:step * d].addmm_(g, w_pred[m])
+            return (g_a[:, k - 1:] / self.config.action_half_range).to(grad.dtype)
+
+        def rollout(actions: torch.Tensor) -> torch.Tensor:
+            if actions.ndim != 2 or actions.shape[0] != b:
+                raise ValueError(f"actions must be ({b}, H), got {tuple(actions.shape)}")
+            if torch.is_grad_enabled() and actions.requires_grad:
+                return _PlanRollout.apply(actions, forward, backward)
+            return forward(actions)[0].view(b, -1, d)
+
+        return rollout
+
     def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The last K latents and the K-1 actions between them. Shorter histories (an episode's
         start) are left-padded by repeating the earliest latent, with ``pad_action`` between."""
@@ -210,3 +291,23 @@ class WorldModel(nn.Module):
                 f"{source} does not match this model config: missing {sorted(missing)[:3]}, "
                 f"unexpected {sorted(unexpected)[:3]}, wrong shapes {sorted(bad)[:3]}")
         self.load_state_dict(weights)
+
+
+
+def _gelu_slope(x: torch.Tensor) -> torch.Tensor:
+    """GELU's derivative at x: Phi(x) + x phi(x)."""
+    return torch.erf(x * math.sqrt(0.5)).add_(1).mul_(0.5).add_(torch.exp(x * x * -0.5).mul_(x / math.sqrt(2 * math.pi)))
+
+
+class _PlanRollout(torch.autograd.Function):
+    """:meth:`WorldModel.plan_rollout`'s latents as one node of autograd's graph."""
+
+    @staticmethod
+    def forward(ctx, actions, forward, backward):
+        z, ctx.pre = forward(actions)
+        ctx.backward = backward
+        return z.view(actions.shape[0], actions.shape[1], -1)
+
+    @staticmethod
+    def backward(ctx, grad):
+        return ctx.backward(grad, ctx.pre), None, None

@@ -131,21 +131,27 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
     b, h = plan.shape
     sigma = config.sigma
     elites = carry if config.elites else None
+    elite_costs = None  # the carried elites' costs once scored: a candidate's cost is the same all step
     for _ in range(config.iterations):
         eps = coloured((b, config.n_samples, h), config.noise_beta, generator, plan.dtype, plan.device)
         candidates = (plan[:, None, :] + sigma * eps).clamp(config.a_min, config.a_max)
+        scored = candidates
         if elites is not None:
             candidates = torch.cat((candidates, elites.to(plan.dtype)), dim=1)
-        costs = cost(rollout(candidates), candidates)
-        if costs.shape != candidates.shape[:2]:
-            raise ValueError(f"cost must return (B, N) = {tuple(candidates.shape[:2])}, got {tuple(costs.shape)}")
+            scored = candidates if elite_costs is None else scored
+        costs = cost(rollout(scored), scored)
+        if costs.shape != scored.shape[:2]:
+            raise ValueError(f"cost must return (B, N) = {tuple(scored.shape[:2])}, got {tuple(costs.shape)}")
+        if scored is not candidates:
+            costs = torch.cat((costs, elite_costs), dim=1)
         w = weights(costs.to(plan.dtype), config.temperature)
         # a convex combination of in-bound candidates; the clamp only undoes float rounding
         # (a mean of candidates all at a_max can come out one ulp above it)
         plan = (w[..., None] * candidates).sum(dim=1).clamp(config.a_min, config.a_max)
         if config.elites:
-            best = costs.topk(config.elites, dim=1, largest=False).indices
-            elites = candidates.gather(1, best[..., None].expand(-1, -1, h))
+            best = costs.topk(config.elites, dim=1, largest=False)
+            elites = candidates.gather(1, best.indices[..., None].expand(-1, -1, h))
+            elite_costs = best.values
         sigma = sigma * config.sigma_decay
     if config.refine_steps:
         # on one thread: the sampled candidates' GEMMs split rows across threads, but the backward
