@@ -177,8 +177,10 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     for name, p in (("paper", point), ("new", other)):
         ctrl = ctrls[name]
         mppi = ctrl.mppi
-        gflop = predictor_flops(model, mppi.n_samples + mppi.elites, mppi.horizon, mppi.iterations) / 1e9
-        rows[name] = {"predictor_gflop_per_step": gflop,  # elites counted in every iteration; refinement not
+        # the carried elites are scored once a step (the first iteration), the samples every iteration
+        rows_scored = mppi.n_samples * mppi.iterations + mppi.elites
+        gflop = predictor_flops(model, rows_scored, mppi.horizon, 1) / 1e9
+        rows[name] = {"predictor_gflop_per_step": gflop,  # refinement not counted
                       "settings": {k: getattr(mppi, k) for k in ("n_samples", "iterations", "horizon", "sigma",
                                                                   "noise_beta", "sigma_decay", "elites",
                                                                   "refine_steps")},

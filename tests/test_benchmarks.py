@@ -103,7 +103,8 @@ def _check_compare(res, tiny_checkpoint):
     per_rollout = sum(((min(h, cfg.history) * cfg.latent_dim + cfg.history) * layers[0].out_features
                        + sum(m.in_features * m.out_features for m in layers[1:])) for h in range(5))
     assert cmp["paper"]["predictor_gflop_per_step"] == pytest.approx(2 * 512 * 3 * per_rollout / 1e9, rel=1e-12)
-    assert cmp["new"]["predictor_gflop_per_step"] == pytest.approx(2 * 18 * 3 * per_rollout / 1e9, rel=1e-12)
+    # 16 samples in each of 3 iterations, the 2 carried elites scored once
+    assert cmp["new"]["predictor_gflop_per_step"] == pytest.approx(2 * (16 * 3 + 2) * per_rollout / 1e9, rel=1e-12)
 
 
 def test_sim_throughput():
