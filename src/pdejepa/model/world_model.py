@@ -98,6 +98,24 @@ class WorldModel(nn.Module):
             out.append(z_next)
         return torch.stack(out, dim=1)
 
+    def _planning_layers(self, z_history: torch.Tensor, a_history: torch.Tensor, dtype: torch.dtype | None):
+        """What both planning rollouts prepare once per control step, their inputs checked: the
+        compute precision, the first layer's weight and bias, the later layers' (weight, bias),
+        and for each rollout step s < K the history latents s..K-1 through the first K-s latent
+        slots of the first layer (B, hidden)."""
+        k, d = self.config.history, self.config.latent_dim
+        b = z_history.shape[0]
+        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
+            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
+                             f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
+        cd = dtype or z_history.dtype
+        linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]
+        w, bias = linears[0].weight.detach().to(cd), linears[0].bias.detach().to(cd)
+        head = [(m.weight.detach().to(cd), m.bias.detach().to(cd)) for m in linears[1:]]
+        zc = z_history.detach().to(cd)
+        shared = [sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k)) for s in range(k)]
+        return cd, w, bias, head, shared
+
     @torch.no_grad()
     def candidate_rollout(self, z_history: torch.Tensor, a_history: torch.Tensor,
                           dtype: torch.dtype | None = None) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -121,19 +139,11 @@ class WorldModel(nn.Module):
         bf16 step's time); the predicted latents accumulate in z_history's precision, and each
         is cast once, into a mirror buffer that the later steps' windows read.
         """
-        k = self.config.history
+        k, d = self.config.history, self.config.latent_dim
         b = z_history.shape[0]
-        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
-            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
-                             f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
-        cd = dtype or z_history.dtype
-        linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]
-        d, w, bias = self.config.latent_dim, linears[0].weight.to(cd), linears[0].bias.to(cd)
-        head = [(m.weight.to(cd).T, m.bias.to(cd)) for m in linears[1:]]  # each but the last is followed by GELU
-        zc = z_history.to(cd)
-        # step s < K: history latents s..K-1 through the first K-s latent slots
-        shared = [sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k))[:, None]
-                  for s in range(k)]
+        cd, w, bias, head, shared = self._planning_layers(z_history, a_history, dtype)
+        head = [(wi.T, bi) for wi, bi in head]  # each but the last is followed by GELU
+        shared = [x[:, None] for x in shared]
         buffers: dict[tuple[int, int], tuple] = {}
 
         def workspace(n: int, h: int) -> tuple:
@@ -193,16 +203,8 @@ class WorldModel(nn.Module):
         """
         k, d = self.config.history, self.config.latent_dim
         b = z_history.shape[0]
-        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
-            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
-                             f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
-        cd = dtype or z_history.dtype
-        linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]
-        w, bias = linears[0].weight.detach().to(cd), linears[0].bias.detach().to(cd)
-        head = [(m.weight.detach().to(cd), m.bias.detach().to(cd)) for m in linears[1:]]  # GELU before each
-        zc = z_history.detach().to(cd)
-        # step s < K: the bias and history latents s..K-1 through the first K-s latent slots
-        shared = [bias + sum(zc[:, i] @ w[:, (i - s) * d:(i - s + 1) * d].T for i in range(s, k)) for s in range(k)]
+        cd, w, bias, head, shared = self._planning_layers(z_history, a_history, dtype)  # GELU before each head layer
+        shared = [bias + x for x in shared]
         last = z_history[:, -1].detach()
 
         w_act, w_pred = w[:, k * d:], [w[:, (k - m) * d:k * d] for m in range(k + 1)]  # action, m predicted slots
@@ -291,7 +293,6 @@ class WorldModel(nn.Module):
                 f"{source} does not match this model config: missing {sorted(missing)[:3]}, "
                 f"unexpected {sorted(unexpected)[:3]}, wrong shapes {sorted(bad)[:3]}")
         self.load_state_dict(weights)
-
 
 
 def _gelu_slope(x: torch.Tensor) -> torch.Tensor:
