@@ -120,8 +120,8 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
 
     Each samples A_i = clip(plan + eps_i, a_min, a_max), eps_i ~ N(0, sigma^2 I_H) (coloured
     over H with noise_beta > 0), scores the clipped candidates together with the carried elites
-    (``carry``, (B, E, H), from the previous step's result) and moves the plan to their
-    softmax-weighted mean. With refine_steps > 0, ``gradient`` is a differentiable rollout that
+    (``carry``, (B, E, H), from the previous step's result; an elite's cost, once scored, is kept
+    for the step's later iterations) and moves the plan to their softmax-weighted mean. With refine_steps > 0, ``gradient`` is a differentiable rollout that
     :func:`pdejepa.plan.refine.refine` descends through.
     """
     if plan.ndim != 2 or plan.shape[1] != config.horizon:
@@ -134,11 +134,9 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
     elite_costs = None  # the carried elites' costs once scored: a candidate's cost is the same all step
     for _ in range(config.iterations):
         eps = coloured((b, config.n_samples, h), config.noise_beta, generator, plan.dtype, plan.device)
-        candidates = (plan[:, None, :] + sigma * eps).clamp(config.a_min, config.a_max)
-        scored = candidates
-        if elites is not None:
-            candidates = torch.cat((candidates, elites.to(plan.dtype)), dim=1)
-            scored = candidates if elite_costs is None else scored
+        samples = (plan[:, None, :] + sigma * eps).clamp(config.a_min, config.a_max)
+        candidates = samples if elites is None else torch.cat((samples, elites.to(plan.dtype)), dim=1)
+        scored = candidates if elite_costs is None else samples
         costs = cost(rollout(scored), scored)
         if costs.shape != scored.shape[:2]:
             raise ValueError(f"cost must return (B, N) = {tuple(scored.shape[:2])}, got {tuple(costs.shape)}")
