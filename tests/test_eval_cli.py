@@ -92,6 +92,30 @@ def test_latent_controllers_run_end_to_end_with_the_tiny_checkpoint(tiny, tmp_pa
         # (that the planner follows its cost is tests/test_eval_latent.py's test_the_planner_follows_its_cost)
 
 
+def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves_evaluate_horizon(
+        tiny_checkpoint, tiny_corpus, tmp_path):
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    own = {p.name: p.read_bytes() for p in ckpt.glob("probe-ke.*")}
+    fit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke",
+                         "--horizon", "3").stdout)
+    assert fit["probe"] == str(ckpt / "probe-ke-h3") and len(fit["r2_heldout_by_step"]) == 3
+    assert {p.name: p.read_bytes() for p in ckpt.glob("probe-ke.*")} == own  # untouched
+    runs = {}
+    for horizon in (None, "3"):
+        out = runs[horizon] = tmp_path / f"h{horizon}"
+        cli("evaluate", "--controller", "ke-reward", "--checkpoint", ckpt, "--seeds", "0", "--samples", "16",
+            *(("--horizon", horizon) if horizon else ()), "--out", out, "--no-plots")
+    steps = {h: len(json.loads((out / "results.json").read_text())["readouts"]["ke"]["ridge"])
+             for h, out in runs.items()}
+    assert steps == {None: 5, "3": 3}
+    r = cli("evaluate", "--controller", "ke-reward", "--checkpoint", ckpt, "--seeds", "0", "--horizon", "4",
+            "--out", tmp_path / "h4", check=False)
+    assert r.returncode == 2 and "reads 5 rollout steps, not 4" in r.stderr and "--horizon 4" in r.stderr, r.stderr
+    refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke").stdout)
+    assert refit["probe"] == str(ckpt / "probe-ke") and not list(ckpt.glob("probe-ke-h5*"))
+
+
 def test_regulation_reports_steady_state_metrics(tiny, tmp_path):
     out = tmp_path / "reg"
     cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0", "--samples", "16",

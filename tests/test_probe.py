@@ -226,6 +226,39 @@ def test_field_and_robust_readouts_save_apart_and_are_refused_when_mismatched(tm
         LinearProbe.load(tmp_path, "field", "sha", 5)
 
 
+def test_a_readout_saved_for_another_horizon_serves_plans_of_that_horizon(tmp_path):
+    from pdejepa.plan.probe import load_readout, save_horizon
+
+    def fit(h, per_step=True):
+        z, y = torch.tensor(rng.normal(size=(40, h, 4))), torch.tensor(rng.normal(size=(40, h, 3, 3, 2)))
+        return LinearProbe.fit(z, y, z, y, "field", "sha", per_step=per_step)
+
+    model = SimpleNamespace(checkpoint_id="sha", config=SimpleNamespace(latent_dim=4))
+    five, three = fit(5), fit(3)
+    assert save_horizon(tmp_path, "field", "clean", 5, True) is None  # none there yet: it is the checkpoint's own
+    five.save(tmp_path)
+    assert save_horizon(tmp_path, "field", "clean", 5, True) is None  # a refit replaces it
+    assert save_horizon(tmp_path, "field", "clean", 3, True) == 3
+    assert save_horizon(tmp_path, "field", "clean", 3, False) is None  # a shared readout reads any horizon
+    assert three.save(tmp_path, 3).name == "probe-field-h3"
+    z3, z5 = torch.randn(2, 3, 4), torch.randn(2, 5, 4)
+    for horizon in (None, 5):
+        assert torch.equal(load_readout(tmp_path, "field", model, horizon=horizon)(z5), five(z5))
+    assert torch.equal(load_readout(tmp_path, "field", model, horizon=3)(z3), three(z3))
+    with pytest.raises(ValueError, match=r"reads 5 rollout steps, not 4; fit one for 4 .*--horizon 4"):
+        load_readout(tmp_path, "field", model, horizon=4)
+    with pytest.raises(FileNotFoundError, match="no robust 'field' readout"):
+        load_readout(tmp_path, "field", model, "robust", horizon=3)
+    # a file whose name says another horizon than its weights read is refused
+    for ext in ("json", "safetensors"):
+        shutil.copy(tmp_path / f"probe-field-h3.{ext}", tmp_path / f"probe-field-h4.{ext}")
+    with pytest.raises(ValueError, match="reads 3 rollout steps, not the 4 its name says"):
+        load_readout(tmp_path, "field", model, horizon=4)
+    shared = fit(5, per_step=False)
+    shared.save(tmp_path)
+    assert torch.equal(load_readout(tmp_path, "field", model, horizon=4)(z3), shared(z3))
+
+
 def test_the_field_error_without_decoding_equals_the_decoded_one():
     """square_error's quadratic form against ||readout(z) - y||^2 computed plainly in float64,
     and the field term uses it unless the fields were decoded anyway."""

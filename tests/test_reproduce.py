@@ -3,6 +3,7 @@ end on the tiny checkpoint (every section, table and figure), resuming, and ever
 it writes re-simulating exactly from its recorded actions."""
 
 import csv
+import dataclasses
 import json
 import re
 
@@ -227,6 +228,31 @@ def test_only_controllers_that_read_a_checkpoint_have_their_weights_in_the_confi
     assert reads_checkpoint("backstepping", "transport1d") is False
     assert configuration(Evaluation("latent-tracking", target, (0,), checkpoint=str(tiny_checkpoint)))["weights"]
     assert configuration(Evaluation("optimal", target, (0,), checkpoint=str(tiny_checkpoint)))["weights"] is None
+
+
+def test_a_readout_saved_for_another_horizon_decides_only_the_runs_of_that_horizon(tiny_checkpoint, tmp_path):
+    """A stored run stays reusable when a readout for another horizon is fitted beside the
+    checkpoint's own; a run that plans that many steps reads it, so its weights name it."""
+    import shutil
+
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.plan.costs import operating_points
+    from pdejepa.reproduce.runs import configuration
+
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    target = get_problem("ns2d").make_plant().target("linear")
+    point = operating_points("ns2d")["ke-tracking"]
+
+    def weights(horizon):
+        p = point if horizon is None else dataclasses.replace(point, horizon=horizon)
+        return configuration(Evaluation("ke-tracking", target, (0,), checkpoint=str(ckpt), point=p))["weights"]
+
+    before = {h: weights(h) for h in (None, 3)}
+    for ext in ("json", "safetensors"):
+        shutil.copy(ckpt / f"probe-ke.{ext}", ckpt / f"probe-ke-h3.{ext}")
+    assert weights(None) == before[None] and weights(4) == before[None]
+    assert weights(3) != before[3] and "probe-ke-h3.json" in weights(3)["probes"]
 
 
 def test_evaluate_runs_a_policy_as_controller_rl(quick, tmp_path, monkeypatch):

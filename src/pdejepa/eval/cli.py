@@ -207,7 +207,9 @@ def add_parser(sub) -> None:
                    "(per trajectory one of clean or a listed model, its level drawn from the range); saved as "
                    "the robust readout (probe-NAME-robust), used by `evaluate --readout robust`")
     f.add_argument("--seed", type=int, default=0, help="seed of the corruption draws (default 0)")
-    f.add_argument("--horizon", type=int, default=MPPIConfig.horizon, help="predictor rollout steps (default 5)")
+    f.add_argument("--horizon", type=int, default=MPPIConfig.horizon,
+                   help="predictor rollout steps (default 5); a per-step readout for another horizon than the "
+                   "checkpoint's own is saved beside it (probe-NAME-hH) and serves `evaluate --horizon H`")
     f.add_argument("--max-trajectories", type=int, default=READOUT_TRAJECTORIES,
                    help=f"cap on train trajectories used (default {READOUT_TRAJECTORIES})")
     f.add_argument("--shared", action="store_true",
@@ -293,7 +295,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.data.dataset import TrajectoryDataset
     from pdejepa.eval.readout_study import observable_errors
     from pdejepa.plan.probe_data import readout_split, readout_targets
-    from pdejepa.plan.probe import LinearProbe, r2_score
+    from pdejepa.plan.probe import LinearProbe, r2_score, save_horizon
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
     check_int(args.max_trajectories, "--max-trajectories", 2, 10**6)
@@ -319,7 +321,7 @@ def run_probe_fit(args) -> int:
                             corruption=None if mix is None else mix.spec)
     z_test, y_test = latents(test, None)  # held out, clean measurements
     probe = probe.with_test_score(z_test, y_test)
-    stem = probe.save(ckpt)
+    stem = probe.save(ckpt, save_horizon(ckpt, args.observable, probe.info.variant, args.horizon, probe.info.per_step))
     pred = probe(z_test.float()).reshape(y_test.shape)
     report = {"probe": str(stem), "observable": args.observable, "variant": probe.info.variant,
               "corruption": probe.info.corruption, "per_step": probe.info.per_step, "ridge": probe.info.ridge,

@@ -144,4 +144,5 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     model, ckpt = load_model(checkpoint)
     point = point or operating_points(problem)[name]
     point.objective.check_problem(problem)  # before its readouts are looked for
-    return LatentMPPIController(model, point, name, load_readouts(ckpt, model, point, readout), mppi, seed, precision)
+    readouts = load_readouts(ckpt, model, point, readout, point.horizon or mppi.horizon)
+    return LatentMPPIController(model, point, name, readouts, mppi, seed, precision)

@@ -65,19 +65,11 @@ def checkpoint_id(checkpoint: str | Path) -> str:
 
 
 def readout_horizon(checkpoint: Path, point: OperatingPoint) -> int | None:
-    """The horizon the checkpoint's per-step readouts of ``point``'s cost were fitted for (their
-    JSON records: one ridge per step), None when none of them is per step (or none is there)."""
-    from pdejepa.plan.probe import probe_path
+    """The horizon the checkpoint's own per-step readouts of ``point``'s cost were fitted for,
+    None when none of them is per step (or none is there)."""
+    from pdejepa.plan.probe import stored_steps
 
-    steps = set()
-    for name in point.objective.needs("readout"):
-        meta = probe_path(checkpoint, name).with_suffix(".json")
-        try:
-            record = json.loads(meta.read_text())
-        except (OSError, ValueError):
-            continue  # (a missing or broken readout is the loader's to name)
-        if isinstance(record, dict) and record.get("per_step") and isinstance(record.get("ridge"), list):
-            steps.add(len(record["ridge"]))
+    steps = {stored_steps(checkpoint, name) for name in point.objective.needs("readout")} - {None}
     return steps.pop() if len(steps) == 1 else None
 
 

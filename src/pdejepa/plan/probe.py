@@ -15,6 +15,10 @@ near k* for the cpu checkpoint); the per-step probe removes it (docs/planning.md
 A readout fitted on latents of corrupted measurements (``corruption``, see
 :mod:`pdejepa.corruption`) is the *robust* variant of its observable, saved beside the clean one
 (``probe-ke-robust``); the planner picks one by name (``--readout clean|robust``).
+
+A per-step readout reads the H rollout steps it was fitted for. A checkpoint's ``probe-field``
+serves its points' horizon; a readout fitted for another horizon is saved beside it as
+``probe-field-h10`` and serves plans of that many steps (``--horizon 10``).
 """
 
 from __future__ import annotations
@@ -214,11 +218,11 @@ class LinearProbe(torch.nn.Module):
         info = ProbeInfo(**{**asdict(self.info), "r2_test": self.score(z_test, y_test)})
         return LinearProbe(self.weight, self.bias, info)
 
-    def save(self, directory: str | Path) -> Path:
-        """Write ``probe-<observable>[-robust].safetensors``, then ``.json`` naming its SHA-256,
-        each atomically: a crash between the two leaves a pair that :meth:`load` refuses, never a
-        mismatched probe that it reads."""
-        stem = probe_path(directory, self.info.observable, self.info.variant)
+    def save(self, directory: str | Path, horizon: int | None = None) -> Path:
+        """Write ``probe-<observable>[-robust][-h<horizon>].safetensors``, then ``.json`` naming
+        its SHA-256, each atomically: a crash between the two leaves a pair that :meth:`load`
+        refuses, never a mismatched probe that it reads."""
+        stem = probe_path(directory, self.info.observable, self.info.variant, horizon)
         weights = stem.with_suffix(".safetensors")
         files.check_writable_file(stem.with_suffix(".json"))  # before the first of the pair is written
         with files.atomic_write(weights) as tmp:
@@ -228,11 +232,12 @@ class LinearProbe(torch.nn.Module):
 
     @classmethod
     def load(cls, directory: str | Path, observable: str, checkpoint_id: str, latent_dim: int,
-             variant: str = "clean") -> "LinearProbe":
-        """Load the ``variant`` readout of ``observable`` from ``directory``, refusing a readout
-        fitted on another checkpoint than ``checkpoint_id``, weights that are not the ones its
-        JSON names, and weights that do not read ``latent_dim``-dimensional latents."""
-        stem = probe_path(directory, observable, variant)
+             variant: str = "clean", horizon: int | None = None) -> "LinearProbe":
+        """Load the ``variant`` readout of ``observable`` from ``directory`` (the one saved for
+        ``horizon`` rollout steps, if given), refusing a readout fitted on another checkpoint
+        than ``checkpoint_id``, weights that are not the ones its JSON names, and weights that
+        do not read ``latent_dim``-dimensional latents (or ``horizon`` steps)."""
+        stem = probe_path(directory, observable, variant, horizon)
         meta, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
         if not meta.is_file() or not weights.is_file():
             how = " --corruption noise:0.05-0.15,missing:0.05-0.25" if variant == "robust" else ""
@@ -262,25 +267,63 @@ class LinearProbe(torch.nn.Module):
         if w is None or b is None or tuple(w.shape) != w_shape or b.numel() != math.prod(b_shape):
             raise ValueError(f"{weights} holds no {'per-step ' if info.per_step else ''}probe of "
                              f"{latent_dim}-dimensional latents (weight {None if w is None else tuple(w.shape)})")
+        if horizon is not None and info.per_step and steps != horizon:
+            raise ValueError(f"{weights} reads {steps} rollout steps, not the {horizon} its name says; refit the probe")
         return cls(w, b, info)
 
 
-def probe_path(directory: str | Path, observable: str, variant: str = "clean") -> Path:
-    """``probe-<observable>`` (clean) or ``probe-<observable>-robust`` in ``directory``."""
+def probe_path(directory: str | Path, observable: str, variant: str = "clean", horizon: int | None = None) -> Path:
+    """``probe-<observable>`` (clean) or ``probe-<observable>-robust`` in ``directory``, with
+    ``-h<horizon>`` for a readout saved for that horizon beside the checkpoint's own."""
     if variant not in VARIANTS:
         raise ValueError(f"readout variant must be one of {VARIANTS}, got {variant!r}")
-    return Path(directory) / (f"probe-{observable}" + ("" if variant == "clean" else f"-{variant}"))
+    name = f"probe-{observable}" + ("" if variant == "clean" else f"-{variant}")
+    return Path(directory) / (name + ("" if horizon is None else f"-h{horizon}"))
 
 
-def load_readouts(ckpt: Path, model, point, variant: str = "clean"):
+def stored_steps(directory: str | Path, observable: str, variant: str = "clean") -> int | None:
+    """The rollout steps the checkpoint's own per-step readout of ``observable`` reads, from its
+    JSON; None for a shared readout, or none that can be read (the loader names why)."""
+    try:
+        record = json.loads(probe_path(directory, observable, variant).with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return None
+    if isinstance(record, dict) and record.get("per_step") and isinstance(record.get("ridge"), list):
+        return len(record["ridge"])
+    return None
+
+
+def save_horizon(directory: str | Path, observable: str, variant: str, horizon: int, per_step: bool) -> int | None:
+    """The horizon suffix a new fit is saved under: none (it replaces the checkpoint's readout)
+    unless that readout is per step for another horizon, which the fit then leaves untouched."""
+    steps = stored_steps(directory, observable, variant)
+    return horizon if per_step and steps is not None and steps != horizon else None
+
+
+def load_readout(ckpt: Path, name: str, model, variant: str = "clean", horizon: int | None = None) -> "LinearProbe":
+    """The ``variant`` readout ``name`` of checkpoint ``ckpt`` that reads ``horizon`` rollout
+    steps: the checkpoint's own if it reads them (or any number), else the one saved for that
+    horizon beside it (``probe-<name>-h<horizon>``)."""
+    probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
+    if horizon is None or probe.steps in (None, horizon):
+        return probe
+    if probe_path(ckpt, name, variant, horizon).with_suffix(".json").is_file():
+        return LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant, horizon)
+    how = " --corruption noise:0.05-0.15,missing:0.05-0.25" if variant == "robust" else ""
+    raise ValueError(f"the {variant} {name!r} readout of {ckpt} reads {probe.steps} rollout steps, not {horizon}; "
+                     f"fit one for {horizon} with `pdejepa probe fit --checkpoint {ckpt} --observable {name} "
+                     f"--horizon {horizon}{how} --data F.h5` (saved beside it)")
+
+
+def load_readouts(ckpt: Path, model, point, variant: str = "clean", horizon: int | None = None):
     """The :class:`~pdejepa.plan.costs.Readouts` that operating point ``point``'s cost reads (the
-    field readout, scalar probes) of checkpoint ``ckpt``, in ``variant`` (clean or robust), with a
-    JSON record of each fit."""
+    field readout, scalar probes) of checkpoint ``ckpt``, in ``variant`` (clean or robust), for
+    plans of ``horizon`` steps (default the point's), with a JSON record of each fit."""
     from pdejepa.plan.costs import Readouts
 
     probes, record, field_probe = {}, {}, None
     for name in sorted(point.objective.needs("readout")):
-        probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
+        probe = load_readout(ckpt, name, model, variant, horizon or point.horizon)
         record[name] = {"variant": variant, "corruption": probe.info.corruption, "per_step": probe.info.per_step,
                         "r2_test": probe.info.r2_test, "ridge": probe.info.ridge}
         if name == "field":

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,8 +27,9 @@ from pdejepa.eval.registry import reads_checkpoint
 RUN_META = "run.json"
 
 
-def _weights_id(path: str | None):
-    """What identifies a policy's weights or a checkpoint's weights and probes (None without one)."""
+def _weights_id(path: str | None, horizon: int | None = None):
+    """What identifies a policy's weights or a checkpoint's weights and the probes a plan of
+    ``horizon`` steps can read: its own, and those saved for that horizon (None without one)."""
     if path is None:
         return None
     from pdejepa.checkpoint import read_meta
@@ -38,7 +40,8 @@ def _weights_id(path: str | None):
     if (p / META).is_file():
         return files.read_json(p / META)["weights_sha256"]
     ckpt = resolve_checkpoint(p)
-    probes = {q.name: files.sha256_file(q) for q in sorted(ckpt.glob("probe-*.json"))}  # they hash their weights
+    probes = {q.name: files.sha256_file(q) for q in sorted(ckpt.glob("probe-*.json"))  # they hash their weights
+              if not re.search(r"-h\d+\.json$", q.name) or q.name.endswith(f"-h{horizon}.json")}
     return {"model": read_meta(ckpt)["model_sha256"], "probes": probes}
 
 
@@ -50,7 +53,8 @@ def configuration(ev: Evaluation) -> dict:
     out["seeds"] = list(ev.seeds)
     out["target"] = {"name": ev.target.name,
                      "actions_sha256": hashlib.sha256(ev.target.actions.tobytes()).hexdigest()}
-    out["weights"] = _weights_id(ev.checkpoint) if reads_checkpoint(ev.controller, ev.problem) else None
+    horizon = ev.point.horizon if ev.point is not None else None
+    out["weights"] = _weights_id(ev.checkpoint, horizon) if reads_checkpoint(ev.controller, ev.problem) else None
     out["optimum"] = ev.optimum  # the name of a run of the same store (RunStore adds its configuration)
     return files.json_safe(out)
 
