@@ -141,7 +141,8 @@ def add_parser(sub) -> None:
                       "the action terms score every step)")
     cost.add_argument("--solver", choices=sorted(SOLVERS), default="mppi",
                       help="the sampler the point's settings start from: mppi (default: the paper's), or icem (an "
-                      "eighth of the candidates, coloured noise, carried elites and 3 gradient steps: docs/planning.md); "
+                      "eighth of the candidates in 2 iterations, coloured noise, carried elites and 3 gradient steps: "
+                      "docs/planning.md); "
                       "the flags below override it")
     cost.add_argument("--untuned", action="store_true",
                       help="plan with the point's registered settings even where the checkpoint has tuned ones "

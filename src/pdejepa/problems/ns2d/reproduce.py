@@ -361,9 +361,12 @@ def build_planners(s: Settings, runs: dict, fig_dir: Path) -> Section:
     sec = Section("planners", "8. The paper's sampler against `--solver icem` (ours; the quickstart's latent rows)")
     body = []
     for c in PLANNED:
-        for sampler, name in (("paper's MPPI, 512 × 3", f"{c}-10"), ("icem, 64 + 8 elites × 3, 3 gradient steps",
-                                                                     f"{c}-icem-10")):
+        for name in (f"{c}-10", f"{c}-icem-10"):
             r = runs[name]
+            sv = r["solver"]  # the settings the run planned with
+            sampler = (f"icem, {sv['n_samples']} + {sv['elites']} elites × {sv['iterations']}, "
+                       f"{sv['refine_steps']} gradient steps" if name.endswith("-icem-10")
+                       else f"paper's MPPI, {sv['n_samples']} × {sv['iterations']}")
             body.append([c, sampler, str(len(r["episodes"])), fmt(values(r, "native_reward")),
                          fmt(values(r, "late_field_rmse"), 5), f"{r['summary']['plan_ms_per_episode_step']:.1f}"])
     sec.lines += table(["point", "sampler", "episodes", "reward", "late field RMSE", "ms per episode-step"], body)
