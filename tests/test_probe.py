@@ -254,6 +254,9 @@ def test_a_readout_saved_for_another_horizon_serves_plans_of_that_horizon(tmp_pa
         shutil.copy(tmp_path / f"probe-field-h3.{ext}", tmp_path / f"probe-field-h4.{ext}")
     with pytest.raises(ValueError, match="reads 3 rollout steps, not the 4 its name says"):
         load_readout(tmp_path, "field", model, horizon=4)
+    (tmp_path / "probe-field-h4.safetensors").unlink()  # half a pair: refused, with the fit that makes it
+    with pytest.raises(FileNotFoundError, match=r"probe-field-h4\.\{json,safetensors\}.*--horizon 4"):
+        load_readout(tmp_path, "field", model, horizon=4)
     shared = fit(5, per_step=False)
     shared.save(tmp_path)
     assert torch.equal(load_readout(tmp_path, "field", model, horizon=4)(z3), shared(z3))

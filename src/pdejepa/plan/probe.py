@@ -241,6 +241,7 @@ class LinearProbe(torch.nn.Module):
         meta, weights = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
         if not meta.is_file() or not weights.is_file():
             how = " --corruption noise:0.05-0.15,missing:0.05-0.25" if variant == "robust" else ""
+            how += "" if horizon is None else f" --horizon {horizon}"
             raise FileNotFoundError(f"no {variant} {observable!r} readout at {stem}.{{json,safetensors}}; "
                                     f"fit one with `pdejepa probe fit --checkpoint {directory} "
                                     f"--observable {observable}{how} --data F.h5`")
