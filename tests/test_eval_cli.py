@@ -112,6 +112,14 @@ def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves
     r = cli("evaluate", "--controller", "ke-reward", "--checkpoint", ckpt, "--seeds", "0", "--horizon", "4",
             "--out", tmp_path / "h4", check=False)
     assert r.returncode == 2 and "reads 5 rollout steps, not 4" in r.stderr and "--horizon 4" in r.stderr, r.stderr
+    # a registered point of that horizon keeps it; one of a horizon without a readout plans the checkpoint's
+    from pdejepa.eval.tuned import planned_point
+    from pdejepa.plan.costs import SOLVERS, adjust_point, operating_points
+
+    for horizon, planned, source in ((3, 3, "registered"), (4, 5, "readout")):
+        point = adjust_point(operating_points("ns2d")["ke-tracking"], horizon=horizon)
+        p, where = planned_point(point, "ke-tracking", ckpt, SOLVERS["mppi"], {})
+        assert (p.horizon, where["horizon"]) == (planned, source)
     refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke").stdout)
     assert refit["probe"] == str(ckpt / "probe-ke") and not list(ckpt.glob("probe-ke-h5*"))
 

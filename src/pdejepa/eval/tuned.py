@@ -73,19 +73,28 @@ def readout_horizon(checkpoint: Path, point: OperatingPoint) -> int | None:
     return steps.pop() if len(steps) == 1 else None
 
 
+def readouts_saved_for(checkpoint: Path, point: OperatingPoint, horizon: int) -> bool:
+    """Whether the checkpoint holds, beside its own, readouts fitted for ``horizon`` steps of
+    every one ``point``'s cost reads (``probe-NAME-hH``)."""
+    from pdejepa.plan.probe import probe_path
+
+    names = point.objective.needs("readout")
+    return bool(names) and all(probe_path(checkpoint, n, horizon=horizon).with_suffix(".json").is_file() for n in names)
+
+
 def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path | None, solver,
                   flags: dict, untuned: bool = False) -> tuple[OperatingPoint, dict[str, str]]:
     """The point a latent controller plans, and where each solver setting came from: the
     registered point (its horizon that of the checkpoint's per-step readouts, which read that
-    many steps only), its tuned settings for ``checkpoint`` (unless ``untuned``), the solver
+    many steps only, unless readouts for its own horizon are saved beside them), its tuned settings for ``checkpoint`` (unless ``untuned``), the solver
     preset ``solver`` (a point -> point map) on top, then the command line's ``flags``."""
     source = dict.fromkeys(SOLVER_FIELDS, "registered")
     if checkpoint is not None:
         from pdejepa.model.world_model import resolve_checkpoint
 
         ckpt = resolve_checkpoint(checkpoint)
-        fitted = readout_horizon(ckpt, point) if ckpt.is_dir() else None
-        if fitted is not None and fitted != (point.horizon or MPPIConfig.horizon):
+        fitted, horizon = readout_horizon(ckpt, point) if ckpt.is_dir() else None, point.horizon or MPPIConfig.horizon
+        if fitted is not None and fitted != horizon and not readouts_saved_for(ckpt, point, horizon):
             point, source["horizon"] = dataclasses.replace(point, horizon=fitted), "readout"
         if not untuned and tuned_path(ckpt, controller).is_file():  # (a missing checkpoint is the loader's to name)
             point = load_tuned(ckpt, controller, checkpoint_id(ckpt), point)
