@@ -60,6 +60,31 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     assert {k: trial_point[k] for k in SOLVER_FIELDS} == {k: record["best"]["point"][k] for k in SOLVER_FIELDS}
 
 
+def test_a_study_is_not_resumed_over_other_horizons(tuned, tmp_path):
+    """A readout saved for another horizon after a study began changes what it may search:
+    resuming it is refused, the study left as it was."""
+    import optuna
+
+    ckpt, run = tmp_path / "ckpt", tmp_path / "run"
+    shutil.copytree(tuned[0], ckpt)
+    shutil.copytree(tuned[1], run)
+    for ext in ("json", "safetensors"):
+        shutil.copy(ckpt / f"probe-ke.{ext}", ckpt / f"probe-ke-h3.{ext}")
+    name = json.loads((run / "tune.json").read_text())["study"]
+    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", 1,
+            "--out", run)
+    assert r.returncode == 2 and "searched the horizons [5]" in r.stderr and "allow [3, 5]" in r.stderr, r.stderr
+    study = optuna.load_study(study_name=name, storage=f"sqlite:///{run / 'study.db'}")
+    assert len(study.trials) == 2
+    # a study that did not record its horizons: read from its trials' distributions
+    from pdejepa.eval.tune import searched_horizons
+
+    assert searched_horizons(study) == [5]
+    old = optuna.create_study()
+    old.optimize(lambda t: float(t.suggest_int("horizon", 3, 6)), n_trials=1)
+    assert searched_horizons(old) == [3, 4, 5, 6] and searched_horizons(optuna.create_study()) is None
+
+
 def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(tuned, tiny_checkpoint, tmp_path):
     ckpt, run, _ = tuned
     record = json.loads((run / "tune.json").read_text())
@@ -112,15 +137,42 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
     base = operating_points(problem)["stabilise-field"]
     common = {"samples": 200, "horizon": 10, "cost_from": 4, "temperature": 50.0, "sigma": 1.5, "refine_steps": 0,
               "first_iterations": 10}
-    plain = suggest(FixedTrial({**common, "elites": "none", "noise": "white"}), base, problem, (10, 10))
+    plain = suggest(FixedTrial({**common, "elites": "none", "noise": "white"}), base, problem, (10,))
     assert (plain.noise_beta, plain.elites, plain.samples, plain.cost_from) == (0.0, 0, 200, 4)
     shaped = suggest(FixedTrial({**common, "elites": "carried", "elite_fraction": 0.1, "noise": "coloured",
-                                 "noise_beta": 2.5}), base, problem, (10, 10))
+                                 "noise_beta": 2.5}), base, problem, (10,))
     assert (shaped.noise_beta, shaped.elites) == (2.5, 20)
     # the registered point round-trips through its own parameters
-    again = suggest(FixedTrial(registered_params(base, problem)), base, problem, (2, 20))
+    again = suggest(FixedTrial(registered_params(base, problem)), base, problem, tuple(range(2, 21)))
     assert (again.noise_beta or 0.0, again.elites or 0, again.temperature) == (base.noise_beta or 0.0,
                                                                                base.elites or 0, base.temperature)
+
+
+def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(tiny_checkpoint, tmp_path):
+    """Per-step readouts fix the horizon, to theirs and to those of readouts saved beside them
+    for another (probe-NAME-hH, for every readout the cost reads); an integer range stays one."""
+    import optuna
+
+    from pdejepa.eval.tune import horizons, suggest_horizon
+    from pdejepa.eval.tuned import saved_horizons
+    from pdejepa.plan.costs import operating_points
+
+    points = operating_points("ns2d")
+    base = points["ke-tracking"]
+    assert horizons(base, None) == tuple(range(3, 11)) and horizons(base, 5) == (5,)
+    assert horizons(base, 5, {10, 3}) == (3, 5, 10)
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    for name in ("probe-ke-h10.json", "probe-ke-robust-h3.json", "probe-ke-hx.json"):
+        shutil.copy(ckpt / "probe-ke.json", ckpt / name)
+    assert saved_horizons(ckpt, base) == {10}
+    assert saved_horizons(ckpt, points["field-tracking"]) == set()  # no field readout saved for 10
+    for choices, kind in (((3, 5, 10), optuna.distributions.CategoricalDistribution),
+                          ((4, 5, 6), optuna.distributions.IntDistribution)):
+        study = optuna.create_study()
+        trial = study.ask()
+        assert suggest_horizon(trial, choices) in choices and isinstance(trial.distributions["horizon"], kind)
+        study.tell(trial, 0.0)
 
 
 def test_a_study_of_another_search_space_is_refused(tiny_checkpoint, tmp_path):

@@ -24,7 +24,7 @@ from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.eval.tuned import TUNED_DIR, readout_horizon, write_tuned
+from pdejepa.eval.tuned import TUNED_DIR, readout_horizon, saved_horizons, write_tuned
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
@@ -40,18 +40,30 @@ SEARCH_SPACE = 2  # suggest()'s parameters; a study of another space cannot be r
 WARM_TRIALS = 3
 
 
-def horizons(point: OperatingPoint, fitted: int | None) -> tuple[int, int]:
-    """The horizons a tune searches: fixed at the per-step readouts' ``fitted`` horizon (they read
-    exactly that many steps; :func:`readout_horizon`), else half to twice the point's."""
+def horizons(point: OperatingPoint, fitted: int | None, saved: set[int] = frozenset()) -> tuple[int, ...]:
+    """The horizons a tune searches: the per-step readouts' ``fitted`` horizon and those of the
+    readouts ``saved`` beside them (they read exactly that many steps; :func:`readout_horizon`),
+    else half to twice the point's."""
     h = point.horizon or MPPIConfig.horizon
-    return (h, h) if fitted is not None else (max(2, (h + 1) // 2), 2 * h)
+    if fitted is None:
+        return tuple(range(max(2, (h + 1) // 2), 2 * h + 1))
+    return tuple(sorted({h, fitted} | set(saved)))
 
 
-def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple[int, int]) -> OperatingPoint:
+def suggest_horizon(trial, choices: tuple[int, ...]) -> int:
+    """One of ``choices``: an integer range where they are one (so a study keeps its distribution
+    whatever readouts are added later), else a choice among them."""
+    lo, hi = choices[0], choices[-1]
+    if choices == tuple(range(lo, hi + 1)):
+        return trial.suggest_int("horizon", lo, hi)
+    return trial.suggest_categorical("horizon", list(choices))
+
+
+def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tuple[int, ...]) -> OperatingPoint:
     """``point`` with the trial's planner settings: temperature (log-scaled, two decades either
     side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
     it is the problem's) and sigma (log-scaled over the action box), candidates, the noise, the
-    carried elites, gradient steps, the horizon (within ``horizon_range``), the state terms' first
+    carried elites, gradient steps, the horizon (one of ``horizon_choices``), the state terms' first
     scored step, and the first plan's iterations. White noise and no carried elites are choices of
     their own (``noise``, ``elites``), β and the elite share asked only when coloured or carried:
     as points of a continuous range they would have no weight, and the paper's sampler is white
@@ -61,7 +73,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple
     carried = trial.suggest_categorical("elites", ["none", "carried"]) == "carried"
     elite_fraction = trial.suggest_float("elite_fraction", 0.01, 0.25) if carried else 0.0
     coloured = trial.suggest_categorical("noise", ["white", "coloured"]) == "coloured"
-    horizon = trial.suggest_int("horizon", *horizon_range)
+    horizon = suggest_horizon(trial, horizon_choices)
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
     return adjust_point(
         point,
@@ -75,6 +87,18 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_range: tuple
         cost_from=cost_from,
         first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
     )
+
+
+def searched_horizons(study) -> list[int] | None:
+    """The horizons a study searches: as it recorded them, else as its first trial drew one."""
+    import optuna
+
+    if "horizons" in study.user_attrs:
+        return study.user_attrs["horizons"]
+    dist = next((t.distributions["horizon"] for t in study.trials if "horizon" in t.distributions), None)
+    if isinstance(dist, optuna.distributions.IntDistribution):
+        return list(range(dist.low, dist.high + 1))
+    return None if dist is None else list(dist.choices)
 
 
 def registered_params(point: OperatingPoint, problem: Problem) -> dict:
@@ -177,13 +201,16 @@ def run_tune(args) -> int:
     direction = metric_direction(args.metric)
     warm = [] if args.warm_start is None else warm_trials(args.warm_start, direction)
     base = points[args.controller]
-    fitted = readout_horizon(resolve_checkpoint(args.checkpoint), base)  # per-step readouts read that H only
-    base = base if fitted in (None, base.horizon or MPPIConfig.horizon) else adjust_point(base, horizon=fitted)
+    ckpt = resolve_checkpoint(args.checkpoint)
+    fitted = readout_horizon(ckpt, base)  # per-step readouts read that H only, or those saved beside them
+    saved = saved_horizons(ckpt, base) if fitted is not None else set()
+    if fitted is not None and (base.horizon or MPPIConfig.horizon) not in saved | {fitted}:
+        base = adjust_point(base, horizon=fitted)
     target = problem.make_plant().target(args.target or problem.targets[0])
     first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
-    horizon_range = horizons(base, fitted)
+    horizon_choices = horizons(base, fitted, saved)
     out = Path(args.out)
     files.make_folder(out)
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
@@ -202,6 +229,7 @@ def run_tune(args) -> int:
                                                    multivariate=args.multivariate)
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
         study.set_user_attr("search_space", SEARCH_SPACE)
+        study.set_user_attr("horizons", list(horizon_choices))
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
         for params in warm:
             study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
@@ -209,10 +237,13 @@ def run_tune(args) -> int:
         raise ValueError(f"study {name!r} in {url} was searched over another version of the settings' space "
                          f"({study.user_attrs.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): "
                          "pass a new --study or --out")
+    elif (searched := searched_horizons(study)) not in (None, list(horizon_choices)):
+        raise ValueError(f"study {name!r} in {url} searched the horizons {searched}; this checkpoint's readouts "
+                         f"allow {list(horizon_choices)}: pass a new --study or --out")
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
-        point = suggest(trial, base, problem, horizon_range)
+        point = suggest(trial, base, problem, horizon_choices)
         values, ms = [], None
         for i, chunk in enumerate(chunks):
             ev = dataclasses.replace(first, seeds=tuple(int(s) for s in chunk), point=point)
@@ -237,7 +268,7 @@ def run_tune(args) -> int:
     if not complete:
         raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
     best = study.best_trial
-    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem, horizon_range)
+    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem, horizon_choices)
     baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
               "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
@@ -258,7 +289,7 @@ def run_tune(args) -> int:
           f"{'not in this study' if baseline is None else baseline.value}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
     if not args.no_write:
-        path = write_tuned(resolve_checkpoint(args.checkpoint), args.controller, model.checkpoint_id,
+        path = write_tuned(ckpt, args.controller, model.checkpoint_id,
                            best_point, record)
         print(f"tuned point: {path} (evaluate and quickstart use it; {TUNED_DIR}/ beside the checkpoint)")
     return 0

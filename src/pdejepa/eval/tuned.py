@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 from pdejepa import files
@@ -73,13 +74,13 @@ def readout_horizon(checkpoint: Path, point: OperatingPoint) -> int | None:
     return steps.pop() if len(steps) == 1 else None
 
 
-def readouts_saved_for(checkpoint: Path, point: OperatingPoint, horizon: int) -> bool:
-    """Whether the checkpoint holds, beside its own, readouts fitted for ``horizon`` steps of
-    every one ``point``'s cost reads (``probe-NAME-hH``)."""
-    from pdejepa.plan.probe import probe_path
-
+def saved_horizons(checkpoint: Path, point: OperatingPoint) -> set[int]:
+    """The horizons for which the checkpoint holds, beside its own, readouts of every one
+    ``point``'s cost reads (``probe-NAME-hH``)."""
     names = point.objective.needs("readout")
-    return bool(names) and all(probe_path(checkpoint, n, horizon=horizon).with_suffix(".json").is_file() for n in names)
+    found = [{int(m.group(1)) for q in Path(checkpoint).glob(f"probe-{name}-h*.json")
+              if (m := re.fullmatch(rf"probe-{re.escape(name)}-h(\d+)\.json", q.name))} for name in names]
+    return set.intersection(*found) if found else set()
 
 
 def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path | None, solver,
@@ -94,7 +95,7 @@ def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path
 
         ckpt = resolve_checkpoint(checkpoint)
         fitted, horizon = readout_horizon(ckpt, point) if ckpt.is_dir() else None, point.horizon or MPPIConfig.horizon
-        if fitted is not None and fitted != horizon and not readouts_saved_for(ckpt, point, horizon):
+        if fitted is not None and fitted != horizon and horizon not in saved_horizons(ckpt, point):
             point, source["horizon"] = dataclasses.replace(point, horizon=fitted), "readout"
         if not untuned and tuned_path(ckpt, controller).is_file():  # (a missing checkpoint is the loader's to name)
             point = load_tuned(ckpt, controller, checkpoint_id(ckpt), point)
