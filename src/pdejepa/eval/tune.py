@@ -24,7 +24,7 @@ from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.eval.tuned import TUNED_DIR, readout_horizon, saved_horizons, write_tuned
+from pdejepa.eval.tuned import TUNED_DIR, planned_point, readout_horizon, saved_horizons, write_tuned
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
@@ -200,12 +200,11 @@ def run_tune(args) -> int:
                          f"{', '.join(points)}")
     direction = metric_direction(args.metric)
     warm = [] if args.warm_start is None else warm_trials(args.warm_start, direction)
-    base = points[args.controller]
+    # the registered settings, at a horizon the checkpoint's per-step readouts read (theirs, or one saved beside them)
+    base, _ = planned_point(points[args.controller], args.controller, args.checkpoint, lambda p: p, {}, untuned=True)
     ckpt = resolve_checkpoint(args.checkpoint)
-    fitted = readout_horizon(ckpt, base)  # per-step readouts read that H only, or those saved beside them
+    fitted = readout_horizon(ckpt, base)
     saved = saved_horizons(ckpt, base) if fitted is not None else set()
-    if fitted is not None and (base.horizon or MPPIConfig.horizon) not in saved | {fitted}:
-        base = adjust_point(base, horizon=fitted)
     target = problem.make_plant().target(args.target or problem.targets[0])
     first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 from pathlib import Path
 
 from pdejepa import files
@@ -77,9 +76,9 @@ def readout_horizon(checkpoint: Path, point: OperatingPoint) -> int | None:
 def saved_horizons(checkpoint: Path, point: OperatingPoint) -> set[int]:
     """The horizons for which the checkpoint holds, beside its own, readouts of every one
     ``point``'s cost reads (``probe-NAME-hH``)."""
-    names = point.objective.needs("readout")
-    found = [{int(m.group(1)) for q in Path(checkpoint).glob(f"probe-{name}-h*.json")
-              if (m := re.fullmatch(rf"probe-{re.escape(name)}-h(\d+)\.json", q.name))} for name in names]
+    from pdejepa.plan.probe import saved_horizons as saved
+
+    found = [saved(checkpoint, name) for name in point.objective.needs("readout")]
     return set.intersection(*found) if found else set()
 
 
@@ -87,15 +86,17 @@ def planned_point(point: OperatingPoint, controller: str, checkpoint: str | Path
                   flags: dict, untuned: bool = False) -> tuple[OperatingPoint, dict[str, str]]:
     """The point a latent controller plans, and where each solver setting came from: the
     registered point (its horizon that of the checkpoint's per-step readouts, which read that
-    many steps only, unless readouts for its own horizon are saved beside them), its tuned settings for ``checkpoint`` (unless ``untuned``), the solver
-    preset ``solver`` (a point -> point map) on top, then the command line's ``flags``."""
+    many steps only, unless readouts for its own are saved beside them), its tuned settings for
+    ``checkpoint`` (unless ``untuned``), the solver preset ``solver`` (a point -> point map) on
+    top, then the command line's ``flags``."""
     source = dict.fromkeys(SOLVER_FIELDS, "registered")
     if checkpoint is not None:
         from pdejepa.model.world_model import resolve_checkpoint
 
         ckpt = resolve_checkpoint(checkpoint)
-        fitted, horizon = readout_horizon(ckpt, point) if ckpt.is_dir() else None, point.horizon or MPPIConfig.horizon
-        if fitted is not None and fitted != horizon and horizon not in saved_horizons(ckpt, point):
+        fitted = readout_horizon(ckpt, point) if ckpt.is_dir() else None
+        horizon = point.horizon or MPPIConfig.horizon
+        if fitted not in (None, horizon) and horizon not in saved_horizons(ckpt, point):
             point, source["horizon"] = dataclasses.replace(point, horizon=fitted), "readout"
         if not untuned and tuned_path(ckpt, controller).is_file():  # (a missing checkpoint is the loader's to name)
             point = load_tuned(ckpt, controller, checkpoint_id(ckpt), point)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -294,6 +295,22 @@ def stored_steps(directory: str | Path, observable: str, variant: str = "clean")
     return None
 
 
+def saved_horizons(directory: str | Path, observable: str, variant: str = "clean") -> set[int]:
+    """The horizons H of the readouts of ``observable`` saved beside the checkpoint's own
+    (``probe-<observable>[-robust]-hH``)."""
+    stem = probe_path(directory, observable, variant).name
+    return {int(m.group(1)) for q in Path(directory).glob(f"{stem}-h*.json")
+            if (m := re.fullmatch(rf"{re.escape(stem)}-h(\d+)\.json", q.name))}
+
+
+def readout_files(directory: str | Path, horizon: int | None = None) -> list[Path]:
+    """The JSON descriptions (each naming its weights' SHA-256) of every readout a plan of
+    ``horizon`` steps can read: the checkpoint's own, and those saved for that horizon."""
+    own = re.compile(r"probe-.+?(?:-h(\d+))?\.json")
+    return [q for q in sorted(Path(directory).glob("probe-*.json"))
+            if (m := own.fullmatch(q.name)) and m.group(1) in (None, str(horizon))]
+
+
 def save_horizon(directory: str | Path, observable: str, variant: str, horizon: int, per_step: bool) -> int | None:
     """The horizon suffix a new fit is saved under: none (it replaces the checkpoint's readout)
     unless that readout is per step for another horizon, which the fit then leaves untouched."""
@@ -305,13 +322,13 @@ def load_readout(ckpt: Path, name: str, model, variant: str = "clean", horizon: 
     """The ``variant`` readout ``name`` of checkpoint ``ckpt`` that reads ``horizon`` rollout
     steps: the checkpoint's own if it reads them (or any number), else the one saved for that
     horizon beside it (``probe-<name>-h<horizon>``)."""
-    probe = LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
-    if horizon is None or probe.steps in (None, horizon):
-        return probe
-    if probe_path(ckpt, name, variant, horizon).with_suffix(".json").is_file():
+    steps = stored_steps(ckpt, name, variant)  # (a missing or broken readout: the loader names why)
+    if horizon is None or steps in (None, horizon):
+        return LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant)
+    if horizon in saved_horizons(ckpt, name, variant):
         return LinearProbe.load(ckpt, name, model.checkpoint_id, model.config.latent_dim, variant, horizon)
     how = " --corruption noise:0.05-0.15,missing:0.05-0.25" if variant == "robust" else ""
-    raise ValueError(f"the {variant} {name!r} readout of {ckpt} reads {probe.steps} rollout steps, not {horizon}; "
+    raise ValueError(f"the {variant} {name!r} readout of {ckpt} reads {steps} rollout steps, not {horizon}; "
                      f"fit one for {horizon} with `pdejepa probe fit --checkpoint {ckpt} --observable {name} "
                      f"--horizon {horizon}{how} --data F.h5` (saved beside it)")
 

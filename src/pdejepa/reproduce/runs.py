@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,13 +34,13 @@ def _weights_id(path: str | None, horizon: int | None = None):
     from pdejepa.checkpoint import read_meta
     from pdejepa.eval.rl import META
     from pdejepa.model.world_model import resolve_checkpoint
+    from pdejepa.plan.probe import readout_files
 
     p = Path(path)
     if (p / META).is_file():
         return files.read_json(p / META)["weights_sha256"]
     ckpt = resolve_checkpoint(p)
-    probes = {q.name: files.sha256_file(q) for q in sorted(ckpt.glob("probe-*.json"))  # they hash their weights
-              if not re.search(r"-h\d+\.json$", q.name) or q.name.endswith(f"-h{horizon}.json")}
+    probes = {q.name: files.sha256_file(q) for q in readout_files(ckpt, horizon)}  # they hash their weights
     return {"model": read_meta(ckpt)["model_sha256"], "probes": probes}
 
 
