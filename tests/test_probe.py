@@ -2,6 +2,7 @@
 predictor-rollout pairing."""
 
 import json
+import math
 import shutil
 from types import SimpleNamespace
 
@@ -262,24 +263,32 @@ def test_a_readout_saved_for_another_horizon_serves_plans_of_that_horizon(tmp_pa
     assert torch.equal(load_readout(tmp_path, "field", model, horizon=4)(z3), shared(z3))
 
 
-def test_the_field_error_without_decoding_equals_the_decoded_one():
-    """square_error's quadratic form against ||readout(z) - y||^2 computed plainly in float64,
-    and the field term uses it unless the fields were decoded anyway."""
+@pytest.mark.parametrize("shape", [(4, 4, 2), (6, 1)], ids=["quadratic-form", "decoded"])
+def test_the_field_error_without_decoding_equals_the_decoded_one(shape):
+    """square_error against ||readout(z) - y||^2 computed plainly in float64: by its quadratic
+    form where the field has more values than the latent (32 > 8), else by decoding step by step
+    (6 <= 8, no Gram matrix built); the field term uses it unless the fields were decoded anyway."""
     from pdejepa.plan.costs import Goal, Objective, Readouts
 
-    h, d, shape = 5, 8, (4, 4, 2)
+    h, d, m = 5, 8, math.prod(shape)
     z = torch.tensor(rng.normal(size=(60, h, d)))
     y = torch.tensor(rng.normal(size=(60, h, *shape)))
     probe = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
     cand = torch.tensor(rng.normal(size=(2, 7, h, d))).float()
-    goal = torch.tensor(rng.normal(size=(h, 32))).float()
+    goal = torch.tensor(rng.normal(size=(h, m))).float()
     plain = (probe(cand.double()).double() - goal.double()).square().sum(dim=-1)
     torch.testing.assert_close(probe.square_error(cand, goal).double(), plain, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(probe.square_error(cand, goal[0]).double(),
                                (probe(cand.double()).double() - goal[0].double()).square().sum(dim=-1), rtol=1e-5, atol=1e-5)
+    per_episode = torch.tensor(rng.normal(size=(2, 1, h, m))).float()  # a goal of each episode
+    torch.testing.assert_close(probe.square_error(cand, per_episode).double(),
+                               (probe(cand.double()).double() - per_episode.double()).square().sum(dim=-1),
+                               rtol=1e-5, atol=1e-5)
+    assert ("_sqrt_gram" in vars(probe)) == (m > d)
     readouts = Readouts(field=probe, field_shape=shape)
     acts = torch.full((2, 7, h), 2.0)
     fast = Objective("field").bind(Goal(fields=goal), readouts, 2, NS2D)(cand, acts)
-    torch.testing.assert_close(fast.double(), plain.sum(-1) / 16, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(fast.double(), plain.sum(-1) / math.prod(shape[:-1]), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="per-step multi-output"):
-        LinearProbe.fit(z, y[..., 0, 0, 0], z, y[..., 0, 0, 0], "ke", "sha", per_step=True).square_error(cand, goal)
+        scalar = y.reshape(60, h, -1)[..., 0]
+        LinearProbe.fit(z, scalar, z, scalar, "ke", "sha", per_step=True).square_error(cand, goal)

@@ -71,3 +71,13 @@ def test_fastest_picks_the_thread_count_whose_call_is_quickest_and_restores_the_
     assert threads.fastest(lambda: call(0), [1, 2]) == 1  # a tie goes to fewer threads
     seen.clear()
     assert threads.fastest(lambda: call(0), [1, 1]) == 1 and seen == [1] * 4  # a count is timed once
+
+    def long_call(slow_on):  # e.g. fifty episodes batched: one warm-up, then one timed call a count
+        seen.append(torch.get_num_threads())
+        time.sleep(0.06 if torch.get_num_threads() == slow_on else 0.03)
+
+    seen.clear()
+    assert threads.fastest(lambda: long_call(1), [1, 2], long=0.02) == 2 and seen == [1, 1, 2]
+    seen.clear()
+    assert threads.fastest(lambda: long_call(2), [1, 2], long=0.02) == 1 and seen == [1, 1, 2]
+    assert torch.get_num_threads() == before

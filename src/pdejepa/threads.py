@@ -91,23 +91,28 @@ def apply(requested: int | None = None) -> int:
     return n
 
 
-def fastest(call, counts: list[int], repeats: int = 3, margin: float = 0.1) -> int:
+def fastest(call, counts: list[int], repeats: int = 3, margin: float = 0.1, long: float = 0.2) -> int:
     """The thread count in ``counts`` under which ``call()`` runs fastest (best of ``repeats``
     timed calls after one warm-up each); a larger count must beat a smaller one by ``margin``
     (a near-tie goes to fewer threads: a timing at start-up is noisy, and a wrong larger count
     costs more than a wrong smaller one here). Small GEMMs and elementwise ops (a one-episode
     planning step: 512 candidate rows) wait on thread wake-ups under a passive wait policy and
     ran 1.6x slower on two threads than on one here; large batches gain from every core.
-    Measured, not assumed: machines differ."""
-    best, best_time = None, float("inf")
+    Measured, not assumed: machines differ. A warm-up longer than ``long`` seconds (a batch of
+    many episodes) makes one timed call per count enough, after that one warm-up alone: beside
+    such a call the timing's noise is small, and every call of the trial is planning time."""
+    best, best_time, warm_up = None, float("inf"), None
+
+    def timed() -> float:
+        tic = time.perf_counter()
+        call()
+        return time.perf_counter() - tic
+
     for n in sorted(set(counts)):
         with torch_threads(n):
-            call()
-            elapsed = []
-            for _ in range(repeats):
-                tic = time.perf_counter()
-                call()
-                elapsed.append(time.perf_counter() - tic)
-        if best is None or min(elapsed) < (1 - margin) * best_time:
-            best, best_time = n, min(elapsed)
+            if warm_up is None or warm_up <= long:
+                warm_up = timed()
+            elapsed = min(timed() for _ in range(1 if warm_up > long else repeats))
+        if best is None or elapsed < (1 - margin) * best_time:
+            best, best_time = n, elapsed
     return best

@@ -155,10 +155,13 @@ class LinearProbe(torch.nn.Module):
         With z_0 the candidates' mean latent, delta = z - z_0 and r = y - readout(z_0) (decoded
         once per episode), ||readout(z) - y||^2 = ||S_h^T delta||^2 - 2 delta . (W_h r) + ||r||^2,
         S_h S_h^T = W_h W_h^T: a D x D product per candidate instead of the D x M decoding
-        (M = 882 for the field), and every term is of the size of the candidates' spread.
+        (M = 882 for the cavity's field), and every term is of the size of the candidates'
+        spread. Where M <= D (the 1D profiles) decoding is the cheaper, and is what it does.
         """
         if not (self.info.per_step and self.info.out_shape) or z.ndim < 3:
             raise ValueError("square_error reads (..., N, H, D) latents with a per-step multi-output readout")
+        if self.outputs <= z.shape[-1]:
+            return self._decoded_square_error(z, y)
         ref = z.mean(dim=-3, keepdim=True)  # (..., 1, H, D)
         r = y.to(z.dtype) - self(ref)  # (..., 1, H, M)
         wr = torch.einsum("...hm,hdm->...hd", r, self.weight.to(z.dtype))  # (..., 1, H, D)
@@ -167,6 +170,23 @@ class LinearProbe(torch.nn.Module):
         quad = torch.bmm(delta.reshape(-1, h, d).transpose(0, 1), self._sqrt_gram.to(z.dtype))  # (H, n, D)
         quad = quad.square().sum(dim=-1).transpose(0, 1).reshape(z.shape[:-1])
         return quad - 2 * (delta * wr).sum(dim=-1) + r.square().sum(dim=-1)
+
+    def _decoded_square_error(self, z: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """square_error by decoding, where a latent has at least as many values as its decoding
+        (M <= D: the 1D profiles): one (n, D) x (D, M) GEMM per rollout step on a view of z, so
+        no (..., N, H, M) decoding is held at once."""
+        w, b, y = self.weight.to(z.dtype), self.bias.to(z.dtype), y.to(z.dtype)
+        if y.ndim == 1:
+            y = y.expand(self.steps, -1)
+        if z.shape[-2] != self.steps:
+            raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
+                             f"got {tuple(z.shape)}")
+        errors = []
+        for h in range(self.steps):
+            e = torch.matmul(z[..., h, :], w[h])  # (..., N, M)
+            e = e.add_(b[h] - y[..., h, :])
+            errors.append(e.square().sum(dim=-1))
+        return torch.stack(errors, dim=-1)
 
     @functools.cached_property
     def _sqrt_gram(self) -> torch.Tensor:
