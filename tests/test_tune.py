@@ -47,7 +47,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elites": "none", "noise": "white", "temperature": 0.1,
                                              "sigma": 0.6, "refine_steps": 0, "horizon": 5, "cost_from": 1,
-                                             "first_iterations": 3}
+                                             "iterations": 3, "first_iterations": 3}
     assert record["registered"]["value"] == record["trials"][0]["value"] and record["trials"][0]["registered"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
     assert record["best"]["value"] == max(t["value"] for t in complete)
@@ -130,15 +130,19 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
     from optuna.trial import FixedTrial
 
     from pdejepa.eval.tune import registered_params, suggest
+    from pdejepa.plan.mppi import MPPIConfig
     from pdejepa.plan.costs import operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("transport1d")
     base = operating_points(problem)["stabilise-field"]
     common = {"samples": 200, "horizon": 10, "cost_from": 4, "temperature": 50.0, "sigma": 1.5, "refine_steps": 0,
-              "first_iterations": 10}
+              "iterations": 1, "first_iterations": 10}
     plain = suggest(FixedTrial({**common, "elites": "none", "noise": "white"}), base, problem, (10,))
     assert (plain.noise_beta, plain.elites, plain.samples, plain.cost_from) == (0.0, 0, 200, 4)
+    # the later plans' iterations are searched apart from the first plan's
+    solver = plain.solver(MPPIConfig())
+    assert (solver.iterations, solver.first_plan().iterations) == (1, 10)
     shaped = suggest(FixedTrial({**common, "elites": "carried", "elite_fraction": 0.1, "noise": "coloured",
                                  "noise_beta": 2.5}), base, problem, (10,))
     assert (shaped.noise_beta, shaped.elites) == (2.5, 20)
@@ -146,6 +150,8 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
     again = suggest(FixedTrial(registered_params(base, problem)), base, problem, tuple(range(2, 21)))
     assert (again.noise_beta or 0.0, again.elites or 0, again.temperature) == (base.noise_beta or 0.0,
                                                                                base.elites or 0, base.temperature)
+    assert again.solver(MPPIConfig()).iterations == base.solver(MPPIConfig()).iterations
+    assert again.solver(MPPIConfig()).first_plan().iterations == base.solver(MPPIConfig()).first_plan().iterations
 
 
 def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(tiny_checkpoint, tmp_path):

@@ -35,8 +35,9 @@ FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/resul
 MAX_TRIALS = 10_000
 
 
+MAX_ITERATIONS = 4  # of the later plans, each warm-started from the last
 MAX_FIRST_ITERATIONS = 12
-SEARCH_SPACE = 2  # suggest()'s parameters; a study of another space cannot be resumed
+SEARCH_SPACE = 3  # suggest()'s parameters; a study of another space cannot be resumed
 WARM_TRIALS = 3
 
 
@@ -64,7 +65,9 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
     it is the problem's) and sigma (log-scaled over the action box), candidates, the noise, the
     carried elites, gradient steps, the horizon (one of ``horizon_choices``), the state terms' first
-    scored step, and the first plan's iterations. White noise and no carried elites are choices of
+    scored step, and the iterations of the first plan and of the later ones (the later plans
+    start from the last plan shifted, so they may need fewer: one iteration of more candidates
+    can beat three of fewer at the same time). White noise and no carried elites are choices of
     their own (``noise``, ``elites``), β and the elite share asked only when coloured or carried:
     as points of a continuous range they would have no weight, and the paper's sampler is white
     with no elites."""
@@ -85,6 +88,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
         refine_steps=trial.suggest_int("refine_steps", 0, 5),
         horizon=horizon,
         cost_from=cost_from,
+        iterations=trial.suggest_int("iterations", 1, MAX_ITERATIONS),
         first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
     )
 
@@ -105,14 +109,16 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     """The registered point's settings as a trial's parameters (the study's first trial, so that
     every tune reports its baseline on the same seeds), clipped into the search space."""
     width = problem.action_high - problem.action_low
-    iterations = point.first_iterations or point.iterations or MPPIConfig.iterations
+    iterations = point.iterations or MPPIConfig.iterations
+    first = point.first_iterations or iterations
     samples = min(512, max(16, point.samples or MPPIConfig.n_samples))
     params = {"samples": samples, "elites": "carried" if point.elites else "none",
               "noise": "coloured" if point.noise_beta else "white",
               "horizon": point.horizon or MPPIConfig.horizon, "cost_from": point.cost_from or 1,
               "temperature": point.temperature,
               "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
-              "refine_steps": point.refine_steps or 0, "first_iterations": min(MAX_FIRST_ITERATIONS, iterations)}
+              "refine_steps": point.refine_steps or 0, "iterations": min(MAX_ITERATIONS, iterations),
+              "first_iterations": min(MAX_FIRST_ITERATIONS, first)}
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
     if point.noise_beta:
