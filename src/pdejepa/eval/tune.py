@@ -35,7 +35,8 @@ FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/resul
 MAX_TRIALS = 10_000
 
 
-MAX_ITERATIONS = 4  # of the later plans, each warm-started from the last
+MAX_LATER_ITERATIONS = 4  # of the later plans, each warm-started from the last
+MAX_REFINE_STEPS = 10  # gradient steps: each differentiates one plan per episode, a fraction of a sampling iteration
 MAX_FIRST_ITERATIONS = 12
 SEARCH_SPACE = 3  # suggest()'s parameters; a study of another space cannot be resumed
 WARM_TRIALS = 3
@@ -85,10 +86,10 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
         samples=samples,
         noise_beta=trial.suggest_float("noise_beta", 0.25, 3.0) if coloured else 0.0,
         elites=max(1, int(round(elite_fraction * samples))) if carried else 0,
-        refine_steps=trial.suggest_int("refine_steps", 0, 5),
+        refine_steps=trial.suggest_int("refine_steps", 0, MAX_REFINE_STEPS),
         horizon=horizon,
         cost_from=cost_from,
-        iterations=trial.suggest_int("iterations", 1, MAX_ITERATIONS),
+        iterations=trial.suggest_int("iterations", 1, MAX_LATER_ITERATIONS),
         first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
     )
 
@@ -117,7 +118,8 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
               "horizon": point.horizon or MPPIConfig.horizon, "cost_from": point.cost_from or 1,
               "temperature": point.temperature,
               "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
-              "refine_steps": point.refine_steps or 0, "iterations": min(MAX_ITERATIONS, iterations),
+              "refine_steps": min(MAX_REFINE_STEPS, point.refine_steps or 0),
+              "iterations": min(MAX_LATER_ITERATIONS, iterations),
               "first_iterations": min(MAX_FIRST_ITERATIONS, first)}
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
