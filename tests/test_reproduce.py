@@ -275,3 +275,28 @@ def test_at_least_as_good_follows_the_numbers_direction():
              (0.02, 0.03, False, False), (2.5, 2.5, False, True), (2.5, 2.4, None, None), (2.5, None, True, None)]
     for paper, ours, higher, verdict in cases:
         assert Row("s", "q", paper, ours, higher).at_least_as_good is verdict, (paper, ours, higher)
+
+
+def test_a_partial_reproduction_keeps_the_other_sections_rows_of_the_side_by_side_csv(tmp_path):
+    """`reproduce --only S` rewrites S's rows of an existing paper_vs_ours.csv and keeps the
+    others' in the sections' order; a section with no number of the paper's changes none."""
+    from pdejepa.reproduce.cli import write_csv
+    from pdejepa.reproduce.sections import Row
+
+    path = tmp_path / "paper_vs_ours.csv"
+    full = [Row("linear", "reward", -18.2, -18.6, True), Row("linear", "rmse", 0.0039, 0.0040, False),
+            Row("native", "reward", -10.9, -11.0, True)]
+    write_csv(path, full)
+    before = path.read_text()
+    write_csv(path, [], ["transport"])
+    assert path.read_text() == before
+    write_csv(path, [Row("linear", "reward", -18.2, -18.5, True)], ["linear"])
+    rows = list(csv.DictReader(path.open()))
+    assert [(r["section"], r["quantity"], float(r["ours"])) for r in rows] == \
+        [("linear", "reward", -18.5), ("native", "reward", -11.0)]
+    write_csv(path, [Row("native", "reward", -10.9, -10.8, True)])  # a full reproduction writes its rows alone
+    assert [r["section"] for r in csv.DictReader(path.open())] == ["native"]
+    path.write_text("not,a,report\n")
+    with pytest.raises(ValueError, match="not a side-by-side CSV"):
+        write_csv(path, [], ["linear"])
+    assert path.read_text() == "not,a,report\n"

@@ -160,14 +160,28 @@ def episodes_heading(settings: Settings, key: str, store: RunStore) -> str:
         f" — runs of {', '.join(map(str, counts[:-1]))} and {counts[-1]} episodes"
 
 
-def write_csv(path: Path, rows: list[Row]) -> None:
+def write_csv(path: Path, rows: list[Row], sections: list[str] | None = None) -> None:
+    """The side-by-side CSV of ``rows``. ``sections``: those a partial reproduction (``--only``)
+    ran; an existing CSV keeps its rows of the others (in the sections' order), so that
+    reproducing one section does not drop the rest of a full run's table."""
+    header = ["section", "quantity", "paper", "ours", "ours_minus_paper", "at_least_as_good"]
+    new = [[r.section, r.quantity, r.paper, "" if r.ours is None else r.ours,
+            "" if r.ours is None else r.ours - r.paper,
+            "" if r.at_least_as_good is None else r.at_least_as_good] for r in rows]
+    kept = []
+    if sections is not None and path.is_file():
+        with path.open(newline="") as f:
+            old = list(csv.reader(f))
+        if not old or old[0] != header:
+            raise ValueError(f"{path}: not a side-by-side CSV of pdejepa reproduce (header {old[:1]}); "
+                             "move it away or rerun every section")
+        kept = [r for r in old[1:] if r and r[0] not in sections]
+    order = {k: i for i, k in enumerate(SECTIONS)}
+    body = sorted(kept + new, key=lambda r: order.get(r[0], len(order)))  # stable: a section's rows keep their order
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["section", "quantity", "paper", "ours", "ours_minus_paper", "at_least_as_good"])
-    for r in rows:
-        w.writerow([r.section, r.quantity, r.paper, "" if r.ours is None else r.ours,
-                    "" if r.ours is None else r.ours - r.paper,
-                    "" if r.at_least_as_good is None else r.at_least_as_good])
+    w.writerow(header)
+    w.writerows(body)
     files.write_text(path, buf.getvalue())
 
 
@@ -259,7 +273,7 @@ def run_reproduce(args) -> int:
         rows = [r for s in sections for r in s.rows]
         if rows:  # a section of the paper ran
             sections.append(side_by_side(rows))
-        write_csv(args.out / CSV, rows)
+        write_csv(args.out / CSV, rows, None if args.only is None else keys)
         files.write_text(report_path(args), report_text(args, settings, sections, store, time.perf_counter() - tic))
     print(f"{report_path(args)}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
           f"{len(plan)} runs ({sum(not r.reused for r in store.runs.values())} ran now)")
