@@ -152,6 +152,13 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
                                                                                base.elites or 0, base.temperature)
     assert again.solver(MPPIConfig()).iterations == base.solver(MPPIConfig()).iterations
     assert again.solver(MPPIConfig()).first_plan().iterations == base.solver(MPPIConfig()).first_plan().iterations
+    # a point's own iterations become the trial's, clipped into the space; no first plan's: the later ones'
+    from pdejepa.plan.costs import adjust_point
+
+    own = registered_params(adjust_point(base, iterations=2, first_iterations=9), problem)
+    assert (own["iterations"], own["first_iterations"]) == (2, 9)
+    own = registered_params(adjust_point(base, iterations=7, refine_steps=12), problem)
+    assert (own["iterations"], own["first_iterations"], own["refine_steps"]) == (4, 7, 10)
 
 
 def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(tiny_checkpoint, tmp_path):

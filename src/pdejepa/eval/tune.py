@@ -110,8 +110,7 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
     """The registered point's settings as a trial's parameters (the study's first trial, so that
     every tune reports its baseline on the same seeds), clipped into the search space."""
     width = problem.action_high - problem.action_low
-    iterations = point.iterations or MPPIConfig.iterations
-    first = point.first_iterations or iterations
+    solver = point.solver(MPPIConfig())
     samples = min(512, max(16, point.samples or MPPIConfig.n_samples))
     params = {"samples": samples, "elites": "carried" if point.elites else "none",
               "noise": "coloured" if point.noise_beta else "white",
@@ -119,8 +118,8 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
               "temperature": point.temperature,
               "sigma": min(0.4 * width, max(0.02 * width, point.sigma or MPPIConfig.sigma)),
               "refine_steps": min(MAX_REFINE_STEPS, point.refine_steps or 0),
-              "iterations": min(MAX_LATER_ITERATIONS, iterations),
-              "first_iterations": min(MAX_FIRST_ITERATIONS, first)}
+              "iterations": min(MAX_LATER_ITERATIONS, solver.iterations),
+              "first_iterations": min(MAX_FIRST_ITERATIONS, solver.first_plan().iterations)}
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
     if point.noise_beta:

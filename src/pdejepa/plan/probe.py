@@ -134,13 +134,16 @@ class LinearProbe(torch.nn.Module):
         """Values per latent: 1 for a scalar probe, ny * nx * 2 for a field readout."""
         return math.prod(self.info.out_shape) if self.info.out_shape else 1
 
+    def _check_steps(self, z: torch.Tensor) -> None:
+        if z.ndim < 2 or z.shape[-2] != self.steps:
+            raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
+                             f"got {tuple(z.shape)}")
+
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         w, b = self.weight.to(z.dtype), self.bias.to(z.dtype)
         if not self.info.per_step:
             return z @ w + b
-        if z.ndim < 2 or z.shape[-2] != self.steps:
-            raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
-                             f"got {tuple(z.shape)}")
+        self._check_steps(z)
         if not self.info.out_shape:
             return (z * w).sum(dim=-1) + b
         # (..., H, D) x (H, D, M): one GEMM per rollout step
@@ -175,16 +178,12 @@ class LinearProbe(torch.nn.Module):
         """square_error by decoding, where a latent has at least as many values as its decoding
         (M <= D: the 1D profiles): one (n, D) x (D, M) GEMM per rollout step on a view of z, so
         no (..., N, H, M) decoding is held at once."""
+        self._check_steps(z)
         w, b, y = self.weight.to(z.dtype), self.bias.to(z.dtype), y.to(z.dtype)
-        if y.ndim == 1:
-            y = y.expand(self.steps, -1)
-        if z.shape[-2] != self.steps:
-            raise ValueError(f"this per-step probe reads (..., {self.steps}, D) rollout predictions, "
-                             f"got {tuple(z.shape)}")
         errors = []
         for h in range(self.steps):
             e = torch.matmul(z[..., h, :], w[h])  # (..., N, M)
-            e = e.add_(b[h] - y[..., h, :])
+            e += b[h] - (y if y.ndim == 1 else y[..., h, :])
             errors.append(e.square().sum(dim=-1))
         return torch.stack(errors, dim=-1)
 
