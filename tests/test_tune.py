@@ -221,12 +221,34 @@ def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
         assert not (tmp_path / "refused").exists()
 
 
+def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):
+    run = tmp_path / "run"
+    r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--target", "linear, random:3",
+            "--seeds", "100-101", "--trials", 1, "--no-write", "--out", run)
+    assert r.returncode == 0, r.stderr
+    record = json.loads((run / "tune.json").read_text())
+    assert record["target"] == "linear,random:3"
+    # chunk i holds seed 100 + i on each goal g, in trials/0000-i-g
+    episodes = {}
+    for i in (0, 1):
+        for g, goal in enumerate(("linear", "random:3")):
+            res = json.loads((run / "trials" / f"0000-{i}-{g}" / "results.json").read_text())
+            assert res["target"] == goal and [e["seed"] for e in res["episodes"]] == [100 + i]
+            episodes[goal, 100 + i] = res["episodes"][0]["native_reward"]
+    assert len(set(episodes.values())) == 4  # four different episodes
+    assert record["trials"][0]["value"] == pytest.approx(sum(episodes.values()) / 4, rel=1e-12)
+    assert not (tiny_checkpoint / "tuned").exists()  # --no-write
+
+
 def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path):
     for args, msg in ((("--seeds", "0-9"), "include reported seeds"),
                       (("--trials", "0"), "--trials"),
                       (("--budget-ms", "nan"), "--budget-ms"),
                       (("--metric", "actions"), "has no direction"),
-                      (("--controller", "constant-2.5"), "not one of ns2d's operating points")):
+                      (("--controller", "constant-2.5"), "not one of ns2d's operating points"),
+                      (("--target", "random:100"), "random:100 held out for reporting"),
+                      (("--target", "random:7,linear,random:007"), "names a goal twice"),
+                      (("--target", "linear,"), "an empty goal name")):
         base = {"--controller": "ke-tracking", "--seeds": "100-101"}
         flags = dict(zip(args[::2], args[1::2]))
         argv = [x for k, v in {**base, **flags}.items() for x in (k, v)]

@@ -99,6 +99,7 @@ class Problem:
     targets: tuple[str, ...]  # its named goals (the plant makes them); the first is the default ``--target``
     target_forms: str  # the other goals its plant makes, in words (``--target``'s help)
     regulation_target: str  # the default goal of a regulation (a fixed goal), e.g. the cavity's constant:2.5
+    goal_family: str  # the prefix of its seeded unseen goals (random:, track:): members K >= 100 are held out
     plant: Callable[[], ModuleType]  # imports the plant's module (``make_plant() -> Plant``, ``SimulatorConfig``):
     # called only where the simulator runs
     families: tuple[str, ...]  # the corpus's action families (drawn by the plant)

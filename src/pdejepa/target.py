@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MEMBER_K_MAX = 2**31 - 1  # K in 0..MEMBER_K_MAX for every seeded family
+HELD_OUT_K = 100  # members K < HELD_OUT_K may be used for tuning; K >= HELD_OUT_K are held out for reporting
 _MEMBER_RE = re.compile(r"[0-9]+")
 
 Pulses = tuple[float, list[tuple[float, float, float]]]  # (baseline a0, [(c_k, mu_k, sigma_k), ...])

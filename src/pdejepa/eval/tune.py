@@ -30,6 +30,7 @@ from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
+from pdejepa.target import HELD_OUT_K
 
 FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
 MAX_TRIALS = 10_000
@@ -146,6 +147,25 @@ def warm_trials(path: Path, direction: str) -> list[dict]:
     return [t["params"] for t in trials[:WARM_TRIALS]]
 
 
+def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:
+    """The goals of ``--target`` (comma-separated; default the problem's first), each made by the
+    problem's plant, which refuses a malformed one; a goal named twice is refused, and so is a
+    held-out member (K >= 100) of the problem's seeded family unless ``allow_held_out``."""
+    names = [n.strip() for n in (spec or problem.targets[0]).split(",")]
+    if any(not n for n in names):
+        raise ValueError(f"--target {spec!r}: an empty goal name; expected e.g. random:0,random:1")
+    plant = problem.make_plant()
+    targets = [plant.target(n) for n in names]
+    if len({t.name for t in targets}) < len(targets):
+        raise ValueError(f"--target {spec!r} names a goal twice")
+    held = [t.name for t in targets if t.name.startswith(problem.goal_family)
+            and int(t.name[len(problem.goal_family):]) >= HELD_OUT_K]
+    if held and not allow_held_out:
+        raise ValueError(f"--target {spec!r}: {', '.join(held)} held out for reporting (K >= {HELD_OUT_K}): tune "
+                         f"on {problem.goal_family}K with K < {HELD_OUT_K}, or pass --allow-reported-seeds")
+    return targets
+
+
 def metric_direction(metric: str) -> str:
     """"maximize" or "minimize" for a summary metric of an evaluation."""
     directions = {**report.SCALARS, **report.REGULATION}
@@ -166,10 +186,13 @@ def add_parser(sub) -> None:
     p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT)
     p.add_argument("--checkpoint", required=True, help="the world-model checkpoint the point plans with")
     p.add_argument("--controller", required=True, help="the operating point to tune (e.g. ke-tracking)")
-    p.add_argument("--target", default=None, help="the goal (default the problem's first)")
+    p.add_argument("--target", default=None,
+                   help="the goal, or several comma-separated (e.g. random:0,random:1,random:2: the point is "
+                   "scored on every seed of each; default the problem's first goal)")
     p.add_argument("--seeds", default="100-109", help=f"tuning seeds (default 100-109; all >= {FIRST_TUNING_SEED})")
     p.add_argument("--allow-reported-seeds", action="store_true",
-                   help=f"allow seeds < {FIRST_TUNING_SEED}, the reported ones (a tune on them is not honest)")
+                   help=f"allow seeds < {FIRST_TUNING_SEED} and goals K >= {HELD_OUT_K}, the reported ones (a tune "
+                   "on them is not honest)")
     p.add_argument("--metric", default="native_reward", help="the goal's metric (default native_reward)")
     p.add_argument("--trials", type=int, default=20, help="trials this run adds to the study (default 20)")
     p.add_argument("--chunks", type=int, default=2, help="episode chunks a trial reports after (default 2)")
@@ -212,8 +235,8 @@ def run_tune(args) -> int:
     ckpt = resolve_checkpoint(args.checkpoint)
     fitted = readout_horizon(ckpt, base)
     saved = saved_horizons(ckpt, base) if fitted is not None else set()
-    target = problem.make_plant().target(args.target or problem.targets[0])
-    first = Evaluation(controller=args.controller, target=target, seeds=seeds[:1], problem=problem.name,
+    targets = tuning_targets(problem, args.target, args.allow_reported_seeds)
+    first = Evaluation(controller=args.controller, target=targets[0], seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
     horizon_choices = horizons(base, fitted, saved)
@@ -250,17 +273,18 @@ def run_tune(args) -> int:
 
     def objective(trial) -> float:
         point = suggest(trial, base, problem, horizon_choices)
-        values, ms = [], None
-        for i, chunk in enumerate(chunks):
-            ev = dataclasses.replace(first, seeds=tuple(int(s) for s in chunk), point=point)
-            res = run_evaluation(ev, out / "trials" / f"{trial.number:04d}-{i}", force=True, plots=False,
-                                 progress=False)
-            values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
-            ms = res["summary"]["plan_ms_per_episode_step"]
-            trial.set_user_attr("plan_ms_per_episode_step", ms)
-            if args.budget_ms is not None and ms > args.budget_ms:
-                trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
-                raise optuna.TrialPruned()
+        values, ms = [], 0.0
+        for i, chunk in enumerate(chunks):  # a chunk is its seeds on every goal: the pruner compares like with like
+            for g, target in enumerate(targets):
+                ev = dataclasses.replace(first, target=target, seeds=tuple(int(s) for s in chunk), point=point)
+                run = f"{trial.number:04d}-{i}" if len(targets) == 1 else f"{trial.number:04d}-{i}-{g}"
+                res = run_evaluation(ev, out / "trials" / run, force=True, plots=False, progress=False)
+                values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
+                ms = max(ms, res["summary"]["plan_ms_per_episode_step"])
+                trial.set_user_attr("plan_ms_per_episode_step", ms)
+                if args.budget_ms is not None and ms > args.budget_ms:
+                    trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
+                    raise optuna.TrialPruned()
             trial.report(float(np.mean(values)), i)
             if i < len(chunks) - 1 and trial.should_prune():
                 trial.set_user_attr("pruned_for", "median pruner")
@@ -277,7 +301,8 @@ def run_tune(args) -> int:
     best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem, horizon_choices)
     baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
     record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
-              "checkpoint_id": model.checkpoint_id, "target": target.name, "seeds": list(seeds),
+              "checkpoint_id": model.checkpoint_id, "target": ",".join(t.name for t in targets),
+              "seeds": list(seeds),
               "metric": args.metric, "direction": direction, "study": name, "storage": url,
               "search_space": SEARCH_SPACE,
               "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},

@@ -87,6 +87,7 @@ NS2D = Problem(
     targets=("linear", "A", "B", "C"),
     target_forms="random:K (the unseen pulse family), constant:X (the state the lid holds at X) or a .npy "
                  "schedule of 199 lid speeds",
+    goal_family="random:",
     regulation_target="constant:2.5",  # the field the lid holds at 2.5 (the paper's k* = 0.232)
     plant=lazy(f"{__name__}.plant"),
     families=FAMILIES,

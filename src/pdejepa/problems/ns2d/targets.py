@@ -49,7 +49,6 @@ RANDOM_N_PULSES = (2, 4)  # n uniform in {2, 3, 4} (both ends included)
 RANDOM_AMPLITUDE = (0.6, 1.4)  # |c_k| ~ U(0.6, 1.4), sign +-1 with probability 1/2 each
 RANDOM_CENTRE = (0.02, 0.18)  # mu_k ~ U(0.02, 0.18); the episode is t in [0, 0.199]
 RANDOM_WIDTH = (0.006, 0.020)  # sigma_k ~ U(0.006, 0.020)
-RANDOM_HELD_OUT = 100  # K < 100 may be used for tuning; K >= 100 is held out for reporting
 _RANDOM_FORM = "random:K with K an integer in 0..2**31-1, e.g. random:100"
 
 def random_index(spec: str) -> int | None:

@@ -76,6 +76,7 @@ REACTION_DIFFUSION1D = Problem(
     targets=("zero",),  # the Gym's: stabilise u to 0
     target_forms="track:K (a seeded moving profile)",
     regulation_target="zero",
+    goal_family="track:",
     plant=lazy(f"{__name__}.plant"),
     families=FAMILIES,
     init_kinds=("gym", "profile"),  # u0 = c ~ U(1, 10) as the Gym draws it; c plus a few random cosines
