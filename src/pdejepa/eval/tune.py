@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 import warnings
 from pathlib import Path
@@ -158,8 +159,8 @@ def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = Fa
     targets = [plant.target(n) for n in names]
     if len({t.name for t in targets}) < len(targets):
         raise ValueError(f"--target {spec!r} names a goal twice")
-    held = [t.name for t in targets if t.name.startswith(problem.goal_family)
-            and int(t.name[len(problem.goal_family):]) >= HELD_OUT_K]
+    members = (re.fullmatch(re.escape(problem.goal_family) + "([0-9]+)", t.name) for t in targets)
+    held = [m.group(0) for m in members if m and int(m.group(1)) >= HELD_OUT_K]
     if held and not allow_held_out:
         raise ValueError(f"--target {spec!r}: {', '.join(held)} held out for reporting (K >= {HELD_OUT_K}): tune "
                          f"on {problem.goal_family}K with K < {HELD_OUT_K}, or pass --allow-reported-seeds")
