@@ -263,6 +263,26 @@ def test_a_readout_saved_for_another_horizon_serves_plans_of_that_horizon(tmp_pa
     assert torch.equal(load_readout(tmp_path, "field", model, horizon=4)(z3), shared(z3))
 
 
+def test_a_field_error_first_scored_in_inference_mode_can_then_be_differentiated():
+    """The quadratic form's Gram root is built once and kept: a planner that differentiates
+    through the readout (gradient steps) after one that planned in inference mode (two
+    controllers on one readout, as benchmarks/plan_latency.py --compare runs them) gets its
+    gradient, equal to autograd through the plainly decoded error."""
+    h, d, shape = 3, 4, (3, 3, 2)  # 18 values > 4 latent dims: the quadratic form
+    z = torch.tensor(rng.normal(size=(40, h, d)))
+    y = torch.tensor(rng.normal(size=(40, h, *shape)))
+    probe = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
+    goal = torch.tensor(rng.normal(size=(h, math.prod(shape)))).float()
+    cand = torch.tensor(rng.normal(size=(1, 2, h, d))).float()
+    with torch.inference_mode():
+        probe.square_error(cand, goal)
+    x = cand.clone().requires_grad_(True)
+    probe.square_error(x, goal).sum().backward()
+    xd = cand.double().requires_grad_(True)
+    (probe(xd).double() - goal.double()).square().sum().backward()
+    torch.testing.assert_close(x.grad.double(), xd.grad, rtol=1e-4, atol=1e-5)
+
+
 @pytest.mark.parametrize("shape", [(4, 4, 2), (6, 1)], ids=["quadratic-form", "decoded"])
 def test_the_field_error_without_decoding_equals_the_decoded_one(shape):
     """square_error against ||readout(z) - y||^2 computed plainly in float64: by its quadratic

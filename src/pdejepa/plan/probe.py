@@ -189,10 +189,13 @@ class LinearProbe(torch.nn.Module):
 
     @functools.cached_property
     def _sqrt_gram(self) -> torch.Tensor:
-        """S (H, D, D) with S_h S_h^T = W_h W_h^T (from its eigendecomposition, in float64)."""
-        w = self.weight.double()  # (H, D, M)
-        evals, evecs = torch.linalg.eigh(w @ w.transpose(1, 2))
-        return (evecs * evals.clamp_min(0).sqrt()[:, None, :]).float()
+        """S (H, D, D) with S_h S_h^T = W_h W_h^T (from its eigendecomposition, in float64).
+        Built outside inference mode whatever the caller's: it is kept, and a planner that
+        differentiates through the readout may use it after one that planned in inference mode."""
+        with torch.inference_mode(False):
+            w = self.weight.double()  # (H, D, M)
+            evals, evecs = torch.linalg.eigh(w @ w.transpose(1, 2))
+            return (evecs * evals.clamp_min(0).sqrt()[:, None, :]).float()
 
     @classmethod
     def fit(cls, z_train: torch.Tensor, y_train: torch.Tensor, z_val: torch.Tensor, y_val: torch.Tensor,
