@@ -136,8 +136,9 @@ class LatentMPPIController(Controller):
     def _act(self, measurement, t, mask, key):
         if self.integrator is not None:
             self.integrator.update(measurement)
-        fields = torch.as_tensor(measurement, dtype=torch.float32, device=self.device)
-        m = None if mask is None else torch.as_tensor(mask, dtype=torch.float32, device=self.device)
+        # copies: a measurement may be a read-only array (a target's frames), which torch cannot share
+        fields = torch.tensor(measurement, dtype=torch.float32, device=self.device)
+        m = None if mask is None else torch.tensor(mask, dtype=torch.float32, device=self.device)
         with threads.torch_threads(1):  # the encoder's kernels split sums by thread count (not the planner's)
             z = self.model.encode(fields, m)[:, None]  # (B, 1, D)
         k = self.model.config.history
