@@ -238,6 +238,14 @@ def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tm
     assert len(set(episodes.values())) == 4  # four different episodes
     assert record["trials"][0]["value"] == pytest.approx(sum(episodes.values()) / 4, rel=1e-12)
     assert not (tiny_checkpoint / "tuned").exists()  # --no-write
+    # resuming the study over other goals or seeds would average its trials over other episodes: refused
+    for flags in (("--target", "linear"), ("--target", "linear,random:3", "--seeds", "100-102")):
+        r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
+                *flags, "--trials", 1, "--no-write", "--out", run)
+        assert r.returncode == 2 and "scores trials on the goals ['linear', 'random:3']" in r.stderr, r.stderr
+    import optuna
+
+    assert len(optuna.load_study(study_name=record["study"], storage=f"sqlite:///{run / 'study.db'}").trials) == 1
 
 
 def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path):

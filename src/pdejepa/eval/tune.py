@@ -257,9 +257,11 @@ def run_tune(args) -> int:
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials),
                                                    multivariate=args.multivariate)
+    episodes = {"targets": [t.name for t in targets], "seeds": list(seeds)}  # what a trial's score is a mean over
     if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
         study.set_user_attr("search_space", SEARCH_SPACE)
         study.set_user_attr("horizons", list(horizon_choices))
+        study.set_user_attr("episodes", episodes)
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
         for params in warm:
             study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
@@ -270,6 +272,11 @@ def run_tune(args) -> int:
     elif (searched := searched_horizons(study)) not in (None, list(horizon_choices)):
         raise ValueError(f"study {name!r} in {url} searched the horizons {searched}; this checkpoint's readouts "
                          f"allow {list(horizon_choices)}: pass a new --study or --out")
+    elif study.user_attrs.get("episodes", episodes) != episodes:  # its scores are means over other episodes
+        was = study.user_attrs["episodes"]
+        raise ValueError(f"study {name!r} in {url} scores trials on the goals {was['targets']} and seeds "
+                         f"{args.seeds if was['seeds'] == list(seeds) else was['seeds']}; this tune's are "
+                         f"{episodes['targets']} and {args.seeds}: pass a new --study or --out")
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
