@@ -282,3 +282,16 @@ def test_every_committed_tuned_point_loads_against_its_checkpoint():
         stored = json.loads(path.read_text())
         assert {k: getattr(tuned, k) for k in SOLVER_FIELDS} == stored["settings"] and tuned.cost == point.cost
         assert min(stored["tune"]["seeds"]) >= 100  # tuned on other seeds than the reported ones
+
+
+def test_the_summary_says_why_the_registered_settings_have_no_score():
+    import optuna
+
+    from pdejepa.eval.tune import baseline_summary
+
+    pruned = optuna.trial.create_trial(state=optuna.trial.TrialState.PRUNED,
+                                       user_attrs={"pruned_for": "planning 110.0 ms > budget 28 ms"})
+    assert baseline_summary(pruned, "late_field_rmse") == "pruned (planning 110.0 ms > budget 28 ms)"
+    done = optuna.trial.create_trial(state=optuna.trial.TrialState.COMPLETE, value=0.25)
+    assert baseline_summary(done, "late_field_rmse") == "late_field_rmse 0.25"
+    assert baseline_summary(None, "native_reward") == "not in this study"

@@ -167,6 +167,16 @@ def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = Fa
     return targets
 
 
+def baseline_summary(baseline, metric: str) -> str:
+    """What the registered settings' trial scored, in words: its metric, or why it has none (a
+    budget below their planning time prunes them)."""
+    if baseline is None:
+        return "not in this study"
+    if baseline.value is None:
+        return f"{baseline.state.name.lower()} ({baseline.user_attrs.get('pruned_for', 'no score')})"
+    return f"{metric} {baseline.value}"
+
+
 def metric_direction(metric: str) -> str:
     """"maximize" or "minimize" for a summary metric of an evaluation."""
     directions = {**report.SCALARS, **report.REGULATION}
@@ -323,9 +333,9 @@ def run_tune(args) -> int:
                        "point": dataclasses.asdict(best_point),
                        "baseline_point": dataclasses.asdict(base)}}
     files.write_json(out / "tune.json", record, indent=1)
+    registered = baseline_summary(baseline, args.metric)
     print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
-          f"{wall:.0f} s; the registered settings: {args.metric} "
-          f"{'not in this study' if baseline is None else baseline.value}; best #{best.number}: {best.value:.5f} "
+          f"{wall:.0f} s; the registered settings: {registered}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
     if not args.no_write:
         path = write_tuned(ckpt, args.controller, model.checkpoint_id,
