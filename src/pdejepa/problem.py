@@ -239,7 +239,7 @@ def problem_table() -> str:
         ("`hold`, `stride`", lambda p: f"{p.hold}, {p.stride}"),
         ("action box, `a_ref`", box),
         ("`field_scale`, `field_transform`, `patch`", lambda p: f"{p.field_scale:g}, {p.field_transform}, {p.patch}"),
-        ("`targets`", lambda p: ", ".join(p.targets)),
+        ("`targets` (`goal_family`)", lambda p: f"{', '.join(p.targets)} ({p.goal_family}K)"),
         ("`observables` (`tracked`)", lambda p: f"{', '.join(p.observables)} ({p.tracked})"),
         ("`families`", lambda p: ", ".join(p.families)),
         ("`init_kinds`", lambda p: ", ".join(p.init_kinds)),
