@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import time
 import warnings
 from pathlib import Path
@@ -31,7 +30,7 @@ from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
-from pdejepa.target import HELD_OUT_K
+from pdejepa.target import HELD_OUT_K, member_index
 
 FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
 MAX_TRIALS = 10_000
@@ -159,8 +158,8 @@ def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = Fa
     targets = [plant.target(n) for n in names]
     if len({t.name for t in targets}) < len(targets):
         raise ValueError(f"--target {spec!r} names a goal twice")
-    members = (re.fullmatch(re.escape(problem.goal_family) + "([0-9]+)", t.name) for t in targets)
-    held = [m.group(0) for m in members if m and int(m.group(1)) >= HELD_OUT_K]
+    # the plant names a family member PREFIX K, K in digits (it refused any other form)
+    held = [t.name for t in targets if (member_index(t.name, problem.goal_family, t.name) or 0) >= HELD_OUT_K]
     if held and not allow_held_out:
         raise ValueError(f"--target {spec!r}: {', '.join(held)} held out for reporting (K >= {HELD_OUT_K}): tune "
                          f"on {problem.goal_family}K with K < {HELD_OUT_K}, or pass --allow-reported-seeds")
@@ -285,8 +284,8 @@ def run_tune(args) -> int:
     elif study.user_attrs.get("episodes", episodes) != episodes:  # its scores are means over other episodes
         was = study.user_attrs["episodes"]
         raise ValueError(f"study {name!r} in {url} scores trials on the goals {was['targets']} and seeds "
-                         f"{args.seeds if was['seeds'] == list(seeds) else was['seeds']}; this tune's are "
-                         f"{episodes['targets']} and {args.seeds}: pass a new --study or --out")
+                         f"{was['seeds']}; this tune's are {episodes['targets']} and {episodes['seeds']}: pass a "
+                         "new --study or --out")
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:
