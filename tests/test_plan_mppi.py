@@ -251,35 +251,41 @@ def test_gradient_refinement_never_worsens_the_plan_and_reaches_a_quadratics_opt
     assert torch.equal(refine(identity_rollout, cost, goal, 5, 0.4, 0.0, 4.0), goal)
 
 
-def test_refinement_is_plain_backtracking_descent_with_one_gradient_per_step_taken(monkeypatch):
-    """S steps are S + 1 evaluations of the cost, of which the last needs no gradient: the plan
-    equals a plain loop's that computes every gradient."""
+def test_refinement_is_plain_backtracking_descent_with_a_gradient_only_where_a_step_was_taken(monkeypatch):
+    """S steps are S + 1 evaluations of the cost; the reverse pass runs at the start and after
+    each of the first S - 1 steps that lowers some episode's cost (the others keep the gradient
+    they had): the plan equals a plain loop's that computes every gradient, to the bit."""
     from pdejepa.plan import refine as module
 
     goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5], [3.9, 3.5, 0.2, 3.5, 3.5]])
     cost = lambda p, a: ((p - goal[:, None]).square() * torch.arange(1.0, 6.0)).sum(-1)  # noqa: E731
     start = torch.full((2, 5), 2.0)
 
-    def plain(steps, size=0.4):
-        best, size = start.clone(), torch.full((2,), size)
+    def plain(steps, size):
+        """The plan, and how many of the first steps - 1 steps lowered some episode's cost."""
+        best, size, taken = start.clone(), torch.full((2,), size), 0
         best_cost = cost(best[:, None], best[:, None])[:, 0]
-        for _ in range(steps):
+        for i in range(steps):
             x = best.detach().requires_grad_(True)
             (g,) = torch.autograd.grad(cost(x[:, None], x[:, None]).sum(), x)
             trial = (best - size[:, None] * g / g.abs().amax(-1, keepdim=True)).clamp(0.0, 4.0)
             c = cost(trial[:, None], trial[:, None])[:, 0]
             better = c < best_cost
+            taken += int(bool(better.any()) and i < steps - 1)
             best, best_cost = torch.where(better[:, None], trial, best), torch.where(better, c, best_cost)
             size = torch.where(better, size, size / 2)
-        return best
+        return best, taken
 
-    grads = []
     real = torch.autograd.grad
-    monkeypatch.setattr(torch.autograd, "grad", lambda *a, **k: grads.append(1) or real(*a, **k))
-    out = module.refine(identity_rollout, cost, start, 4, 0.4, 0.0, 4.0)
-    assert len(grads) == 4  # at the start and after each of the first three steps
-    monkeypatch.setattr(torch.autograd, "grad", real)
-    torch.testing.assert_close(out, plain(4), rtol=0, atol=1e-6)
+    for size in (0.4, 8.0):  # 8: the first steps overshoot in both episodes and are undone
+        reference, taken = plain(6, size)
+        grads = []
+        monkeypatch.setattr(torch.autograd, "grad", lambda *a, **k: grads.append(1) or real(*a, **k))
+        out = module.refine(identity_rollout, cost, start, 6, size, 0.0, 4.0)
+        monkeypatch.setattr(torch.autograd, "grad", real)
+        assert len(grads) == 1 + taken
+        assert torch.equal(out, reference)
+    assert taken < 5  # the overshooting steps were not differentiated
 
 
 def test_solver_refines_through_the_gradient_rollout_and_asks_for_one():

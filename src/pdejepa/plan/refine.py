@@ -18,18 +18,24 @@ Rollout = Callable[[torch.Tensor], object]
 Cost = Callable[[object, torch.Tensor], torch.Tensor]
 
 
-def _cost_and_gradient(rollout: Rollout, cost: Cost, x: torch.Tensor,
-                       gradient: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The cost of plans ``x`` (B, H) and, with ``gradient``, its gradient (the same forward pass
-    either way, so the cost is the same number to the bit)."""
+def _cost(rollout: Rollout, cost: Cost, x: torch.Tensor,
+          gradient: bool = True) -> tuple[torch.Tensor, Callable[[], torch.Tensor] | None]:
+    """The cost of plans ``x`` (B, H) and, with ``gradient``, a function that returns its gradient.
+    The reverse pass runs only when asked for: a step that lowers no episode's cost discards its
+    gradient, and most first steps do (the same forward pass either way, so the cost is the same
+    number to the bit)."""
     if not gradient:
         with torch.no_grad():
             return cost(rollout(x[:, None]), x[:, None])[:, 0], None
     with torch.enable_grad():
         x = x.detach().requires_grad_(True)
         c = cost(rollout(x[:, None]), x[:, None])[:, 0]
-        (g,) = torch.autograd.grad(c.sum(), x)
-    return c.detach(), g
+
+    def grad() -> torch.Tensor:
+        with torch.enable_grad():
+            return torch.autograd.grad(c.sum(), x)[0]
+
+    return c.detach(), grad
 
 
 def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: float,
@@ -37,17 +43,18 @@ def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: f
     """The best plan per episode of ``steps`` backtracking projected-gradient steps from ``plan``
     (B, H), the first of size ``step``, under ``cost(rollout(actions (B, 1, H)), actions)`` -> (B, 1)."""
     best = plan.detach()
-    best_cost, gradient = _cost_and_gradient(rollout, cost, best)
+    best_cost, grad = _cost(rollout, cost, best)
+    gradient = grad()
     size = torch.full_like(best_cost, step)
     for i in range(steps):
         scale = gradient.abs().amax(dim=-1, keepdim=True)
         move = torch.where(scale > 0, gradient / scale.clamp_min(torch.finfo(gradient.dtype).tiny), 0.0)
         x = (best - size[:, None] * move).clamp(a_min, a_max)
-        c, g = _cost_and_gradient(rollout, cost, x, gradient=i < steps - 1)  # the last step's gradient is unused
+        c, grad = _cost(rollout, cost, x, gradient=i < steps - 1)  # the last step's gradient is unused
         better = c < best_cost
         best = torch.where(better[:, None], x, best)
         best_cost = torch.where(better, c, best_cost)
-        if g is not None:
-            gradient = torch.where(better[:, None], g, gradient)
-            size = torch.where(better, size, size / 2)
+        if grad is not None and bool(better.any()):
+            gradient = torch.where(better[:, None], grad(), gradient)
+        size = torch.where(better, size, size / 2)
     return best
