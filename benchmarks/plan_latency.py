@@ -161,21 +161,31 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
                 else random_readouts(point, model.config.latent_dim))
     rows = {}
-    ctrls = {name: LatentMPPIController(model, p, p.cost, readouts, precision=precision, score_plans=True)
-             for name, p in (("paper", point), ("new", other))}
+    points = {"paper": point, "new": other}
+    ctrls = {name: LatentMPPIController(model, p, p.cost, readouts, precision=precision) for name, p in points.items()}
     times = {name: [] for name in ctrls}
-    # two rounds of one episode each, in turn first (paper, new, new, paper): a slow spell of the
-    # machine falls on both, and each planner's steps run back to back, with its weights and
-    # buffers in cache as they would be in use
-    for name in ("paper", "new", "new", "paper"):
-        ctrl = ctrls[name]
+
+    def episode(ctrl, clock=None):
         ctrl.reset(target, 1)
         for t in range(0, target.fields.shape[0] - 1, model.config.stride):
             tic = time.perf_counter()
             ctrl.act(target.fields[None, t], t)
-            times[name].append(time.perf_counter() - tic)
-    for name, p in (("paper", point), ("new", other)):
-        ctrl = ctrls[name]
+            if clock is not None:
+                clock.append(time.perf_counter() - tic)
+
+    # two rounds of one episode each, in turn first (paper, new, new, paper): a slow spell of the
+    # machine falls on both, and each planner's steps run back to back, with its weights and
+    # buffers in cache as they would be in use
+    for name in ("paper", "new", "new", "paper"):
+        episode(ctrls[name], times[name])
+    # the planning cost of each step's plan, in an untimed round of its own (scoring a plan is
+    # not part of a control step): the same states and plans, as the replayed episode is open loop
+    scored = {name: LatentMPPIController(model, p, p.cost, readouts, precision=precision, score_plans=True)
+              for name, p in points.items()}
+    for ctrl in scored.values():
+        episode(ctrl)
+    for name, p in points.items():
+        ctrl = scored[name]
         mppi = ctrl.mppi
         # the carried elites are scored once a step (the first iteration), the samples every iteration
         rows_scored = mppi.n_samples * mppi.iterations + mppi.elites
