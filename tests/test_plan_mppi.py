@@ -288,6 +288,33 @@ def test_refinement_is_plain_backtracking_descent_with_a_gradient_only_where_a_s
     assert taken < 5  # the overshooting steps were not differentiated
 
 
+def test_refinement_scores_its_steps_with_the_cost_about_the_given_plans_predictions():
+    """A cost that offers about(predictions) scores the start itself and every step with the cost
+    it returns for the start's predictions."""
+    from pdejepa.plan.refine import refine
+
+    goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5]])
+    seen = []
+
+    class Cost:
+        def __init__(self, name):
+            self.name = name
+
+        def __call__(self, p, a):
+            seen.append(self.name)
+            return ((p - goal[:, None]).square()).sum(-1)
+
+        def about(self, predictions):
+            seen.append(("about", predictions.detach().clone()))
+            return Cost("local")
+
+    start = torch.full((1, 5), 2.0)
+    out = refine(identity_rollout, Cost("cost"), start, 3, 0.4, 0.0, 4.0)
+    assert seen[0] == "cost" and seen[1][0] == "about" and seen[2:] == ["local"] * 3
+    assert torch.equal(seen[1][1], start[:, None])  # the identity rollout's predictions of the start
+    assert ((out - goal).abs() < (start - goal).abs()).all()
+
+
 def test_solver_refines_through_the_gradient_rollout_and_asks_for_one():
     cfg = MPPIConfig(n_samples=16, iterations=1, refine_steps=20, refine_rate=0.1)
     goal = torch.tensor([[[1.0, 1.5, 2.5, 3.0, 0.5]]])

@@ -312,3 +312,43 @@ def test_the_field_error_without_decoding_equals_the_decoded_one(shape):
     with pytest.raises(ValueError, match="per-step multi-output"):
         scalar = y.reshape(60, h, -1)[..., 0]
         LinearProbe.fit(z, scalar, z, scalar, "ke", "sha", per_step=True).square_error(cand, goal)
+
+
+@pytest.mark.parametrize("shape", [(4, 4, 2), (6, 1)], ids=["quadratic-form", "decoded"])
+def test_a_cost_about_reference_latents_equals_the_decoded_one_and_decodes_no_field(shape, monkeypatch):
+    """BoundCost.about(z0): the field readout's quadratic form expanded about z0 once, its values
+    and gradients at latents near z0 those of ||readout(z) - y||^2 decoded plainly in float64, and
+    no field decoded after the expansion. Where the field is the smaller (6 <= 8 values) or a
+    term reads the decoded field, the cost is itself."""
+    from pdejepa.plan.costs import Goal, Objective, Readouts
+
+    h, d, m = 5, 8, math.prod(shape)
+    z = torch.tensor(rng.normal(size=(60, h, d)))
+    y = torch.tensor(rng.normal(size=(60, h, *shape)))
+    probe = LinearProbe.fit(z, y, z, y, "field", "sha", per_step=True)
+    readouts = Readouts(field=probe, field_shape=shape)
+    goal = torch.tensor(rng.normal(size=(h, m))).float()
+    cost = Objective("field:3 + action:0.5").bind(Goal(fields=goal), readouts, 2, NS2D)
+    z0 = torch.tensor(rng.normal(size=(2, 1, h, d))).float()
+    near = z0 + 0.01 * torch.tensor(rng.normal(size=z0.shape)).float()
+    acts = torch.full((2, 1, h), 2.5)
+    local = cost.about(z0)
+    if m <= d:
+        assert local is cost
+        return
+    calls = []
+    monkeypatch.setattr(probe, "forward", lambda x, real=probe.forward: calls.append(1) or real(x))
+    x = near.clone().requires_grad_(True)
+    value = local(x, acts)
+    value.sum().backward()
+    assert not calls  # the expansion decoded once, before
+    xd = near.double().requires_grad_(True)
+    plain = 3 * (probe(xd).double() - goal.double()).square().sum(-1).sum(-1) / math.prod(shape[:-1]) \
+        + 0.5 * (acts.double() - 2.0).square().sum(-1)
+    plain.sum().backward()
+    torch.testing.assert_close(value.double(), plain.detach(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(x.grad.double(), xd.grad, rtol=1e-4, atol=1e-5)
+    assert torch.equal(local(z0, acts), cost(z0, acts))  # at z0 the same number to the bit
+    decoding = Objective("field:3 + field-ke:1").bind(Goal(fields=goal, values={"ke": torch.tensor(0.1)}),
+                                                     readouts, 2, NS2D)
+    assert decoding.about(z0) is decoding

@@ -24,7 +24,7 @@ summed over the scored steps and weighted):
   (a_h - a_ref)^2), lambda_a the problem's ``reward_action_weight``.
 
 A cost is a callable ``(predictions (B, N, H, D), actions (B, N, H)) -> (B, N)``, lower is
-better, bound to one control step's :class:`Goal` and the readouts it needs. The planner and
+better, bound to one control step's :class:`Goal` and the readouts it needs (:class:`BoundCost`). The planner and
 the world model never see the goal; a new goal is a new cost, and a new term one small class
 and a registry line.
 """
@@ -78,9 +78,10 @@ class Scored:
     (otherwise it comes from the readout's quadratic form, without decoding)."""
 
     def __init__(self, latents: torch.Tensor, actions: torch.Tensor, goal: Goal, readouts: Readouts,
-                 stride: int, decode: bool, problem: Problem) -> None:
+                 stride: int, decode: bool, problem: Problem, about: tuple | None = None) -> None:
         self.latents, self.actions, self.goal, self.readouts, self.stride = latents, actions, goal, readouts, stride
         self.decode, self.a_ref, self.reward_action_weight = decode, problem.a_ref, problem.reward_action_weight
+        self.about = about  # the field readout's expansion about reference latents (:meth:`BoundCost.about`)
 
     @functools.cached_property
     def fields(self) -> torch.Tensor:
@@ -93,7 +94,7 @@ class Scored:
         fast = getattr(self.readouts.field, "square_error", None)
         if fast is None or self.decode:
             return (self.fields - self.goal.fields).square().sum(dim=-1)
-        return fast(self.latents, self.goal.fields)
+        return fast(self.latents, self.goal.fields, self.about)
 
     def field_error(self) -> torch.Tensor:
         """||U_hat_h - U*_h||^2 / (grid points) (the cavity's: / (ny nx)): (B, N, H)."""
@@ -322,33 +323,54 @@ class Objective:
         if not 1 <= self.state_from <= horizon:
             raise ValueError(f"the cost's first scored step (--cost-from {self.state_from}) must lie in 1..{horizon}")
 
-    def bind(self, goal: Goal, readouts: Readouts, stride: int,
-             problem: Problem) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    def bind(self, goal: Goal, readouts: Readouts, stride: int, problem: Problem) -> "BoundCost":
         """The cost of one control step of ``problem``: ``goal``, read through ``readouts``, one
         rollout step being ``stride`` native steps (the action terms centre on its a_ref)."""
-        terms = [(wt, wt.term) for wt in self.terms]
-        decode = any(term.decodes for _, term in terms)
-
-        def cost(predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-            s = Scored(predictions, actions, goal, readouts, stride, decode, problem)
-            total = None
-            for wt, term in terms:
-                per_step = term.per_step(s)
-                if wt.steps is not None:
-                    per_step = per_step * step_mask(wt.steps, per_step.shape[-1], per_step)
-                if self.state_from > 1 and term.reads_state:
-                    per_step = per_step * step_mask(tuple(range(self.state_from, per_step.shape[-1] + 1)),
-                                                    per_step.shape[-1], per_step)
-                value = wt.weight * per_step.sum(dim=-1)
-                total = value if total is None else total + value.to(total.dtype)
-            return total
-
-        return cost
+        return BoundCost(self, goal, readouts, stride, problem)
 
     def describe(self) -> list[dict]:
         """The terms as JSON records (results.json names every weight)."""
         return [{**dataclasses.asdict(wt), **({"from_step": self.state_from} if self.state_from > 1
                                               and wt.term.reads_state else {})} for wt in self.terms]
+
+
+class BoundCost:
+    """An :class:`Objective` bound to one control step: ``cost(predictions (B, N, H, D), actions
+    (B, N, H)) -> (B, N)``."""
+
+    def __init__(self, objective: Objective, goal: Goal, readouts: Readouts, stride: int, problem: Problem,
+                 field_about: tuple | None = None) -> None:
+        self.objective, self.goal, self.readouts, self.stride, self.problem = objective, goal, readouts, stride, problem
+        self.terms = [(wt, wt.term) for wt in objective.terms]
+        self.decode = any(term.decodes for _, term in self.terms)
+        self.field_about = field_about
+
+    def __call__(self, predictions: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        s = Scored(predictions, actions, self.goal, self.readouts, self.stride, self.decode, self.problem,
+                   self.field_about)
+        state_from = self.objective.state_from
+        total = None
+        for wt, term in self.terms:
+            per_step = term.per_step(s)
+            if wt.steps is not None:
+                per_step = per_step * step_mask(wt.steps, per_step.shape[-1], per_step)
+            if state_from > 1 and term.reads_state:
+                per_step = per_step * step_mask(tuple(range(state_from, per_step.shape[-1] + 1)),
+                                                per_step.shape[-1], per_step)
+            value = wt.weight * per_step.sum(dim=-1)
+            total = value if total is None else total + value.to(total.dtype)
+        return total
+
+    def about(self, predictions: torch.Tensor) -> "BoundCost":
+        """This cost for predictions near ``predictions`` (B, 1, H, D): the field readout's
+        quadratic form expanded about them once (the same values up to rounding), so that a
+        plan's gradient steps never decode a field; itself where no term reads the field so."""
+        expand = getattr(self.readouts.field, "expansion", None)
+        if expand is None or self.decode or "field" not in self.objective.needs("readout"):
+            return self
+        about = expand(predictions, self.goal.fields)
+        return self if about is None else BoundCost(self.objective, self.goal, self.readouts, self.stride,
+                                                    self.problem, about)
 
 
 @dataclass(frozen=True)

@@ -151,7 +151,7 @@ class LinearProbe(torch.nn.Module):
         out = torch.baddbmm(b[:, None], flat, w)  # (H, n, M)
         return out.transpose(0, 1).reshape(*z.shape[:-1], -1)
 
-    def square_error(self, z: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    def square_error(self, z: torch.Tensor, y: torch.Tensor, about: tuple | None = None) -> torch.Tensor:
         """||readout(z) - y||^2 over the outputs without decoding every latent, for a per-step
         multi-output readout: z (..., N, H, D) (N candidates), goals y (H, M) or (M,) -> (..., N, H).
 
@@ -160,19 +160,30 @@ class LinearProbe(torch.nn.Module):
         S_h S_h^T = W_h W_h^T: a D x D product per candidate instead of the D x M decoding
         (M = 882 for the cavity's field), and every term is of the size of the candidates'
         spread. Where M <= D (the 1D profiles) decoding is the cheaper, and is what it does.
+        ``about``, an :meth:`expansion` for the same goals, takes its z_0 in place of the mean:
+        latents scored many times near one reference (a plan's gradient steps) are then never
+        decoded.
         """
         if not (self.info.per_step and self.info.out_shape) or z.ndim < 3:
             raise ValueError("square_error reads (..., N, H, D) latents with a per-step multi-output readout")
         if self.outputs <= z.shape[-1]:
             return self._decoded_square_error(z, y)
-        ref = z.mean(dim=-3, keepdim=True)  # (..., 1, H, D)
-        r = y.to(z.dtype) - self(ref)  # (..., 1, H, M)
-        wr = torch.einsum("...hm,hdm->...hd", r, self.weight.to(z.dtype))  # (..., 1, H, D)
+        ref, r, wr = self.expansion(z.mean(dim=-3, keepdim=True), y, detach=False) if about is None else about
         delta = z - ref
         h, d = z.shape[-2:]
         quad = torch.bmm(delta.reshape(-1, h, d).transpose(0, 1), self._sqrt_gram.to(z.dtype))  # (H, n, D)
         quad = quad.square().sum(dim=-1).transpose(0, 1).reshape(z.shape[:-1])
         return quad - 2 * (delta * wr).sum(dim=-1) + r.square().sum(dim=-1)
+
+    def expansion(self, ref: torch.Tensor, y: torch.Tensor, detach: bool = True) -> tuple | None:
+        """What :meth:`square_error` needs to score latents about reference latents ``ref`` (..., 1, H, D):
+        (ref, r = y - readout(ref), W_h r); None where it decodes instead (M <= D)."""
+        if self.outputs <= ref.shape[-1]:
+            return None
+        if detach:
+            ref = ref.detach()
+        r = y.to(ref.dtype) - self(ref)  # (..., 1, H, M)
+        return ref, r, torch.einsum("...hm,hdm->...hd", r, self.weight.to(ref.dtype))  # (..., 1, H, D)
 
     def _decoded_square_error(self, z: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """square_error by decoding, where a latent has at least as many values as its decoding
