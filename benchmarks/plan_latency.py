@@ -23,7 +23,8 @@ e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``) side by side in this
 same states: both are fed the target replay's measurements, one control step every two frames,
 in two rounds (paper, new, new, paper: a slow spell of the machine falls on both), and each
 reports its median ms per step and the mean planning cost its final plans reach (the
-same cost, the checkpoint's readouts), with the ratio of their times; then both again with
+same cost, the checkpoint's readouts; scored in a third, untimed round), with the ratio of their
+times; then both again with
 ``--compare-episodes`` episodes (default 10, the quickstart's rows) planned in one batch, ms per
 episode-step and its ratio.
 
