@@ -420,6 +420,17 @@ class OperatingPoint:
         if self.first_iterations is not None and not 1 <= self.first_iterations <= MAX_ITERATIONS:
             raise ValueError(f"the MPPI first plan's iteration count (--first-iterations) must be in "
                              f"1..{MAX_ITERATIONS}, got {self.first_iterations}")
+        if self.noise_beta is not None and not (math.isfinite(self.noise_beta) and 0 <= self.noise_beta <= 4):
+            raise ValueError(f"the noise's exponent (--noise-beta) must be a number in [0, 4], got {self.noise_beta}")
+        if self.sigma_decay is not None and not (math.isfinite(self.sigma_decay) and 0 < self.sigma_decay <= 1):
+            raise ValueError(f"the sigma decay (--sigma-decay) must be a number in (0, 1], got {self.sigma_decay}")
+        if self.refine_steps is not None and not 0 <= self.refine_steps <= MAX_ITERATIONS:
+            raise ValueError(f"the gradient step count (--refine-steps) must be in 0..{MAX_ITERATIONS}, "
+                             f"got {self.refine_steps}")
+        samples = self.samples or MPPIConfig.n_samples
+        if self.elites is not None and not 0 <= self.elites <= samples:
+            raise ValueError(f"the carried elites (--elites) must be in 0..{samples} (the candidates, --samples), "
+                             f"got {self.elites}")
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
