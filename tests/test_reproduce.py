@@ -5,6 +5,7 @@ it writes re-simulating exactly from its recorded actions."""
 import csv
 import dataclasses
 import json
+from pathlib import Path
 import re
 
 import numpy as np
@@ -124,6 +125,7 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     assert "(0 ran now)" in capsys.readouterr().out
     text = (out / "REPORT.md").read_text()
     assert "## 10. The reaction-diffusion PDE" in text and "Side by side" not in text
+    assert "| code |" in text and "| this |" in text and "other code" not in text  # every run this code's
 
 
 @pytest.mark.parametrize("run", ["replay-10", "ke-tracking-10", "native/ppo-zero-50", "native/optimal-zero-50",
@@ -215,6 +217,37 @@ def test_a_stored_run_is_reused_whatever_its_provenance_fields_say(tmp_path):
     store = RunStore(tmp_path, progress=False)
     store.get("c", ev)
     assert not store.runs["c"].reused
+
+
+def test_a_run_of_other_code_is_reused_and_named_as_such_or_rerun_when_asked(tmp_path, monkeypatch):
+    """run.json names the code that ran it (the sha256 of the package's source); a run of other
+    code is reused with that name, and rerun under rerun_other_code."""
+    import hashlib
+
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.reproduce import runs as module
+
+    root = Path(module.__file__).resolve().parents[1]  # src/pdejepa
+    plain = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        plain.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    assert module.code_id() == plain.hexdigest()
+    target = get_problem("ns2d").make_plant().target("linear")
+    ev = Evaluation("constant-2.5", target, (0,))
+    module.RunStore(tmp_path, progress=False).get("c", ev)
+    meta = tmp_path / "runs" / "c" / "run.json"
+    assert json.loads(meta.read_text())["code"] == module.code_id()
+    monkeypatch.setattr(module, "code_id", lambda: "f" * 64)  # the code changed since
+    store = module.RunStore(tmp_path, progress=False)
+    store.get("c", ev)
+    assert store.runs["c"].reused and store.runs["c"].code == plain.hexdigest()
+    store = module.RunStore(tmp_path, progress=False, rerun_other_code=True)
+    store.get("c", ev)
+    assert not store.runs["c"].reused and store.runs["c"].code == "f" * 64
+    assert json.loads(meta.read_text())["code"] == "f" * 64
+    store = module.RunStore(tmp_path, progress=False, rerun_other_code=True)  # now this code's: reused
+    store.get("c", ev)
+    assert store.runs["c"].reused
 
 
 def test_only_controllers_that_read_a_checkpoint_have_their_weights_in_the_configuration(tiny_checkpoint):

@@ -21,7 +21,7 @@ from pdejepa.problem import DEFAULT
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
 from pdejepa.reproduce.report import shown
-from pdejepa.reproduce.runs import RunStore, configuration
+from pdejepa.reproduce.runs import RunStore, code_id, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
 REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
@@ -56,6 +56,9 @@ def add_parser(sub) -> None:
     p.add_argument("--threads", type=int, default=None,
                    help="torch CPU threads (default: the idle cores at start-up); the simulator's pressure "
                    "solve rounds differently under another thread count")
+    p.add_argument("--rerun-other-code", action="store_true",
+                   help="rerun the stored runs that other code made (the report's runs table names each run's "
+                   "code; by default they are reused)")
     p.set_defaults(func=run_reproduce)
 
 
@@ -229,9 +232,15 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
         body += sec.lines + [""]
         body += [f"![{Path(f).stem}]({Path(os.path.relpath((args.out / f).resolve(), here)).as_posix()})"
                  for f in sec.figures] + [""]
+    this = code_id()
     runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
-             str(r.results.get("precision"))] for n, r in store.runs.items()]
-    body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision"], runs)
+             str(r.results.get("precision")), "this" if r.code == this else (r.code or "unrecorded")[:12]]
+            for n, r in store.runs.items()]
+    body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision", "code"], runs)
+    other = sum(r.code != this for r in store.runs.values())
+    if other:
+        body += ["", f"{other} of the {len(runs)} runs were made by other code than this invocation's (the sha256 "
+                 f"of the package's source, {this[:12]}; `code`); `--rerun-other-code` reruns them."]
     return "\n".join(head + body) + "\n"
 
 
@@ -263,7 +272,7 @@ def run_reproduce(args) -> int:
         plan = planned_runs(settings, keys)
         fig_dir = args.out / "figures"
         fig_dir.mkdir(exist_ok=True)
-        store = RunStore(args.out)
+        store = RunStore(args.out, rerun_other_code=args.rerun_other_code)
         store.start(len(plan))
         try:
             results = {name: store.get(name, ev) for name, ev in plan}

@@ -5,12 +5,15 @@ A run is an ordinary :class:`~pdejepa.eval.evaluation.Evaluation` (same results.
 (everything that decides the results: the evaluation's fields, the target's schedule hash, the
 checkpoint's and policy's weight hashes instead of their paths) and its wall time. A run whose
 results and identical configuration exist is reused, so a killed reproduction continues where
-it stopped; one with another configuration is rerun, never mixed.
+it stopped; one with another configuration is rerun, never mixed. run.json also names the code
+that ran it (:func:`code_id`): a run of other code is reused but shown as such in the report,
+and rerun with ``rerun_other_code`` (``pdejepa reproduce --rerun-other-code``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import time
 from dataclasses import dataclass
@@ -24,6 +27,17 @@ from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.registry import reads_checkpoint
 
 RUN_META = "run.json"
+
+
+@functools.lru_cache(maxsize=None)
+def code_id() -> str:
+    """The sha256 of this package's source (each .py file's path and bytes), which decides a
+    run's results beside its configuration."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def _weights_id(path: str | None, horizon: int | None = None):
@@ -79,6 +93,7 @@ class Run:
     results: dict  # results.json as written
     seconds: float  # wall time of the evaluation that wrote it
     reused: bool
+    code: str | None = None  # code_id() of the code that ran it (None: a store written before it was recorded)
 
 
 def _stored_matches(meta: Path, config: dict) -> bool:
@@ -91,9 +106,10 @@ def _stored_matches(meta: Path, config: dict) -> bool:
 class RunStore:
     """DIR/runs: evaluations by name, reused or (re)run, one line each on stderr."""
 
-    def __init__(self, root: Path, progress: bool = True) -> None:
+    def __init__(self, root: Path, progress: bool = True, rerun_other_code: bool = False) -> None:
         self.root = Path(root) / "runs"
         self.progress = progress
+        self.rerun_other_code = rerun_other_code
         self.runs: dict[str, Run] = {}
         self.configs: dict[str, dict] = {}
         self._bar = None
@@ -122,6 +138,9 @@ class RunStore:
         self.configs[name] = config
         meta = out / RUN_META
         reused = (out / report.RESULTS).is_file() and meta.is_file() and _stored_matches(meta, config)
+        code = files.read_json(meta).get("code") if reused else code_id()
+        if reused and self.rerun_other_code and code != code_id():
+            reused, code = False, code_id()
         if reused:
             results, seconds = report.load_results(out), float(files.read_json(meta)["seconds"])
         else:
@@ -132,8 +151,8 @@ class RunStore:
             run_evaluation(ev, out, force=True, plots=False, progress=False)
             seconds = time.perf_counter() - tic
             results = report.load_results(out)
-            files.write_json(meta, {"config": config, "seconds": seconds})
-        self.runs[name] = Run(name, results, seconds, reused)
+            files.write_json(meta, {"config": config, "seconds": seconds, "code": code})
+        self.runs[name] = Run(name, results, seconds, reused, code)
         line = f"{name}: {'reused' if reused else f'{seconds:.0f} s'} ({len(ev.seeds)} episodes)"
         if self._bar is not None:
             self._bar.update(1)
