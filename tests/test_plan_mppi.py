@@ -289,8 +289,8 @@ def test_refinement_is_plain_backtracking_descent_with_a_gradient_only_where_a_s
 
 
 def test_refinement_scores_its_steps_with_the_cost_about_the_given_plans_predictions():
-    """A cost that offers about(predictions) scores the start itself and every step with the cost
-    it returns for the start's predictions."""
+    """A cost that offers about(predictions) is expanded about the start's predictions, and the
+    cost it returns scores the start and every step."""
     from pdejepa.plan.refine import refine
 
     goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5]])
@@ -310,8 +310,8 @@ def test_refinement_scores_its_steps_with_the_cost_about_the_given_plans_predict
 
     start = torch.full((1, 5), 2.0)
     out = refine(identity_rollout, Cost("cost"), start, 3, 0.4, 0.0, 4.0)
-    assert seen[0] == "cost" and seen[1][0] == "about" and seen[2:] == ["local"] * 3
-    assert torch.equal(seen[1][1], start[:, None])  # the identity rollout's predictions of the start
+    assert seen[0][0] == "about" and seen[1:] == ["local"] * 4
+    assert torch.equal(seen[0][1], start[:, None])  # the identity rollout's predictions of the start
     assert ((out - goal).abs() < (start - goal).abs()).all()
 
 

@@ -9,6 +9,7 @@ import os
 
 MAX_SAMPLES = 65_536  # MPPI candidates per episode
 MAX_ITERATIONS = 1_000  # MPPI refinements per plan
+MAX_NOISE_BETA = 4.0  # the sampling noise's spectral exponent (1/f^beta over the horizon)
 MAX_OPTIMAL_ITERATIONS = 100_000  # Adam steps of the optimal schedule (100x the largest default)
 MAX_TRAIN_STEPS = 10_000_000  # optimiser steps of one training run (the paper's preset: 60,000)
 MAX_STEPS_WINDOW = 10_000  # rollout steps a cost term may name (@a-b); a horizon is far shorter

@@ -41,7 +41,7 @@ from typing import Callable, Mapping
 import numpy as np
 import torch
 
-from pdejepa.limits import MAX_ITERATIONS, MAX_SAMPLES, MAX_STEPS_WINDOW
+from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_STEPS_WINDOW
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problem import PROBLEMS, Problem, get_problem
@@ -368,7 +368,7 @@ class BoundCost:
         expand = getattr(self.readouts.field, "expansion", None)
         if expand is None or self.decode or "field" not in self.objective.needs("readout"):
             return self
-        about = expand(predictions, self.goal.fields)
+        about = expand(predictions.detach(), self.goal.fields)
         return self if about is None else BoundCost(self.objective, self.goal, self.readouts, self.stride,
                                                     self.problem, about)
 
@@ -420,8 +420,9 @@ class OperatingPoint:
         if self.first_iterations is not None and not 1 <= self.first_iterations <= MAX_ITERATIONS:
             raise ValueError(f"the MPPI first plan's iteration count (--first-iterations) must be in "
                              f"1..{MAX_ITERATIONS}, got {self.first_iterations}")
-        if self.noise_beta is not None and not (math.isfinite(self.noise_beta) and 0 <= self.noise_beta <= 4):
-            raise ValueError(f"the noise's exponent (--noise-beta) must be a number in [0, 4], got {self.noise_beta}")
+        if self.noise_beta is not None and not (math.isfinite(self.noise_beta) and 0 <= self.noise_beta <= MAX_NOISE_BETA):
+            raise ValueError(f"the noise's exponent (--noise-beta) must be a number in [0, {MAX_NOISE_BETA:g}], "
+                             f"got {self.noise_beta}")
         if self.sigma_decay is not None and not (math.isfinite(self.sigma_decay) and 0 < self.sigma_decay <= 1):
             raise ValueError(f"the sigma decay (--sigma-decay) must be a number in (0, 1], got {self.sigma_decay}")
         if self.refine_steps is not None and not 0 <= self.refine_steps <= MAX_ITERATIONS:

@@ -168,20 +168,18 @@ class LinearProbe(torch.nn.Module):
             raise ValueError("square_error reads (..., N, H, D) latents with a per-step multi-output readout")
         if self.outputs <= z.shape[-1]:
             return self._decoded_square_error(z, y)
-        ref, r, wr = self.expansion(z.mean(dim=-3, keepdim=True), y, detach=False) if about is None else about
+        ref, r, wr = self.expansion(z.mean(dim=-3, keepdim=True), y) if about is None else about
         delta = z - ref
         h, d = z.shape[-2:]
         quad = torch.bmm(delta.reshape(-1, h, d).transpose(0, 1), self._sqrt_gram.to(z.dtype))  # (H, n, D)
         quad = quad.square().sum(dim=-1).transpose(0, 1).reshape(z.shape[:-1])
         return quad - 2 * (delta * wr).sum(dim=-1) + r.square().sum(dim=-1)
 
-    def expansion(self, ref: torch.Tensor, y: torch.Tensor, detach: bool = True) -> tuple | None:
+    def expansion(self, ref: torch.Tensor, y: torch.Tensor) -> tuple | None:
         """What :meth:`square_error` needs to score latents about reference latents ``ref`` (..., 1, H, D):
         (ref, r = y - readout(ref), W_h r); None where it decodes instead (M <= D)."""
         if self.outputs <= ref.shape[-1]:
             return None
-        if detach:
-            ref = ref.detach()
         r = y.to(ref.dtype) - self(ref)  # (..., 1, H, M)
         return ref, r, torch.einsum("...hm,hdm->...hd", r, self.weight.to(ref.dtype))  # (..., 1, H, D)
 

@@ -20,26 +20,28 @@ Rollout = Callable[[torch.Tensor], object]
 Cost = Callable[[object, torch.Tensor], torch.Tensor]
 
 
-def _cost(rollout: Rollout, cost: Cost, x: torch.Tensor,
-          gradient: bool = True) -> tuple[torch.Tensor, Callable[[], torch.Tensor] | None, object]:
+def _cost(rollout: Rollout, cost: Cost, x: torch.Tensor, gradient: bool = True,
+          expand: bool = False) -> tuple[torch.Tensor, Callable[[], torch.Tensor] | None, Cost]:
     """The cost of plans ``x`` (B, H), with ``gradient`` a function that returns its gradient, and
-    the predictions. The reverse pass runs only when asked for: a step that lowers no episode's
-    cost discards its gradient, and most first steps do (the same forward pass either way, so the
-    cost is the same number to the bit)."""
+    the cost that scored them: with ``expand``, ``cost.about(their predictions)`` where the cost
+    offers it. The reverse pass runs only when asked for: a step that lowers no episode's cost
+    discards its gradient, and most first steps do (the same forward pass either way, so the cost
+    is the same number to the bit)."""
     if not gradient:
         with torch.no_grad():
-            predictions = rollout(x[:, None])
-            return cost(predictions, x[:, None])[:, 0], None, predictions
+            return cost(rollout(x[:, None]), x[:, None])[:, 0], None, cost
     with torch.enable_grad():
         x = x.detach().requires_grad_(True)
         predictions = rollout(x[:, None])
+        if expand and hasattr(cost, "about"):
+            cost = cost.about(predictions)
         c = cost(predictions, x[:, None])[:, 0]
 
     def grad() -> torch.Tensor:
         with torch.enable_grad():
             return torch.autograd.grad(c.sum(), x)[0]
 
-    return c.detach(), grad, predictions
+    return c.detach(), grad, cost
 
 
 def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: float,
@@ -47,11 +49,8 @@ def refine(rollout: Rollout, cost: Cost, plan: torch.Tensor, steps: int, step: f
     """The best plan per episode of ``steps`` backtracking projected-gradient steps from ``plan``
     (B, H), the first of size ``step``, under ``cost(rollout(actions (B, 1, H)), actions)`` -> (B, 1)."""
     best = plan.detach()
-    best_cost, grad, predictions = _cost(rollout, cost, best)
+    best_cost, grad, cost = _cost(rollout, cost, best, expand=True)  # every step is scored about the start
     gradient = grad()
-    about = getattr(cost, "about", None)
-    if about is not None:
-        cost = about(predictions)
     size = torch.full_like(best_cost, step)
     for i in range(steps):
         scale = gradient.abs().amax(dim=-1, keepdim=True)
