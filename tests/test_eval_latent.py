@@ -87,6 +87,33 @@ def test_observable_goals_and_the_setpoint():
     assert reg._goal(40).values["ke"].item() == pytest.approx(0.232)
 
 
+def test_a_goal_window_scores_each_step_against_the_mean_of_the_frames_its_action_is_held():
+    """With goal_window, the field and observable goals of rollout step h at control step t are
+    the target's means over native frames t + 2h - 1 and t + 2h (the last frame repeated past the
+    end); the latent goal stays the frame's. Without it, the frames themselves."""
+    from pdejepa.plan.costs import OperatingPoint
+
+    model = SpyModel()
+    d = model.config.latent_dim
+    probe = LinearProbe(torch.ones(d) / d, torch.zeros(()), ProbeInfo("ke", "x", 0.0, 0.0))
+    readouts = Readouts(field=lambda z: z, field_shape=(21, 21, 2), probes={"ke": probe})
+    flat = TARGET.fields.reshape(200, -1)
+    ke = (TARGET.fields ** 2).sum(axis=(1, 2, 3)) / (2 * 21 * 21)
+    with torch.inference_mode():
+        z_star = WorldModel.encode(model, torch.tensor(TARGET.fields, dtype=torch.float32))
+    for window in (False, True):
+        point = OperatingPoint("field:1 + ke:1 + latent:1", goal_window=window)
+        ctrl = LatentMPPIController(model, point, "x", readouts, mppi=MPPIConfig(n_samples=8), precision="fp32")
+        ctrl.reset(TARGET, 1)
+        for t in (10, 196):
+            ends = np.minimum(t + 2 * np.arange(1, 6), 199)
+            starts = ends - 1 if window else ends
+            goal = ctrl._goal(t)
+            np.testing.assert_allclose(goal.fields.numpy(), (flat[starts] + flat[ends]) / 2, rtol=1e-5, atol=1e-7)
+            np.testing.assert_allclose(goal.values["ke"].numpy(), (ke[starts] + ke[ends]) / 2, rtol=1e-5)
+            torch.testing.assert_close(goal.latents, z_star[ends])
+
+
 def test_integral_action_moves_each_episodes_setpoint_by_the_measured_ke_error():
     model = SpyModel()
     d = model.config.latent_dim

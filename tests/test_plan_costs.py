@@ -180,6 +180,28 @@ def test_setpoints_need_a_fixed_goal_of_one_observable():
     assert OperatingPoint("ke:1 + action:0.1", fixed=True, setpoint=0.2).setpoint == 0.2
 
 
+def test_a_goal_window_needs_a_tracked_field_or_observable_goal():
+    for point in (dict(cost="field:1", fixed=True), dict(cost="latent:1"), dict(cost="action:1")):
+        with pytest.raises(ValueError, match="--goal-window"):
+            OperatingPoint(**point, goal_window=True)
+    assert OperatingPoint("latent:1 + ke:1", goal_window=True).goal_window
+    assert OperatingPoint("field:1", fixed=True, goal_window=False).goal_window is False
+
+
+def test_window_means_are_the_mean_of_each_hold_windows_frames():
+    """Row f: the mean of rows f - w + 1 .. f (from row 0 at the start), against a plain loop;
+    width 1 is the frames themselves."""
+    from pdejepa.target import window_means
+
+    frames = torch.as_tensor(np.random.default_rng(0).normal(size=(9, 2, 3)), dtype=torch.float32)
+    for w in (1, 2, 5):
+        plain = np.stack([frames.numpy()[max(0, f - w + 1): f + 1].mean(axis=0) for f in range(9)])
+        np.testing.assert_allclose(window_means(frames, w).numpy(), plain, rtol=1e-6, atol=1e-7)
+    assert torch.equal(window_means(frames, 1), frames) and window_means(frames, 2).dtype == torch.float32
+    with pytest.raises(ValueError, match=">= 1 native step"):
+        window_means(frames, 0)
+
+
 def test_the_papers_operating_points_are_cost_strings():
     p = OPERATING_POINTS
     assert p["latent-tracking"].cost == "latent:1" and p["latent-reward"].cost == "latent:0.05 + action:0.05"

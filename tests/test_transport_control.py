@@ -233,6 +233,23 @@ def test_true_model_mppi_at_stride_2_holds_each_planned_value_two_control_steps(
         TrueModelMPPI(TRANSPORT, point=exact_point("transport1d"), stride=0)
 
 
+def test_true_model_mppis_goal_window_is_the_latent_controllers():
+    """A tracking point's goal window reaches the true-model baseline too: the same goals, from
+    the target's exact frames."""
+    from pdejepa.eval.true_model import TrueModelMPPI
+    from pdejepa.target import window_means
+
+    target = TRANSPORT.make_plant().target("track:3")
+    point = adjust_point(exact_point("transport1d", "track-field"), goal_window=True)
+    ctrl = TrueModelMPPI(TRANSPORT, MPPIConfig(n_samples=8), point=point, stride=2)
+    ctrl.reset(target, 1)
+    frames = torch.tensor(target.fields, dtype=torch.float64).flatten(1)
+    h = np.arange(1, ctrl.mppi.horizon + 1)
+    idx = np.minimum(6 + 2 * h, len(frames) - 1)
+    torch.testing.assert_close(ctrl._goal(6).fields, window_means(frames, 2)[idx])
+    assert not torch.allclose(ctrl._goal(6).fields, frames[idx])
+
+
 def test_true_model_mppi_refines_each_episodes_first_plan_first_iterations_times():
     """Candidates are rolled out once per MPPI iteration: first_iterations times at the first act
     after each reset (the cold plan), R times at every later act."""

@@ -47,7 +47,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elites": "none", "noise": "white", "temperature": 0.1,
                                              "sigma": 0.6, "refine_steps": 0, "horizon": 5, "cost_from": 1,
-                                             "iterations": 3, "first_iterations": 3}
+                                             "iterations": 3, "first_iterations": 3, "goal": "frame"}
     assert record["registered"]["value"] == record["trials"][0]["value"] and record["trials"][0]["registered"]
     complete = [t for t in record["trials"] if t["state"] == "COMPLETE"]
     assert record["best"]["value"] == max(t["value"] for t in complete)
@@ -161,6 +161,27 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
     assert (own["iterations"], own["first_iterations"], own["refine_steps"]) == (4, 7, 10)
 
 
+def test_the_goals_frame_or_window_is_searched_where_a_point_tracks_a_field_or_observable():
+    from optuna.trial import FixedTrial
+
+    from pdejepa.eval.tune import registered_params, suggest, windowed
+    from pdejepa.plan.costs import operating_points
+    from pdejepa.problem import get_problem
+
+    problem = get_problem("ns2d")
+    points = operating_points(problem)
+    assert windowed(points["field-tracking"]) and windowed(points["ke-tracking"])
+    assert not windowed(points["latent-tracking"]) and not windowed(points["field-regulate"])
+    base = points["field-tracking"]
+    params = registered_params(base, problem)
+    assert params["goal"] == "frame"
+    assert suggest(FixedTrial(params), base, problem, (5,)).goal_window is False
+    assert suggest(FixedTrial({**params, "goal": "window"}), base, problem, (5,)).goal_window is True
+    fixed = points["field-regulate"]
+    params = registered_params(fixed, problem)
+    assert "goal" not in params and suggest(FixedTrial(params), fixed, problem, (5,)).goal_window is None
+
+
 def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(tiny_checkpoint, tmp_path):
     """Per-step readouts fix the horizon, to theirs and to those of readouts saved beside them
     for another (probe-NAME-hH, for every readout the cost reads); an integer range stays one."""
@@ -219,6 +240,23 @@ def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
                 "--warm-start", path, "--out", tmp_path / "refused")
         assert r.returncode == 2 and needle in r.stderr, r.stderr
         assert not (tmp_path / "refused").exists()
+
+
+def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_choice(tuned, tmp_path):
+    """After the registered settings, a new study tries the tuned point it would replace (the goal
+    at the frame and over the window: ke-tracking tracks an observable), so a retune starts there."""
+    ckpt, _, _ = tuned
+    settings = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())["settings"]
+    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102", "--chunks", 1,
+            "--trials", 3, "--no-write", "--out", tmp_path / "again")
+    assert r.returncode == 0, r.stderr
+    trials = json.loads((tmp_path / "again" / "tune.json").read_text())["trials"]
+    assert trials[0]["registered"] and [t.get("tuned_before") for t in trials[1:]] == [str(ckpt / "tuned" /
+                                                                                          "ke-tracking.json")] * 2
+    for trial, goal in zip(trials[1:], ("frame", "window")):
+        p = trial["params"]
+        assert (p["samples"], p["temperature"], p["sigma"], p["horizon"], p["goal"]) == (
+            settings["samples"], settings["temperature"], settings["sigma"], settings["horizon"], goal)
 
 
 def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):

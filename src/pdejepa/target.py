@@ -11,6 +11,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 MEMBER_K_MAX = 2**31 - 1  # K in 0..MEMBER_K_MAX for every seeded family
 HELD_OUT_K = 100  # members K < HELD_OUT_K may be used for tuning; K >= HELD_OUT_K are held out for reporting
@@ -27,6 +28,21 @@ class Target:
     actions: np.ndarray
     fields: np.ndarray
     initial_lid: float | None = None  # the cavity's: the lid speed its quiescent start holds
+
+
+def window_means(frames: torch.Tensor, width: int) -> torch.Tensor:
+    """Row f of ``frames`` (T+1, ...) replaced by the mean of rows f - width + 1 .. f (from row 0
+    at the start): the goal of an action held ``width`` native steps that ends at frame f. A cost
+    that reads one predicted frame per held action scores the whole window with it: the sum of
+    its squared errors to the window's frames is ``width`` x its squared error to their mean, plus
+    a constant of the target's alone."""
+    if width < 1:
+        raise ValueError(f"a hold window is >= 1 native step, got {width}")
+    sums = torch.cat((torch.zeros_like(frames[:1], dtype=torch.float64), frames.double().cumsum(dim=0)))
+    hi = torch.arange(1, frames.shape[0] + 1, device=frames.device)
+    lo = (hi - width).clamp(min=0)
+    counts = (hi - lo).to(torch.float64).reshape(-1, *([1] * (frames.dim() - 1)))
+    return ((sums[hi] - sums[lo]) / counts).to(frames.dtype)
 
 
 def pulse_signal(params: Pulses, t: np.ndarray) -> np.ndarray:

@@ -4,6 +4,7 @@ and ``pdejepa probe check`` (that probe's error along a target's replay)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -38,7 +39,7 @@ TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q 
 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
-                "elites", "refine_steps", "cost_from")
+                "elites", "refine_steps", "cost_from", "goal_window")
 
 
 def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:
@@ -139,6 +140,9 @@ def add_parser(sub) -> None:
     cost.add_argument("--cost-from", type=int, default=None, metavar="K",
                       help="the cost's state terms score the rollout steps from K on (default: the point's, else 1; "
                       "the action terms score every step)")
+    cost.add_argument("--goal-window", action=argparse.BooleanOptionalAction, default=None,
+                      help="score each rollout step's field and observable goals against the target's mean over the "
+                      "native steps its action is held, not the frame it ends on (default: the point's, else off)")
     cost.add_argument("--solver", choices=sorted(SOLVERS), default="mppi",
                       help="the sampler the point's settings start from: mppi (default: the paper's), or icem (an "
                       "eighth of the candidates in 2 iterations, coloured noise, carried elites and 3 gradient steps: "

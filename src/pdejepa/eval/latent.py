@@ -18,6 +18,7 @@ from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.problem import get_problem
+from pdejepa.target import window_means
 
 
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -110,6 +111,8 @@ class LatentMPPIController(Controller):
             else:
                 self.goals[part] = torch.as_tensor(self.problem.observable(part)(fields.double()), dtype=torch.float32,
                                                    device=self.device)
+        if self.point.goal_window:
+            self.goals.update({part: window_means(v, self.stride) for part, v in self.goals.items() if part != "latent"})
 
     def _goal(self, t: int) -> Goal:
         """The goal of control step t: frames t + stride * h, h = 1..H (clamped to the episode)."""

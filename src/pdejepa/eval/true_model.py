@@ -17,6 +17,7 @@ from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrato
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.controller import PrivilegedController
 from pdejepa.problem import Problem
+from pdejepa.target import window_means
 
 
 class TrueModelMPPI(PrivilegedController):
@@ -69,6 +70,8 @@ class TrueModelMPPI(PrivilegedController):
             setpoint = self.point.setpoint
             self.goals[part] = torch.tensor([setpoint], dtype=torch.float64) if setpoint is not None else \
                 torch.as_tensor(self.problem.observable(part)(fields))
+        if self.point.goal_window:
+            self.goals = {part: window_means(v, self.stride) for part, v in self.goals.items()}
 
     def observe_state(self, state, t):
         self.state = state

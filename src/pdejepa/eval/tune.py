@@ -24,7 +24,8 @@ from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.eval.tuned import TUNED_DIR, planned_point, readout_horizon, saved_horizons, write_tuned
+from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_point, readout_horizon, saved_horizons,
+                                tuned_path, write_tuned)
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
@@ -39,7 +40,7 @@ MAX_TRIALS = 10_000
 MAX_LATER_ITERATIONS = 4  # of the later plans, each warm-started from the last
 MAX_REFINE_STEPS = 10  # gradient steps: each differentiates one plan per episode, a fraction of a sampling iteration
 MAX_FIRST_ITERATIONS = 12
-SEARCH_SPACE = 3  # suggest()'s parameters; a study of another space cannot be resumed
+SEARCH_SPACE = 4  # suggest()'s parameters; a study of another space cannot be resumed
 WARM_TRIALS = 3
 
 
@@ -67,9 +68,10 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
     it is the problem's) and sigma (log-scaled over the action box), candidates, the noise, the
     carried elites, gradient steps, the horizon (one of ``horizon_choices``), the state terms' first
-    scored step, and the iterations of the first plan and of the later ones (the later plans
-    start from the last plan shifted, so they may need fewer: one iteration of more candidates
-    can beat three of fewer at the same time). White noise and no carried elites are choices of
+    scored step, the goal's timing (the frame each step ends on or the mean over its hold window,
+    where the point tracks a field or an observable), and the iterations of the first plan and of
+    the later ones (the later plans start from the last plan shifted, so they may need fewer: one
+    iteration of more candidates can beat three of fewer at the same time). White noise and no carried elites are choices of
     their own (``noise``, ``elites``), β and the elite share asked only when coloured or carried:
     as points of a continuous range they would have no weight, and the paper's sampler is white
     with no elites."""
@@ -80,6 +82,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     coloured = trial.suggest_categorical("noise", ["white", "coloured"]) == "coloured"
     horizon = suggest_horizon(trial, horizon_choices)
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
+    goal_window = trial.suggest_categorical("goal", ["frame", "window"]) == "window" if windowed(point) else None
     return adjust_point(
         point,
         temperature=trial.suggest_float("temperature", point.temperature / 100, point.temperature * 100, log=True),
@@ -92,7 +95,14 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
         cost_from=cost_from,
         iterations=trial.suggest_int("iterations", 1, MAX_LATER_ITERATIONS),
         first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
+        goal_window=goal_window,
     )
+
+
+def windowed(point: OperatingPoint) -> bool:
+    """Whether ``point`` tracks a goal that a goal window can average (a field or an observable's,
+    not fixed): only then is the goal's frame or window a setting to search."""
+    return not point.fixed and bool(point.objective.needs("goal") - {"latent"})
 
 
 def searched_horizons(study) -> list[int] | None:
@@ -121,6 +131,8 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
               "refine_steps": min(MAX_REFINE_STEPS, point.refine_steps or 0),
               "iterations": min(MAX_LATER_ITERATIONS, solver.iterations),
               "first_iterations": min(MAX_FIRST_ITERATIONS, solver.first_plan().iterations)}
+    if windowed(point):
+        params["goal"] = "window" if point.goal_window else "frame"
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
     if point.noise_beta:
@@ -145,6 +157,23 @@ def warm_trials(path: Path, direction: str) -> list[dict]:
                          f"this one must {direction} its metric")
     trials.sort(key=lambda t: t["value"], reverse=direction == "maximize")
     return [t["params"] for t in trials[:WARM_TRIALS]]
+
+
+def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, problem: Problem) -> list[dict]:
+    """The checkpoint's tuned point of ``controller`` as trial parameters, with each goal choice
+    where the point tracks a field or an observable: a new study tries it first, so that a retune
+    (over a grown space, or other settings) starts from what it would replace. None there, or one
+    that no longer loads (another checkpoint's, another cost's, an older version's): none."""
+    if not tuned_path(ckpt, controller).is_file():
+        return []
+    try:
+        point = load_tuned(ckpt, controller, checkpoint_id(ckpt), base)
+    except ValueError:
+        return []
+    params = registered_params(point, problem)
+    if not windowed(point):
+        return [params]
+    return [{**params, "goal": goal} for goal in ("frame", "window")]
 
 
 def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:
@@ -274,6 +303,8 @@ def run_tune(args) -> int:
         study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
         for params in warm:
             study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
+        for params in current_tuned_params(ckpt, args.controller, base, problem):
+            study.enqueue_trial(params, user_attrs={"tuned_before": str(tuned_path(ckpt, args.controller))})
     elif study.user_attrs.get("search_space") != SEARCH_SPACE:
         raise ValueError(f"study {name!r} in {url} was searched over another version of the settings' space "
                          f"({study.user_attrs.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): "

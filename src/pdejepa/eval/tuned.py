@@ -18,7 +18,7 @@ from pdejepa.plan.mppi import MPPIConfig
 
 TUNED_DIR = "tuned"
 SOLVER_FIELDS = ("temperature", "sigma", "horizon", "samples", "iterations", "first_iterations", "noise_beta",
-                 "sigma_decay", "elites", "refine_steps", "cost_from")  # what a tune may set; the cost's terms,
+                 "sigma_decay", "elites", "refine_steps", "cost_from", "goal_window")  # what a tune may set; the cost's terms,
 # weights and goal stay the point's
 
 

@@ -382,7 +382,10 @@ class OperatingPoint:
     offset-free regulation, :class:`SetpointIntegrator`. ``sigma``, ``horizon``, ``samples``,
     ``iterations`` and ``first_iterations`` replace the solver's sampling spread, horizon, candidate
     count and refinement counts where the problem needs its own (a wider action box, a longer delay,
-    a longer rollout to pay for, a first plan far from a_init)."""
+    a longer rollout to pay for, a first plan far from a_init). ``goal_window``: each rollout step's
+    field and observable goals are the target's mean over the native steps its action is held
+    (:func:`pdejepa.target.window_means`), not the frame the step ends on; the latent goal stays
+    the frame's."""
 
     cost: str
     temperature: float = MPPIConfig.temperature
@@ -399,6 +402,7 @@ class OperatingPoint:
     elites: int | None = None
     refine_steps: int | None = None
     cost_from: int | None = None  # the state terms' first scored rollout step (Objective.state_from)
+    goal_window: bool | None = None  # field and observable goals: the target's mean over each held action's window
 
     def __post_init__(self) -> None:
         objective = Objective(self.cost)
@@ -432,6 +436,11 @@ class OperatingPoint:
         if self.elites is not None and not 0 <= self.elites <= samples:
             raise ValueError(f"the carried elites (--elites) must be in 0..{samples} (the candidates, --samples), "
                              f"got {self.elites}")
+        if self.goal_window and (self.fixed or not objective.needs("goal") - {"latent"}):
+            raise ValueError(f"a goal window (--goal-window) averages a tracked field or observable goal over each "
+                             f"held action's native steps; the cost {self.cost!r} "
+                             + ("holds a fixed goal (--no-goal-window plans it without one)" if self.fixed
+                                else "tracks none"))
         if self.setpoint is not None:
             if not math.isfinite(self.setpoint):
                 raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
