@@ -184,6 +184,8 @@ def test_a_goal_window_needs_a_tracked_field_or_observable_goal():
     for point in (dict(cost="field:1", fixed=True), dict(cost="latent:1"), dict(cost="action:1")):
         with pytest.raises(ValueError, match="--goal-window"):
             OperatingPoint(**point, goal_window=True)
+    with pytest.raises(ValueError, match="--no-goal-window plans it without one"):  # e.g. --fixed on a windowed point
+        OperatingPoint("field:1", fixed=True, goal_window=True)
     assert OperatingPoint("latent:1 + ke:1", goal_window=True).goal_window
     assert OperatingPoint("field:1", fixed=True, goal_window=False).goal_window is False
 
