@@ -19,7 +19,7 @@ step, counted from the model's shapes, over the step's time) beside this CPU's m
 peak (a square matmul in the same precision and thread count).
 
 ``--compare SETTINGS`` runs the paper's MPPI and a second planner (operating-point settings,
-e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``) side by side in this process on the
+e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``; a flag true or false) side by side in this process on the
 same states: both are fed the target replay's measurements, one control step every two frames,
 in two rounds (paper, new, new, paper: a slow spell of the machine falls on both), and each
 reports its median ms per step and the mean planning cost its final plans reach (the
@@ -156,7 +156,8 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     changes = {}
     for item in filter(None, settings.split(",")):
         key, _, value = item.partition("=")
-        changes[key.strip()] = float(value) if "." in value or "e" in value else int(value)
+        flag = {"true": True, "false": False}.get(value.strip().lower())
+        changes[key.strip()] = flag if flag is not None else float(value) if "." in value or "e" in value else int(value)
     other = adjust_point(point, **changes)
     target = load_target("linear")
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
@@ -194,7 +195,8 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
         rows[name] = {"predictor_gflop_per_step": gflop,  # refinement not counted
                       "settings": {k: getattr(mppi, k) for k in ("n_samples", "iterations", "horizon", "sigma",
                                                                   "noise_beta", "sigma_decay", "elites",
-                                                                  "refine_steps")},
+                                                                  "refine_steps")}
+                      | {"goal_window": bool(p.goal_window)},
                       "ms_per_step_median": 1e3 * float(np.median(times[name])),  # both rounds' steps
                       "planning_cost_mean": float(np.mean(ctrl.plan_costs)),
                       "steps": len(times[name]) // 2, "rounds": 2}
