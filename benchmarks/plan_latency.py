@@ -148,6 +148,14 @@ def gemm_peak_gflops(precision: str) -> float:
     return 2 * size ** 3 / min(times[1:]) / 1e9
 
 
+def _setting(text: str) -> bool | int | float:
+    """One --compare value: true / false, a float (with a point or an exponent), else an int."""
+    flag = {"true": True, "false": False}.get(text.strip().lower())
+    if flag is not None:
+        return flag
+    return float(text) if "." in text or "e" in text else int(text)
+
+
 def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str,
             batched: int, repeats: int) -> dict:
     """The paper's MPPI against ``point`` with ``settings``, on the same replayed states: one
@@ -156,8 +164,7 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     changes = {}
     for item in filter(None, settings.split(",")):
         key, _, value = item.partition("=")
-        flag = {"true": True, "false": False}.get(value.strip().lower())
-        changes[key.strip()] = flag if flag is not None else float(value) if "." in value or "e" in value else int(value)
+        changes[key.strip()] = _setting(value)
     other = adjust_point(point, **changes)
     target = load_target("linear")
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint

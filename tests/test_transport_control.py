@@ -237,7 +237,6 @@ def test_true_model_mppis_goal_window_is_the_latent_controllers():
     """A tracking point's goal window reaches the true-model baseline too: the same goals, from
     the target's exact frames."""
     from pdejepa.eval.true_model import TrueModelMPPI
-    from pdejepa.target import window_means
 
     target = TRANSPORT.make_plant().target("track:3")
     point = adjust_point(exact_point("transport1d", "track-field"), goal_window=True)
@@ -246,7 +245,7 @@ def test_true_model_mppis_goal_window_is_the_latent_controllers():
     frames = torch.tensor(target.fields, dtype=torch.float64).flatten(1)
     h = np.arange(1, ctrl.mppi.horizon + 1)
     idx = np.minimum(6 + 2 * h, len(frames) - 1)
-    torch.testing.assert_close(ctrl._goal(6).fields, window_means(frames, 2)[idx])
+    torch.testing.assert_close(ctrl._goal(6).fields, (frames[idx - 1] + frames[idx]) / 2)
     assert not torch.allclose(ctrl._goal(6).fields, frames[idx])
 
 

@@ -164,14 +164,14 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
 def test_the_goals_frame_or_window_is_searched_where_a_point_tracks_a_field_or_observable():
     from optuna.trial import FixedTrial
 
-    from pdejepa.eval.tune import registered_params, suggest, windowed
+    from pdejepa.eval.tune import registered_params, suggest
     from pdejepa.plan.costs import operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("ns2d")
     points = operating_points(problem)
-    assert windowed(points["field-tracking"]) and windowed(points["ke-tracking"])
-    assert not windowed(points["latent-tracking"]) and not windowed(points["field-regulate"])
+    assert points["field-tracking"].windowable and points["ke-tracking"].windowable
+    assert not points["latent-tracking"].windowable and not points["field-regulate"].windowable
     base = points["field-tracking"]
     params = registered_params(base, problem)
     assert params["goal"] == "frame"

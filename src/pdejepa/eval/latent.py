@@ -112,7 +112,8 @@ class LatentMPPIController(Controller):
                 self.goals[part] = torch.as_tensor(self.problem.observable(part)(fields.double()), dtype=torch.float32,
                                                    device=self.device)
         if self.point.goal_window:
-            self.goals.update({part: window_means(v, self.stride) for part, v in self.goals.items() if part != "latent"})
+            self.goals.update({part: window_means(v, self.stride) for part, v in self.goals.items()
+                               if part != "latent"})
 
     def _goal(self, t: int) -> Goal:
         """The goal of control step t: frames t + stride * h, h = 1..H (clamped to the episode)."""

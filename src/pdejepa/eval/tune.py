@@ -71,10 +71,10 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     scored step, the goal's timing (the frame each step ends on or the mean over its hold window,
     where the point tracks a field or an observable), and the iterations of the first plan and of
     the later ones (the later plans start from the last plan shifted, so they may need fewer: one
-    iteration of more candidates can beat three of fewer at the same time). White noise and no carried elites are choices of
-    their own (``noise``, ``elites``), β and the elite share asked only when coloured or carried:
-    as points of a continuous range they would have no weight, and the paper's sampler is white
-    with no elites."""
+    iteration of more candidates can beat three of fewer at the same time). White noise and no
+    carried elites are choices of their own (``noise``, ``elites``), β and the elite share asked
+    only when coloured or carried: as points of a continuous range they would have no weight, and
+    the paper's sampler is white with no elites."""
     width = problem.action_high - problem.action_low
     samples = trial.suggest_int("samples", 16, 512, log=True)
     carried = trial.suggest_categorical("elites", ["none", "carried"]) == "carried"
@@ -82,7 +82,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     coloured = trial.suggest_categorical("noise", ["white", "coloured"]) == "coloured"
     horizon = suggest_horizon(trial, horizon_choices)
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
-    goal_window = trial.suggest_categorical("goal", ["frame", "window"]) == "window" if windowed(point) else None
+    goal_window = trial.suggest_categorical("goal", ["frame", "window"]) == "window" if point.windowable else None
     return adjust_point(
         point,
         temperature=trial.suggest_float("temperature", point.temperature / 100, point.temperature * 100, log=True),
@@ -97,12 +97,6 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
         first_iterations=trial.suggest_int("first_iterations", 1, MAX_FIRST_ITERATIONS),
         goal_window=goal_window,
     )
-
-
-def windowed(point: OperatingPoint) -> bool:
-    """Whether ``point`` tracks a goal that a goal window can average (a field or an observable's,
-    not fixed): only then is the goal's frame or window a setting to search."""
-    return not point.fixed and bool(point.objective.needs("goal") - {"latent"})
 
 
 def searched_horizons(study) -> list[int] | None:
@@ -131,7 +125,7 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
               "refine_steps": min(MAX_REFINE_STEPS, point.refine_steps or 0),
               "iterations": min(MAX_LATER_ITERATIONS, solver.iterations),
               "first_iterations": min(MAX_FIRST_ITERATIONS, solver.first_plan().iterations)}
-    if windowed(point):
+    if point.windowable:
         params["goal"] = "window" if point.goal_window else "frame"
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
@@ -171,9 +165,7 @@ def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, prob
     except ValueError:
         return []
     params = registered_params(point, problem)
-    if not windowed(point):
-        return [params]
-    return [{**params, "goal": goal} for goal in ("frame", "window")]
+    return [{**params, "goal": goal} for goal in ("frame", "window")] if "goal" in params else [params]
 
 
 def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:

@@ -424,7 +424,8 @@ class OperatingPoint:
         if self.first_iterations is not None and not 1 <= self.first_iterations <= MAX_ITERATIONS:
             raise ValueError(f"the MPPI first plan's iteration count (--first-iterations) must be in "
                              f"1..{MAX_ITERATIONS}, got {self.first_iterations}")
-        if self.noise_beta is not None and not (math.isfinite(self.noise_beta) and 0 <= self.noise_beta <= MAX_NOISE_BETA):
+        beta = self.noise_beta
+        if beta is not None and not (math.isfinite(beta) and 0 <= beta <= MAX_NOISE_BETA):
             raise ValueError(f"the noise's exponent (--noise-beta) must be a number in [0, {MAX_NOISE_BETA:g}], "
                              f"got {self.noise_beta}")
         if self.sigma_decay is not None and not (math.isfinite(self.sigma_decay) and 0 < self.sigma_decay <= 1):
@@ -436,7 +437,7 @@ class OperatingPoint:
         if self.elites is not None and not 0 <= self.elites <= samples:
             raise ValueError(f"the carried elites (--elites) must be in 0..{samples} (the candidates, --samples), "
                              f"got {self.elites}")
-        if self.goal_window and (self.fixed or not objective.needs("goal") - {"latent"}):
+        if self.goal_window and not self.windowable:
             raise ValueError(f"a goal window (--goal-window) averages a tracked field or observable goal over each "
                              f"held action's native steps; the cost {self.cost!r} "
                              + ("holds a fixed goal (--no-goal-window plans it without one)" if self.fixed
@@ -459,6 +460,11 @@ class OperatingPoint:
     @property
     def objective(self) -> Objective:
         return Objective(self.cost, self.cost_from or 1)
+
+    @property
+    def windowable(self) -> bool:
+        """Whether a goal window can apply: the point tracks (not fixed) a field or an observable."""
+        return not self.fixed and bool(self.objective.needs("goal") - {"latent"})
 
     def solver(self, mppi: MPPIConfig) -> MPPIConfig:
         """``mppi`` with this point's temperature (and its other solver settings, where it has them)."""

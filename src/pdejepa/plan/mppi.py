@@ -57,7 +57,8 @@ class MPPIConfig:
                                               self.noise_beta, self.sigma_decay, self.refine_rate)):
             raise ValueError(f"MPPI settings must be finite numbers: {self}")
         if not 0 <= self.noise_beta <= MAX_NOISE_BETA or not 0 < self.sigma_decay <= 1 or not 0 < self.refine_rate <= 1:
-            raise ValueError(f"noise_beta must lie in [0, {MAX_NOISE_BETA:g}], sigma_decay and refine_rate in (0, 1]: {self}")
+            raise ValueError(f"noise_beta must lie in [0, {MAX_NOISE_BETA:g}], sigma_decay and refine_rate in "
+                             f"(0, 1]: {self}")
         if not 0 <= self.elites <= self.n_samples or not 0 <= self.refine_steps <= MAX_ITERATIONS:
             raise ValueError(f"elites must lie in 0..n_samples and refine_steps in 0..{MAX_ITERATIONS}: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
