@@ -19,7 +19,8 @@ step, counted from the model's shapes, over the step's time) beside this CPU's m
 peak (a square matmul in the same precision and thread count).
 
 ``--compare SETTINGS`` runs the paper's MPPI and a second planner (operating-point settings,
-e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``; a flag true or false) side by side in this process on the
+e.g. ``samples=128,noise_beta=2,elites=16,refine_steps=3``; a flag true or false, a method by name:
+``refine=newton``) side by side in this process on the
 same states: both are fed the target replay's measurements, one control step every two frames,
 in two rounds (paper, new, new, paper: a slow spell of the machine falls on both), and each
 reports its median ms per step and the mean planning cost its final plans reach (the
@@ -148,12 +149,18 @@ def gemm_peak_gflops(precision: str) -> float:
     return 2 * size ** 3 / min(times[1:]) / 1e9
 
 
-def _setting(text: str) -> bool | int | float:
-    """One --compare value: true / false, a float (with a point or an exponent), else an int."""
-    flag = {"true": True, "false": False}.get(text.strip().lower())
+def _setting(text: str) -> bool | int | float | str:
+    """One --compare value: true / false, an int, a float, else the word itself (refine=newton)."""
+    text = text.strip()
+    flag = {"true": True, "false": False}.get(text.lower())
     if flag is not None:
         return flag
-    return float(text) if "." in text or "e" in text else int(text)
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str,
@@ -202,7 +209,7 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
         rows[name] = {"predictor_gflop_per_step": gflop,  # refinement not counted
                       "settings": {k: getattr(mppi, k) for k in ("n_samples", "iterations", "horizon", "sigma",
                                                                   "noise_beta", "sigma_decay", "elites",
-                                                                  "refine_steps")}
+                                                                  "refine_steps", "refine")}
                       | {"goal_window": bool(p.goal_window)},
                       "ms_per_step_median": 1e3 * float(np.median(times[name])),  # both rounds' steps
                       "planning_cost_mean": float(np.mean(ctrl.plan_costs)),

@@ -40,7 +40,7 @@ def test_plan_latency(tiny_checkpoint):
     from pdejepa.plan.mppi import MPPIConfig
 
     cfg = MPPIConfig()
-    compare = ("--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1,goal_window=true")
+    compare = ("--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1,refine=newton,goal_window=true")
     for extra, point, cost in ((compare, "ke-reward", operating_points("ns2d")["ke-reward"].cost),
                                (("--cost", "reward + field-ke:1", "--floor", "--precisions", "fp32"), "ke-reward",
                                 "reward + field-ke:1")):
@@ -81,15 +81,17 @@ def test_plan_latency(tiny_checkpoint):
 
 
 def _check_compare(res, tiny_checkpoint):
-    """``--compare samples=16,noise_beta=2.0,elites=2,refine_steps=1,goal_window=true``: both planners on the
+    """``--compare samples=16,noise_beta=2.0,elites=2,refine_steps=1,refine=newton,goal_window=true``: both planners on the
     same states."""
     from pdejepa.model import WorldModel
 
     cmp = res["compare"]
     assert cmp["paper"]["settings"] == dict(n_samples=512, iterations=3, horizon=5, sigma=0.6, noise_beta=0.0,
-                                            sigma_decay=1.0, elites=0, refine_steps=0, goal_window=False)
+                                            sigma_decay=1.0, elites=0, refine_steps=0, refine="gradient",
+                                            goal_window=False)
     assert cmp["new"]["settings"] == dict(n_samples=16, iterations=3, horizon=5, sigma=0.6, noise_beta=2.0,
-                                          sigma_decay=1.0, elites=2, refine_steps=1, goal_window=True)
+                                          sigma_decay=1.0, elites=2, refine_steps=1, refine="newton",
+                                          goal_window=True)
     assert cmp["paper"]["steps"] == cmp["new"]["steps"] == 100  # frames 0, 2, ..., 198 of the replay
     assert cmp["paper"]["rounds"] == cmp["new"]["rounds"] == 2
     for k in ("time", "cost"):

@@ -205,6 +205,31 @@ def test_plan_rollout_and_its_gradient_equal_autograd_through_rollout(h, history
         roll(torch.rand(2, h))
 
 
+@pytest.mark.parametrize("h", [1, 3, 5, 9])  # shorter than, equal to and beyond the history window
+@pytest.mark.parametrize("history", [1, 4])
+def test_plan_linearisation_is_the_rollout_and_its_jacobian_by_autograd(h, history):
+    """The reference is torch.func.jacfwd through the plain ``rollout``, episode by episode: the
+    hand-carried tangents must give its Jacobian (every latent by every action)."""
+    m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 24), "history": history}))
+    b, k, d = 3, history, CFG.latent_dim
+    z_hist, a_hist = torch.randn(b, k, d), torch.rand(b, k - 1) * 4
+    lin = m.plan_linearisation(z_hist, a_hist)
+    for acts in (torch.rand(b, h) * 4, torch.rand(b, h) * 4):  # one preparation, many calls
+        one = lambda z, a, x: m.rollout(z[None], a[None], x[None])[0]  # noqa: E731
+        jac_ref = torch.func.vmap(torch.func.jacfwd(one, argnums=2))(z_hist, a_hist, acts)  # (B, H, D, H)
+        z, jac = lin(acts)
+        torch.testing.assert_close(z, m.rollout(z_hist, a_hist, acts), rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(jac, jac_ref, rtol=1e-4, atol=1e-6)
+        assert jac.abs().max() > 0 and jac[:, 0, :, 1:].abs().max() == 0  # a latent depends on no later action
+        alone, none = lin(acts, jacobian=False)
+        assert none is None and torch.equal(alone, z)
+    with pytest.raises(ValueError, match=r"actions must be \(3, H\)"):
+        lin(torch.rand(2, h))
+    z, jac = m.plan_linearisation(z_hist, a_hist, torch.bfloat16)(acts)  # bf16 layers, fp32 latents
+    assert z.dtype == jac.dtype == torch.float32 and not torch.equal(jac, jac_ref)
+    assert torch.nn.functional.cosine_similarity(jac.flatten(), jac_ref.flatten(), dim=0) > 0.99
+
+
 def test_plan_rollout_in_bf16_follows_the_fp32_gradient():
     m = _model(cfg=ModelConfig(**{**CFG.to_dict(), "predictor_hidden": (32, 32)}))
     b, k, d = 2, CFG.history, CFG.latent_dim

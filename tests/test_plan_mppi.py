@@ -329,3 +329,100 @@ def test_solver_refines_through_the_gradient_rollout_and_asks_for_one():
                 dict(refine_steps=-1), dict(noise_beta=float("nan"))):
         with pytest.raises(ValueError):
             _MPPIConfig(**bad)
+
+
+def identity_linearised(actions, jacobian=True):
+    """The identity rollout with its Jacobian: predictions (B, H), d predictions / d actions (B, H, H)."""
+    eye = torch.eye(actions.shape[1]).expand(actions.shape[0], -1, -1)
+    return actions.clone(), eye.clone() if jacobian else None
+
+
+def test_the_stencils_quadratic_model_is_a_quadratics_own_gradient_and_hessian():
+    """Central differences on the stencil read a quadratic's gradient and Hessian exactly, whatever
+    the spacing: against the formulas of c(x) = x^T A x / 2 + b^T x."""
+    from pdejepa.plan.newton import quadratic_model, stencil
+
+    offsets, pairs = stencil(4)
+    assert offsets.shape == (1 + 8 + 6, 4) and pairs[0] == (0, 1) and len(pairs) == 6
+    assert torch.equal(offsets[0], torch.zeros(4)) and torch.equal(offsets[1], torch.eye(4)[0])
+    assert torch.equal(offsets[2], -torch.eye(4)[0]) and torch.equal(offsets[-1], torch.tensor([0.0, 0, 1, 1]))
+    g = torch.Generator().manual_seed(0)
+    m = torch.randn(2, 4, 4, generator=g, dtype=torch.float64)
+    a, b, x0 = m @ m.transpose(1, 2), torch.randn(2, 4, generator=g, dtype=torch.float64), torch.randn(2, 4, dtype=torch.float64)
+    for step in (0.01, 0.3):
+        x = x0[:, None] + step * offsets.double()  # (B, P, H)
+        phi = 0.5 * torch.einsum("bpi,bij,bpj->bp", x, a, x) + (b[:, None] * x).sum(-1)
+        gradient, hessian = quadratic_model(phi, step, pairs)
+        torch.testing.assert_close(gradient, (a @ x0[..., None])[..., 0] + b, rtol=1e-7, atol=1e-7)
+        torch.testing.assert_close(hessian, a, rtol=1e-6, atol=1e-6)
+
+
+def test_newton_reaches_a_coupled_quadratics_optimum_in_the_box_in_a_few_iterations():
+    """A coupled bowl whose free optimum lies partly outside the box: a few Gauss-Newton iterations
+    reach the box-constrained optimum (scipy's L-BFGS-B as the reference), from inside the box, never
+    raising the cost; far fewer than the gradient steps that approach it."""
+    from scipy.optimize import minimize
+
+    from pdejepa.plan.newton import newton
+    from pdejepa.plan.refine import refine
+
+    g = torch.Generator().manual_seed(1)
+    m = torch.randn(2, 5, 5, generator=g)
+    a = m @ m.transpose(1, 2) + 0.5 * torch.eye(5)
+    goal = torch.tensor([[1.0, 1.5, 2.5, 3.0, 0.5], [5.0, 3.5, -0.7, 3.5, 3.5]])  # episode 1: two past the box
+
+    def cost(p, actions):
+        e = p - goal[:, None]
+        return torch.einsum("bni,bij,bnj->bn", e, a, e)
+
+    an, gn = a.double().numpy(), goal.double().numpy()
+    reference = np.stack([minimize(lambda x, i=i: (x - gn[i]) @ an[i] @ (x - gn[i]), np.full(5, 2.0),
+                                   jac=lambda x, i=i: 2 * an[i] @ (x - gn[i]), method="L-BFGS-B",
+                                   bounds=[(0.0, 4.0)] * 5, options={"ftol": 1e-15, "gtol": 1e-12}).x
+                          for i in range(2)])
+    assert (reference.min(), reference.max()) == (0.0, 4.0)  # the box holds the optimum back
+    start = torch.full((2, 5), 2.0)
+    before = cost(start[:, None], None)[:, 0]
+    for steps in (1, 2, 4):
+        out = newton(identity_linearised, cost, start, steps, 0.2, 0.0, 4.0)
+        assert (cost(out[:, None], None)[:, 0] <= before).all() and out.min() >= 0.0 and out.max() <= 4.0
+    np.testing.assert_allclose(out.numpy(), reference, atol=2e-3)
+    gradient = refine(identity_rollout, cost, start, 4, 0.2, 0.0, 4.0)
+    assert (cost(out[:, None], None) < cost(gradient[:, None], None)).all()
+    # a start at the optimum stays there: every step is scored and undone unless it lowers the cost
+    at = torch.tensor(reference, dtype=torch.float32)
+    stay = newton(identity_linearised, cost, at, 3, 0.2, 0.0, 4.0)
+    assert (cost(stay[:, None], None) <= cost(at[:, None], None)).all()
+
+
+def test_newton_undoes_a_step_that_raises_the_cost_and_damps_the_next():
+    """A cost whose quadratic model at the start points the wrong way (a concave bump): the step is
+    scored, undone, and the damping grows until a step lowers the cost; the plan never gets worse."""
+    from pdejepa.plan.newton import newton
+
+    def cost(p, actions):  # a bump at 2 inside a wide bowl: Newton's step from 2.1 climbs the bump
+        return torch.exp(-((p - 2.0) ** 2).sum(-1) * 4.0) + 0.01 * ((p - 3.0) ** 2).sum(-1)
+
+    start = torch.full((1, 3), 2.1)
+    seen = []
+
+    def linearised(actions, jacobian=True):
+        seen.append(actions.clone())
+        return identity_linearised(actions, jacobian)
+
+    out = newton(linearised, cost, start, 6, 0.1, 0.0, 4.0)
+    costs = [cost(x[:, None], None)[0, 0].item() for x in seen]
+    assert cost(out[:, None], None)[0, 0] <= costs[0]
+    assert any(c > costs[0] for c in costs[1:])  # a step was undone
+
+
+def test_solver_refines_by_newton_through_the_linearised_rollout_and_asks_for_one():
+    cfg = MPPIConfig(n_samples=16, iterations=1, refine_steps=2, refine="newton")
+    goal = torch.tensor([[[1.0, 1.5, 2.5, 3.0, 0.5]]])
+    refined = solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), cfg, torch.Generator().manual_seed(0),
+                    linearised=identity_linearised)
+    np.testing.assert_allclose(refined.plan.numpy(), goal[0].numpy(), atol=1e-5)  # a quadratic: 2 damped steps
+    with pytest.raises(ValueError, match=r"differentiable rollout \(linearised=\)"):
+        solve(identity_rollout, quadratic(goal), initial_plan(1, cfg), cfg, gradient=identity_rollout)
+    with pytest.raises(ValueError, match="refine must be one of gradient, newton"):
+        _MPPIConfig(refine="lbfgs")

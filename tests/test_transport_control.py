@@ -70,13 +70,14 @@ def test_a_point_replaces_only_the_solver_settings_it_has():
     assert OperatingPoint("l2:1", first_iterations=10).solver(MPPIConfig()) == MPPIConfig(first_iterations=10)
     with pytest.raises(ValueError, match=r"first plan's iteration count \(--first-iterations\) must be in 1.."):
         OperatingPoint("l2:1", first_iterations=0)
-    for bad, msg in ((dict(refine_steps=-1), r"gradient step count \(--refine-steps\) must be in 0..1000, got -1"),
+    for bad, msg in ((dict(refine_steps=-1), r"refinement step count \(--refine-steps\) must be in 0..1000, got -1"),
                      (dict(refine_steps=10**5), r"\(--refine-steps\) must be in 0..1000"),
                      (dict(elites=600), r"carried elites \(--elites\) must be in 0..512 \(the candidates"),
                      (dict(samples=38, elites=39), r"\(--elites\) must be in 0..38"),
                      (dict(noise_beta=9.0), r"exponent \(--noise-beta\) must be a number in \[0, 4\], got 9.0"),
                      (dict(noise_beta=float("nan")), r"\(--noise-beta\)"),
-                     (dict(sigma_decay=0.0), r"sigma decay \(--sigma-decay\) must be a number in \(0, 1\]")):
+                     (dict(sigma_decay=0.0), r"sigma decay \(--sigma-decay\) must be a number in \(0, 1\]"),
+                     (dict(refine="lbfgs"), r"refinement \(--refine\) must be one of gradient, newton, got 'lbfgs'")):
         with pytest.raises(ValueError, match=msg):
             OperatingPoint("l2:1", **bad)
     assert OperatingPoint("l2:1", samples=38, elites=38, refine_steps=0, noise_beta=4.0, sigma_decay=1.0).solver(

@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import pytest
 
 from pdejepa.eval.tuned import SOLVER_FIELDS
+from pdejepa.plan.mppi import MPPIConfig
 
 
 def cli(*args):
@@ -182,6 +183,35 @@ def test_the_goals_frame_or_window_is_searched_where_a_point_tracks_a_field_or_o
     assert "goal" not in params and suggest(FixedTrial(params), fixed, problem, (5,)).goal_window is None
 
 
+def test_the_refinement_method_is_searched_where_a_trial_refines():
+    """``refine`` (gradient or newton) is asked only of a trial with refinement steps; the
+    registered point's parameters name its method (the solver's default where it names none)."""
+    import optuna
+    from optuna.trial import FixedTrial
+
+    from pdejepa.eval.tune import registered_params, suggest
+    from pdejepa.plan.costs import adjust_point, operating_points
+    from pdejepa.problem import get_problem
+
+    problem = get_problem("ns2d")
+    base = operating_points(problem)["field-tracking"]
+    params = registered_params(base, problem)
+    assert params["refine_steps"] == 0 and "refine" not in params
+    assert suggest(FixedTrial(params), base, problem, (5,)).refine is None
+    params = registered_params(adjust_point(base, refine_steps=3), problem)
+    assert params["refine"] == "gradient"
+    for method in ("gradient", "newton"):
+        point = suggest(FixedTrial({**params, "refine": method}), base, problem, (5,))
+        assert (point.refine_steps, point.refine, point.solver(MPPIConfig()).refine) == (3, method, method)
+    assert registered_params(adjust_point(base, refine_steps=3, refine="newton"), problem)["refine"] == "newton"
+    study = optuna.create_study()
+    for _ in range(12):  # the method's distribution appears exactly on the trials that refine
+        trial = study.ask()
+        point = suggest(trial, base, problem, (5,))
+        assert ("refine" in trial.distributions) == bool(point.refine_steps)
+        study.tell(trial, 0.0)
+
+
 def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(tiny_checkpoint, tmp_path):
     """Per-step readouts fix the horizon, to theirs and to those of readouts saved beside them
     for another (probe-NAME-hH, for every readout the cost reads); an integer range stays one."""
@@ -242,21 +272,26 @@ def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
         assert not (tmp_path / "refused").exists()
 
 
-def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_choice(tuned, tmp_path):
-    """After the registered settings, a new study tries the tuned point it would replace (the goal
-    at the frame and over the window: ke-tracking tracks an observable), so a retune starts there."""
-    ckpt, _, _ = tuned
-    settings = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())["settings"]
+def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_and_refinement_choice(tuned, tmp_path):
+    """After the registered settings, a new study tries the tuned point it would replace: with the
+    goal at the frame and over the window (ke-tracking tracks an observable), and, as it refines,
+    with each refinement method; so a retune over a grown space starts there."""
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tuned[0], ckpt)
+    stored = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())
+    settings = {**stored["settings"], "refine_steps": 2, "refine": None}
+    (ckpt / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "settings": settings}))
     r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102", "--chunks", 1,
-            "--trials", 3, "--no-write", "--out", tmp_path / "again")
+            "--trials", 5, "--no-write", "--out", tmp_path / "again")
     assert r.returncode == 0, r.stderr
     trials = json.loads((tmp_path / "again" / "tune.json").read_text())["trials"]
     assert trials[0]["registered"] and [t.get("tuned_before") for t in trials[1:]] == [str(ckpt / "tuned" /
-                                                                                          "ke-tracking.json")] * 2
-    for trial, goal in zip(trials[1:], ("frame", "window")):
+                                                                                          "ke-tracking.json")] * 4
+    choices = [("frame", "gradient"), ("frame", "newton"), ("window", "gradient"), ("window", "newton")]
+    for trial, (goal, refine) in zip(trials[1:], choices):
         p = trial["params"]
-        assert (p["samples"], p["temperature"], p["sigma"], p["horizon"], p["goal"]) == (
-            settings["samples"], settings["temperature"], settings["sigma"], settings["horizon"], goal)
+        assert (p["samples"], p["temperature"], p["sigma"], p["horizon"], p["refine_steps"], p["goal"], p["refine"]) == (
+            settings["samples"], settings["temperature"], settings["sigma"], settings["horizon"], 2, goal, refine)
 
 
 def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):

@@ -22,7 +22,7 @@ from pdejepa.eval.registry import check_checkpoint_problem, controller_names, ex
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_fits, check_int
-from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
@@ -39,7 +39,7 @@ TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q 
 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
-                "elites", "refine_steps", "cost_from", "goal_window")
+                "elites", "refine_steps", "refine", "cost_from", "goal_window")
 
 
 def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:
@@ -160,8 +160,11 @@ def add_parser(sub) -> None:
                       help="the E best candidates carried into the next iteration and, shifted, the next control "
                       "step (default: the point's, else 0)")
     cost.add_argument("--refine-steps", type=int, default=None, metavar="S",
-                      help="projected-gradient steps on the final plan through the frozen model (default: the "
+                      help="refinement steps on the final plan through the frozen model (default: the "
                       "point's, else 0)")
+    cost.add_argument("--refine", choices=REFINERS, default=None,
+                      help="how each refinement step moves the plan: gradient (a projected-gradient step) or newton "
+                      "(a Gauss-Newton step on the rollout's Jacobian; default: the point's, else gradient)")
     cost.add_argument("--integral", type=float, default=None, metavar="K",
                       help="offset-free regulation (a point with a setpoint): at every plan (every stride control steps) "
                       "the setpoint the cost compares with moves by K x (setpoint - the measured frame's observable), "

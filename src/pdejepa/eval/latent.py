@@ -82,9 +82,9 @@ class LatentMPPIController(Controller):
         self.plan_costs: list[np.ndarray] | None = [] if score_plans else None
 
     def _grad_mode(self):
-        """Inference mode, but where the solver refines plans by gradients through the model
+        """Inference mode, but where the solver refines plans by autograd through the model
         (then only no_grad: inference tensors cannot enter autograd)."""
-        return torch.no_grad() if self.mppi.refine_steps else torch.inference_mode()
+        return torch.no_grad() if self.mppi.refine_steps and self.mppi.refine == "gradient" else torch.inference_mode()
 
     def reset(self, target, n_episodes):
         with self._grad_mode():
@@ -164,8 +164,10 @@ class LatentMPPIController(Controller):
             out = [block(candidates[i:i + step]) for i, block in blocks]
             return out[0] if len(out) == 1 else torch.cat(out)
 
-        gradient = None
-        if self.mppi.refine_steps:
+        gradient = linearised = None
+        if self.mppi.refine_steps and self.mppi.refine == "newton":  # (B, H) -> latents, their Jacobian
+            linearised = self.model.plan_linearisation(z_hist, a_hist, dtype)
+        elif self.mppi.refine_steps:
             plan_rollout = self.model.plan_rollout(z_hist, a_hist, dtype)
 
             def gradient(actions):  # (B, 1, H) -> (B, 1, H, D), differentiable, in the planner's precision
@@ -185,7 +187,7 @@ class LatentMPPIController(Controller):
             self.plan_threads[key] = threads.fastest(trial, [1, key[1]]) if self.device.type == "cpu" else key[1]
         config = self.mppi if self.last_action is not None else self.mppi.first_plan()  # cold: no plan to refine
         with threads.torch_threads(self.plan_threads[key]):  # already set but at the first step
-            result = solve(rollout, cost, self.plan, config, self.generator, self.carry, gradient)
+            result = solve(rollout, cost, self.plan, config, self.generator, self.carry, gradient, linearised)
         if self.plan_costs is not None:
             self.plan_costs.append(cost(rollout(result.plan[:, None]), result.plan[:, None])[:, 0].double().cpu().numpy())
         self.plan, self.carry, self.last_action = result.warm_start, result.carry, result.action

@@ -13,6 +13,7 @@ and several machines can share one study. The best trial is written as a tuned p
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 import warnings
@@ -29,7 +30,7 @@ from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_po
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
-from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 from pdejepa.target import HELD_OUT_K, member_index
 
@@ -38,9 +39,9 @@ MAX_TRIALS = 10_000
 
 
 MAX_LATER_ITERATIONS = 4  # of the later plans, each warm-started from the last
-MAX_REFINE_STEPS = 10  # gradient steps: each differentiates one plan per episode, a fraction of a sampling iteration
+MAX_REFINE_STEPS = 10  # refinement steps: each differentiates one plan per episode, a fraction of a sampling iteration
 MAX_FIRST_ITERATIONS = 12
-SEARCH_SPACE = 4  # suggest()'s parameters; a study of another space cannot be resumed
+SEARCH_SPACE = 5  # suggest()'s parameters; a study of another space cannot be resumed
 WARM_TRIALS = 3
 
 
@@ -67,7 +68,7 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     """``point`` with the trial's planner settings: temperature (log-scaled, two decades either
     side of the point's: a cost is a sum in the problem's own units, so the temperature that suits
     it is the problem's) and sigma (log-scaled over the action box), candidates, the noise, the
-    carried elites, gradient steps, the horizon (one of ``horizon_choices``), the state terms' first
+    carried elites, the refinement steps and their method (gradient or Gauss-Newton), the horizon (one of ``horizon_choices``), the state terms' first
     scored step, the goal's timing (the frame each step ends on or the mean over its hold window,
     where the point tracks a field or an observable), and the iterations of the first plan and of
     the later ones (the later plans start from the last plan shifted, so they may need fewer: one
@@ -83,6 +84,8 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
     horizon = suggest_horizon(trial, horizon_choices)
     cost_from = trial.suggest_int("cost_from", 1, max(1, horizon // 2))
     goal_window = trial.suggest_categorical("goal", ["frame", "window"]) == "window" if point.windowable else None
+    refine_steps = trial.suggest_int("refine_steps", 0, MAX_REFINE_STEPS)
+    refine = trial.suggest_categorical("refine", list(REFINERS)) if refine_steps else None
     return adjust_point(
         point,
         temperature=trial.suggest_float("temperature", point.temperature / 100, point.temperature * 100, log=True),
@@ -90,7 +93,8 @@ def suggest(trial, point: OperatingPoint, problem: Problem, horizon_choices: tup
         samples=samples,
         noise_beta=trial.suggest_float("noise_beta", 0.25, 3.0) if coloured else 0.0,
         elites=max(1, int(round(elite_fraction * samples))) if carried else 0,
-        refine_steps=trial.suggest_int("refine_steps", 0, MAX_REFINE_STEPS),
+        refine_steps=refine_steps,
+        refine=refine,
         horizon=horizon,
         cost_from=cost_from,
         iterations=trial.suggest_int("iterations", 1, MAX_LATER_ITERATIONS),
@@ -127,6 +131,8 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
               "first_iterations": min(MAX_FIRST_ITERATIONS, solver.first_plan().iterations)}
     if point.windowable:
         params["goal"] = "window" if point.goal_window else "frame"
+    if params["refine_steps"]:
+        params["refine"] = point.refine or MPPIConfig.refine
     if point.elites:
         params["elite_fraction"] = min(0.25, max(0.01, point.elites / samples))
     if point.noise_beta:
@@ -155,8 +161,9 @@ def warm_trials(path: Path, direction: str) -> list[dict]:
 
 def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, problem: Problem) -> list[dict]:
     """The checkpoint's tuned point of ``controller`` as trial parameters, with each goal choice
-    where the point tracks a field or an observable: a new study tries it first, so that a retune
-    (over a grown space, or other settings) starts from what it would replace. None there, or one
+    where the point tracks a field or an observable and each refinement method where it refines:
+    a new study tries them first, so that a retune (over a grown space, or other settings) starts
+    from what it would replace. None there, or one
     that no longer loads (another checkpoint's, another cost's, an older version's): none."""
     if not tuned_path(ckpt, controller).is_file():
         return []
@@ -165,7 +172,9 @@ def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, prob
     except ValueError:
         return []
     params = registered_params(point, problem)
-    return [{**params, "goal": goal} for goal in ("frame", "window")] if "goal" in params else [params]
+    choices = {"goal": ("frame", "window"), "refine": REFINERS}
+    options = [[(name, v) for v in values] for name, values in choices.items() if name in params]
+    return [{**params, **dict(chosen)} for chosen in itertools.product(*options)]
 
 
 def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:

@@ -19,7 +19,7 @@ from pdejepa.plan.mppi import MPPIConfig
 TUNED_DIR = "tuned"
 # what a tune may set; the cost's terms and weights and the target stay the point's
 SOLVER_FIELDS = ("temperature", "sigma", "horizon", "samples", "iterations", "first_iterations", "noise_beta",
-                 "sigma_decay", "elites", "refine_steps", "cost_from", "goal_window")
+                 "sigma_decay", "elites", "refine_steps", "refine", "cost_from", "goal_window")
 
 
 def tuned_path(checkpoint: Path, controller: str) -> Path:

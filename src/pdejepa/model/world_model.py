@@ -258,6 +258,67 @@ class WorldModel(nn.Module):
 
         return rollout
 
+    @torch.no_grad()
+    def plan_linearisation(self, z_history: torch.Tensor, a_history: torch.Tensor,
+                           dtype: torch.dtype | None = None) -> Callable[..., tuple[torch.Tensor, torch.Tensor | None]]:
+        """``rollout`` of one plan per episode and its Jacobian, prepared once per control step:
+        returns f(actions (B, H), jacobian=True) -> (latents (B, H, D), d latents / d actions
+        (B, H, D, H), None without ``jacobian``).
+
+        Gauss-Newton refinement (:mod:`pdejepa.plan.newton`) needs every column of the Jacobian,
+        one per action of the plan: f carries the H tangents beside the latents through the same
+        layers (forward-mode differentiation by hand), each layer one GEMM of 1 + H rows per
+        episode, so the weights, which a one-plan rollout spends its time reading, are read once
+        for all of them. ``dtype`` runs the layers in that precision, as :meth:`plan_rollout`'s.
+        """
+        k, d = self.config.history, self.config.latent_dim
+        b = z_history.shape[0]
+        cd, w, bias, head, shared = self._planning_layers(z_history, a_history, dtype)
+        shared = [bias + x for x in shared]
+        last = z_history[:, -1].detach()
+        w_act_t = w[:, k * d:].T
+        w_pred_t = [w[:, (k - m) * d:k * d].T for m in range(k + 1)]
+        head_t = [(wi.T, bi) for wi, bi in head]
+
+        def linearised(actions: torch.Tensor, jacobian: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+            if actions.ndim != 2 or actions.shape[0] != b:
+                raise ValueError(f"actions must be ({b}, H), got {tuple(actions.shape)}")
+            h = actions.shape[1]
+            r = 1 + h if jacobian else 1  # row 0: the latents; row 1 + j: their derivative by action j
+            a = self._scale_actions(torch.cat([a_history, actions.detach()], dim=1)).to(cd)
+            # d (scaled action window of step s) / d action j, through the first layer: (H, F) per step
+            unit = a.new_zeros(h, k - 1 + h)
+            unit[:, k - 1:] = torch.eye(h, dtype=cd) / self.config.action_half_range
+            z = last.new_zeros(b, r, h * d)
+            low = z if cd == z.dtype else z.new_zeros(b, r, h * d, dtype=cd)
+            for step in range(h):
+                m = min(step, k)
+                n = min(r, step + 2)  # the latents, and their derivatives by actions 0..step (none by later ones)
+                x = (low[:, :n, (step - m) * d:step * d] @ w_pred_t[m] if m
+                     else a.new_zeros(b, n, w.shape[0]))
+                x[:, 0] += (shared[step] if step < k else bias) + a[:, step:step + k] @ w_act_t
+                if jacobian:
+                    x[:, 1:] += unit[:n - 1, step:step + k] @ w_act_t
+                for wt, bi in head_t:  # GELU, then the layer: the tangents scale by GELU's slope
+                    u = torch.empty_like(x)
+                    u[:, 0] = torch.nn.functional.gelu(x[:, 0])
+                    if jacobian:
+                        torch.mul(x[:, 1:], _gelu_slope(x[:, 0])[:, None], out=u[:, 1:])
+                    x = u @ wt
+                    x[:, 0] += bi
+                prev = z[:, :n, (step - 1) * d:step * d] if step else None
+                new = z[:, :n, step * d:(step + 1) * d]
+                new.copy_(x)
+                new[:, 0] += last if step == 0 else prev[:, 0]
+                if step and jacobian:
+                    new[:, 1:] += prev[:, 1:]
+                if low is not z and step < h - 1:
+                    low[:, :n, step * d:(step + 1) * d] = new
+            latents = z[:, 0].view(b, h, d)
+            return latents, (z[:, 1:].view(b, h, h, d).permute(0, 2, 3, 1) if jacobian else None)
+
+        return linearised
+
     def pad_history(self, z_seen: torch.Tensor, a_seen: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The last K latents and the K-1 actions between them. Shorter histories (an episode's
         start) are left-padded by repeating the earliest latent, with ``pad_action`` between."""

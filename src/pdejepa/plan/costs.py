@@ -42,7 +42,7 @@ import numpy as np
 import torch
 
 from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_STEPS_WINDOW
-from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problem import PROBLEMS, Problem, get_problem
 
@@ -401,6 +401,7 @@ class OperatingPoint:
     sigma_decay: float | None = None
     elites: int | None = None
     refine_steps: int | None = None
+    refine: str | None = None  # how the refine steps move the plan (MPPIConfig.refine)
     cost_from: int | None = None  # the state terms' first scored rollout step (Objective.state_from)
     goal_window: bool | None = None  # field and observable goals: the target's mean over each held action's window
 
@@ -431,8 +432,10 @@ class OperatingPoint:
         if self.sigma_decay is not None and not (math.isfinite(self.sigma_decay) and 0 < self.sigma_decay <= 1):
             raise ValueError(f"the sigma decay (--sigma-decay) must be a number in (0, 1], got {self.sigma_decay}")
         if self.refine_steps is not None and not 0 <= self.refine_steps <= MAX_ITERATIONS:
-            raise ValueError(f"the gradient step count (--refine-steps) must be in 0..{MAX_ITERATIONS}, "
+            raise ValueError(f"the refinement step count (--refine-steps) must be in 0..{MAX_ITERATIONS}, "
                              f"got {self.refine_steps}")
+        if self.refine is not None and self.refine not in REFINERS:
+            raise ValueError(f"the refinement (--refine) must be one of {', '.join(REFINERS)}, got {self.refine!r}")
         samples = self.samples or MPPIConfig.n_samples
         if self.elites is not None and not 0 <= self.elites <= samples:
             raise ValueError(f"the carried elites (--elites) must be in 0..{samples} (the candidates, --samples), "
@@ -471,7 +474,7 @@ class OperatingPoint:
         own = {k: v for k, v in dict(sigma=self.sigma, horizon=self.horizon, n_samples=self.samples,
                                      iterations=self.iterations, first_iterations=self.first_iterations,
                                      noise_beta=self.noise_beta, sigma_decay=self.sigma_decay, elites=self.elites,
-                                     refine_steps=self.refine_steps).items()
+                                     refine_steps=self.refine_steps, refine=self.refine).items()
                if v is not None}
         return dataclasses.replace(mppi, temperature=self.temperature, **own)
 

@@ -9,9 +9,10 @@ Beside the paper's sampler (white noise of fixed sigma, the default, bit for bit
 takes the sampling improvements of iCEM (Pinneri et al. 2020), each off by default: coloured
 noise over the horizon (``noise_beta``), a sigma that shrinks over the iterations
 (``sigma_decay``), and the best candidates carried into the next iteration and, shifted, into
-the next control step (``elites``); and ``refine_steps`` of projected gradient descent on the
-final plan through a differentiable rollout (:mod:`pdejepa.plan.refine`). docs/planning.md
-says what each buys.
+the next control step (``elites``); and ``refine_steps`` on the final plan through the frozen
+model: projected gradient descent through a differentiable rollout (:mod:`pdejepa.plan.refine`)
+or Gauss-Newton through a linearised one (``refine="newton"``, :mod:`pdejepa.plan.newton`).
+docs/planning.md says what each buys.
 """
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ from typing import Callable
 import torch
 
 from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES
+from pdejepa.plan.newton import Linearised, newton
 from pdejepa.plan.noise import coloured
 from pdejepa.plan.refine import refine
 from pdejepa.problem import Problem
 from pdejepa.threads import torch_threads
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
+REFINERS = ("gradient", "newton")
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)
 
 
@@ -50,7 +53,8 @@ class MPPIConfig:
     sigma_decay: float = 1.0  # sigma of iteration r: sigma * sigma_decay^r (1: fixed, the paper's)
     elites: int = 0  # best candidates kept into the next iteration and, shifted, the next step (0: none)
     refine_steps: int = 0  # projected-gradient steps on the final plan (0: none, the paper's)
-    refine_rate: float = 0.05  # each one's largest move, as a fraction of the box's width
+    refine_rate: float = 0.05  # each one's largest move (newton: its stencil's spacing), a fraction of the box's width
+    refine: str = "gradient"  # how: "gradient" (projected gradient descent) or "newton" (Gauss-Newton)
 
     def __post_init__(self) -> None:
         if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init,
@@ -61,6 +65,8 @@ class MPPIConfig:
                              f"(0, 1]: {self}")
         if not 0 <= self.elites <= self.n_samples or not 0 <= self.refine_steps <= MAX_ITERATIONS:
             raise ValueError(f"elites must lie in 0..n_samples and refine_steps in 0..{MAX_ITERATIONS}: {self}")
+        if self.refine not in REFINERS:
+            raise ValueError(f"refine must be one of {', '.join(REFINERS)}: {self}")
         if self.n_samples < 1 or self.iterations < 1 or self.horizon < 1:
             raise ValueError(f"n_samples, iterations and horizon must be >= 1: {self}")
         if self.n_samples > MAX_SAMPLES or max(self.iterations, self.first_iterations or 1) > MAX_ITERATIONS:
@@ -116,19 +122,23 @@ def weights(costs: torch.Tensor, temperature: float) -> torch.Tensor:
 
 def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
           generator: torch.Generator | None = None, carry: torch.Tensor | None = None,
-          gradient: Rollout | None = None) -> MPPIResult:
+          gradient: Rollout | None = None, linearised: Linearised | None = None) -> MPPIResult:
     """R refinement iterations of MPPI from the nominal ``plan`` (B, H).
 
     Each samples A_i = clip(plan + eps_i, a_min, a_max), eps_i ~ N(0, sigma^2 I_H) (coloured
     over H with noise_beta > 0), scores the clipped candidates together with the carried elites
     (``carry``, (B, E, H), from the previous step's result; an elite's cost, once scored, is kept
-    for the step's later iterations) and moves the plan to their softmax-weighted mean. With refine_steps > 0, ``gradient`` is a differentiable rollout that
-    :func:`pdejepa.plan.refine.refine` descends through.
+    for the step's later iterations) and moves the plan to their softmax-weighted mean. With
+    refine_steps > 0, ``gradient`` is a differentiable rollout that :func:`pdejepa.plan.refine.refine`
+    descends through (refine "gradient"), ``linearised`` one that gives its Jacobian too, for
+    :func:`pdejepa.plan.newton.newton` (refine "newton").
     """
     if plan.ndim != 2 or plan.shape[1] != config.horizon:
         raise ValueError(f"plan must be (B, {config.horizon}), got {tuple(plan.shape)}")
-    if config.refine_steps and gradient is None:
-        raise ValueError("refine_steps > 0 needs a differentiable rollout (gradient=)")
+    refiner = gradient if config.refine == "gradient" else linearised
+    if config.refine_steps and refiner is None:
+        raise ValueError(f"refine_steps > 0 needs a differentiable rollout "
+                         f"({'gradient' if config.refine == 'gradient' else 'linearised'}=)")
     b, h = plan.shape
     sigma = config.sigma
     elites = carry if config.elites else None
@@ -156,6 +166,7 @@ def solve(rollout: Rollout, cost: Cost, plan: torch.Tensor, config: MPPIConfig,
         # on one thread: the sampled candidates' GEMMs split rows across threads, but the backward
         # pass of a few rows splits its sums, and the plan would depend on the thread count
         with torch_threads(1):
-            plan = refine(gradient, cost, plan, config.refine_steps,
-                          config.refine_rate * (config.a_max - config.a_min), config.a_min, config.a_max)
+            plan = (refine if config.refine == "gradient" else newton)(
+                refiner, cost, plan, config.refine_steps, config.refine_rate * (config.a_max - config.a_min),
+                config.a_min, config.a_max)
     return MPPIResult(plan[:, 0], plan, shift(plan), None if elites is None else shift(elites))
