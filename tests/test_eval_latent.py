@@ -308,11 +308,12 @@ def test_planning_threads_do_not_change_the_actions(precision, solver, episodes,
     np.testing.assert_array_equal(actions[None], actions[1])
 
 
+@pytest.mark.parametrize("refine", ["gradient", "newton"])
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_gradient_steps_lower_the_plans_cost_through_the_committed_model(precision):
-    """The same first plan (same seed, same samples) with and without three gradient steps: the
-    refined plan's planning cost is no higher (up to the two rollout paths' rounding in bf16),
-    the action in the box, and the point's iCEM settings reach the solver."""
+def test_refinement_steps_lower_the_plans_cost_through_the_committed_model(precision, refine):
+    """The same first plan (same seed, same samples) with and without three refinement steps (gradient
+    or Gauss-Newton): the refined plan's planning cost is no higher (up to the rollout paths' rounding
+    in bf16), the action in the box, and the point's iCEM settings reach the solver."""
     from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
     from pdejepa.model.world_model import WorldModel as WM
     from pdejepa.plan.costs import fast_sampler
@@ -323,9 +324,10 @@ def test_gradient_steps_lower_the_plans_cost_through_the_committed_model(precisi
     readouts = load_readouts(DEFAULT_CHECKPOINT, model, icem)
     costs = {}
     for steps in (0, 3):
-        point = dataclasses.replace(icem, refine_steps=steps)
+        point = dataclasses.replace(icem, refine_steps=steps, refine=refine)
         ctrl = LatentMPPIController(model, point, "ke-tracking", readouts, precision=precision, score_plans=True)
-        assert (ctrl.mppi.n_samples, ctrl.mppi.elites, ctrl.mppi.noise_beta, ctrl.mppi.refine_steps) == (64, 8, 2.0, steps)
+        assert (ctrl.mppi.n_samples, ctrl.mppi.elites, ctrl.mppi.noise_beta, ctrl.mppi.refine_steps,
+                ctrl.mppi.refine) == (64, 8, 2.0, steps, refine)
         ctrl.reset(TARGET, 2)
         a = ctrl.act(TARGET.fields[None, 40].repeat(2, 0), 40)
         assert a.shape == (2,) and (0.0 <= a).all() and (a <= 4.0).all()

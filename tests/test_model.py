@@ -220,9 +220,10 @@ def test_plan_linearisation_is_the_rollout_and_its_jacobian_by_autograd(h, histo
         z, jac = lin(acts)
         torch.testing.assert_close(z, m.rollout(z_hist, a_hist, acts), rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(jac, jac_ref, rtol=1e-4, atol=1e-6)
-        assert jac.abs().max() > 0 and jac[:, 0, :, 1:].abs().max() == 0  # a latent depends on no later action
+        assert jac.abs().max() > 0 and torch.count_nonzero(jac[:, 0, :, 1:]) == 0  # none on a later action
         alone, none = lin(acts, jacobian=False)
-        assert none is None and torch.equal(alone, z)
+        assert none is None  # the latents alone: GEMMs of fewer rows, the same values up to rounding
+        torch.testing.assert_close(alone, z, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match=r"actions must be \(3, H\)"):
         lin(torch.rand(2, h))
     z, jac = m.plan_linearisation(z_hist, a_hist, torch.bfloat16)(acts)  # bf16 layers, fp32 latents

@@ -109,6 +109,12 @@ def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(t
     preset = {"samples": n, "iterations": 2, "elites": max(1, n // 8), "noise_beta": 2.0, "refine_steps": 3}
     assert res["settings_source"] == {k: "solver preset" if k in preset and preset[k] != stored["settings"][k]
                                       else "tuned" for k in SOLVER_FIELDS}
+    # --refine on top: the preset's three steps taken by Gauss-Newton
+    cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--solver", "icem",
+        "--refine", "newton", "--out", out, "--no-plots", "--force")
+    res = json.loads((out / "results.json").read_text())
+    assert (res["solver"]["refine_steps"], res["solver"]["refine"], res["settings_source"]["refine"]) == (
+        3, "newton", "flag")
     cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--untuned",
         "--out", out, "--no-plots", "--force")
     res = json.loads((out / "results.json").read_text())
@@ -282,16 +288,33 @@ def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_and_
     settings = {**stored["settings"], "refine_steps": 2, "refine": None}
     (ckpt / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "settings": settings}))
     r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102", "--chunks", 1,
-            "--trials", 5, "--no-write", "--out", tmp_path / "again")
+            "--trials", 6, "--try", "refine=newton, refine_steps=1,sigma=0.25", "--no-write", "--out", tmp_path / "again")
     assert r.returncode == 0, r.stderr
     trials = json.loads((tmp_path / "again" / "tune.json").read_text())["trials"]
-    assert trials[0]["registered"] and [t.get("tuned_before") for t in trials[1:]] == [str(ckpt / "tuned" /
+    assert trials[0]["registered"] and [t.get("tuned_before") for t in trials[1:5]] == [str(ckpt / "tuned" /
                                                                                           "ke-tracking.json")] * 4
     choices = [("frame", "gradient"), ("frame", "newton"), ("window", "gradient"), ("window", "newton")]
     for trial, (goal, refine) in zip(trials[1:], choices):
         p = trial["params"]
         assert (p["samples"], p["temperature"], p["sigma"], p["horizon"], p["refine_steps"], p["goal"], p["refine"]) == (
             settings["samples"], settings["temperature"], settings["sigma"], settings["horizon"], 2, goal, refine)
+    # then --try: the tuned point with the named parameters replaced
+    p = trials[5]["params"]
+    assert trials[5]["tried"] == "refine=newton, refine_steps=1,sigma=0.25"
+    assert (p["samples"], p["temperature"], p["goal"], p["refine_steps"], p["refine"], p["sigma"]) == (
+        settings["samples"], settings["temperature"], "window" if settings["goal_window"] else "frame", 1, "newton", 0.25)
+
+
+def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_not():
+    from pdejepa.eval.tune import tried_params
+
+    start = {"samples": 64, "refine_steps": 0, "sigma": 0.2}
+    assert tried_params("refine=newton,refine_steps=2, sigma=1e-1", start) == {
+        "samples": 64, "refine_steps": 2, "refine": "newton", "sigma": 0.1}
+    assert tried_params("", start) == start
+    for bad in ("refine", "samplez=3", "=3"):
+        with pytest.raises(ValueError, match="is not NAME=VALUE with NAME one of samples, elites"):
+            tried_params(bad, start)
 
 
 def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):

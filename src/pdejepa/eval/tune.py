@@ -159,22 +159,51 @@ def warm_trials(path: Path, direction: str) -> list[dict]:
     return [t["params"] for t in trials[:WARM_TRIALS]]
 
 
+def tuned_point(ckpt: Path, controller: str, base: OperatingPoint) -> OperatingPoint | None:
+    """The checkpoint's tuned point of ``controller``; None where there is none, or one that no
+    longer loads (another checkpoint's, another cost's, an older version's)."""
+    try:
+        return load_tuned(ckpt, controller, checkpoint_id(ckpt), base)
+    except ValueError:
+        return None
+
+
 def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, problem: Problem) -> list[dict]:
     """The checkpoint's tuned point of ``controller`` as trial parameters, with each goal choice
     where the point tracks a field or an observable and each refinement method where it refines:
     a new study tries them first, so that a retune (over a grown space, or other settings) starts
-    from what it would replace. None there, or one
-    that no longer loads (another checkpoint's, another cost's, an older version's): none."""
-    if not tuned_path(ckpt, controller).is_file():
-        return []
-    try:
-        point = load_tuned(ckpt, controller, checkpoint_id(ckpt), base)
-    except ValueError:
+    from what it would replace. None where there is none that loads (:func:`tuned_point`)."""
+    point = tuned_point(ckpt, controller, base)
+    if point is None:
         return []
     params = registered_params(point, problem)
     choices = {"goal": ("frame", "window"), "refine": REFINERS}
     options = [[(name, v) for v in values] for name, values in choices.items() if name in params]
     return [{**params, **dict(chosen)} for chosen in itertools.product(*options)]
+
+
+PARAMETERS = ("samples", "elites", "elite_fraction", "noise", "noise_beta", "horizon", "cost_from", "goal",
+              "refine_steps", "refine", "temperature", "sigma", "iterations", "first_iterations")  # suggest()'s
+
+
+def tried_params(text: str, start: dict) -> dict:
+    """``--try`` SETTINGS: the trial parameters ``start`` (the tuned point's, else the registered
+    one's) with some replaced, "refine=newton,refine_steps=2" (a number, else the word); refused for a
+    name the search does not have."""
+    changes = {}
+    for item in filter(None, (i.strip() for i in text.split(","))):
+        key, sep, value = (x.strip() for x in item.partition("="))
+        if not sep or key not in PARAMETERS:
+            raise ValueError(f"--try {text!r}: {item!r} is not NAME=VALUE with NAME one of {', '.join(PARAMETERS)}")
+        for kind in (int, float):
+            try:
+                changes[key] = kind(value)
+                break
+            except ValueError:
+                pass
+        else:
+            changes[key] = value
+    return {**start, **changes}
 
 
 def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:
@@ -247,6 +276,9 @@ def add_parser(sub) -> None:
     p.add_argument("--warm-start", type=Path, default=None, metavar="TUNE_JSON",
                    help=f"a new study's first trials after the registered one: the {WARM_TRIALS} best complete "
                    "trials of an earlier tune.json (e.g. of the model before a retraining)")
+    p.add_argument("--try", dest="tries", action="append", default=[], metavar="SETTINGS",
+                   help="this run's first trials (repeatable; a resumed study too): the checkpoint's tuned point, "
+                   "else the registered one, with these parameters replaced, e.g. refine=newton,refine_steps=2")
     p.add_argument("--out", required=True, type=Path, help="run directory: trials, study.db, tune.json")
     p.add_argument("--no-write", action="store_true", help="do not write the tuned point beside the checkpoint")
     p.set_defaults(func=run_tune)
@@ -279,6 +311,8 @@ def run_tune(args) -> int:
     first = Evaluation(controller=args.controller, target=targets[0], seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
+    start = registered_params(tuned_point(ckpt, args.controller, base) or base, problem)
+    tries = [tried_params(text, start) for text in args.tries]
     horizon_choices = horizons(base, fitted, saved)
     out = Path(args.out)
     files.make_folder(out)
@@ -318,6 +352,8 @@ def run_tune(args) -> int:
         raise ValueError(f"study {name!r} in {url} scores trials on the goals {was['targets']} and seeds "
                          f"{was['seeds']}; this tune's are {episodes['targets']} and {episodes['seeds']}: pass a "
                          "new --study or --out")
+    for params, text in zip(tries, args.tries):
+        study.enqueue_trial(params, user_attrs={"tried": text})
     chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
     def objective(trial) -> float:

@@ -7,7 +7,7 @@ stencil of 1 + 2H + H(H-1)/2 plans about it in one call of the cost (no further 
 stencil's latents are the plan's plus the Jacobian times the offsets), reads the gradient and the
 Hessian off that stencil by central differences, exact where the cost is quadratic in the latents
 (the field, latent and observable goals), and takes the damped Newton step (Levenberg-Marquardt)
-with the actions it pushes out of the box held at the box. The rollout then scores the step: a
+to the model's minimum in the box. The rollout then scores the step: a
 step that does not lower an episode's cost is undone and its damping raised, one that does lowers
 it, so refining never returns a plan the cost scores worse than the one it was given. A few
 iterations reach the minimum that many gradient steps approach (docs/planning.md measures both).
@@ -50,17 +50,29 @@ def quadratic_model(phi: torch.Tensor, step: float, pairs: list[tuple[int, int]]
 
 def box_step(plan: torch.Tensor, gradient: torch.Tensor, hessian: torch.Tensor, damping: torch.Tensor,
              a_min: float, a_max: float) -> torch.Tensor:
-    """The damped Newton step's plan in [a_min, a_max] (B, H): the free step, then again with the
-    actions it took out of the box held at the box (their rows of the system replaced by the
-    move to the bound); a system with no finite solution moves nothing."""
+    """The damped Newton step's plan in [a_min, a_max] (B, H): the minimum in the box of the
+    quadratic model (gradient, Hessian + damping x its mean diagonal), by active sets. Each round
+    solves for the free actions with the held ones at their bounds; a free one that leaves the
+    box is held at the bound it crossed, and, once none leaves, a held one that the model would
+    move back inside is freed; at most 2H + 1 rounds (a system with no finite solution moves nothing)."""
+    b, h = plan.shape
     scale = hessian.diagonal(dim1=-2, dim2=-1).abs().mean(-1).clamp_min(torch.finfo(hessian.dtype).tiny)
-    eye = torch.eye(plan.shape[1], dtype=hessian.dtype, device=hessian.device)
+    eye = torch.eye(h, dtype=hessian.dtype, device=hessian.device)
     system = hessian + (damping * scale)[:, None, None] * eye
     p = plan.to(hessian.dtype)
-    move = torch.linalg.solve_ex(system, -gradient)[0]
-    out = (p + move < a_min) | (p + move > a_max)
-    fixed = (p + move).clamp(a_min, a_max) - p
-    move = torch.linalg.solve_ex(torch.where(out[..., None], eye, system), torch.where(out, fixed, -gradient))[0]
+    low, high = (p <= a_min) & (gradient > 0), (p >= a_max) & (gradient < 0)  # held where the model leaves the box
+    for _ in range(2 * h + 1):
+        held = low | high
+        bound = torch.where(low, a_min - p, a_max - p)
+        move = torch.linalg.solve_ex(torch.where(held[..., None], eye, system), torch.where(held, bound, -gradient))[0]
+        y = p + move
+        leave_low, leave_high = ~held & (y < a_min), ~held & (y > a_max)
+        slope = gradient + (system @ move[..., None])[..., 0]  # the model's gradient at the step
+        inside = ~(leave_low | leave_high).any(-1, keepdim=True)  # no free action left the box: free the held
+        free = inside & ((low & (slope < 0)) | (high & (slope > 0)))  # ones the model would move back inside
+        if not (leave_low | leave_high | free).any():
+            break
+        low, high = (low | leave_low) & ~free, (high | leave_high) & ~free
     move = torch.where(move.isfinite().all(-1, keepdim=True), move, 0.0)
     return (p + move).clamp(a_min, a_max).to(plan.dtype)
 
