@@ -5,6 +5,7 @@ planning with it (flags overriding it, every setting's source in results.json)."
 import contextlib
 import io
 import json
+import re
 import shutil
 from types import SimpleNamespace
 
@@ -305,7 +306,7 @@ def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_and_
         settings["samples"], settings["temperature"], "window" if settings["goal_window"] else "frame", 1, "newton", 0.25)
 
 
-def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_not():
+def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_not(tiny_checkpoint, tmp_path):
     from pdejepa.eval.tune import tried_params
 
     start = {"samples": 64, "refine_steps": 0, "sigma": 0.2}
@@ -315,6 +316,14 @@ def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_
     for bad in ("refine", "samplez=3", "=3"):
         with pytest.raises(ValueError, match="is not NAME=VALUE with NAME one of samples, elites"):
             tried_params(bad, start)
+    # a value out of its setting's range is refused before the study exists
+    for bad, msg in (("refine_steps=2,refine=lbfgs", r"'lbfgs' not in \('gradient', 'newton'\)"),
+                     ("samples=100000", r"sample count \(--samples\) must be in 1.."),
+                     ("refine=newton", "this trial does not ask refine")):  # ke-tracking's point has no steps
+        r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
+                "--trials", 1, "--try", bad, "--no-write", "--out", tmp_path / "x")
+        assert r.returncode == 2 and f"--try {bad!r}" in r.stderr and re.search(msg, r.stderr), r.stderr
+        assert not (tmp_path / "x").exists()
 
 
 def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):

@@ -311,9 +311,19 @@ def run_tune(args) -> int:
     first = Evaluation(controller=args.controller, target=targets[0], seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
+    horizon_choices = horizons(base, fitted, saved)
     start = registered_params(tuned_point(ckpt, args.controller, base) or base, problem)
     tries = [tried_params(text, start) for text in args.tries]
-    horizon_choices = horizons(base, fitted, saved)
+    for params, text in zip(tries, args.tries):  # refused before the study exists: a setting out of its range,
+        trial = optuna.trial.FixedTrial(params)  # or one the trial would not ask (refine with no refine steps)
+        try:
+            suggest(trial, base, problem, horizon_choices)
+        except ValueError as e:
+            raise ValueError(f"--try {text!r}: {e}") from None
+        unasked = sorted(k for k in params if k not in trial.params and params[k] != start.get(k))
+        if unasked:
+            raise ValueError(f"--try {text!r}: this trial does not ask {', '.join(unasked)} (a method with "
+                             "refine_steps > 0, β with noise=coloured, a share with elites=carried)")
     out = Path(args.out)
     files.make_folder(out)
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"

@@ -7,10 +7,10 @@ stencil of 1 + 2H + H(H-1)/2 plans about it in one call of the cost (no further 
 stencil's latents are the plan's plus the Jacobian times the offsets), reads the gradient and the
 Hessian off that stencil by central differences, exact where the cost is quadratic in the latents
 (the field, latent and observable goals), and takes the damped Newton step (Levenberg-Marquardt)
-to the model's minimum in the box. The rollout then scores the step: a
-step that does not lower an episode's cost is undone and its damping raised, one that does lowers
-it, so refining never returns a plan the cost scores worse than the one it was given. A few
-iterations reach the minimum that many gradient steps approach (docs/planning.md measures both).
+to the model's minimum in the box. The rollout then scores the step: a step that does not lower
+an episode's cost is undone and its damping raised, one that does lowers it, so refining never
+returns a plan the cost scores worse than the one it was given. A few iterations reach the
+minimum that many gradient steps approach (docs/planning.md measures both).
 """
 
 from __future__ import annotations
