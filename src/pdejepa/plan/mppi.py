@@ -32,8 +32,8 @@ from pdejepa.problem import Problem
 from pdejepa.threads import torch_threads
 
 Rollout = Callable[[torch.Tensor], object]  # actions (B, N, H) -> predictions (any structure)
-REFINERS = ("gradient", "newton")
 Cost = Callable[[object, torch.Tensor], torch.Tensor]  # (predictions, actions (B, N, H)) -> (B, N)
+REFINERS = ("gradient", "newton")  # how refinement steps move the final plan (MPPIConfig.refine)
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class MPPIConfig:
     noise_beta: float = 0.0  # the sampling noise's spectrum 1/f^beta over the horizon (0: white, the paper's)
     sigma_decay: float = 1.0  # sigma of iteration r: sigma * sigma_decay^r (1: fixed, the paper's)
     elites: int = 0  # best candidates kept into the next iteration and, shifted, the next step (0: none)
-    refine_steps: int = 0  # projected-gradient steps on the final plan (0: none, the paper's)
+    refine_steps: int = 0  # refinement steps on the final plan through the model (0: none, the paper's)
     refine_rate: float = 0.05  # each one's largest move (newton: its stencil's spacing), a fraction of the box's width
     refine: str = "gradient"  # how: "gradient" (projected gradient descent) or "newton" (Gauss-Newton)
 
