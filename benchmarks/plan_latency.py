@@ -36,6 +36,7 @@ model of the ``cpu`` preset's size: latency does not depend on the weights.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -50,6 +51,7 @@ from pdejepa.plan.costs import OperatingPoint, Readouts, adjust_point, operating
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo, load_readouts
 from pdejepa.threads import torch_threads
+from pdejepa.typed_config import parse_settings
 
 DEFAULT_CKPT = Path(__file__).resolve().parents[1] / "src" / "pdejepa" / "checkpoints" / "cpu"
 
@@ -149,30 +151,13 @@ def gemm_peak_gflops(precision: str) -> float:
     return 2 * size ** 3 / min(times[1:]) / 1e9
 
 
-def _setting(text: str) -> bool | int | float | str:
-    """One --compare value: true / false, an int, a float, else the word itself (refine=newton)."""
-    text = text.strip()
-    flag = {"true": True, "false": False}.get(text.lower())
-    if flag is not None:
-        return flag
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
 def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str, precision: str,
             batched: int, repeats: int) -> dict:
     """The paper's MPPI against ``point`` with ``settings``, on the same replayed states: one
     episode (ms per step, planning cost), and ``batched`` episodes planned together (ms per
     episode-step, the quickstart's way of planning its rows: :func:`time_step`)."""
-    changes = {}
-    for item in filter(None, settings.split(",")):
-        key, _, value = item.partition("=")
-        changes[key.strip()] = _setting(value)
-    other = adjust_point(point, **changes)
+    fields = [f.name for f in dataclasses.fields(OperatingPoint)]
+    other = adjust_point(point, **parse_settings(settings, fields, "--compare"))
     target = load_target("linear")
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
                 else random_readouts(point, model.config.latent_dim))

@@ -157,3 +157,17 @@ def test_a_bad_model_config_in_meta_is_a_one_line_error_naming_the_file(tmp_path
     with pytest.raises(ValueError) as e:
         WorldModel.load(ckpt)
     assert str(e.value).startswith(f"{ckpt / 'meta.json'}: {message}") and "\n" not in str(e.value)
+
+
+def test_name_value_settings_parse_json_values_else_the_word_and_refuse_unknown_names():
+    from pdejepa.typed_config import parse_settings, parse_value
+
+    assert [parse_value(v) for v in ("true", "3", "0.25", "1e-3", "newton", "none")] == [True, 3, 0.25, 1e-3,
+                                                                                         "newton", "none"]
+    assert type(parse_value("3")) is int and type(parse_value("3.0")) is float
+    assert parse_settings(" refine=newton, refine_steps=2,,goal_window=false", ("refine", "refine_steps",
+                                                                               "goal_window"), "--x") == {
+        "refine": "newton", "refine_steps": 2, "goal_window": False}
+    for bad in ("refine", "sample=3", "=3"):
+        with pytest.raises(ValueError, match=r"--x .*is not NAME=VALUE with NAME one of refine, refine_steps"):
+            parse_settings(bad, ("refine", "refine_steps"), "--x")

@@ -5,15 +5,37 @@ override, a checkpoint's ``meta.json``) and checks every value against its field
 as tyro does for the command line: nested dataclasses recurse, tuples are built from lists, a
 bool is not an int, a float must be finite, ``X | None`` admits null. :func:`check_range` is
 the one-line way for a ``__post_init__`` to bound its numbers. Every error is a one-line
-``ValueError`` that names the field.
+``ValueError`` that names the field. :func:`parse_value` and :func:`parse_settings` read the
+``NAME=VALUE`` text of the command line (``--set``, ``pdejepa tune --try``, the benchmarks' ``--compare``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import types
 import typing
+
+
+def parse_value(raw: str):
+    """A command-line value: JSON where it parses (true, 3, 0.25, 1e-3), else the text itself (newton)."""
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError:
+        return raw
+
+
+def parse_settings(text: str, names, flag: str) -> dict:
+    """``NAME=VALUE,...`` (e.g. "refine=newton,refine_steps=2") as a dict, each value by
+    :func:`parse_value`; refused for an item that is not NAME=VALUE with NAME one of ``names``."""
+    out = {}
+    for item in filter(None, (i.strip() for i in text.split(","))):
+        key, sep, raw = (x.strip() for x in item.partition("="))
+        if not sep or key not in names:
+            raise ValueError(f"{flag} {text!r}: {item!r} is not NAME=VALUE with NAME one of {', '.join(names)}")
+        out[key] = parse_value(raw)
+    return out
 
 
 def from_dict(cls, d, where: str = ""):

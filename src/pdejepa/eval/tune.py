@@ -33,6 +33,7 @@ from pdejepa.plan.costs import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 from pdejepa.target import HELD_OUT_K, member_index
+from pdejepa.typed_config import parse_settings
 
 FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
 MAX_TRIALS = 10_000
@@ -188,22 +189,9 @@ PARAMETERS = ("samples", "elites", "elite_fraction", "noise", "noise_beta", "hor
 
 def tried_params(text: str, start: dict) -> dict:
     """``--try`` SETTINGS: the trial parameters ``start`` (the tuned point's, else the registered
-    one's) with some replaced, "refine=newton,refine_steps=2" (a number, else the word); refused for a
-    name the search does not have."""
-    changes = {}
-    for item in filter(None, (i.strip() for i in text.split(","))):
-        key, sep, value = (x.strip() for x in item.partition("="))
-        if not sep or key not in PARAMETERS:
-            raise ValueError(f"--try {text!r}: {item!r} is not NAME=VALUE with NAME one of {', '.join(PARAMETERS)}")
-        for kind in (int, float):
-            try:
-                changes[key] = kind(value)
-                break
-            except ValueError:
-                pass
-        else:
-            changes[key] = value
-    return {**start, **changes}
+    one's) with some replaced, "refine=newton,refine_steps=2"; refused for a name the search does
+    not have."""
+    return {**start, **parse_settings(text, PARAMETERS, "--try")}
 
 
 def tuning_targets(problem: Problem, spec: str | None, allow_held_out: bool = False) -> list:

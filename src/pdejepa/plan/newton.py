@@ -15,6 +15,7 @@ minimum that many gradient steps approach (docs/planning.md measures both).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Callable
 
@@ -27,9 +28,10 @@ DAMPING = 1e-3  # the first step's damping, as a fraction of the Hessian's mean 
 DAMPING_DOWN, DAMPING_UP = 4.0, 8.0  # after a step that lowers the cost, and after one that does not
 
 
+@functools.lru_cache(maxsize=None)
 def stencil(h: int) -> tuple[torch.Tensor, list[tuple[int, int]]]:
     """The unit offsets (1 + 2H + H(H-1)/2, H): zero, +-e_j (j = 0..H-1), then e_j + e_k for
-    each pair j < k (the pairs, in that order)."""
+    each pair j < k (the pairs, in that order); built once per horizon (read, never written)."""
     eye = torch.eye(h)
     pairs = list(itertools.combinations(range(h), 2))
     both = torch.stack([eye[j] + eye[k] for j, k in pairs]) if pairs else eye[:0]

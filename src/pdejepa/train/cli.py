@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import torch
 
 from pdejepa import files
+from pdejepa.typed_config import parse_value
 from pdejepa.problem import DEFAULT, PROBLEMS
 from pdejepa.train.config import TRAIN_PRESETS, TrainConfig, train_preset
 
@@ -21,10 +21,7 @@ def apply_overrides(cfg: TrainConfig, pairs: list[str]) -> TrainConfig:
         if "=" not in pair:
             raise ValueError(f"--set expects key=value, got {pair!r}")
         key, raw = pair.split("=", 1)
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
+        value = parse_value(raw)
         node, parts = d, key.split(".")
         for p in parts[:-1]:
             if p not in node or not isinstance(node[p], dict):
