@@ -96,7 +96,7 @@ def test_quick_reproduction_writes_every_section_table_and_figure(quick):
     assert replay["summary"]["regret_to_optimum"]["mean"] is not None  # scored against the stored optimum
 
 
-def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(quick, capsys):
+def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(quick, capsys, tmp_path_factory):
     out, args = quick
     before = {p: p.read_bytes() for p in (out / "runs").rglob("results.json")}
     capsys.readouterr()
@@ -117,15 +117,35 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     notes.write_text("# my notes\n")
     assert main(args + ["--report", str(notes)]) == 2
     assert "is not a pdejepa reproduce report" in capsys.readouterr().err and notes.read_text() == "# my notes\n"
+    full = blocks((out / "REPORT.md").read_text())
     assert main(args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]) == 0
     assert "(3 ran now)" in capsys.readouterr().out
     meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
     assert meta["config"]["precision"] == "fp32"
+    # --only rewrites its own section of the report it replaces and keeps the others', with their runs
+    part = blocks((out / "REPORT.md").read_text())
+    assert list(part) == list(full)
+    assert {k: v for k, v in part.items() if k not in ("head", "6", "11", "Runs")} == \
+        {k: v for k, v in full.items() if k not in ("head", "6", "11", "Runs")}
+    assert "this invocation ran regulation (`--only`)" in part["head"]
+    runs = dict(re.findall(r"(?m)^\| (\S+) \| \d+ \| \d+ \| (\w+) \|", part["Runs"]))
+    assert set(runs) == set(re.findall(r"(?m)^\| (\S+) \| \d+ \|", full["Runs"]))
+    assert {n for n, how in runs.items() if how != "kept"} == {"regulation/ke-regulate", "regulation/latent-regulate",
+                                                                "regulation/constant-2.0"}
     assert main(args + ["--only", "reaction_diffusion"]) == 0  # a section with no number of the paper
     assert "(0 ran now)" in capsys.readouterr().out
     text = (out / "REPORT.md").read_text()
-    assert "## 10. The reaction-diffusion PDE" in text and "Side by side" not in text
+    assert "## 10. The reaction-diffusion PDE" in text and "## 11. Side by side" in text
     assert "| code |" in text and "| this |" in text and "other code" not in text  # every run this code's
+    alone = tmp_path_factory.mktemp("alone") / "r.md"  # a new report of one section holds that section alone
+    assert main(args + ["--only", "reaction_diffusion", "--report", str(alone)]) == 0
+    assert list(blocks(alone.read_text())) == ["head", "10", "Runs"]
+
+
+def blocks(report: str) -> dict[str, str]:
+    """A report's header and sections, by number (or name), each as its text."""
+    parts = re.split(r"(?m)^(?=## )", report)
+    return {"head": parts[0], **{re.match(r"## (\d+|\w+)", p).group(1): p for p in parts[1:]}}
 
 
 @pytest.mark.parametrize("run", ["replay-10", "ke-tracking-10", "native/ppo-zero-50", "native/optimal-zero-50",
@@ -333,3 +353,29 @@ def test_a_partial_reproduction_keeps_the_other_sections_rows_of_the_side_by_sid
     with pytest.raises(ValueError, match="not a side-by-side CSV"):
         write_csv(path, [], ["linear"])
     assert path.read_text() == "not,a,report\n"
+
+
+def test_a_partial_reproduction_keeps_only_a_report_of_the_same_checkpoint_and_scale(tmp_path):
+    """`--only` keeps the other sections of the report it replaces only when they were run with its
+    checkpoint and scale, and refuses (before any run) a report it cannot read back."""
+    from pdejepa.reproduce.cli import Earlier
+
+    report = tmp_path / "r.md"
+    rerun = "Rerun: `pdejepa reproduce --only {} --checkpoint ck --out o`"
+    report.write_text("# pdejepa reproduce\n\n- date: D\n- code: abc (the sha256)\n\n"
+                      f"## 2. Clean\n\n{rerun.format('linear')}\n\n| a |\n\n"
+                      f"## 6. Regulation\n\n{rerun.format('regulation')}\n\nold\n\n"
+                      "## Runs\n\n| run | episodes | wall time (s) | this invocation | precision | code |\n|---|\n"
+                      "| replay-10 | 10 | 3 | ran | None | this |\n| regulation/x | 10 | 9 | reused | fp32 | def |\n")
+    kept = Earlier.read(report, ["regulation"], "ck", quick=False)
+    assert list(kept.sections) == ["linear"] and kept.sections["linear"].startswith("## 2. Clean\n")
+    assert (kept.date, kept.code) == ("D", "abc")
+    assert kept.runs == [["replay-10", "10", "3", "kept", "None", "abc"], ["regulation/x", "10", "9", "kept", "fp32", "def"]]
+    with pytest.raises(ValueError, match="sections of another reproduction"):
+        Earlier.read(report, ["regulation"], "other", quick=False)
+    with pytest.raises(ValueError, match="another reproduction"):
+        Earlier.read(report, ["regulation"], "ck", quick=True)
+    assert Earlier.read(report, ["linear", "regulation"], "other", quick=True).sections == {}  # nothing kept
+    report.write_text(report.read_text().replace("| replay-10 | 10 | 3 |", "| replay-10 | ten |"))
+    with pytest.raises(ValueError, match="runs table"):
+        Earlier.read(report, ["regulation"], "ck", quick=False)

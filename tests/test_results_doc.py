@@ -2,26 +2,16 @@
 documented command, it has every section, its side-by-side table is the committed
 paper_vs_ours.csv as `reproduce` renders it, and every figure it links is committed."""
 
-import csv
 import re
 from pathlib import Path
 
-from pdejepa.reproduce.cli import side_by_side
-from pdejepa.reproduce.report import Row
+from pdejepa.reproduce.cli import read_csv, side_by_side
 from pdejepa.reproduce.sections import SECTIONS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 RESULTS = DOCS / "results.md"
 COMMAND = ("pdejepa reproduce --checkpoint src/pdejepa/checkpoints/cpu --out docs/reproduce --data data/paper.h5 "
            "--report docs/results.md")
-
-
-def _row(r: dict) -> Row:
-    """A CSV row back as a Row (a direction that gives the recorded verdict)."""
-    ours = float(r["ours"]) if r["ours"] else None
-    verdict = {"True": True, "False": False, "": None}[r["at_least_as_good"]]
-    higher = None if verdict is None else (ours >= float(r["paper"])) == verdict
-    return Row(r["section"], r["quantity"], float(r["paper"]), ours, higher)
 
 
 def test_results_doc_is_the_reproduce_report_of_the_documented_command():
@@ -35,7 +25,7 @@ def test_results_doc_is_the_reproduce_report_of_the_documented_command():
 
 
 def test_results_doc_side_by_side_is_the_committed_csv():
-    rows = [_row(r) for r in csv.DictReader((DOCS / "reproduce" / "paper_vs_ours.csv").open())]
+    rows = read_csv(DOCS / "reproduce" / "paper_vs_ours.csv")
     assert len(rows) > 60
     lines = side_by_side(rows).lines
     text = RESULTS.read_text()

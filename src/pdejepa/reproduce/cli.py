@@ -13,7 +13,9 @@ import datetime
 import io
 import os
 import platform
+import re
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pdejepa import files
@@ -25,6 +27,7 @@ from pdejepa.reproduce.runs import RunStore, code_id, configuration
 from pdejepa.reproduce.sections import SECTIONS, Row, Section, Settings, table
 
 REPORT, CSV = "REPORT.md", "paper_vs_ours.csv"
+CSV_HEADER = ["section", "quantity", "paper", "ours", "ours_minus_paper", "at_least_as_good"]
 PAPER_CORPUS = Path("data/paper.h5")  # the audit's corpus unless --data (`pdejepa data generate --preset paper`)
 POLICIES = COMMITTED / "rl"
 QUICK_RL_STEPS = {"ppo": 256, "sac": 64}  # --quick: exercises RL training end to end, trains nothing useful
@@ -132,17 +135,17 @@ def machine() -> str:
             f"{platform.python_version()}, torch {torch.__version__}, torch threads {torch.get_num_threads()}")
 
 
-def side_by_side(rows: list[Row]) -> Section:
+def side_by_side(rows: list[list[str]]) -> Section:
+    """The side-by-side table of ``rows``, as the CSV holds them (so that a partial reproduction
+    shows the numbers it kept beside those it ran)."""
     sec = Section("side-by-side", "11. Side by side: every number the paper reports")
     body = []
-    for r in rows:
-        verdict = {True: "yes", False: "no", None: "—"}[r.at_least_as_good]
-        ours = "n/a" if r.ours is None else f"{r.ours:.5g}"
-        diff = "" if r.ours is None else f"{r.ours - r.paper:+.4g}"
-        body.append([r.section, r.quantity, f"{r.paper:.5g}", ours, diff, verdict])
+    for section, quantity, paper, ours, diff, verdict in rows:
+        body.append([section, quantity, f"{float(paper):.5g}", f"{float(ours):.5g}" if ours else "n/a",
+                     f"{float(diff):+.4g}" if diff else "", {"True": "yes", "False": "no"}.get(verdict, "—")])
     sec.lines += table(["section", "quantity", "paper", "ours", "ours − paper", "at least as good"], body)
-    wins = sum(r.at_least_as_good is True for r in rows)
-    losses = sum(r.at_least_as_good is False for r in rows)
+    wins = sum(r[5] == "True" for r in rows)
+    losses = sum(r[5] == "False" for r in rows)
     sec.lines += ["", f"At least as good as the paper on {wins} numbers, worse on {losses}, "
                   f"{len(rows) - wins - losses} without a direction."]
     return sec
@@ -167,25 +170,71 @@ def write_csv(path: Path, rows: list[Row], sections: list[str] | None = None) ->
     """The side-by-side CSV of ``rows``. ``sections``: those a partial reproduction (``--only``)
     ran; an existing CSV keeps its rows of the others (in the sections' order), so that
     reproducing one section does not drop the rest of a full run's table."""
-    header = ["section", "quantity", "paper", "ours", "ours_minus_paper", "at_least_as_good"]
     new = [[r.section, r.quantity, r.paper, "" if r.ours is None else r.ours,
             "" if r.ours is None else r.ours - r.paper,
             "" if r.at_least_as_good is None else r.at_least_as_good] for r in rows]
     kept = []
     if sections is not None and path.is_file():
-        with path.open(newline="") as f:
-            old = list(csv.reader(f))
-        if not old or old[0] != header:
-            raise ValueError(f"{path}: not a side-by-side CSV of pdejepa reproduce (header {old[:1]}); "
-                             "move it away or rerun every section")
-        kept = [r for r in old[1:] if r and r[0] not in sections]
+        kept = [r for r in read_csv(path) if r[0] not in sections]
     order = {k: i for i, k in enumerate(SECTIONS)}
     body = sorted(kept + new, key=lambda r: order.get(r[0], len(order)))  # stable: a section's rows keep their order
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
+    w.writerow(CSV_HEADER)
     w.writerows(body)
     files.write_text(path, buf.getvalue())
+
+
+def read_csv(path: Path) -> list[list[str]]:
+    """The rows of a side-by-side CSV, refused when it is not one."""
+    with path.open(newline="") as f:
+        old = list(csv.reader(f))
+    if not old or old[0] != CSV_HEADER:
+        raise ValueError(f"{path}: not a side-by-side CSV of pdejepa reproduce (header {old[:1]}); "
+                         "move it away or rerun every section")
+    return [r for r in old[1:] if r]
+
+
+@dataclass
+class Earlier:
+    """What a partial reproduction (``--only``) keeps of the report it replaces: the text of each
+    section it does not run (by key), the runs table's rows and the header's date and code."""
+
+    sections: dict[str, str] = field(default_factory=dict)
+    runs: list[list[str]] = field(default_factory=list)
+    date: str = ""
+    code: str = ""
+
+    @classmethod
+    def read(cls, path: Path, keys: list[str], checkpoint: str, quick: bool) -> "Earlier":
+        """``path``'s sections other than ``keys``; refused when they are of another checkpoint or
+        scale (``quick``) than this reproduction's, which would mix two reproductions in one report."""
+        if not path.is_file():
+            return cls()
+        blocks = re.split(r"(?m)^(?=## )", path.read_text())
+        head = dict(re.findall(r"(?m)^- (date|code): (\S+)", blocks[0]))
+        kept = cls(date=head.get("date", ""), code=head.get("code", ""))
+        for block in blocks[1:]:
+            key = re.search(r"(?m)^Rerun: `pdejepa reproduce --only (\S+) ", block)
+            if key and key.group(1) in SECTIONS and key.group(1) not in keys:
+                line = block[key.start():block.index("\n", key.start())]
+                if f"--checkpoint {checkpoint} " not in line or ("--quick" in line) != quick:
+                    raise ValueError(f"--only: {path} holds sections of another reproduction ({line}); rerun every "
+                                     "section, or write this one elsewhere (--report)")
+                kept.sections[key.group(1)] = block
+            elif block.startswith("## Runs\n"):
+                rows = [[c.strip() for c in ln.strip().strip("|").split("|")]
+                        for ln in block.splitlines() if ln.startswith("| ")][1:]  # past the header row
+                if any(len(r) < 5 or not r[2].isdigit() for r in rows):
+                    raise ValueError(f"--report {path}: its runs table is not a reproduce report's; choose another path")
+                kept.runs = [kept.run_row(r) for r in rows]
+        return kept
+
+    def run_row(self, cells: list[str]) -> list[str]:
+        """A runs-table row as kept: run, episodes, wall time, "kept", precision, and its code's id
+        ("this" there meant the earlier invocation's; "unrecorded" where it named none)."""
+        code = cells[5] if len(cells) > 5 else ""
+        return [*cells[:3], "kept", cells[4], (self.code if code == "this" else code) or "unrecorded"]
 
 
 def check_report(path: Path) -> None:
@@ -204,7 +253,10 @@ def report_path(args) -> Path:
     return args.report if args.report is not None else args.out / REPORT
 
 
-def report_text(args, settings: Settings, sections: list[Section], store: RunStore, seconds: float) -> str:
+def report_text(args, settings: Settings, sections: list[Section], store: RunStore, seconds: float,
+                earlier: Earlier) -> str:
+    """The report: ``sections`` as they ran, in the sections' order with those ``earlier`` kept
+    (``--only``), and one runs table of both."""
     from pdejepa.eval.registry import load_model
 
     model, _ = load_model(settings.checkpoint)
@@ -212,18 +264,34 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
     flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
     to = f" --report {args.report}" if args.report is not None else ""  # the whole report's, not a section's
     here = report_path(args).resolve().parent  # figure links are relative to the report
+    this = code_id()
+    kept_names = {name for name, _ in planned_runs(settings, list(earlier.sections))} - set(store.runs)
+    kept_runs = [[*row[:5], "this" if row[5] == this[:12] else row[5]] for row in earlier.runs if row[0] in kept_names]
+    wall = sum(r.seconds for r in store.runs.values()) + sum(float(r[2]) for r in kept_runs)
     head = [f"# pdejepa reproduce{' (quick)' if settings.quick else ''}", "",
             f"- date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
             f"- machine: {machine()}",
+            f"- code: {this[:12]} (the sha256 of the package's source; the runs table's `code`)",
             f"- checkpoint: `{checkpoint}` (id {model.checkpoint_id[:16]}), RL policies `{shown(settings.policies)}`",
             f"- planner precision: {settings.precision}; wall time of this invocation {seconds / 60:.1f} min; "
             f"the runs' own wall times (below, reused ones from the invocation that ran them) sum to "
-            f"{sum(r.seconds for r in store.runs.values()) / 60:.1f} min",
+            f"{wall / 60:.1f} min",
             f"- rerun: `pdejepa reproduce --checkpoint {checkpoint} --out {args.out}{flags}{to}`", ""]
+    if earlier.sections:
+        ran = ", ".join(sec.key for sec in sections if sec.key in SECTIONS)
+        head[-1:-1] = [f"- this invocation ran {ran} (`--only`); {', '.join(earlier.sections)} are kept, with "
+                       f"their runs, from the report it replaced (dated {earlier.date or 'unrecorded'})"]
     if settings.quick:
         head += [SMOKE_TEST, ""]
+    ran = {sec.key: sec for sec in sections}
     body = []
-    for sec in sections:
+    for key in [*SECTIONS, "side-by-side"]:
+        if key in earlier.sections:
+            body += earlier.sections[key].removesuffix("\n").split("\n")
+            continue
+        if key not in ran:
+            continue
+        sec = ran[key]
         count = episodes_heading(settings, sec.key, store) if sec.key in SECTIONS else ""
         body += [f"## {sec.title}{count}", ""]
         if sec.key in SECTIONS:
@@ -232,12 +300,11 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
         body += sec.lines + [""]
         body += [f"![{Path(f).stem}]({Path(os.path.relpath((args.out / f).resolve(), here)).as_posix()})"
                  for f in sec.figures] + [""]
-    this = code_id()
     runs = [[n, str(len(r.results["episodes"])), f"{r.seconds:.0f}", "reused" if r.reused else "ran",
              str(r.results.get("precision")), "this" if r.code == this else (r.code or "unrecorded")[:12]]
-            for n, r in store.runs.items()]
+            for n, r in store.runs.items()] + kept_runs
     body += ["## Runs", ""] + table(["run", "episodes", "wall time (s)", "this invocation", "precision", "code"], runs)
-    other = sum(r.code != this for r in store.runs.values())
+    other = sum(r[5] != "this" for r in runs)
     if other:
         body += ["", f"{other} of the {len(runs)} runs were made by other code than this invocation's (the sha256 "
                  f"of the package's source, {this[:12]}; `code`); `--rerun-other-code` reruns them."]
@@ -251,6 +318,8 @@ def run_reproduce(args) -> int:
         raise FileNotFoundError(f"--data {args.data}: no such corpus")
     if args.report is not None:
         check_report(args.report)
+    earlier = Earlier() if args.only is None else \
+        Earlier.read(report_path(args), keys, shown(Path(args.checkpoint)), args.quick)  # before any run
     files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data
@@ -280,10 +349,12 @@ def run_reproduce(args) -> int:
             store.close()
         sections = [SECTIONS[k][1](settings, results, fig_dir) for k in keys]
         rows = [r for s in sections for r in s.rows]
-        if rows:  # a section of the paper ran
-            sections.append(side_by_side(rows))
         write_csv(args.out / CSV, rows, None if args.only is None else keys)
-        files.write_text(report_path(args), report_text(args, settings, sections, store, time.perf_counter() - tic))
+        shown_rows = [r for r in read_csv(args.out / CSV) if r[0] in keys or r[0] in earlier.sections]
+        if shown_rows:  # a section of the paper is in the report
+            sections.append(side_by_side(shown_rows))
+        files.write_text(report_path(args), report_text(args, settings, sections, store, time.perf_counter() - tic,
+                                                        earlier))
     print(f"{report_path(args)}: {len(sections)} sections, {len(rows)} numbers beside the paper's, "
           f"{len(plan)} runs ({sum(not r.reused for r in store.runs.values())} ran now)")
     return 0
