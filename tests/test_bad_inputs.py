@@ -12,6 +12,7 @@ import pytest
 import torch
 from safetensors.torch import save_file
 
+from pdejepa.checkpoint import sealed
 from pdejepa.cli import main
 from pdejepa.files import sha256_file
 
@@ -38,15 +39,15 @@ def world(tmp_path_factory, tiny_corpus, tiny_checkpoint):
         edit(d)
         return d
 
-    def meta_edit(**changes):
-        def edit(d):
+    def meta_edit(seal=True, **changes):
+        def edit(d):  # sealed: resealed as a checkpoint would be, so that its content is what is checked
             meta = json.loads((d / "meta.json").read_text())
             for key, value in changes.items():
                 if key == "patch":
                     meta["model_config"]["patch"] = value
                 else:
                     meta[key] = value
-            (d / "meta.json").write_text(json.dumps(meta))
+            (d / "meta.json").write_text(json.dumps(sealed(meta) if seal else meta))
         return edit
 
     def probe_edit(extra_key=False, weights=None, truncate=False):
@@ -68,6 +69,7 @@ def world(tmp_path_factory, tiny_corpus, tiny_checkpoint):
         "corpus": tiny_corpus, "ckpt": ckpt,
         "patch_str": variant("patch-str", meta_edit(patch="3")),
         "config_null": variant("config-null", meta_edit(model_config=None)),
+        "meta_edited": variant("meta-edited", meta_edit(seal=False, step=10**6)),
         "probe_extra": variant("probe-extra", probe_edit(extra_key=True)),
         "probe_truncated": variant("probe-truncated", probe_edit(truncate=True)),
         "probe_shape": variant("probe-shape", probe_edit(weights={"weight": torch.zeros(5, d + 1),
@@ -98,6 +100,8 @@ CASES = [
     ("evaluate --controller latent-tracking --checkpoint {patch_str} --seeds 0 --out {root}/x",
      "meta.json: model_config.patch must be an integer, got '3'"),
     ("evaluate --controller latent-tracking --checkpoint {config_null} --seeds 0 --out {root}/x", "model_config"),
+    ("evaluate --controller latent-tracking --checkpoint {meta_edited} --seeds 0 --out {root}/x",
+     "meta.json does not match its own hash (meta_sha256): it was edited or is corrupt"),
     ("data describe {no_config}", "has no 'config' attribute"),
     ("evaluate --controller ke-tracking --checkpoint {probe_extra} --seeds 0 --out {root}/x",
      "not a pdejepa probe description"),

@@ -80,6 +80,20 @@ def test_an_output_given_as_a_link_to_a_folder_not_made_yet_is_written_through_i
         assert (tmp_path / f"{command[0]}-real" / out).is_file() and link.is_symlink()
 
 
+def test_a_corpus_given_as_a_link_is_written_through_it_and_the_link_kept(tmp_path):
+    """data generate --out LINK (dangling, then with --force onto the corpus it names): the corpus
+    lands at the link's target, and the link stays a link."""
+    (tmp_path / "real").mkdir()
+    link = tmp_path / "link.h5"
+    link.symlink_to(tmp_path / "real" / "c.h5")
+    for extra in ((), ("--force",)):
+        done = cli("data", "generate", "--preset", "tiny", "--out", link, "--quiet", *extra)
+        assert done.returncode == 0, done.stderr
+        assert link.is_symlink() and (tmp_path / "real" / "c.h5").is_file()
+        assert cli("data", "describe", link).returncode == 0
+    assert not [p for p in tmp_path.rglob("*.partial")]
+
+
 # ---------------------------------------------------------------- empty strings, repeated options
 @pytest.mark.parametrize("args", [
     ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", ""],

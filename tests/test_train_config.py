@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import pdejepa
+from pdejepa.checkpoint import sealed
 from pdejepa.cli import main
 from pdejepa.model import MODEL_PRESETS, ModelConfig, WorldModel
 from pdejepa.train.cli import apply_overrides
@@ -140,8 +141,22 @@ def _committed_copy_with(tmp_path, edit):
     shutil.copytree(COMMITTED, ckpt)
     meta = json.loads((ckpt / "meta.json").read_text())
     edit(meta)
-    (ckpt / "meta.json").write_text(json.dumps(meta))
+    (ckpt / "meta.json").write_text(json.dumps(sealed(meta)))  # resealed: its content is what is checked
     return ckpt
+
+
+def test_an_edited_meta_that_was_not_resealed_is_refused_before_its_content_is_read(tmp_path):
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(COMMITTED, ckpt)
+    meta = json.loads((ckpt / "meta.json").read_text())
+    meta["model_config"]["heads"] = 1  # a config that type-checks and would build another model
+    (ckpt / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"meta.json does not match its own hash \(meta_sha256\)"):
+        WorldModel.load(ckpt)
+    del meta["meta_sha256"]
+    (ckpt / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="has no meta_sha256"):
+        WorldModel.load(ckpt)
 
 
 @pytest.mark.parametrize("edit, message", [

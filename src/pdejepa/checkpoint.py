@@ -1,8 +1,10 @@
 """Checkpoints: weights in safetensors, everything else in JSON; written atomically, never unpickled.
 
 A checkpoint is a directory holding ``model.safetensors`` (the weights), ``meta.json``
-(format tag, configs, step, the weights' SHA-256) and optionally ``train_state.safetensors``
-(optimizer moments and RNG states, for bit-exact resume; its SHA-256 is in meta.json too). It
+(format tag, configs, step, the weights' SHA-256, and its own: ``meta_sha256``, of the rest of
+it, so that an edited config is caught as an edited weight is) and optionally
+``train_state.safetensors`` (optimizer moments and RNG states, for bit-exact resume; its SHA-256
+is in meta.json too). It
 is written into a temporary sibling and renamed into place, so an interrupted save never
 leaves a half-written checkpoint under the final name: a kill between the two renames leaves
 the previous one as ``.NAME.old`` (which a training run recovers from).
@@ -10,6 +12,7 @@ the previous one as ``.NAME.old`` (which a training run recovers from).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import tempfile
@@ -20,7 +23,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from pdejepa import typed_config
-from pdejepa.files import read_json, sha256_file, write_json
+from pdejepa.files import dumps_json, read_json, sha256_file, write_json
 
 COMMITTED = Path(__file__).resolve().parent / "checkpoints"  # the models and RL policies shipped with the package
 FORMAT = "pdejepa-checkpoint"
@@ -41,7 +44,7 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
         if train_state is not None:
             save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
             meta["train_state_sha256"] = sha256_file(tmp / STATE_FILE)
-        write_json(tmp / META_FILE, meta, sort_keys=True)
+        write_json(tmp / META_FILE, sealed(meta), sort_keys=True)
         old = None
         if path.exists():
             old = path.with_name(f".{path.name}.old")
@@ -55,6 +58,17 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return path
+
+
+def meta_digest(meta: dict) -> str:
+    """The SHA-256 of a checkpoint's meta.json content but its own hash (canonical JSON)."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    return hashlib.sha256(dumps_json(body, indent=None, sort_keys=True).encode()).hexdigest()
+
+
+def sealed(meta: dict) -> dict:
+    """``meta`` with its own hash, as save_checkpoint writes it."""
+    return {**meta, "meta_sha256": meta_digest(meta)}
 
 
 def read_meta(path: Path, config_type: type | None = None) -> dict:
@@ -71,6 +85,10 @@ def read_meta(path: Path, config_type: type | None = None) -> dict:
         raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format version {meta.get('format_version')} is not supported")
+    if "meta_sha256" not in meta:
+        raise ValueError(f"{meta_path} has no meta_sha256 (written by an older pdejepa?): it cannot be verified")
+    if meta_digest(meta) != meta["meta_sha256"]:
+        raise ValueError(f"{meta_path} does not match its own hash (meta_sha256): it was edited or is corrupt")
     if config_type is not None:
         try:
             typed_config.from_dict(config_type, meta.get("model_config"), "model_config.")

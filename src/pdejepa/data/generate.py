@@ -40,7 +40,7 @@ def generate(config: DataConfig, out: str | Path, force: bool = False, progress:
     problem's plant) to ``out`` and return its path. One torch thread by default: on a shared
     2-core machine it was ~9x faster than two competing with other jobs (17k vs 2k native
     steps/s at B=256, the cavity)."""
-    out = Path(out)
+    out = Path(out).resolve() if Path(out).is_symlink() else Path(out)  # a link is written through, not replaced
     if threads is not None:
         choose_threads(threads)  # 1 .. four per core, or a one-line error
     if out.is_dir():
