@@ -268,3 +268,56 @@ def test_run_files_are_replaced_atomically(tmp_path, tiny_corpus, monkeypatch, n
         train(TINY, run, tiny_corpus, progress=False)
     assert (run / name).read_bytes() == before
     assert not list(run.glob(f".{name}.*"))
+
+
+@pytest.mark.parametrize("line", ['{"note": 1}', '{"step": "3"}', "[1]", '{"step": true}'])
+def test_an_edited_metrics_record_is_refused_on_resume_and_the_log_kept(tmp_path, tiny_corpus, line):
+    run = tmp_path / "run"
+    train(TINY, run, tiny_corpus, max_steps=4, progress=False)
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write(line + "\n" + json.dumps({"step": 4}) + "\n")  # not the last line: not a torn append
+    before = (run / "metrics.jsonl").read_bytes()
+    with pytest.raises(ValueError, match=r"metrics.jsonl: record \d+ is not a metrics record with an integer step"):
+        train(TINY, run, tiny_corpus, progress=False)
+    assert (run / "metrics.jsonl").read_bytes() == before
+
+
+def test_a_training_state_of_other_code_is_a_one_line_refusal(tmp_path, tiny_corpus):
+    """A train_state.safetensors that hashes (meta.json resealed by hand) but lacks the RNG state:
+    a ValueError naming the file, not a KeyError from inside the resume."""
+    from safetensors.torch import load_file, save_file
+
+    from pdejepa.checkpoint import sealed
+    from pdejepa.files import sha256_file
+
+    run = tmp_path / "run"
+    train(TINY, run, tiny_corpus, max_steps=4, progress=False)
+    for name in ("latest", "best"):
+        state = run / name / "train_state.safetensors"
+        tensors = load_file(state)
+        tensors["rng.other"] = tensors.pop("rng.torch")
+        save_file(tensors, state)
+        meta = json.loads((run / name / "meta.json").read_text())
+        meta["train_state_sha256"] = sha256_file(state)
+        (run / name / "meta.json").write_text(json.dumps(sealed(meta)))
+    with pytest.raises(ValueError, match="train_state.safetensors is not this run's training state"):
+        train(TINY, run, tiny_corpus, progress=False)
+
+
+def test_a_checkpoint_with_non_finite_weights_is_refused_when_loaded(tmp_path, tiny_checkpoint):
+    from safetensors.torch import load_file, save_file
+
+    from pdejepa.checkpoint import sealed
+    from pdejepa.files import sha256_file
+
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    weights = load_file(ckpt / "model.safetensors")
+    name = sorted(weights)[0]
+    weights[name] = torch.full_like(weights[name], float("nan"))
+    save_file(weights, ckpt / "model.safetensors")
+    meta = json.loads((ckpt / "meta.json").read_text())
+    meta["model_sha256"] = sha256_file(ckpt / "model.safetensors")
+    (ckpt / "meta.json").write_text(json.dumps(sealed(meta)))
+    with pytest.raises(ValueError, match=f"weights \\['{name}'\\] hold non-finite values"):
+        WorldModel.load(ckpt)

@@ -353,6 +353,9 @@ class WorldModel(nn.Module):
             raise ValueError(
                 f"{source} does not match this model config: missing {sorted(missing)[:3]}, "
                 f"unexpected {sorted(unexpected)[:3]}, wrong shapes {sorted(bad)[:3]}")
+        broken = sorted(k for k, v in weights.items() if v.is_floating_point() and not torch.isfinite(v).all())
+        if broken:
+            raise ValueError(f"{source}: weights {broken[:3]} hold non-finite values; the model is broken")
         self.load_state_dict(weights)
 
 

@@ -153,6 +153,9 @@ class Logger:
                 if i == len(lines) - 1:
                     break
                 raise ValueError(f"{self.path}: record {i + 1} is not JSON (the file was edited?)") from None
+            if not isinstance(record, dict) or type(record.get("step")) is not int:
+                raise ValueError(f"{self.path}: record {i + 1} is not a metrics record with an integer step "
+                                 "(the file was edited?)")
             if record["step"] <= step:
                 keep.append(line)
         files.write_text(self.path, "".join(ln + "\n" for ln in keep))
@@ -268,12 +271,16 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
             print(f"{run_dir / 'latest'} is missing or broken: resuming from {ckpt.name} (step {meta['step']})")
         model.load_weights({k2: v.to(device) for k2, v in weights.items()}, source=str(ckpt))
         step = meta["step"]
-        if step < cfg.main_steps:  # (past them the optimizer state is the branch stage's)
-            _restore_optimizer(opt, state, meta["optim_param_groups"])
-        torch.set_rng_state(state["rng.torch"])
+        try:  # (the state is hashed: what fails here was written by other code)
+            if step < cfg.main_steps:  # (past them the optimizer state is the branch stage's)
+                _restore_optimizer(opt, state, meta["optim_param_groups"])
+            torch.set_rng_state(state["rng.torch"])
+            acc = {name[len("log.sum."):]: v.item() for name, v in state.items() if name.startswith("log.sum.")}
+            n_acc = int(state["log.steps"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            raise ValueError(f"{ckpt / 'train_state.safetensors'} is not this run's training state ({e}); "
+                             "it cannot be resumed") from None
         best = float("inf") if meta.get("best_val_roll") is None else meta["best_val_roll"]  # null: none yet
-        acc = {name[len("log.sum."):]: v.item() for name, v in state.items() if name.startswith("log.sum.")}
-        n_acc = int(state["log.steps"])
     logger = None
     if dd.main:
         files.make_folder(run_dir)
