@@ -55,6 +55,23 @@ def run(ctrl, n_steps=6, b=2):
     return meas, acts
 
 
+def test_acting_before_a_reset_or_on_a_non_finite_measurement_is_a_clear_error():
+    """No AttributeError before reset and no NaN actions from a NaN measurement; a refused
+    measurement changes nothing (the next act is a fresh controller's first)."""
+    ctrl, fresh = controller(), controller()
+    meas = np.random.default_rng(0).normal(size=(2, 21, 21, 2))
+    with pytest.raises(RuntimeError, match="call reset"):
+        ctrl.act(meas, 0)
+    ctrl.reset(TARGET, 2)
+    fresh.reset(TARGET, 2)
+    for bad in (np.nan, np.inf):
+        broken = meas.copy()
+        broken[1, 3, 4, 0] = bad
+        with pytest.raises(ValueError, match="NaN or infinite"):
+            ctrl.act(broken, 0)
+    np.testing.assert_array_equal(ctrl.act(meas, 0), fresh.act(meas, 0))
+
+
 def test_history_holds_the_last_k_measurements_and_executed_actions():
     ctrl = controller()
     meas, acts = run(ctrl)

@@ -116,3 +116,44 @@ def test_a_failed_reset_changes_nothing():
     assert env._k == 6 and env.target.name == "linear"
     ref = rollout(gym_initial_condition(3)[0][None], np.full((1, 6), 2.5), np.full((1, 21, 21), gym_initial_condition(3)[1]))
     np.testing.assert_allclose(obs, ref[0, -1], atol=1e-12)
+
+
+def test_a_given_target_is_checked_as_a_schedule_is():
+    """A :class:`Target` object is refused, by reset and the constructor alike, unless it is a
+    cavity target of 199 steps, finite and in the lid's range (else a NaN reward, a broadcast
+    error or an IndexError mid-episode); a good one scores as the named target it copies."""
+    from pdejepa.eval.cli import resolve_target
+    from pdejepa.target import Target
+
+    good = named_target("A")
+    bad = {"NaN": Target("nan", good.actions, np.full((200, 21, 21, 2), np.nan)),
+           "action range": Target("fast", np.full(199, 9.0), good.fields),
+           "not a cavity target": resolve_target("zero", "transport1d"),
+           "needs actions \\(199,\\)": Target("short", good.actions[:10], good.fields[:11]),
+           "real numbers": Target("complex", good.actions + 0j, good.fields)}
+    env = NavierStokes2DEnv()
+    env.reset(seed=1)
+    before = (env._state, env._k, env.target)
+    for msg, target in bad.items():
+        with pytest.raises(ValueError, match=msg):
+            env.reset(seed=0, options={"target": target})
+        assert (env._state, env._k, env.target) == before
+        with pytest.raises(ValueError, match=msg):
+            NavierStokes2DEnv(target=target)
+    copy = Target("mine", np.array(good.actions), np.array(good.fields))
+    rewards = []
+    for target in ("A", copy):
+        env.reset(seed=2, options={"target": target})
+        rewards.append([env.step(np.array([a]))[1] for a in good.actions])
+    assert rewards[0] == rewards[1]
+
+
+def test_numpy_seeds_and_odd_option_keys():
+    """A NumPy integer seed is the same seed as the int (gymnasium itself takes ints only); an
+    option key that is not a string is refused by name, not by a failed sort."""
+    env = NavierStokes2DEnv()
+    for seed in (np.uint32(5), np.int64(5)):
+        obs, _ = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs, gym_initial_condition(5)[0])
+    with pytest.raises(ValueError, match="named by strings, got the key 1"):
+        env.reset(options={1: 1, "a": 2})

@@ -149,10 +149,30 @@ def test_the_field_is_decoded_once_per_cost_call():
     ("latent:nan", "finite number >= 0"), ("velocity:1", "unknown cost term 'velocity'"),
     ("latent:1@0", "distinct steps from 1 up"), ("latent:1@5,5", "distinct steps"), ("latent:1@x", "bad cost term"),
     ("latent:1 + ", "bad cost term"), ("ke:1:2", "bad cost term"),
+    ("field:1e300", r"\(--cost\) must be a finite number >= 0 and <= 1e\+12"), ("field:1 + action:1e39", "<= 1e"),
+    ("latent:1@5-3", "both its ends"), ("latent:1@1,5-3", "both its ends"), ("latent:1@3-", "both its ends"),
 ])
 def test_bad_cost_strings_are_clear_errors(spec, msg):
     with pytest.raises(ValueError, match=msg):
         parse_cost(spec)
+
+
+def test_the_weight_and_temperature_bounds_keep_the_float32_planner_finite():
+    """At the largest weights and the smallest temperature a point accepts, the float32 MPPI
+    weights of large costs are finite and sum to 1; past them (which the point refuses) they
+    turn NaN."""
+    from pdejepa.plan.costs import MAX_WEIGHT, MIN_TEMPERATURE
+    from pdejepa.plan.mppi import weights
+
+    z = torch.tensor(rng.normal(size=(B, N, H, D)) * 1e3, dtype=torch.float32)
+    a = torch.tensor(rng.uniform(0, 4, (B, N, H)), dtype=torch.float32)
+    point = OperatingPoint(f"latent:{MAX_WEIGHT:g} + action:{MAX_WEIGHT:g}", temperature=MIN_TEMPERATURE)
+    costs = point.objective.bind(Goal(latents=torch.zeros(D)), Readouts(), 2, NS2D)(z, a)
+    w = weights(costs, point.temperature)
+    assert torch.isfinite(w).all() and torch.allclose(w.sum(-1), torch.ones(B))
+    assert torch.isnan(weights(costs, 1e-320)).all() and torch.isnan(weights(costs / MAX_WEIGHT * 1e39, 1.0)).all()
+    with pytest.raises(ValueError, match=r"temperature must be a finite number > 0, at least 1e-12 \(--temperature\)"):
+        OperatingPoint("latent:1", temperature=1e-320)
 
 
 def test_parse_reads_weights_and_steps():
@@ -178,6 +198,22 @@ def test_setpoints_need_a_fixed_goal_of_one_observable():
     with pytest.raises(ValueError, match="temperature"):
         OperatingPoint("ke:1", temperature=0.0)
     assert OperatingPoint("ke:1 + action:0.1", fixed=True, setpoint=0.2).setpoint == 0.2
+
+
+@pytest.mark.parametrize("setting, value, what", [
+    ("horizon", 2.5, "an integer or None"), ("samples", 2.5, "an integer"), ("iterations", 1.5, "an integer"),
+    ("horizon", True, "an integer"), ("refine_steps", 1.5, "an integer"), ("cost_from", 2.5, "an integer"),
+    ("elites", 1.0, "an integer"), ("temperature", "0.1", "a real number, got '0.1'"), ("temperature", True, "a real"),
+    ("sigma", False, "a real number or None"), ("fixed", 1, r"a bool \(True or False\), got 1"),
+    ("goal_window", "yes", "a bool"), ("refine", 3, "a string or None"),
+])
+def test_an_operating_points_settings_are_of_their_types(setting, value, what):
+    """A count that is not an integer (or is a bool), a number that is not a real one, a flag that
+    is not a bool: refused by name and flag before anything runs, not deep in torch."""
+    flag = setting.replace("_", "-")
+    with pytest.raises(ValueError, match=rf"the operating point's {setting} \(--{flag}\) must be {what}"):
+        OperatingPoint("field:1", **{setting: value})
+    assert OperatingPoint("field:1", temperature=1, sigma=0.5, horizon=5, fixed=True).temperature == 1
 
 
 def test_a_goal_window_needs_a_tracked_field_or_observable_goal():

@@ -3,6 +3,7 @@ predictor-rollout pairing."""
 
 import json
 import math
+import re
 import shutil
 from types import SimpleNamespace
 
@@ -110,6 +111,25 @@ def test_bad_probe_files_are_clear_errors(tmp_path):
         meta.write_text(json.dumps({**json.loads(good_meta), "weights_sha256": sha256_file(weights)}))
         with pytest.raises(ValueError, match="corrupt or not a safetensors|holds no probe"):
             LinearProbe.load(tmp_path, "ke", "sha", d)
+
+
+@pytest.mark.parametrize("field, value, msg", [
+    ("out_shape", "ab", "out_shape must be a list of positive integers"), ("out_shape", [0], "out_shape"),
+    ("out_shape", [True], "out_shape"), ("per_step", "no", "per_step must be true or false"),
+    ("ridge", 0.1, "ridge must be a list of numbers >= 0, one per step"), ("ridge", [0.0, -1.0, 0.0, 0.0], "ridge"),
+    ("ridge", [0.0], "lists 1 ridge weights for the 4 rollout steps"), ("r2_test", "x", "r2_test must be a number"),
+    ("corruption", 5, "corruption must be a string or null"), ("observable", ["ke"], "observable must be a string"),
+])
+def test_an_edited_probe_description_is_refused_by_name(tmp_path, field, value, msg):
+    """Only the weights are hashed: a description field of the wrong type is a one-line error
+    naming the file and the field, not a TypeError in a reshape or "no" read as true."""
+    z = torch.tensor(rng.normal(size=(50, 4, 3)))
+    stem = LinearProbe.fit(z, z.sum(-1), z, z.sum(-1), "ke", "sha", per_step=True).save(tmp_path)
+    meta = stem.with_suffix(".json")
+    assert LinearProbe.load(tmp_path, "ke", "sha", 3).steps == 4
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), field: value}))
+    with pytest.raises(ValueError, match=f"{re.escape(str(meta))}.*{msg}"):
+        LinearProbe.load(tmp_path, "ke", "sha", 3)
 
 
 def test_per_step_probe_is_least_squares_per_step_and_pools_r2():

@@ -152,3 +152,17 @@ def test_backstepping_through_env_matches_batched_rollout():
     # the env's policy sees the float32 observation, the rollout's the float64 state
     assert abs(total - float(ep.returns[0])) <= 1e-3
     assert total > 200
+
+
+@pytest.mark.parametrize("env_id", ["pdejepa/Transport1D-v0", "pdejepa/ReactionDiffusion1D-v0"])
+def test_numpy_seeds_and_odd_option_keys(env_id):
+    """A NumPy integer seed is the same seed as the int (gymnasium itself takes ints only); any
+    option, whatever its key, is refused by name (these envs take none)."""
+    env, ref = gym.make(env_id).unwrapped, gym.make(env_id).unwrapped
+    expected, _ = ref.reset(seed=5)
+    for seed in (np.uint32(5), np.int64(5)):
+        obs, info = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs, expected)
+        assert type(info["seed"]) is int and info["seed"] == 5
+    with pytest.raises(ValueError, match=r"unknown reset options \[1, 'a'\]"):
+        env.reset(options={1: 1, "a": 2})

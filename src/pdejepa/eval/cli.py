@@ -28,11 +28,14 @@ from pdejepa.plan.probe import VARIANTS
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
-def resolve_target(spec: str | None, problem: str = DEFAULT) -> Target:
+def resolve_target(spec: str | Path | None, problem: str = DEFAULT) -> Target:
     """One of ``problem``'s targets (the cavity's: linear, A, B, C, random:K, a .npy schedule or
     constant:X; None: its default), made by its plant."""
     problem = get_problem(problem)
-    return problem.make_plant().target(problem.default_target if spec is None else spec)
+    spec = problem.default_target if spec is None else str(spec) if isinstance(spec, Path) else spec
+    if not isinstance(spec, str):
+        raise TypeError(f"a target is a name or a path (e.g. {problem.default_target!r}), got {spec!r}")
+    return problem.make_plant().target(spec)
 
 
 TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q in PROBLEMS.values())

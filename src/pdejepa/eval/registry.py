@@ -113,6 +113,8 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     the clean or robust ones); ``point`` replaces the named operating point (see
     :func:`pdejepa.plan.costs.adjust_point`); ``latent-mppi`` needs one."""
     problem = get_problem(problem)
+    if not isinstance(name, str):
+        raise TypeError(f"a controller is named by a string (e.g. 'constant-{problem.a_ref:g}'), got {name!r}")
     if name.startswith("constant-"):
         try:
             value = float(name[len("constant-"):])

@@ -219,6 +219,15 @@ TERMS: dict[str, Callable[[], Term]] = {
     **{f"field-{name}": functools.partial(FieldObservableTerm, name) for name in OBSERVABLES},
 }
 
+# The planner sums weighted costs in float32 (max 3.4e38): weights up to 1e12 (the committed
+# points' reach 100) leave the terms' values 26 decades before a cost overflows to inf and the
+# MPPI weights turn NaN.
+MAX_WEIGHT = 1e12
+# The MPPI weights divide float32 costs by the temperature, which rounds to 0 below float32's
+# smallest normal (1.2e-38): NaN weights. 1e-12 lies far below the committed points' (>= 0.004)
+# and the tuner's range (two decades either side of a point's).
+MIN_TEMPERATURE = 1e-12
+
 _TERM = re.compile(r"^(?P<name>[a-z][a-z0-9-]*)(?::(?P<weight>[^@:]+))?(?:@(?P<steps>[0-9,\- ]+))?$")
 
 
@@ -234,24 +243,27 @@ class WeightedTerm:
 
 
 def _steps(text: str, spec: str) -> tuple[int, ...]:
+    bad = f"bad rollout steps @{text} in cost {spec!r}"
     steps = []
     for part in text.replace(" ", "").split(","):
-        lo, _, hi = part.partition("-")
+        lo, dash, hi = part.partition("-")
         if not lo.isdigit() or (hi and not hi.isdigit()):
-            raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: expected e.g. @5, @3,4,5 or @3-5")
+            raise ValueError(f"{bad}: expected e.g. @5, @3,4,5 or @3-5")
         if max(int(lo), int(hi or lo)) > MAX_STEPS_WINDOW:
             raise ValueError(f"rollout steps @{text} in cost {spec!r} go past {MAX_STEPS_WINDOW}, far beyond "
                              "any horizon")
+        if dash and not (hi and int(lo) <= int(hi)):  # @5-3 or @3- would score fewer steps than written
+            raise ValueError(f"{bad}: a range names both its ends, the first the lower (e.g. @3-5)")
         steps.extend(range(int(lo), int(hi or lo) + 1))
-    if not steps or min(steps) < 1 or len(set(steps)) != len(steps):
-        raise ValueError(f"bad rollout steps @{text} in cost {spec!r}: distinct steps from 1 up")
+    if min(steps) < 1 or len(set(steps)) != len(steps):
+        raise ValueError(f"{bad}: distinct steps from 1 up")
     return tuple(sorted(steps))
 
 
 @functools.lru_cache(maxsize=64)
 def parse_cost(spec: str) -> tuple[WeightedTerm, ...]:
     """The terms of a cost string (see the module docstring), checked: known names, finite
-    weights >= 0, at least one term."""
+    weights in 0..MAX_WEIGHT, at least one term."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError("a cost must name at least one term, e.g. \"field:1 + action:0.05\"")
     terms = []
@@ -267,8 +279,9 @@ def parse_cost(spec: str) -> tuple[WeightedTerm, ...]:
             weight = 1.0 if m["weight"] is None else float(m["weight"])
         except ValueError:
             raise ValueError(f"bad weight {m['weight']!r} of term {name!r} in cost {spec!r}") from None
-        if not (math.isfinite(weight) and weight >= 0):
-            raise ValueError(f"the weight of term {name!r} in cost {spec!r} must be a finite number >= 0")
+        if not (math.isfinite(weight) and 0 <= weight <= MAX_WEIGHT):
+            raise ValueError(f"the weight of term {name!r} in cost {spec!r} (--cost) must be a finite number >= 0 "
+                             f"and <= {MAX_WEIGHT:g}")
         terms.append(WeightedTerm(name, weight, None if m["steps"] is None else _steps(m["steps"], spec)))
     return tuple(terms)
 
@@ -373,6 +386,15 @@ class BoundCost:
                                                     self.problem, about)
 
 
+# what each annotated type of an OperatingPoint's settings accepts (a bool is no number here)
+_SETTING_TYPES: dict[str, tuple[str, Callable[[object], bool]]] = {
+    "int": ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+    "float": ("a real number", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)),
+    "bool": ("a bool (True or False)", lambda v: isinstance(v, bool)),
+    "str": ("a string", lambda v: isinstance(v, str)),
+}
+
+
 @dataclass(frozen=True)
 class OperatingPoint:
     """A named task configuration: its cost string, the MPPI temperature that fits the cost's
@@ -406,10 +428,12 @@ class OperatingPoint:
     goal_window: bool | None = None  # field and observable goals: the target's mean over each held action's window
 
     def __post_init__(self) -> None:
+        self._check_types()
         objective = Objective(self.cost)
         objective.terms  # parse now: a bad cost string fails before anything runs
-        if not (math.isfinite(self.temperature) and self.temperature > 0):
-            raise ValueError(f"the MPPI temperature must be a finite number > 0, got {self.temperature}")
+        if not (math.isfinite(self.temperature) and self.temperature >= MIN_TEMPERATURE):
+            raise ValueError(f"the MPPI temperature must be a finite number > 0, at least {MIN_TEMPERATURE:g} "
+                             f"(--temperature), got {self.temperature}")
         if self.sigma is not None and not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
         if self.cost_from is not None and not 1 <= self.cost_from <= MAX_STEPS_WINDOW:
@@ -459,6 +483,17 @@ class OperatingPoint:
                 raise ValueError(f"the integral gain must be a finite number > 0, got {self.integral}")
             if self.setpoint is None:
                 raise ValueError("integral action moves a setpoint: give the point a setpoint (e.g. mean-regulate)")
+
+    def _check_types(self) -> None:
+        """A ValueError naming the setting (and its flag) whose value is not of its field's type: a
+        count of 2.5 or a horizon of true (a tuned file's JSON) would otherwise fail deep in torch."""
+        for f in dataclasses.fields(self):
+            kind, _, optional = f.type.partition(" | ")  # "int | None" -> ("int", "None")
+            value = getattr(self, f.name)
+            what, accepts = _SETTING_TYPES[kind]
+            if not (accepts(value) or (optional and value is None)):
+                raise ValueError(f"the operating point's {f.name} (--{f.name.replace('_', '-')}) must be "
+                                 f"{what}{' or None' if optional else ''}, got {value!r}")
 
     @property
     def objective(self) -> Objective:

@@ -47,15 +47,44 @@ class ProbeInfo:
     observable: str
     checkpoint_id: str
     ridge: float | list[float]  # the chosen lambda of mean (y - w^T z - b)^2 + lambda ||w||^2 (per step)
-    r2_validation: float  # on the data that chose lambda
+    r2_validation: float | None  # on the data that chose lambda (None: undefined, written as JSON's null)
     r2_test: float | None = None  # on held-out trajectories, if measured
     per_step: bool = False  # one (w_h, b_h) per rollout step: weight (H, D[, M]), bias (H[, M])
     out_shape: list[int] = field(default_factory=list)  # [] a scalar; e.g. [21, 21, 2] a field
     corruption: str | None = None  # the corruption mix of its training latents (None: clean only)
 
+    def __post_init__(self) -> None:
+        """Refuse fields not of their types: the JSON is not hashed (its weights are), and an
+        edited one would fail deep in a reshape, or read "no" as true."""
+        def is_ridge(v) -> bool:
+            return _real(v) and v >= 0
+
+        checks = {
+            "observable": (isinstance(self.observable, str), "a string"),
+            "checkpoint_id": (isinstance(self.checkpoint_id, str), "a string"),
+            "per_step": (isinstance(self.per_step, bool), "true or false"),
+            "ridge": ((isinstance(self.ridge, list) and bool(self.ridge) and all(map(is_ridge, self.ridge)))
+                      if self.per_step else is_ridge(self.ridge),
+                      "a list of numbers >= 0, one per step" if self.per_step else "a number >= 0"),
+            "r2_validation": (self.r2_validation is None or _real(self.r2_validation), "a number or null"),
+            "r2_test": (self.r2_test is None or _real(self.r2_test), "a number or null"),
+            "out_shape": (isinstance(self.out_shape, (list, tuple)) and all(
+                isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in self.out_shape),
+                "a list of positive integers ([] for a scalar)"),
+            "corruption": (self.corruption is None or isinstance(self.corruption, str), "a string or null"),
+        }
+        for name, (ok, what) in checks.items():
+            if not ok:
+                raise ValueError(f"the probe's {name} must be {what}, got {getattr(self, name)!r}")
+
     @property
     def variant(self) -> str:
         return "clean" if self.corruption is None else "robust"
+
+
+def _real(v) -> bool:
+    """Whether ``v`` is a real number (a bool is not one here)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def r2_score(pred: torch.Tensor, y: torch.Tensor, outputs: int = 1) -> float:
@@ -281,7 +310,7 @@ class LinearProbe(torch.nn.Module):
             record = json.loads(meta.read_text())
             digest = record.pop("weights_sha256")
             info = ProbeInfo(**record)
-        except (json.JSONDecodeError, UnicodeDecodeError, TypeError, KeyError, AttributeError) as e:
+        except (ValueError, TypeError, KeyError, AttributeError) as e:  # (bad JSON and bad fields are ValueErrors)
             raise ValueError(f"{meta} is not a pdejepa probe description ({type(e).__name__}: {e}); "
                              "refit the probe") from None
         if info.checkpoint_id != checkpoint_id:
@@ -300,6 +329,9 @@ class LinearProbe(torch.nn.Module):
         if w is None or b is None or tuple(w.shape) != w_shape or b.numel() != math.prod(b_shape):
             raise ValueError(f"{weights} holds no {'per-step ' if info.per_step else ''}probe of "
                              f"{latent_dim}-dimensional latents (weight {None if w is None else tuple(w.shape)})")
+        if info.per_step and len(info.ridge) != steps:  # stored_steps reads the horizon from the ridges
+            raise ValueError(f"{meta} lists {len(info.ridge)} ridge weights for the {steps} rollout steps of "
+                             f"{weights.name}; refit the probe")
         if horizon is not None and info.per_step and steps != horizon:
             raise ValueError(f"{weights} reads {steps} rollout steps, not the {horizon} its name says; refit the probe")
         return cls(w, b, info)

@@ -6,6 +6,7 @@ initial conditions), stepping the exact fast solver of :mod:`pdejepa.problems.ns
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -31,7 +32,7 @@ class NavierStokes2DEnv(gym.Env):
     ``reset(seed=s)`` draws the Gym's constant initial condition for seed s;
     ``reset(options={"initial_fields": F, "initial_pressure": P, "target": T})`` sets them,
     T being a target name (linear, A, B, C), a .npy path, a (199,) action schedule or a
-    :class:`Target` (default: the Gym's linear target).
+    :class:`Target` of the cavity, checked as a schedule is (default: the Gym's linear target).
     """
 
     metadata = {"render_modes": []}
@@ -48,15 +49,38 @@ class NavierStokes2DEnv(gym.Env):
 
     def _resolve_target(self, target: Any) -> Target:
         if isinstance(target, Target):
-            return target
+            return self._check_target(target)
         if isinstance(target, str):
             return load_target(target, self.config)
         return target_from_actions(real_array(target, "the target's actions"), cfg=self.config)
+
+    def _check_target(self, target: Target) -> Target:
+        """A given :class:`Target` as read-only float64 copies, refused unless it is one of this
+        cavity's (another problem's has other shapes): the reward reads its frame k at step k,
+        so a short, non-finite or out-of-range one would fail or score NaN mid-episode."""
+        cfg = self.config
+        actions = real_array(target.actions, f"the actions of target {target.name!r}")
+        fields = real_array(target.fields, f"the fields of target {target.name!r}")
+        if actions.shape != (cfg.n_steps,) or fields.shape != (cfg.n_frames, *cfg.field_shape):
+            raise ValueError(f"target {target.name!r} is not a cavity target: it needs actions ({cfg.n_steps},) and "
+                             f"fields {(cfg.n_frames, *cfg.field_shape)}, got {actions.shape} and {fields.shape}")
+        if not (np.isfinite(actions).all() and np.isfinite(fields).all()):
+            raise ValueError(f"target {target.name!r} contains NaN or infinite values")
+        if actions.min() < ACTION_LOW or actions.max() > ACTION_HIGH:
+            raise ValueError(f"the actions of target {target.name!r} leave the action range "
+                             f"[{ACTION_LOW}, {ACTION_HIGH}]")
+        actions.setflags(write=False)
+        fields.setflags(write=False)
+        return dataclasses.replace(target, actions=actions, fields=fields)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         # Everything that can fail is checked before the env changes: a failed reset leaves
         # the env as it was (its episode, target and random stream).
         options = check_reset(seed, options)
+        seed = None if seed is None else int(seed)  # gymnasium takes a Python int only (not np.int64)
+        keys = [k for k in options if not isinstance(k, str)]
+        if keys:
+            raise ValueError(f"reset options are named by strings, got the key {keys[0]!r}")
         unknown = set(options) - {"initial_fields", "initial_pressure", "target"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}")

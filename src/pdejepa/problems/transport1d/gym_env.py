@@ -72,7 +72,8 @@ class Transport1DEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if check_reset(seed, options):
-            raise ValueError(f"unknown reset options {sorted(options)}")
+            raise ValueError(f"unknown reset options {list(options)}: this env takes none")
+        seed = None if seed is None else int(seed)  # gymnasium takes a Python int only (not np.int64)
         super().reset(seed=seed)
         draw_seed = seed if seed is not None else int(self.np_random.integers(2**31 - 1))
         u0 = t1d.gym_initial_state(draw_seed, self.config)

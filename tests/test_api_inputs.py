@@ -1,0 +1,50 @@
+"""The Python API's bad inputs beside the command line's: a hand-edited tuned point, a controller
+or target given as something other than its name, each a clear error naming what is wrong."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from pdejepa.checkpoint import COMMITTED
+from pdejepa.eval.cli import resolve_target
+from pdejepa.eval.registry import build_controller
+from pdejepa.eval.tuned import load_tuned, tuned_path
+from pdejepa.plan.costs import operating_points
+
+POINT = operating_points("reaction_diffusion1d")["stabilise-field"]
+
+
+@pytest.mark.parametrize("setting, value", [("refine_steps", 1.5), ("iterations", 2.5), ("cost_from", 2.5),
+                                            ("horizon", 5.5), ("horizon", True), ("temperature", "0.5")])
+def test_a_hand_edited_tuned_point_is_refused_naming_the_file_and_the_setting(tmp_path, setting, value):
+    """A tuned file's setting of the wrong type fails as it is loaded, not deep in torch (or as a
+    readout that reads "5 rollout steps, not 5.5")."""
+    ckpt = tmp_path / "rd"
+    shutil.copytree(COMMITTED / "rd-cpu" / "tuned", ckpt / "tuned")
+    path = tuned_path(ckpt, "stabilise-field")
+    record = json.loads(path.read_text())
+    tuned = load_tuned(ckpt, "stabilise-field", record["checkpoint_id"], POINT)
+    assert {k: getattr(tuned, k) for k in record["settings"]} == record["settings"]
+    record["settings"][setting] = value
+    path.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match=f"{path}.*the operating point's {setting} "):
+        load_tuned(ckpt, "stabilise-field", record["checkpoint_id"], POINT)
+
+
+@pytest.mark.parametrize("name", [None, 5, ["constant-2"]])
+def test_a_controller_is_named_by_a_string(name):
+    with pytest.raises(TypeError, match="a controller is named by a string"):
+        build_controller(name)
+
+
+def test_a_target_path_may_be_a_path_and_nothing_else_but_a_name(tmp_path):
+    schedule = np.linspace(1.0, 3.0, 199)
+    np.save(tmp_path / "ramp.npy", schedule)
+    by_path, by_name = resolve_target(tmp_path / "ramp.npy"), resolve_target(str(tmp_path / "ramp.npy"))
+    np.testing.assert_array_equal(by_path.actions, schedule)
+    np.testing.assert_array_equal(by_path.fields, by_name.fields)
+    for bad in (5, ["linear"]):
+        with pytest.raises(TypeError, match="a target is a name or a path"):
+            resolve_target(bad)
