@@ -5,14 +5,17 @@ planning with it (flags overriding it, every setting's source in results.json)."
 import contextlib
 import io
 import json
-import re
 import shutil
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
+import pdejepa
 from pdejepa.eval.tuned import SOLVER_FIELDS
 from pdejepa.plan.mppi import MPPIConfig
+
+COMMITTED = Path(pdejepa.__file__).resolve().parent / "checkpoints"
 
 
 def cli(*args):
@@ -22,6 +25,27 @@ def cli(*args):
     with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
         rc = main([str(a) for a in args])
     return SimpleNamespace(returncode=rc, stdout=stdout.getvalue(), stderr=stderr.getvalue())
+
+
+def one_line_error(r, *needles):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("pdejepa tune: error: "), r.stderr
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+
+
+def snapshot(folder):
+    """Every file and folder under ``folder`` and when it changed, but for the content of an output's
+    lock (the pid of its last writer, rewritten by each command that takes it)."""
+    return {str(p.relative_to(folder)): None if p.name.endswith(".lock") else p.stat().st_mtime_ns
+            for p in folder.rglob("*")}
+
+
+def study_size(run, name=None):
+    import optuna
+
+    name = name or json.loads((run / "tune.json").read_text())["study"]
+    return len(optuna.load_study(study_name=name, storage=f"sqlite:///{run / 'study.db'}").trials)
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +109,128 @@ def test_a_study_is_not_resumed_over_other_horizons(tuned, tmp_path):
     old = optuna.create_study()
     old.optimize(lambda t: float(t.suggest_int("horizon", 3, 6)), n_trials=1)
     assert searched_horizons(old) == [3, 4, 5, 6] and searched_horizons(optuna.create_study()) is None
+
+
+def test_a_study_is_resumed_only_by_a_tune_of_its_metric_point_and_checkpoint(tuned, tiny_checkpoint, tmp_path):
+    """A study's scores are one metric of one point on one checkpoint: resuming it with another
+    --metric (whatever its direction), or naming it (--storage, --study) from a tune of another
+    controller or checkpoint, is refused with nothing written; its own metric resumes it."""
+    run = tmp_path / "run"
+    tune = ("tune", "--controller", "ke-tracking", "--seeds", "100", "--chunks", 1, "--no-write", "--out", run)
+    assert cli(*tune, "--checkpoint", tiny_checkpoint, "--metric", "late_field_rmse", "--trials", 1).returncode == 0
+    before = snapshot(tmp_path)
+    one_line_error(cli(*tune, "--checkpoint", tiny_checkpoint, "--trials", 1),
+                   "minimizes its trials' late_field_rmse; this tune must maximize native_reward")
+    one_line_error(cli(*tune, "--checkpoint", tiny_checkpoint, "--metric", "final_field_rmse", "--trials", 1),
+                   "scores trials by late_field_rmse; this tune's --metric is final_field_rmse")
+    assert snapshot(tmp_path) == before and study_size(run) == 1
+    # its own metric resumes it, the best trial the least late RMSE (at the last sampler seed there is)
+    assert cli(*tune, "--checkpoint", tiny_checkpoint, "--metric", "late_field_rmse", "--trials", 1,
+               "--sampler-seed", 2**32 - 1).returncode == 0
+    record = json.loads((run / "tune.json").read_text())
+    rmse = [json.loads((run / "trials" / f"{n:04d}-0" / "results.json").read_text())["episodes"][0]["late_field_rmse"]
+            for n in (0, 1)]
+    assert record["best"]["value"] == min(rmse) and record["direction"] == "minimize" and study_size(run) == 2
+    # the ke-tracking study of the module's tune, named from a tune of another controller or checkpoint
+    ckpt, first, _ = tuned
+    name = json.loads((first / "tune.json").read_text())["study"]
+    storage = ("--storage", f"sqlite:///{first / 'study.db'}", "--study", name)
+    before = snapshot(first)
+    for checkpoint, controller, needle in ((ckpt, "latent-tracking", "this tune is of ns2d's latent-tracking"),
+                                           (COMMITTED / "cpu", "ke-tracking", "this tune is of ns2d's ke-tracking")):
+        r = cli("tune", "--checkpoint", checkpoint, "--controller", controller, "--seeds", "100-101", "--trials", 1,
+                *storage, "--no-write", "--out", tmp_path / "other")
+        one_line_error(r, f"tunes ns2d's ke-tracking on checkpoint {record['checkpoint_id'][:12]}", needle)
+        assert not (tmp_path / "other").exists()
+    assert snapshot(first) == before and study_size(first) == 2
+
+
+def test_a_tune_writes_only_its_own_output_and_one_at_a_time(tuned, tmp_path):
+    """--out holding an evaluation or a training run is refused, as is one another tune is writing;
+    and the other commands refuse a tune's folder, even one holding nothing but its trials."""
+    from pdejepa import files
+
+    ckpt, run, _ = tuned
+    ev, train = tmp_path / "ev", tmp_path / "train"
+    assert cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0", "--out", ev,
+               "--no-plots").returncode == 0
+    (train / "latest").mkdir(parents=True)
+    (train / "metrics.jsonl").write_text("")
+    tune = ("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", 1,
+            "--no-write")
+    before = snapshot(tmp_path)
+    one_line_error(cli(*tune, "--out", ev), f"--out {ev} holds evaluation output (results.json), not tune output")
+    one_line_error(cli(*tune, "--out", train), "holds training run output", "not tune output")
+    assert snapshot(tmp_path) == before
+    trials_only = tmp_path / "killed"  # a tune into another --storage, killed before its tune.json
+    shutil.copytree(run / "trials", trials_only / "trials")
+    for out in (run, trials_only):
+        r = cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--out", out,
+                "--no-plots", "--force")
+        assert r.returncode == 2 and "holds tune output" in r.stderr and not (out / "results.json").exists(), r.stderr
+    copy = tmp_path / "busy"
+    shutil.copytree(run, copy)
+    before = snapshot(copy)
+    with files.exclusive(copy, "tune run"):  # another tune of this folder (flock: a second open is a second writer)
+        one_line_error(cli(*tune, "--out", copy), f"tune run {copy} is in use by process")
+    assert snapshot(copy) == before and study_size(copy) == 2
+
+
+@pytest.mark.parametrize("storage, needle", [
+    ("bogus", "--storage 'bogus' is not a database URL"),
+    ("sqlite:///{tmp}/notes.txt", "file is not a database"),
+    ("sqlite:///{tmp}/no/such/folder/study.db", "unable to open database file"),
+    ("postgresql://tuner@127.0.0.1:1/study", "cannot open the study's storage postgresql://"),
+])
+def test_a_storage_optuna_cannot_open_is_one_line_before_anything_is_written(storage, needle, tiny_checkpoint,
+                                                                              tmp_path):
+    (tmp_path / "notes.txt").write_text("not a database\n")
+    before = snapshot(tmp_path)
+    r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
+            "--storage", storage.format(tmp=tmp_path), "--no-write", "--out", tmp_path / "t")
+    one_line_error(r, needle)
+    assert snapshot(tmp_path) == before
+
+
+def test_a_tune_where_no_trial_completes_records_why_and_tunes_nothing(tiny_checkpoint, tmp_path):
+    ckpt, run = tmp_path / "ckpt", tmp_path / "run"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100", "--chunks", 1,
+            "--trials", 1, "--budget-ms", 1e-6, "--out", run)
+    one_line_error(r, "no trial of study", "completed", "no tuned point is written", f"{run / 'tune.json'} says why")
+    record = json.loads((run / "tune.json").read_text())
+    assert record["best"] is None and not (ckpt / "tuned").exists()
+    [trial] = record["trials"]
+    planned = json.loads((run / "trials" / "0000-0" / "results.json").read_text())["summary"]
+    assert trial["state"] == "PRUNED" and trial["registered"] and trial["pruned_for"] == (
+        f"planning {planned['plan_ms_per_episode_step']:.1f} ms > budget 1e-06 ms")
+    assert record["registered"]["state"] == "PRUNED" and study_size(run) == 1
+
+
+def test_the_metric_is_one_the_points_episodes_record(tiny_checkpoint, tmp_path):
+    """--metric is checked against what an evaluation of the point really records (the
+    regulation metrics where it regulates) before anything runs, not read off a name's suffix."""
+    from pdejepa.eval.tune import direction_of, episode_metrics
+    from pdejepa.plan.costs import operating_points
+    from pdejepa.problem import get_problem
+
+    problem = get_problem("ns2d")
+    target = problem.make_plant().target(problem.targets[0])
+    recorded = {}
+    for controller in ("ke-tracking", "ke-regulate", "latent-regulate"):
+        out = tmp_path / controller
+        assert cli("evaluate", "--controller", controller, "--checkpoint", tiny_checkpoint, "--seeds", "0",
+                   "--untuned", "--samples", 16, "--out", out, "--no-plots").returncode == 0
+        episode = json.loads((out / "results.json").read_text())["episodes"][0]
+        recorded[controller] = {k for k, v in episode.items() if isinstance(v, float)}
+        assert episode_metrics(problem, operating_points(problem)[controller], target) == recorded[controller]
+    assert "ke_relative_error" in recorded["ke-regulate"] and "ke_relative_error" not in recorded["ke-tracking"]
+    before = snapshot(tmp_path)
+    r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-regulate", "--seeds", "100-101",
+            "--metric", "bogus_rmse", "--out", tmp_path / "t")
+    one_line_error(r, "--metric 'bogus_rmse' is not recorded for ke-regulate's episodes on ns2d: one of "
+                   + ", ".join(sorted(m for m in recorded["ke-regulate"] if direction_of(m))))
+    assert snapshot(tmp_path) == before
 
 
 def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(tuned, tiny_checkpoint, tmp_path):
@@ -263,17 +409,23 @@ def test_a_study_of_another_search_space_is_refused(tiny_checkpoint, tmp_path):
 def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
     ckpt, run, _ = tuned
     earlier = json.loads((run / "tune.json").read_text())
+    # a complete trial scored null (strict JSON's infinity) ranks nowhere
+    unscored = {**earlier["trials"][0], "number": 99, "value": None, "params": {**earlier["trials"][0]["params"],
+                                                                                  "samples": 17}}
+    (tmp_path / "earlier.json").write_text(json.dumps({**earlier, "trials": [unscored, *earlier["trials"]]}))
     r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102-103", "--trials", 2,
-            "--warm-start", run / "tune.json", "--no-write", "--out", tmp_path / "warm")
+            "--warm-start", tmp_path / "earlier.json", "--no-write", "--out", tmp_path / "warm")
     assert r.returncode == 0, r.stderr
     record = json.loads((tmp_path / "warm" / "tune.json").read_text())
     best = max((t for t in earlier["trials"] if t["state"] == "COMPLETE"), key=lambda t: t["value"])
     assert record["trials"][0]["registered"] and record["trials"][1]["params"] == best["params"]
-    assert record["trials"][1]["warm_start"] == str(run / "tune.json")
+    assert record["trials"][1]["warm_start"] == str(tmp_path / "earlier.json")
     # a tune.json of another search space, or not one at all, is refused before anything is written
     (tmp_path / "old.json").write_text(json.dumps({**earlier, "search_space": 1}))
     (tmp_path / "bad.json").write_text("{")
-    for path, needle in ((tmp_path / "old.json", "another version"), (tmp_path / "bad.json", "not a readable")):
+    (tmp_path / "text.json").write_text(json.dumps({**earlier, "trials": [{**unscored, "value": "high"}]}))
+    for path, needle in ((tmp_path / "old.json", "another version"), (tmp_path / "bad.json", "not a readable"),
+                         (tmp_path / "text.json", "complete trial 99 has the score 'high'")):
         r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102-103",
                 "--warm-start", path, "--out", tmp_path / "refused")
         assert r.returncode == 2 and needle in r.stderr, r.stderr
@@ -281,30 +433,41 @@ def test_a_warm_start_tries_an_earlier_tunes_best_trials_first(tuned, tmp_path):
 
 
 def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_and_refinement_choice(tuned, tmp_path):
-    """After the registered settings, a new study tries the tuned point it would replace: with the
-    goal at the frame and over the window (ke-tracking tracks an observable), and, as it refines,
-    with each refinement method; so a retune over a grown space starts there."""
-    ckpt = tmp_path / "ckpt"
+    """After the registered settings and any --try, a new study tries the tuned point it would
+    replace: with the goal at the frame and over the window (ke-tracking tracks an observable), and,
+    as it refines, with each refinement method; so a retune over a grown space starts there."""
+    ckpt, run = tmp_path / "ckpt", tmp_path / "again"
     shutil.copytree(tuned[0], ckpt)
     stored = json.loads((ckpt / "tuned" / "ke-tracking.json").read_text())
     settings = {**stored["settings"], "refine_steps": 2, "refine": None}
     (ckpt / "tuned" / "ke-tracking.json").write_text(json.dumps({**stored, "settings": settings}))
-    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102", "--chunks", 1,
-            "--trials", 6, "--try", "refine=newton, refine_steps=1,sigma=0.25", "--no-write", "--out", tmp_path / "again")
+    flags = ("--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "102", "--chunks", 1, "--no-write",
+             "--out", run)
+    # --try runs in this run: right after the registered settings, which --trials must reach past
+    r = cli("tune", *flags, "--trials", 1, "--try", "sigma=0.25")
+    assert r.returncode == 2 and "pass --trials 2 or more" in r.stderr and not run.exists(), r.stderr
+    r = cli("tune", *flags, "--trials", 2, "--try", "refine=newton, refine_steps=1,sigma=0.25")
     assert r.returncode == 0, r.stderr
-    trials = json.loads((tmp_path / "again" / "tune.json").read_text())["trials"]
-    assert trials[0]["registered"] and [t.get("tuned_before") for t in trials[1:5]] == [str(ckpt / "tuned" /
-                                                                                          "ke-tracking.json")] * 4
+    trials = json.loads((run / "tune.json").read_text())["trials"]
+    assert trials[0]["registered"] and trials[1]["tried"] == "refine=newton, refine_steps=1,sigma=0.25"
+    assert [t["state"] for t in trials] == ["COMPLETE"] * 2 + ["WAITING"] * 4
+    p = trials[1]["params"]  # the tuned point with the named parameters replaced
+    assert (p["samples"], p["temperature"], p["goal"], p["refine_steps"], p["refine"], p["sigma"]) == (
+        settings["samples"], settings["temperature"], "window" if settings["goal_window"] else "frame", 1, "newton", 0.25)
+    # on the resumed study a --try runs after the trials still waiting: refused where it would not run
+    before = snapshot(run)
+    r = cli("tune", *flags, "--trials", 4, "--try", "sigma=0.3")
+    assert r.returncode == 2 and "4 trial(s) still waiting" in r.stderr and "--trials 5" in r.stderr, r.stderr
+    assert snapshot(run) == before and study_size(run) == 6
+    assert cli("tune", *flags, "--trials", 5, "--try", "sigma=0.3").returncode == 0
+    trials = json.loads((run / "tune.json").read_text())["trials"]
+    assert [t["state"] for t in trials] == ["COMPLETE"] * 7 and trials[6]["tried"] == "sigma=0.3"
+    assert [t.get("tuned_before") for t in trials[2:6]] == [str(ckpt / "tuned" / "ke-tracking.json")] * 4
     choices = [("frame", "gradient"), ("frame", "newton"), ("window", "gradient"), ("window", "newton")]
-    for trial, (goal, refine) in zip(trials[1:], choices):
+    for trial, (goal, refine) in zip(trials[2:6], choices):
         p = trial["params"]
         assert (p["samples"], p["temperature"], p["sigma"], p["horizon"], p["refine_steps"], p["goal"], p["refine"]) == (
             settings["samples"], settings["temperature"], settings["sigma"], settings["horizon"], 2, goal, refine)
-    # then --try: the tuned point with the named parameters replaced
-    p = trials[5]["params"]
-    assert trials[5]["tried"] == "refine=newton, refine_steps=1,sigma=0.25"
-    assert (p["samples"], p["temperature"], p["goal"], p["refine_steps"], p["refine"], p["sigma"]) == (
-        settings["samples"], settings["temperature"], "window" if settings["goal_window"] else "frame", 1, "newton", 0.25)
 
 
 def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_not(tiny_checkpoint, tmp_path):
@@ -317,14 +480,29 @@ def test_try_settings_replace_trial_parameters_and_refuse_a_name_the_search_has_
     for bad in ("refine", "samplez=3", "=3"):
         with pytest.raises(ValueError, match="is not NAME=VALUE with NAME one of samples, elites"):
             tried_params(bad, start)
-    # a value out of its setting's range is refused before the study exists
-    for bad, msg in (("refine_steps=2,refine=lbfgs", r"'lbfgs' not in \('gradient', 'newton'\)"),
-                     ("samples=100000", r"sample count \(--samples\) must be in 1.."),
+    # a value outside the range or the choices the search asks it among is refused before the study exists
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(tiny_checkpoint, ckpt)
+    for bad, msg in (("refine_steps=2,refine=lbfgs", "refine='lbfgs' is outside the search: refine is one of "
+                                                      "gradient, newton"),
+                     ("samples=100000", "samples=100000 is outside the search: samples is an integer in 16..512"),
+                     ("samples=8", "samples=8 is outside the search: samples is an integer in 16..512"),
+                     ("samples=64.0", "samples=64.0 is outside the search: samples is an integer in 16..512"),
+                     ("sigma=9", "sigma=9 is outside the search: sigma is a number in 0.08..1.6"),
+                     ("horizon=9", "horizon=9 is outside the search: horizon is an integer in 5..5"),  # its readouts'
+                     ("elites=carried", "the trial asks elite_fraction, which is not given"),
                      ("refine=newton", "this trial does not ask refine")):  # ke-tracking's point has no steps
-        r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
-                "--trials", 1, "--try", bad, "--no-write", "--out", tmp_path / "x")
-        assert r.returncode == 2 and f"--try {bad!r}" in r.stderr and re.search(msg, r.stderr), r.stderr
+        r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101",
+                "--trials", 3, "--try", bad, "--no-write", "--out", tmp_path / "x")
+        assert r.returncode == 2 and f"--try {bad!r}: {msg}" in r.stderr, r.stderr
         assert not (tmp_path / "x").exists()
+    # a readout saved for another horizon: the horizon is a choice among the readouts' (3 and 5)
+    for ext in ("json", "safetensors"):
+        shutil.copy(ckpt / f"probe-ke.{ext}", ckpt / f"probe-ke-h3.{ext}")
+    r = cli("tune", "--checkpoint", ckpt, "--controller", "ke-tracking", "--seeds", "100-101", "--trials", 3,
+            "--try", "horizon=4", "--no-write", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "horizon=4 is outside the search: horizon is one of 3, 5" in r.stderr, r.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_tune_over_several_goals_scores_every_seed_on_each(tiny_checkpoint, tmp_path):
@@ -359,6 +537,8 @@ def test_tune_refuses_reported_seeds_and_bad_settings(tiny_checkpoint, tmp_path)
                       (("--trials", "0"), "--trials"),
                       (("--budget-ms", "nan"), "--budget-ms"),
                       (("--metric", "actions"), "has no direction"),
+                      (("--sampler-seed", "-1"), "--sampler-seed must be an integer in 0..4294967295, got -1"),
+                      (("--sampler-seed", str(2**32)), "--sampler-seed must be an integer in 0..4294967295"),
                       (("--controller", "constant-2.5"), "not one of ns2d's operating points"),
                       (("--target", "random:100"), "random:100 held out for reporting"),
                       (("--target", "random:7,linear,random:007"), "names a goal twice"),

@@ -24,6 +24,7 @@ import numpy as np
 from pdejepa import files
 from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
+from pdejepa.eval.runner import Episodes
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_point, readout_horizon, saved_horizons,
                                 tuned_path, write_tuned)
@@ -37,6 +38,7 @@ from pdejepa.typed_config import parse_settings
 
 FIRST_TUNING_SEED = 100  # seeds below are the reported ones (README, docs/results.md)
 MAX_TRIALS = 10_000
+SEEDS = 2**32  # a sampler's seed is one of 0..2**32 - 1 (numpy's)
 
 
 MAX_LATER_ITERATIONS = 4  # of the later plans, each warm-started from the last
@@ -143,21 +145,28 @@ def registered_params(point: OperatingPoint, problem: Problem) -> dict:
 
 def warm_trials(path: Path, direction: str) -> list[dict]:
     """The :data:`WARM_TRIALS` best complete trials' parameters of an earlier tune's tune.json,
-    for a new study to try first; refused if it was searched over another space."""
+    for a new study to try first; refused if it was searched over another space. A complete trial
+    scored null (an infinite score, which strict JSON writes so) is not among the best."""
     try:
         record = files.read_json(path)
         trials = [t for t in record["trials"] if t["state"] == "COMPLETE"]
         space = record.get("search_space", 1)
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        bad = next((t for t in trials if not isinstance(t["params"], dict) or t["value"] is not None and (
+            isinstance(t["value"], bool) or not isinstance(t["value"], (int, float)))), None)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise ValueError(f"--warm-start {path}: not a readable tune.json ({e})") from None
+    if bad is not None:
+        raise ValueError(f"--warm-start {path}: not a readable tune.json (complete trial {bad.get('number')} has "
+                         f"the score {bad['value']!r}, not a number or null, or parameters that are not an object)")
     if space != SEARCH_SPACE:
         raise ValueError(f"--warm-start {path}: its trials were searched over another version of the settings' "
                          f"space ({space}, this tune's is {SEARCH_SPACE})")
     if record.get("direction") != direction:
         raise ValueError(f"--warm-start {path}: its tune {record.get('direction')}d {record.get('metric')}, "
                          f"this one must {direction} its metric")
-    trials.sort(key=lambda t: t["value"], reverse=direction == "maximize")
-    return [t["params"] for t in trials[:WARM_TRIALS]]
+    scored = [t for t in trials if t["value"] is not None]  # null: a score strict JSON could not write (inf)
+    scored.sort(key=lambda t: t["value"], reverse=direction == "maximize")
+    return [t["params"] for t in scored[:WARM_TRIALS]]
 
 
 def tuned_point(ckpt: Path, controller: str, base: OperatingPoint) -> OperatingPoint | None:
@@ -185,6 +194,36 @@ def current_tuned_params(ckpt: Path, controller: str, base: OperatingPoint, prob
 
 PARAMETERS = ("samples", "elites", "elite_fraction", "noise", "noise_beta", "horizon", "cost_from", "goal",
               "refine_steps", "refine", "temperature", "sigma", "iterations", "first_iterations")  # suggest()'s
+
+
+class TriedTrial:
+    """The trial of a ``--try``'s parameters, for :func:`suggest`: each parameter as it asks it,
+    refused where it is not given or lies outside the range or choices it is asked among (Optuna's
+    FixedTrial only warns, and the trial runs with it, or fails)."""
+
+    def __init__(self, given: dict):
+        self.given, self.params = given, {}
+
+    def _take(self, name: str, allowed: str, ok) -> object:
+        if name not in self.given:
+            raise ValueError(f"the trial asks {name}, which is not given: add {name}=VALUE ({allowed})")
+        value = self.given[name]
+        if not ok(value):
+            raise ValueError(f"{name}={value!r} is outside the search: {name} is {allowed}")
+        self.params[name] = value
+        return value
+
+    def suggest_int(self, name: str, low: int, high: int, log: bool = False) -> int:
+        return self._take(name, f"an integer in {low}..{high}", lambda v: isinstance(v, int)
+                          and not isinstance(v, bool) and low <= v <= high)
+
+    def suggest_float(self, name: str, low: float, high: float, log: bool = False) -> float:
+        return float(self._take(name, f"a number in {low:.6g}..{high:.6g}", lambda v: isinstance(v, (int, float))
+                                and not isinstance(v, bool) and low <= v <= high))
+
+    def suggest_categorical(self, name: str, choices: list):
+        return self._take(name, f"one of {', '.join(map(str, choices))}",
+                          lambda v: any(type(v) is type(c) and v == c for c in choices))
 
 
 def tried_params(text: str, start: dict) -> dict:
@@ -223,15 +262,49 @@ def baseline_summary(baseline, metric: str) -> str:
     return f"{metric} {baseline.value}"
 
 
-def metric_direction(metric: str) -> str:
-    """"maximize" or "minimize" for a summary metric of an evaluation."""
+def direction_of(metric: str) -> str | None:
+    """"maximize" or "minimize" for a summary metric of an evaluation; None for one with no
+    direction (a final value, the steady action)."""
     directions = {**report.SCALARS, **report.REGULATION}
     if directions.get(metric) is True:
         return "maximize"
     if directions.get(metric) is False or metric.endswith(("_rmse", "_error")):
         return "minimize"
-    raise ValueError(f"--metric {metric!r} has no direction: one of "
-                     f"{', '.join(k for k, v in directions.items() if v is not None)} or a *_rmse / *_error metric")
+    return None
+
+
+def metric_direction(metric: str) -> str:
+    """:func:`direction_of` ``metric``, refused where it has none."""
+    direction = direction_of(metric)
+    if direction is None:
+        directions = {**report.SCALARS, **report.REGULATION}
+        raise ValueError(f"--metric {metric!r} has no direction: one of "
+                         f"{', '.join(k for k, v in directions.items() if v is not None)} or a *_rmse / *_error metric")
+    return direction
+
+
+def episode_metrics(problem: Problem, point: OperatingPoint, target) -> set[str]:
+    """The scalar metrics an evaluation of ``point`` on ``target`` records for each episode: those
+    of :func:`report.episode_records` for the target itself as the episode, with the regulation
+    ones where the point regulates, as :func:`run_evaluation` asks for them."""
+    setpoint = regulated = None
+    if point.setpoint is not None:
+        setpoint, regulated = point.setpoint, next(iter(point.objective.needs("goal")))
+    elif point.fixed:
+        setpoint = float(problem.observable(problem.tracked)(target.fields[-1]))
+    episode = Episodes(seeds=[0], fields=target.fields[None], actions=target.actions[None],
+                       plan_seconds=np.zeros((1, 1)), returns=np.zeros(1))
+    record = report.episode_records(episode, target, problem, setpoint, regulated)[0]
+    return {k for k, v in record.items() if isinstance(v, float)}
+
+
+def check_metric(metric: str, problem: Problem, controller: str, point: OperatingPoint, targets: list) -> None:
+    """Refuse, before any episode runs, a ``--metric`` that the episodes of ``point`` on some of
+    ``targets`` do not record (a direction read off its name is no metric)."""
+    recorded = set.intersection(*(episode_metrics(problem, point, t) for t in targets))
+    if metric not in recorded:
+        raise ValueError(f"--metric {metric!r} is not recorded for {controller}'s episodes on {problem.name}: one "
+                         f"of {', '.join(sorted(m for m in recorded if direction_of(m)))}")
 
 
 def add_parser(sub) -> None:
@@ -250,26 +323,96 @@ def add_parser(sub) -> None:
     p.add_argument("--allow-reported-seeds", action="store_true",
                    help=f"allow seeds < {FIRST_TUNING_SEED} and goals K >= {HELD_OUT_K}, the reported ones (a tune "
                    "on them is not honest)")
-    p.add_argument("--metric", default="native_reward", help="the goal's metric (default native_reward)")
+    p.add_argument("--metric", default="native_reward",
+                   help="the goal's metric, one the point's episodes record (default native_reward; a *_rmse or "
+                   "*_error is minimised); a study keeps its metric")
     p.add_argument("--trials", type=int, default=20, help="trials this run adds to the study (default 20)")
     p.add_argument("--chunks", type=int, default=2, help="episode chunks a trial reports after (default 2)")
     p.add_argument("--budget-ms", type=float, default=None,
                    help="prune trials planning slower than this, ms per episode-step")
     p.add_argument("--storage", default=None, help="Optuna storage URL (default sqlite:///OUT/study.db)")
     p.add_argument("--study", default=None, help="study name (default PROBLEM-CONTROLLER-CHECKPOINT_ID[:12])")
-    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    p.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler, 0..2**32-1 (default 0)")
     p.add_argument("--multivariate", action="store_true",
                    help="Optuna's multivariate TPE: one joint density over the settings, for settings that "
                    "act together (temperature with candidates, noise with elites)")
     p.add_argument("--warm-start", type=Path, default=None, metavar="TUNE_JSON",
-                   help=f"a new study's first trials after the registered one: the {WARM_TRIALS} best complete "
-                   "trials of an earlier tune.json (e.g. of the model before a retraining)")
+                   help=f"a new study's first trials after the registered one and any --try: the {WARM_TRIALS} best "
+                   "complete trials of an earlier tune.json (e.g. of the model before a retraining)")
     p.add_argument("--try", dest="tries", action="append", default=[], metavar="SETTINGS",
-                   help="this run's first trials (repeatable; a resumed study too): the checkpoint's tuned point, "
-                   "else the registered one, with these parameters replaced, e.g. refine=newton,refine_steps=2")
-    p.add_argument("--out", required=True, type=Path, help="run directory: trials, study.db, tune.json")
+                   help="trials this run tries first (repeatable; a resumed study too), after those queued ahead "
+                   "of them: a new study's registered settings, a resumed study's trials still waiting (--trials "
+                   "must reach them): the checkpoint's tuned point, else the registered one, with these parameters "
+                   "replaced, e.g. refine=newton,refine_steps=2; each within the search's range")
+    p.add_argument("--out", required=True, type=Path,
+                   help="run directory: trials, study.db, tune.json (one tune at a time; not another command's)")
     p.add_argument("--no-write", action="store_true", help="do not write the tuned point beside the checkpoint")
     p.set_defaults(func=run_tune)
+
+
+def open_storage(url: str):
+    """Optuna's storage at ``url``; a one-line error where Optuna cannot open it (a file that is no
+    database, a database driver not installed, a server not reached)."""
+    import optuna
+    import sqlalchemy
+
+    try:
+        # trials beat every 30 s: a trial of a killed run is marked failed by the next run's first trial
+        with warnings.catch_warnings():  # (heartbeats are an experimental argument of Optuna's)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
+    except (ImportError, RuntimeError, sqlalchemy.exc.SQLAlchemyError) as e:  # RuntimeError: another schema
+        raise ValueError(f"cannot open the study's storage {url}: {str(e).splitlines()[0]}") from None
+
+
+def stored_study(url: str, name: str):
+    """The storage at ``url`` and the study ``name`` in it, each None where there is none yet. A
+    SQLite file not made yet is not made here: a tune refused after this leaves nothing behind."""
+    import optuna
+    import sqlalchemy
+
+    try:
+        parsed = sqlalchemy.engine.make_url(url)
+    except sqlalchemy.exc.ArgumentError as e:
+        raise ValueError(f"--storage {url!r} is not a database URL ({e}): e.g. sqlite:///study.db") from None
+    if parsed.get_backend_name() == "sqlite" and not (parsed.database and Path(parsed.database).exists()):
+        return None, None
+    storage = open_storage(url)
+    if name not in optuna.get_all_study_names(storage):
+        return storage, None
+    return storage, optuna.load_study(study_name=name, storage=storage)
+
+
+def check_resumable(study, name: str, url: str, direction: str, attrs: dict) -> None:
+    """Refuse to resume ``study`` where its scores are not this tune's: another direction, and for
+    a study with trials another operating point or checkpoint, another metric, another version of
+    the space, other horizons or other episodes (``attrs``: this tune's record of them). A study of
+    an older tune is checked on what it recorded."""
+    where, again = f"study {name!r} in {url}", "pass a new --study or --out"
+    stored = study.user_attrs
+    if study.direction.name.lower() != direction:
+        raise ValueError(f"{where} {study.direction.name.lower()}s its trials' {stored.get('metric', 'scores')}; "
+                         f"this tune must {direction} {attrs['metric']}: {again}")
+    if not study.trials:  # nothing scored yet: begun afresh
+        return
+    if stored.get("point", attrs["point"]) != attrs["point"]:
+        was, now = stored["point"], attrs["point"]
+        raise ValueError(f"{where} tunes {was['problem']}'s {was['controller']} on checkpoint "
+                         f"{was['checkpoint_id'][:12]}; this tune is of {now['problem']}'s {now['controller']} on "
+                         f"{now['checkpoint_id'][:12]}: {again}")
+    if stored.get("metric", attrs["metric"]) != attrs["metric"]:
+        raise ValueError(f"{where} scores trials by {stored['metric']}; this tune's --metric is {attrs['metric']}: "
+                         f"{again}")
+    if stored.get("search_space") != SEARCH_SPACE:
+        raise ValueError(f"{where} was searched over another version of the settings' space "
+                         f"({stored.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): {again}")
+    if (searched := searched_horizons(study)) not in (None, attrs["horizons"]):
+        raise ValueError(f"{where} searched the horizons {searched}; this checkpoint's readouts allow "
+                         f"{attrs['horizons']}: {again}")
+    if stored.get("episodes", attrs["episodes"]) != attrs["episodes"]:  # its scores are means over other episodes
+        was, now = stored["episodes"], attrs["episodes"]
+        raise ValueError(f"{where} scores trials on the goals {was['targets']} and seeds {was['seeds']}; this "
+                         f"tune's are {now['targets']} and {now['seeds']}: {again}")
 
 
 def run_tune(args) -> int:
@@ -282,6 +425,7 @@ def run_tune(args) -> int:
                          "seeds than those you report, or pass --allow-reported-seeds")
     check_int(args.trials, "--trials", 1, MAX_TRIALS)
     check_int(args.chunks, "--chunks", 1, len(seeds))
+    check_int(args.sampler_seed, "--sampler-seed", 0, SEEDS - 1)
     if args.budget_ms is not None and not (math.isfinite(args.budget_ms) and args.budget_ms > 0):
         raise ValueError(f"--budget-ms must be a finite number > 0, got {args.budget_ms}")
     points = operating_points(problem)
@@ -296,6 +440,7 @@ def run_tune(args) -> int:
     fitted = readout_horizon(ckpt, base)
     saved = saved_horizons(ckpt, base) if fitted is not None else set()
     targets = tuning_targets(problem, args.target, args.allow_reported_seeds)
+    check_metric(args.metric, problem, args.controller, base, targets)
     first = Evaluation(controller=args.controller, target=targets[0], seeds=seeds[:1], problem=problem.name,
                        checkpoint=args.checkpoint, point=base)
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
@@ -303,7 +448,7 @@ def run_tune(args) -> int:
     start = registered_params(tuned_point(ckpt, args.controller, base) or base, problem)
     tries = [tried_params(text, start) for text in args.tries]
     for params, text in zip(tries, args.tries):  # refused before the study exists: a setting out of its range,
-        trial = optuna.trial.FixedTrial(params)  # or one the trial would not ask (refine with no refine steps)
+        trial = TriedTrial(params)  # or one the trial would not ask (refine with no refine steps)
         try:
             suggest(trial, base, problem, horizon_choices)
         except ValueError as e:
@@ -313,98 +458,101 @@ def run_tune(args) -> int:
             raise ValueError(f"--try {text!r}: this trial does not ask {', '.join(unasked)} (a method with "
                              "refine_steps > 0, β with noise=coloured, a share with elites=carried)")
     out = Path(args.out)
-    files.make_folder(out)
+    files.check_output_kind(out, "tune")
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
     name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    # trials beat every 30 s: a trial of a killed run is marked failed by the next run's first trial
-    with warnings.catch_warnings():  # (heartbeats are an experimental argument of Optuna's)
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        storage = optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
-    study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
-                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
-    # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
-    with warnings.catch_warnings():  # (multivariate is an experimental argument of Optuna's)
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        study.sampler = optuna.samplers.TPESampler(seed=args.sampler_seed + len(study.trials),
-                                                   multivariate=args.multivariate)
     episodes = {"targets": [t.name for t in targets], "seeds": list(seeds)}  # what a trial's score is a mean over
-    if not study.trials:  # a new study: the registered settings first, the baseline every trial is against
-        study.set_user_attr("search_space", SEARCH_SPACE)
-        study.set_user_attr("horizons", list(horizon_choices))
-        study.set_user_attr("episodes", episodes)
-        study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
-        for params in warm:
-            study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
-        for params in current_tuned_params(ckpt, args.controller, base, problem):
-            study.enqueue_trial(params, user_attrs={"tuned_before": str(tuned_path(ckpt, args.controller))})
-    elif study.user_attrs.get("search_space") != SEARCH_SPACE:
-        raise ValueError(f"study {name!r} in {url} was searched over another version of the settings' space "
-                         f"({study.user_attrs.get('search_space', 1)}, this tune's is {SEARCH_SPACE}): "
-                         "pass a new --study or --out")
-    elif (searched := searched_horizons(study)) not in (None, list(horizon_choices)):
-        raise ValueError(f"study {name!r} in {url} searched the horizons {searched}; this checkpoint's readouts "
-                         f"allow {list(horizon_choices)}: pass a new --study or --out")
-    elif study.user_attrs.get("episodes", episodes) != episodes:  # its scores are means over other episodes
-        was = study.user_attrs["episodes"]
-        raise ValueError(f"study {name!r} in {url} scores trials on the goals {was['targets']} and seeds "
-                         f"{was['seeds']}; this tune's are {episodes['targets']} and {episodes['seeds']}: pass a "
-                         "new --study or --out")
-    for params, text in zip(tries, args.tries):
-        study.enqueue_trial(params, user_attrs={"tried": text})
-    chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
+    attrs = {"search_space": SEARCH_SPACE, "horizons": list(horizon_choices), "episodes": episodes,
+             "metric": args.metric, "point": {"problem": problem.name, "controller": args.controller,
+                                              "checkpoint_id": model.checkpoint_id}}
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    with files.exclusive(out, "tune run"):
+        files.check_output_kind(out, "tune")  # again under the lock: another writer may have finished meanwhile
+        storage, study = stored_study(url, name)
+        if study is not None:
+            check_resumable(study, name, url, direction, attrs)
+        fresh = study is None or not study.trials
+        # the --try trials run after those queued ahead: a new study's registered settings, a resumed one's waiting
+        ahead = 1 if fresh else sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
+        if tries and ahead + len(tries) > args.trials:
+            queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
+            raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
+                             f"{len(tries)} tried; pass --trials {ahead + len(tries)} or more")
+        if storage is None:  # a SQLite file not made yet: the default one is made in the run directory
+            if args.storage is None:
+                files.make_folder(out)
+            storage = open_storage(url)
+        study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
+                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
+        # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
+        with warnings.catch_warnings():  # (multivariate is an experimental argument of Optuna's)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.sampler = optuna.samplers.TPESampler(seed=(args.sampler_seed + len(study.trials)) % SEEDS,
+                                                       multivariate=args.multivariate)
+        if fresh:  # a new study: the registered settings first, the baseline every trial is against
+            for key, value in attrs.items():
+                study.set_user_attr(key, value)
+            study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
+        for params, text in zip(tries, args.tries):
+            study.enqueue_trial(params, user_attrs={"tried": text})
+        if fresh:  # then an earlier tune's best, and the tuned point this one would replace
+            for params in warm:
+                study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
+            for params in current_tuned_params(ckpt, args.controller, base, problem):
+                study.enqueue_trial(params, user_attrs={"tuned_before": str(tuned_path(ckpt, args.controller))})
+        chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
-    def objective(trial) -> float:
-        point = suggest(trial, base, problem, horizon_choices)
-        values, ms = [], 0.0
-        for i, chunk in enumerate(chunks):  # a chunk is its seeds on every goal: the pruner compares like with like
-            for g, target in enumerate(targets):
-                ev = dataclasses.replace(first, target=target, seeds=tuple(int(s) for s in chunk), point=point)
-                run = f"{trial.number:04d}-{i}" if len(targets) == 1 else f"{trial.number:04d}-{i}-{g}"
-                res = run_evaluation(ev, out / "trials" / run, force=True, plots=False, progress=False)
-                values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
-                ms = max(ms, res["summary"]["plan_ms_per_episode_step"])
-                trial.set_user_attr("plan_ms_per_episode_step", ms)
-                if args.budget_ms is not None and ms > args.budget_ms:
-                    trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
+        def objective(trial) -> float:
+            point = suggest(trial, base, problem, horizon_choices)
+            values, ms = [], 0.0
+            for i, chunk in enumerate(chunks):  # a chunk is its seeds on every goal: the pruner compares like with like
+                for g, target in enumerate(targets):
+                    ev = dataclasses.replace(first, target=target, seeds=tuple(int(s) for s in chunk), point=point)
+                    run = f"{trial.number:04d}-{i}" if len(targets) == 1 else f"{trial.number:04d}-{i}-{g}"
+                    res = run_evaluation(ev, out / "trials" / run, force=True, plots=False, progress=False)
+                    values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
+                    ms = max(ms, res["summary"]["plan_ms_per_episode_step"])
+                    trial.set_user_attr("plan_ms_per_episode_step", ms)
+                    if args.budget_ms is not None and ms > args.budget_ms:
+                        trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
+                        raise optuna.TrialPruned()
+                trial.report(float(np.mean(values)), i)
+                if i < len(chunks) - 1 and trial.should_prune():
+                    trial.set_user_attr("pruned_for", "median pruner")
                     raise optuna.TrialPruned()
-            trial.report(float(np.mean(values)), i)
-            if i < len(chunks) - 1 and trial.should_prune():
-                trial.set_user_attr("pruned_for", "median pruner")
-                raise optuna.TrialPruned()
-        return float(np.mean(values))
+            return float(np.mean(values))
 
-    tic = time.perf_counter()
-    study.optimize(objective, n_trials=args.trials, catch=(ValueError,))
-    wall = time.perf_counter() - tic
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    if not complete:
-        raise RuntimeError(f"no trial of study {name!r} completed (all pruned or failed): see {out}/tune.json")
-    best = study.best_trial
-    best_point = suggest(optuna.trial.FixedTrial(best.params), base, problem, horizon_choices)
-    baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
-    record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
-              "checkpoint_id": model.checkpoint_id, "target": ",".join(t.name for t in targets),
-              "seeds": list(seeds),
-              "metric": args.metric, "direction": direction, "study": name, "storage": url,
-              "search_space": SEARCH_SPACE,
-              "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
-              "trials_this_run": args.trials, "wall_seconds_this_run": wall,
-              "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
-                          **t.user_attrs} for t in study.trials],
-              "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
-                                                           "value": baseline.value, "state": baseline.state.name},
-              "best": {"number": best.number, "value": best.value, "params": best.params,
-                       "point": dataclasses.asdict(best_point),
-                       "baseline_point": dataclasses.asdict(base)}}
-    files.write_json(out / "tune.json", record, indent=1)
+        tic = time.perf_counter()
+        study.optimize(objective, n_trials=args.trials, catch=(ValueError,))
+        wall = time.perf_counter() - tic
+        complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        best = study.best_trial if complete else None
+        best_point = None if best is None else suggest(optuna.trial.FixedTrial(best.params), base, problem,
+                                                       horizon_choices)
+        baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
+        record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
+                  "checkpoint_id": model.checkpoint_id, "target": ",".join(t.name for t in targets),
+                  "seeds": list(seeds),
+                  "metric": args.metric, "direction": direction, "study": name, "storage": url,
+                  "search_space": SEARCH_SPACE,
+                  "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
+                  "trials_this_run": args.trials, "wall_seconds_this_run": wall,
+                  "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
+                              **t.user_attrs} for t in study.trials],
+                  "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
+                                                               "value": baseline.value, "state": baseline.state.name},
+                  "best": None if best is None else {"number": best.number, "value": best.value, "params": best.params,
+                                                     "point": dataclasses.asdict(best_point),
+                                                     "baseline_point": dataclasses.asdict(base)}}
+        files.write_json(out / "tune.json", record, indent=1)
     registered = baseline_summary(baseline, args.metric)
+    if best is None:  # the trials are kept in the study and tune.json; nothing is tuned
+        raise ValueError(f"no trial of study {name!r} completed (all pruned or failed; the registered settings: "
+                         f"{registered}), so no tuned point is written: {out / 'tune.json'} says why each stopped")
     print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
           f"{wall:.0f} s; the registered settings: {registered}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
     if not args.no_write:
-        path = write_tuned(ckpt, args.controller, model.checkpoint_id,
-                           best_point, record)
+        path = write_tuned(ckpt, args.controller, model.checkpoint_id, best_point, record)
         print(f"tuned point: {path} (evaluate and quickstart use it; {TUNED_DIR}/ beside the checkpoint)")
     return 0
-
