@@ -149,7 +149,19 @@ CASES = [
     ("probe fit --checkpoint {ckpt} --data {corpus} --max-trajectories -5", "--max-trajectories must be an integer in 2.."),
     ("probe check --checkpoint {ckpt} --seeds 0,0", "each episode must be counted once"),
     ("simulate --constant nan --seeds 0", "--constant must be in [0, 4]"),
+    ("simulate --constant 4.0000001 --seeds 0", "--constant must be in [0, 4] for ns2d, got 4.0000001"),
     ("simulate --seeds 3-1", "no seeds"),
+    # simulate runs baselines: a controller that needs a checkpoint, a policy or a cost is evaluate's
+    ("simulate --controller field-tracking --seeds 0", "run it with `pdejepa evaluate --problem ns2d --controller "
+     "field-tracking`"),
+    ("simulate --controller rl --seeds 0", "run it with `pdejepa evaluate --problem ns2d --controller rl`"),
+    ("simulate --problem transport1d --controller latent-mppi --seeds 0",
+     "run it with `pdejepa evaluate --problem transport1d --controller latent-mppi`"),
+    # hiding every point of the grid leaves --fill nothing to fill from (100 nodes; the cavity's 441 points)
+    ("evaluate --problem transport1d --controller constant-0 --missing 99.5 --fill --seeds 0 --out {root}/x",
+     "--missing 99.5 hides every one of the 100 points of transport1d's grid"),
+    ("evaluate --controller constant-2.5 --missing 99.9 --fill --seeds 0 --out {root}/x",
+     "--missing 99.9 hides every one of the 441 points of ns2d's grid"),
 ]
 
 

@@ -1,9 +1,13 @@
-"""The hostile user's second round: outputs of one command written into another's folder, damaged
-files read back, unbounded sizes and interrupted commands. Each case a one-line error naming the
-option or file, nothing written, or the right result."""
+"""The hostile user's second round: outputs of one command written into another's folder, a user's
+own files beside them, damaged files read back, runs of different tasks paired, unbounded sizes,
+options refused only once the run had started, and interrupted commands. Each case a one-line
+error naming the option or file, nothing written, or the right result."""
 
+import contextlib
+import hashlib
 import json
 import shutil
+import signal
 
 import h5py
 import numpy as np
@@ -182,3 +186,228 @@ def test_a_run_in_its_branch_stage_resolves_to_its_latest_checkpoint(tmp_path):
     (run / "latest" / "meta.json").write_text(json.dumps(
         {"step": 12, "train_config": {"steps": 4, "continuation_steps": 1}}))
     assert resolve_checkpoint(run) == run / "latest"  # past them: the branch stage's model
+
+
+# ---------------------------------------------------------------- refused before any episode runs
+def never_runs(*args, **kwargs):
+    raise AssertionError("an episode ran before the refusal")
+
+
+@pytest.mark.parametrize("extra, needle", [(["--cost-from", "300"], "(--cost-from 300) must lie in 1..{h}"),
+                                           (["--cost", "l2:1@300"], "must lie in 1..{h}")])
+def test_true_mppi_refuses_a_cost_past_its_horizon_before_running(extra, needle, monkeypatch, tmp_path):
+    """(A state cost that starts past the horizon scores nothing: the plan would ignore the state.)"""
+    from pdejepa.problem import get_problem
+
+    monkeypatch.setattr("pdejepa.eval.evaluation.run_episodes", never_runs)
+    horizon = get_problem("transport1d").true_model_horizon
+    one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", "true-mppi", *extra, "--samples", "16",
+                       "--seeds", "0", "--no-plots", "--out", tmp_path / "o"), needle.format(h=horizon))
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("problem, episodes", [("ns2d", 12), ("transport1d", 3), ("reaction_diffusion1d", 6)])
+def test_true_mppis_memory_estimate_counts_what_its_plant_rolls_out(problem, episodes):
+    """The frames the plant really returns for the episodes one plan rolls out together (ns2d 10 at
+    a time, reaction_diffusion1d 4, transport1d all), each of the horizon's values held its native
+    steps, in the rollout's own precision."""
+    import torch
+
+    from pdejepa.eval.true_model import CANDIDATE_COPIES, candidate_bytes
+    from pdejepa.problem import get_problem
+
+    p = get_problem(problem)
+    together = {"ns2d": 10, "transport1d": 3, "reaction_diffusion1d": 4}[problem]
+    plant = p.make_plant()
+    state = plant.start(list(range(together)))
+    dtype = getattr(torch, p.true_model_dtype)
+    frames = plant.candidate_rollout(state, torch.full((together, 3, 2), p.a_ref, dtype=dtype), 0, p.hold, dtype)
+    assert candidate_bytes(p, 3, 2, episodes) == CANDIDATE_COPIES * frames.nelement() * frames.element_size()
+
+
+@pytest.mark.parametrize("args", [["--samples", "65536", "--seeds", "0-9"],  # ns2d: no operating point of its own
+                                  ["--problem", "reaction_diffusion1d", "--samples", "65536", "--seeds", "0"]])
+def test_true_mppis_memory_is_checked_against_the_machines(args, monkeypatch, tmp_path):
+    """8 GiB free: 65536 candidates of the cavity's 10 native frames (10 episodes at a time) or of
+    reaction-diffusion's 200 (of 201 nodes, float64) are far more; 64 of them are not."""
+    monkeypatch.setattr("pdejepa.limits.available_memory", lambda: 8 * 2**30)
+    monkeypatch.setattr("pdejepa.eval.cli.run_evaluation", lambda ev, out, **kw: {"results": str(out), "summary": {}})
+    one_line_error(cli("evaluate", "--controller", "true-mppi", *args, "--no-plots", "--out", tmp_path / "o"),
+                   "true-mppi's --samples 65536", "GiB, more than half of the 8.0 GiB this machine has free")
+    fits = ["64" if a == "65536" else a for a in args]
+    assert cli("evaluate", "--controller", "true-mppi", *fits, "--no-plots", "--out", tmp_path / "o").returncode == 0
+
+
+@contextlib.contextmanager
+def within(seconds: int):
+    """A TimeoutError instead of a call that never returns."""
+    def stop(*_):
+        raise TimeoutError(f"still running after {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, stop)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_a_target_of_another_pde_and_a_step_past_the_episode_are_refused():
+    from pdejepa.eval.cli import resolve_target
+    from pdejepa.eval.registry import build_controller
+    from pdejepa.eval.runner import run_episodes
+    from pdejepa.problems.affine import affine_power
+    from pdejepa.problems.reaction_diffusion1d import solver as rd
+    from pdejepa.problems.transport1d import solver as tp
+
+    with within(60):
+        for controller, problem, target in (("constant-0", "transport1d", resolve_target("linear")),
+                                            ("constant-0", "transport1d", resolve_target("zero", "reaction_diffusion1d")),
+                                            ("constant-2.5", "ns2d", resolve_target("zero", "transport1d"))):
+            with pytest.raises(ValueError, match=f"is not a {problem} goal"):
+                run_episodes(build_controller(controller, problem=problem), target, [0])
+        for step, nx, last in ((tp.solver().step, 100, 49), (rd.solver().step, 201, 999)):  # 50 and 1000 steps
+            assert np.isfinite(step(np.ones((1, nx)), np.zeros(1), last)).all()
+            with pytest.raises(ValueError, match=f"control step {last + 1} is outside the episode's steps 0..{last}"):
+                step(np.ones((1, nx)), np.zeros(1), last + 1)
+        with pytest.raises(ValueError, match="must be >= 0, got -3"):
+            affine_power(np.eye(2), np.ones(2), -3)
+
+
+# ---------------------------------------------------------------- a user's files in an evaluation's folder
+def test_evaluate_never_removes_or_replaces_a_file_it_did_not_write(tmp_path):
+    ev = ["evaluate", "--controller", "constant-2.5", "--seeds", "0"]
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    for name in ("actions.png", "l2.png"):  # an evaluation's figure names (the cavity's; the transport's)
+        (mine / name).write_text("mine")
+    assert cli(*ev, "--no-plots", "--out", mine).returncode == 0  # writes results.json beside them, no figure
+    assert json.loads((mine / "results.json").read_text())["figures"] == []
+    results = (mine / "results.json").read_bytes()
+    # plotting would overwrite actions.png, which its results do not record: refused even with --force
+    one_line_error(cli(*ev, "--force", "--out", mine), f"{mine} holds actions.png, which no earlier evaluation's")
+    assert cli(*ev, "--force", "--no-plots", "--out", mine).returncode == 0  # its own results replaced
+    assert [(mine / n).read_text() for n in ("actions.png", "l2.png")] == ["mine", "mine"]
+    assert (mine / "results.json").read_bytes() != results
+    fresh = tmp_path / "fresh"  # no results at all: a figure's name is the user's file
+    fresh.mkdir()
+    (fresh / "kinetic_energy.png").write_text("mine")
+    one_line_error(cli(*ev, "--out", fresh), f"{fresh} holds kinetic_energy.png, which no earlier evaluation's")
+    assert [p.name for p in fresh.iterdir()] == ["kinetic_energy.png"]
+    # an evaluation's own figures are what its results.json records; one written before the record
+    # (no "figures" key) owns its problem's
+    own = tmp_path / "own"
+    assert cli(*ev, "--out", own).returncode == 0
+    assert json.loads((own / "results.json").read_text())["figures"] == ["actions.png", "kinetic_energy.png"]
+    res = json.loads((own / "results.json").read_text())
+    del res["figures"]
+    (own / "results.json").write_text(json.dumps(res))
+    (own / "l2.png").write_text("mine")
+    assert cli(*ev, "--force", "--no-plots", "--out", own).returncode == 0
+    assert sorted(p.name for p in own.iterdir()) == ["l2.png", "results.json"]
+
+
+def test_a_quickstart_is_never_written_into_another_commands_folder(monkeypatch, tmp_path):
+    def started(*args, **kwargs):
+        raise AssertionError("the quickstart started")
+
+    monkeypatch.setattr("pdejepa.eval.quickstart.quickstart_evaluations", started)
+    run, ev = tmp_path / "run", tmp_path / "ev"
+    (run / "latest").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    (run / "metrics.jsonl").write_text("")
+    ev.mkdir()
+    (ev / "results.json").write_text("{}")
+    before = snapshot(tmp_path)
+    for out, kind in ((run, "training run"), (ev, "evaluation")):
+        one_line_error(cli("quickstart", "--problem", "transport1d", "--seeds", "0", "--out", out),
+                       f"holds {kind} output", "not quickstart output")
+    qs = tmp_path / "qs"  # and a quickstart's folder is no other command's
+    qs.mkdir()
+    (qs / "table.json").write_text("{}")
+    before = snapshot(tmp_path)
+    one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0",
+                       "--no-plots", "--out", qs, "--force"), "holds quickstart output", "not evaluation output")
+    assert snapshot(tmp_path) == before
+
+
+# ---------------------------------------------------------------- runs paired across tasks, damaged runs
+def test_runs_and_optima_of_another_pde_do_not_pair(tmp_path):
+    """transport1d and reaction_diffusion1d share the target name "zero" and the Gym-seeded
+    initial states: still two tasks."""
+    runs = {}
+    for problem, controller in (("transport1d", "constant-0"), ("reaction_diffusion1d", "constant-0"),
+                                ("transport1d", "optimal")):
+        runs[problem, controller] = tmp_path / f"{problem}-{controller}"
+        iterations = ["--optimal-iterations", "1"] if controller == "optimal" else []
+        assert cli("evaluate", "--problem", problem, "--controller", controller, *iterations, "--seeds", "0",
+                   "--no-plots", "--out", runs[problem, controller]).returncode == 0
+    one_line_error(cli("compare", runs["transport1d", "constant-0"], runs["reaction_diffusion1d", "constant-0"]),
+                   "different tasks (problem 'transport1d' against 'reaction_diffusion1d')")
+    one_line_error(cli("evaluate", "--problem", "reaction_diffusion1d", "--controller", "constant-0", "--seeds", "0",
+                       "--optimum", runs["transport1d", "optimal"], "--no-plots", "--out", tmp_path / "x"),
+                   "is the optimum of transport1d target 'zero'", "not of reaction_diffusion1d target 'zero'")
+    optimum = runs["transport1d", "optimal"] / "results.json"
+    res = json.loads(optimum.read_text())
+    res["episodes"][0]["native_reward"] = None
+    optimum.write_text(json.dumps(res))
+    one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0",
+                       "--optimum", runs["transport1d", "optimal"], "--no-plots", "--out", tmp_path / "x"),
+                   f"{optimum.parent}: the optimum's episode of seed 0 has native_reward None")
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_schedule_file_is_named_by_its_content_never_as_a_named_target(tmp_path):
+    from pdejepa.problems.ns2d.targets import load_target, named_target
+
+    linear = named_target("linear").actions
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    np.save(tmp_path / "linear.npy", linear)
+    np.save(tmp_path / "a" / "sched.npy", linear)
+    np.save(tmp_path / "b" / "sched.npy", np.full(199, 2.5))
+    sha = hashlib.sha256(np.asarray(linear, dtype=np.float64).tobytes()).hexdigest()[:12]
+    assert load_target(str(tmp_path / "linear.npy")).name == f"file:linear:{sha}"
+    assert load_target(str(tmp_path / "a" / "sched.npy")).name == f"file:sched:{sha}"
+    assert load_target(str(tmp_path / "b" / "sched.npy")).name != f"file:sched:{sha}"  # another schedule
+    ev = ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--no-plots", "--out"]
+    assert cli(*ev, tmp_path / "named", "--target", "linear").returncode == 0
+    for folder in ("file", "a-run", "b-run"):
+        spec = {"file": "linear.npy", "a-run": "a/sched.npy", "b-run": "b/sched.npy"}[folder]
+        assert cli(*ev, tmp_path / folder, "--target", tmp_path / spec).returncode == 0
+    assert json.loads((tmp_path / "file" / "results.json").read_text())["target"] == f"file:linear:{sha}"
+    one_line_error(cli("compare", tmp_path / "file", tmp_path / "named"),
+                   f"different tasks (target 'file:linear:{sha}' against 'linear')")
+    one_line_error(cli("compare", tmp_path / "a-run", tmp_path / "b-run"), "different tasks (target 'file:sched:")
+
+
+def test_compare_names_the_file_of_an_episode_without_a_metric(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        assert cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0-2", "--out", d,
+                   "--no-plots").returncode == 0
+    clean = (a / "results.json").read_text()
+    for edit, needle in (
+            (lambda eps: eps[2].pop("native_reward"), "the episode of seed 2 has no native_reward"),
+            (lambda eps: eps[1].__setitem__("late_field_rmse", None), "seed 1 has late_field_rmse None, not a finite"),
+            (lambda eps: eps.append(dict(eps[0])), "holds more than one episode of seed 0")):
+        res = json.loads(clean)
+        edit(res["episodes"])
+        (a / "results.json").write_text(json.dumps(res))
+        one_line_error(cli("compare", a, b), str(a), needle)
+
+
+def test_simulate_plays_the_constant_it_is_given_exactly():
+    from pdejepa.problems.ns2d.initial_conditions import gym_initial_conditions
+    from pdejepa.problems.ns2d.reward import native_reward
+    from pdejepa.problems.ns2d.solver import rollout
+    from pdejepa.problems.ns2d.targets import named_target
+
+    out = cli("simulate", "--seeds", "0", "--constant", "2.1234567")
+    res = json.loads(out.stdout)
+    f0, p0 = gym_initial_conditions([0])
+    acts = np.full((1, 199), 2.1234567)
+    assert res["controller"] == "constant-2.1234567"
+    assert res["reward_mean"] == pytest.approx(native_reward(rollout(f0, acts, p0), named_target("linear").fields,
+                                                             acts)[0], abs=1e-9)

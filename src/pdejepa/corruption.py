@@ -42,6 +42,11 @@ class Corruption:
         return self.noise == 0.0 and self.missing == 0.0
 
 
+def hidden_points(missing: float, n_points: int) -> int:
+    """How many of a grid's ``n_points`` a ``missing`` share hides: the nearest whole number."""
+    return int(round(missing * n_points))
+
+
 class Sensor:
     """Measures a batch of episodes; per-episode random streams keyed by the episode seed, so a
     seed sees the same mask and noise whatever else is in the batch."""
@@ -65,7 +70,7 @@ class Sensor:
         n_points = int(np.prod(grid))
         self.mask = None
         if corruption.missing > 0:
-            n_hidden = int(round(corruption.missing * n_points))
+            n_hidden = hidden_points(corruption.missing, n_points)
             self.mask = np.ones((len(self.rngs),) + grid)
             for m, rng in zip(self.mask, self.rngs):
                 m.reshape(-1)[rng.choice(n_points, n_hidden, replace=False)] = 0.0

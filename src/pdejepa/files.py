@@ -152,7 +152,8 @@ def check_writable_file(path: str | Path) -> None:
 # the files that say what a folder holds, by what wrote it
 OUTPUT_KINDS = {"training run": ("metrics.jsonl", "latest", "config.json"),
                 "checkpoint": ("meta.json", "model.safetensors"), "evaluation": ("results.json",),
-                "tune": ("tune.json", "study.db", "trials"), "RL policy": ("policy.json",)}
+                "tune": ("tune.json", "study.db", "trials"), "RL policy": ("policy.json",),
+                "quickstart": ("table.json",)}
 
 
 def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from pdejepa import files
@@ -14,18 +15,19 @@ from pdejepa import files
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.target import Target
 from pdejepa.eval import report
-from pdejepa.corruption import Corruption
+from pdejepa.corruption import Corruption, hidden_points
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import check_checkpoint_problem, controller_names, exact_point, load_model
+from pdejepa.eval.true_model import candidate_bytes, planned_together
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_fits, check_int
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
-from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 
 
 def resolve_target(spec: str | Path | None, problem: str = DEFAULT) -> Target:
@@ -178,7 +180,9 @@ def add_parser(sub) -> None:
                       help="a scalar q* as the goal of the cost's observable term (regulation)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--force", action="store_true", help="replace the results of an earlier evaluation in --out")
+    p.add_argument("--force", action="store_true",
+                   help="replace the results of an earlier evaluation in --out and the figures its results.json "
+                   "records (a file it does not record is never replaced or removed)")
     p.set_defaults(func=run_evaluate)
 
     c = sub.add_parser("compare", help="paired comparison of two evaluations on matched seeds",
@@ -245,6 +249,24 @@ def add_parser(sub) -> None:
     g.set_defaults(func=run_probe_figure)
 
 
+def check_planner_memory(controller: str, problem: Problem, point: OperatingPoint | None, mppi: MPPIConfig,
+                         episodes: int) -> None:
+    """Refuse, before anything runs, a planner whose candidates would not fit in memory: true-model
+    MPPI's frames of every native step (:func:`candidate_bytes`), a latent planner's candidate latents
+    with headroom for the predictor's activations."""
+    if point is None and controller != "true-mppi":
+        return  # no planner
+    samples = (point and point.samples) or mppi.n_samples
+    horizon = (point and point.horizon) or mppi.horizon
+    if controller == "true-mppi":
+        check_fits(candidate_bytes(problem, samples, horizon, episodes),
+                   f"true-mppi's --samples {samples} x --horizon {horizon} (of {problem.hold} native steps) x "
+                   f"{planned_together(problem, episodes)} episodes planned together")
+    else:
+        check_fits(episodes * samples * horizon * 4096, f"--samples {samples} x --horizon {horizon} x "
+                   f"{episodes} episodes")
+
+
 def run_evaluate(args) -> int:
     problem = get_problem(args.problem)
     check_int(args.mppi_seed, "--mppi-seed", 0, MAX_SEED)
@@ -255,16 +277,17 @@ def run_evaluate(args) -> int:
     mppi = MPPIConfig(n_samples=MPPIConfig.n_samples if args.samples is None else args.samples)  # checked first
     point, settings_source = operating_point(args)
     seeds = tuple(parse_seeds(args.seeds))
-    if point is not None:  # the planner's candidate latents, with headroom for the predictor's activations
-        samples, horizon = point.samples or mppi.n_samples, point.horizon or mppi.horizon
-        check_fits(len(seeds) * samples * horizon * 4096, f"--samples {samples} x --horizon {horizon} x "
-                   f"{len(seeds)} episodes")
+    check_planner_memory(args.controller, problem, point, mppi, len(seeds))
     regulating = point is not None and point.fixed
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:
             raise ValueError(f"--{flag} must be a percentage in [0, 100)")
     if args.fill and not args.missing:
         raise ValueError("--fill fills the hidden points of --missing P; pass --missing too")
+    n_points = math.prod(problem.grid)
+    if args.fill and hidden_points(args.missing / 100, n_points) == n_points:
+        raise ValueError(f"--missing {args.missing!r} hides every one of the {n_points} points of {problem.name}'s "
+                         "grid, and --fill fills from the observed ones: hide fewer")
     if args.optimal_iterations is not None:
         check_int(args.optimal_iterations, "--optimal-iterations", 1, MAX_OPTIMAL_ITERATIONS)
     ev = Evaluation(
@@ -297,7 +320,8 @@ def run_rl_train(args) -> int:
 
 
 def run_compare(args) -> int:
-    print(files.dumps_json(report.compare(report.load_results(args.a), report.load_results(args.b))))
+    print(files.dumps_json(report.compare(report.load_results(args.a), report.load_results(args.b),
+                                          (args.a, args.b))))
     return 0
 
 

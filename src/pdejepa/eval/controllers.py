@@ -15,9 +15,10 @@ class ConstantController(Controller):
     def __init__(self, value: float, problem: Problem) -> None:
         if not problem.action_low <= value <= problem.action_high:
             raise ValueError(f"constant action must be in [{problem.action_low:g}, {problem.action_high:g}] "
-                             f"for {problem.name}, got {value}")
+                             f"for {problem.name}, got {value!r}")
         self.value, self.problem, self.stride = value, problem, problem.hold
-        self.name = f"constant-{value:g}"
+        short = f"{value:g}"
+        self.name = f"constant-{short if float(short) == value else repr(value)}"  # the value it plays, exactly
 
     def act(self, measurement, t, mask=None):
         return np.full(self.n_episodes, self.value)

@@ -4,7 +4,8 @@
 every results.json carries the same record of what produced it (controller, checkpoint id,
 operating point, planner settings, precision, corruption, initial-state protocol). An output
 directory is held by one evaluation at a time, and earlier results in it are replaced only
-when asked to (``force``); their figures go with them.
+when asked to (``force``); the figures they record go with them. A file of a figure's name that
+no earlier results there record is the user's: never replaced or removed, even with ``force``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.problem import DEFAULT
+from pdejepa.problem import DEFAULT, get_problem
 
 
 @dataclass(frozen=True)
@@ -59,14 +60,45 @@ def build(ev: Evaluation):
                             problem=ev.problem)
 
 
-def check_output(out: Path, force: bool) -> None:
-    """Refuse, before anything runs, an --out that is a file or that holds earlier results."""
+def earlier_figures(results: Path) -> set[str]:
+    """The figures that the evaluation of ``results`` (a results.json) wrote beside it: those it
+    records (one written before that record: every figure of its problem's)."""
+    res = report.load_results(results)
+    named = res["figures"] if "figures" in res else list(report.figures(get_problem(res.get("problem", DEFAULT))))
+    names = isinstance(named, list) and all(isinstance(n, str) for n in named)
+    if not names or not set(named) <= report.stale_figures():
+        raise ValueError(f"{results} records the figures {named!r}, not a list of an evaluation's figures: move it "
+                         "away, or choose another --out")
+    return set(named)
+
+
+def check_output(out: Path, force: bool, figures: set[str]) -> set[str]:
+    """Refuse, before anything runs, an --out that is a file, that holds earlier results (unless
+    ``force``), or where a file stands that this evaluation would write (one of ``figures``) and no
+    earlier results there record. Return the earlier results' figures (replaced with them)."""
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out} is a file, not a directory")
     files.check_output_kind(out, "evaluation")
-    if (out / report.RESULTS).exists() and not force:
+    results = out / report.RESULTS
+    if results.exists() and not force:
         raise FileExistsError(f"{out} holds the results of an earlier evaluation; pass --force to replace "
                               "them, or choose another --out")
+    earlier = earlier_figures(results) if results.exists() else set()
+    theirs = sorted(name for name in figures - earlier if (out / name).exists())
+    if theirs:
+        raise FileExistsError(f"{out} holds {', '.join(theirs)}, which no earlier evaluation's results there record "
+                              "(--force replaces only those): move it away, pass --no-plots, or choose another --out")
+    return earlier
+
+
+def regulation(point, target, problem) -> tuple[float | None, str | None]:
+    """(setpoint, observable) whose error a regulating ``point`` reports: its setpoint's
+    observable, or the tracked one to the goal field's; (None, None) for a point that tracks."""
+    if point is None or not point.fixed:
+        return None, None
+    if point.setpoint is not None:
+        return point.setpoint, next(iter(point.objective.needs("goal")))
+    return float(problem.observable(problem.tracked)(target.fields[-1])), None
 
 
 def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool = True,
@@ -75,27 +107,21 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
     return what was written. ``controller``: ``ev``'s, already built (a caller that checks several
     evaluations before running any)."""
     out = Path(out)
-    check_output(out, force)
+    figures = set(report.figures(get_problem(ev.problem))) if plots else set()
+    check_output(out, force, figures)
     # everything that can be refused is checked before the lock and the output's folders exist
     controller = controller or build(ev)
-    optimum = report.optimum_rewards(ev.optimum, ev.target.name, ev.initial) if ev.optimum else None
+    optimum = report.optimum_rewards(ev.optimum, ev.problem, ev.target.name, ev.initial) if ev.optimum else None
     if optimum is not None and set(ev.seeds) - set(optimum):
         raise ValueError(f"the optimum at {ev.optimum} has no episode for seeds "
                          f"{sorted(set(ev.seeds) - set(optimum))}")
     with files.exclusive(out, "evaluation output"):
-        check_output(out, force)  # again under the lock: another writer may have finished meanwhile
+        earlier = check_output(out, force, figures)  # again under the lock: another writer may have finished meanwhile
         initial = np.zeros((len(ev.seeds),) + ev.target.fields.shape[1:]) if ev.zero_initial else None
         episodes = run_episodes(controller, ev.target, ev.seeds, ev.corruption, initial, progress=progress,
                                 fill=ev.fill)
         problem = controller.problem
-        regulating = ev.point is not None and ev.point.fixed
-        # regulation reports the error of the setpoint's observable, or of the tracked one to the goal field's
-        setpoint = regulated = None
-        if regulating and ev.point.setpoint is not None:
-            setpoint, regulated = ev.point.setpoint, next(iter(ev.point.objective.needs("goal")))
-        elif regulating:
-            setpoint = float(problem.observable(problem.tracked)(ev.target.fields[-1]))
-        records = report.episode_records(episodes, ev.target, problem, setpoint, regulated)
+        records = report.episode_records(episodes, ev.target, problem, *regulation(ev.point, ev.target, problem))
         summary = report.summarise(records, optimum)
         results = {"problem": problem.name, "controller": ev.controller, "target": ev.target.name,
                    "checkpoint": ev.checkpoint,
@@ -111,9 +137,9 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "cost_terms": None if ev.point is None else ev.point.objective.describe(),
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
                    "optimal": controller.config if ev.controller == "optimal" else None,
-                   "optimum": ev.optimum}
+                   "optimum": ev.optimum, "figures": sorted(figures)}
         report.write_results(out, results, records, summary)
         written = report.plot(out, records, ev.target, label or ev.controller, problem) if plots else []
-        for stale in report.stale_figures() - {p.name for p in written}:  # figures of the replaced results
+        for stale in earlier - {p.name for p in written}:  # figures of the replaced results
             (out / stale).unlink(missing_ok=True)
     return {**results, "summary": summary, "results": str(out / report.RESULTS)}

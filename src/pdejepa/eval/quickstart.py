@@ -74,6 +74,7 @@ def run_quickstart(args) -> int:
     problem = get_problem(args.problem)
     spec = problem.quickstart
     out = Path(args.out or "out/quickstart" + ("" if problem.name == DEFAULT else f"-{problem.name}"))
+    files.check_output_kind(out, "quickstart")  # its rows' folders are its own; another command's folder is not
     seeds = tuple(parse_seeds(args.seeds or spec.seeds))
     solver = args.solver or spec.solver
     evaluations = quickstart_evaluations(problem, seeds, args.checkpoint, solver, args.untuned, args.precision)

@@ -3,6 +3,7 @@ optimum, the paper-style figures, and paired comparisons of two runs on matched 
 
 from __future__ import annotations
 
+import collections
 import math
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import numpy as np
 from pdejepa import files, metrics
 from pdejepa.target import Target
 from pdejepa.eval.runner import Episodes
-from pdejepa.problem import PROBLEMS, Problem
+from pdejepa.problem import DEFAULT, PROBLEMS, Problem
 from pdejepa.stats import t_half_widths
 
 # metric -> True when higher is better (for paired win counts); the tracked observable's
@@ -126,20 +127,33 @@ def load_results(path: str | Path) -> dict:
     if not isinstance(episodes, list) or not episodes or not all(
             isinstance(e, dict) and isinstance(e.get("seed"), int) for e in episodes):
         raise ValueError(f"{path} is not the results of a pdejepa evaluation (no list of episodes with seeds)")
+    repeated = sorted(s for s, n in collections.Counter(e["seed"] for e in episodes).items() if n > 1)
+    if repeated:  # one episode per seed: read by seed, a repeat would be folded into one
+        raise ValueError(f"{path} holds more than one episode of seed{'s' if len(repeated) > 1 else ''} "
+                         f"{', '.join(map(str, repeated))}: an evaluation runs each seed once (edited or damaged?)")
     return res
 
 
-def optimum_rewards(path: str | Path, target: str, initial: str) -> dict[int, float]:
+def task(res: dict) -> tuple[str, str, str]:
+    """What episodes of one seed must share to pair: (problem, target, initial-state protocol)."""
+    return res.get("problem", DEFAULT), res.get("target"), res.get("initial")
+
+
+def optimum_rewards(path: str | Path, problem: str, target: str, initial: str) -> dict[int, float]:
     """seed -> native reward from the results of an ``optimal`` evaluation of the same task."""
     res = load_results(path)
     if res.get("controller") != "optimal":
         raise ValueError(f"{path} holds {res.get('controller')!r} results, not the optimum's")
-    if (res.get("target"), res.get("initial")) != (target, initial):
-        raise ValueError(f"{path} is the optimum of target {res.get('target')!r} from {res.get('initial')!r} "
-                         f"initial states, not of {target!r} from {initial!r}")
+    if task(res) != (problem, target, initial):
+        raise ValueError(f"{path} is the optimum of {task(res)[0]} target {res.get('target')!r} from "
+                         f"{res.get('initial')!r} initial states, not of {problem} target {target!r} from {initial!r}")
     if not isinstance(res.get("optimal"), dict):
         raise ValueError(f"{path} does not record the optimiser's settings (written by an older pdejepa): "
                          "rerun `pdejepa evaluate --controller optimal`")
+    bad = next((r for r in res["episodes"] if not _finite_number(r.get("native_reward"))), None)
+    if bad is not None:
+        raise ValueError(f"{path}: the optimum's episode of seed {bad['seed']} has native_reward "
+                         f"{bad.get('native_reward')!r}, not a finite number (a results.json edited or damaged?)")
     return {r["seed"]: r["native_reward"] for r in res["episodes"]}
 
 
@@ -191,28 +205,29 @@ def _finite_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def compare(a: dict, b: dict) -> dict:
+def compare(a: dict, b: dict, names: tuple[str, str] = ("run A", "run B")) -> dict:
     """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric.
-    Episodes pair only within one task: the same target and the same initial-state protocol."""
-    for key in ("target", "initial"):
-        if a.get(key) != b.get(key):
-            raise ValueError(f"the runs are of different tasks ({key} {a.get(key)!r} against {b.get(key)!r}): "
-                             "their episodes do not pair")
+    Episodes pair only within one task: the same problem, target and initial-state protocol.
+    A metric is paired where both runs record it; one that some of a run's matched episodes lack,
+    or hold as no finite number, is an error naming the run (``names``: where each was read)."""
+    for key, x, y in zip(("problem", "target", "initial"), task(a), task(b)):
+        if x != y:
+            raise ValueError(f"the runs are of different tasks ({key} {x!r} against {y!r}): their episodes do not pair")
     ea, eb = ({r["seed"]: r for r in res["episodes"]} for res in (a, b))
     seeds = sorted(set(ea) & set(eb))
     if not seeds:
         raise ValueError("the two runs share no seed")
     out = {"a": a.get("controller"), "b": b.get("controller"), "matched_episodes": len(seeds)}
     for key, higher_better in _metric_directions(a["episodes"]).items():
-        if key not in ea[seeds[0]] or key not in eb[seeds[0]]:
-            continue
-        if any(ep[s][key] is None for ep in (ea, eb) for s in seeds):
-            continue  # undefined for some episode (written as null): no pairs
-        for name, ep in (("A", ea), ("B", eb)):
-            bad = next((s for s in seeds if not _finite_number(ep[s][key])), None)
+        if not all(any(key in ep[s] for s in seeds) for ep in (ea, eb)):
+            continue  # a metric one of the runs does not record (e.g. regulation's)
+        for name, ep in zip(names, (ea, eb)):
+            bad = next((s for s in seeds if not _finite_number(ep[s].get(key))), None)
             if bad is not None:
-                raise ValueError(f"run {name}'s episode of seed {bad} has {key} {ep[bad][key]!r}, not a finite number: "
-                                 "its pairs would be undefined (a results.json edited or damaged by hand?)")
+                what = (f"has {key} {ep[bad][key]!r}, not a finite number" if key in ep[bad] else
+                        f"has no {key}, which other episodes record")
+                raise ValueError(f"{name}: the episode of seed {bad} {what}: its pairs would be undefined (a "
+                                 "results.json edited or damaged?)")
         d = np.array([ea[s][key] - eb[s][key] for s in seeds])
         mean, ci = metrics.mean_ci95(d)
         entry = {"mean_difference": mean, "ci95": ci}

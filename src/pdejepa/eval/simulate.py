@@ -71,8 +71,8 @@ def run(args) -> int:
     if args.constant is not None:
         if not problem.action_low <= args.constant <= problem.action_high:
             raise ValueError(f"--constant must be in [{problem.action_low:g}, {problem.action_high:g}] for "
-                             f"{problem.name}, got {args.constant:g}")
-        name = f"constant-{args.constant:g}"
+                             f"{problem.name}, got {args.constant!r}")
+        name = f"constant-{args.constant!r}"  # exactly the value given (``:g`` keeps 6 digits)
     else:
         name = "replay" if args.replay else args.controller or problem.baselines[0]
     return run_controller(problem, name, args.target, parse_seeds(args.seeds))
@@ -81,9 +81,13 @@ def run(args) -> int:
 def run_controller(problem, name: str, target_spec: str | None, seeds: list[int]) -> int:
     """A baseline controller in closed loop on ``problem``'s plant: its native return and late
     field RMSE (mean and 95% CI), beside the benchmark's published figures where the plant has them."""
-    from pdejepa.eval.registry import build_controller
+    from pdejepa.eval.registry import build_controller, controller_names
     from pdejepa.eval.runner import run_episodes
 
+    if name in controller_names(problem) and name not in problem.baselines:
+        raise ValueError(f"--controller {name} plans with a world model, a trained policy or a cost, which simulate "
+                         f"does not take (it runs {problem.name}'s baselines {', '.join(problem.baselines)} or "
+                         f"constant-X): run it with `pdejepa evaluate --problem {problem.name} --controller {name}`")
     plant = problem.make_plant()
     target = plant.target(problem.default_target if target_spec is None else target_spec)
     controller = build_controller(name, problem=problem)

@@ -10,6 +10,8 @@ problem says in what precision and how many episodes at a time (memory)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -18,6 +20,27 @@ from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.controller import PrivilegedController
 from pdejepa.problem import Problem
 from pdejepa.target import window_means
+
+
+# What one plan holds at once, in copies of its candidates' frames: the plant's list of frames and
+# their stack, and the cost's differences to the goal and the simulator step's temporaries (measured
+# at GiB sizes, one thread: 2.1x the frames on the two 1D problems, 3.0x on the cavity, whose
+# native cost reads every frame)
+CANDIDATE_COPIES = 4
+
+
+def planned_together(problem: Problem, episodes: int) -> int:
+    """How many of ``episodes`` one plan rolls out together (the problem's ``true_model_chunk``)."""
+    return min(episodes, problem.true_model_chunk or episodes)
+
+
+def candidate_bytes(problem: Problem, samples: int, horizon: int, episodes: int) -> int:
+    """About the memory one plan of ``episodes`` takes: the frames after every native step of every
+    candidate (``Plant.candidate_rollout``: each of the ``horizon`` values held ``hold`` native steps)
+    of the episodes planned together, in the problem's precision, ``CANDIDATE_COPIES`` times."""
+    itemsize = torch.empty((), dtype=getattr(torch, problem.true_model_dtype)).element_size()
+    frames = planned_together(problem, episodes) * samples * horizon * problem.hold * math.prod(problem.state_shape)
+    return CANDIDATE_COPIES * frames * itemsize
 
 
 class TrueModelMPPI(PrivilegedController):
@@ -44,6 +67,7 @@ class TrueModelMPPI(PrivilegedController):
         if "latent" in self.objective.needs("goal"):
             raise ValueError(f"true-model MPPI scores true states: its cost {point.cost!r} cannot compare latents")
         self.mppi = point.solver(mppi.within(problem))
+        self.objective.check_horizon(self.mppi.horizon)  # scored steps within 1..H, checked before any episode
         if self.mppi.refine_steps:
             raise ValueError("true-model MPPI samples the simulator, which gives no gradients: refine steps "
                              "(--refine-steps) apply to latent-MPPI controllers")
@@ -93,7 +117,7 @@ class TrueModelMPPI(PrivilegedController):
                 self.integrator.update(measurement)
             cost = self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
         mppi = self.mppi if self.warm else self.mppi.first_plan()
-        chunk = self.chunk or self.n_episodes
+        chunk = planned_together(self.problem, self.n_episodes)
         actions = []
         for lo in range(0, self.n_episodes, chunk):
             sl = slice(lo, lo + chunk)

@@ -23,7 +23,7 @@ import numpy as np
 
 from pdejepa import files
 from pdejepa.eval import report
-from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
+from pdejepa.eval.evaluation import Evaluation, build, regulation, run_evaluation
 from pdejepa.eval.runner import Episodes
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_point, readout_horizon, saved_horizons,
@@ -287,14 +287,9 @@ def episode_metrics(problem: Problem, point: OperatingPoint, target) -> set[str]
     """The scalar metrics an evaluation of ``point`` on ``target`` records for each episode: those
     of :func:`report.episode_records` for the target itself as the episode, with the regulation
     ones where the point regulates, as :func:`run_evaluation` asks for them."""
-    setpoint = regulated = None
-    if point.setpoint is not None:
-        setpoint, regulated = point.setpoint, next(iter(point.objective.needs("goal")))
-    elif point.fixed:
-        setpoint = float(problem.observable(problem.tracked)(target.fields[-1]))
     episode = Episodes(seeds=[0], fields=target.fields[None], actions=target.actions[None],
                        plan_seconds=np.zeros((1, 1)), returns=np.zeros(1))
-    record = report.episode_records(episode, target, problem, setpoint, regulated)[0]
+    record = report.episode_records(episode, target, problem, *regulation(point, target, problem))[0]
     return {k for k, v in record.items() if isinstance(v, float)}
 
 

@@ -13,6 +13,8 @@ import numpy as np
 def affine_power(m: np.ndarray, e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(M^n, sum_{k<n} M^k E) by binary powering: composing f_a after f_b gives (A_a A_b, A_a B_b +
     B_a), and powers of one map commute, so the order is immaterial. ``e`` is (d,) or (d, m)."""
+    if n < 0:  # (a negative n never reaches 0 by shifting: the loop would not end)
+        raise ValueError(f"an affine map's power must be >= 0, got {n}")
     acc_m, acc_e = np.eye(m.shape[0]), np.zeros_like(e, dtype=np.result_type(m, e))
     pow_m, pow_e = m, e
     while n:

@@ -27,6 +27,13 @@ class Gym1DConfig:
     reward_sample_rate: float = 0.01  # TunedReward1D.reward's default, never overridden
     max_state_value: float = 1e10  # limit_pde_state_size=True
 
+    def check_step(self, k: int) -> int:
+        """``k`` when it is a control step of the episode (0..n_steps-1, ``n_steps`` the PDE's); a
+        ValueError otherwise (a step past the end has no substeps left to run)."""
+        if not 0 <= k < self.n_steps:
+            raise ValueError(f"control step {k} is outside the episode's steps 0..{self.n_steps - 1}")
+        return k
+
     @property
     def reward_nt(self) -> int:
         return round(self.T / self.dt)

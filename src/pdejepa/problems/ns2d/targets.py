@@ -21,7 +21,9 @@ K < 100 may be used for tuning; K >= 100 are held out for reporting (``docs/data
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +52,7 @@ RANDOM_AMPLITUDE = (0.6, 1.4)  # |c_k| ~ U(0.6, 1.4), sign +-1 with probability 
 RANDOM_CENTRE = (0.02, 0.18)  # mu_k ~ U(0.02, 0.18); the episode is t in [0, 0.199]
 RANDOM_WIDTH = (0.006, 0.020)  # sigma_k ~ U(0.006, 0.020)
 _RANDOM_FORM = "random:K with K an integer in 0..2**31-1, e.g. random:100"
+FILE_PREFIX = "file:"  # a .npy schedule's target name: file:STEM:SHA (file_target_name)
 
 def random_index(spec: str) -> int | None:
     """K for a spec ``random:K``; None for a spec that does not start with ``random:``; a
@@ -161,4 +164,12 @@ def load_target(spec: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
                          "(write one with numpy.save)") from None
     if not isinstance(acts, np.ndarray) or not np.issubdtype(acts.dtype, np.number):
         raise ValueError(f"target schedule {path} must hold a numeric array, got {getattr(acts, 'dtype', type(acts))}")
-    return target_from_actions(acts, name=path.stem, cfg=cfg)
+    target = target_from_actions(acts, cfg=cfg)
+    return dataclasses.replace(target, name=file_target_name(path, target.actions))
+
+
+def file_target_name(path: Path, actions: np.ndarray) -> str:
+    """A schedule file's target name, ``file:STEM:SHA`` (SHA: the first 12 hex digits of its actions'
+    SHA-256): never a named target's (a file linear.npy is not ``linear``), and two files of one stem
+    but other schedules are two targets (results pair, and optima match, by the target's name)."""
+    return f"{FILE_PREFIX}{path.stem}:{hashlib.sha256(actions.tobytes()).hexdigest()[:12]}"

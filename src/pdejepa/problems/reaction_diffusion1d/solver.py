@@ -110,6 +110,7 @@ class ReactionDiffusionConfig(Gym1DConfig):
 
     def step_substeps(self, k: int) -> int:
         """Substeps of control step k (the transport's env asks): all of them, the episode being whole steps."""
+        self.check_step(k)
         return self.n_substeps
 
 
@@ -257,7 +258,8 @@ class ReactionDiffusion1D:
 
     def step(self, u: Array, action: Array, k: int = 0) -> Array:
         """The state after one control step (100 substeps) with the boundary held at U (every step
-        of the episode is whole: ``k`` is the Plant interface's)."""
+        of the episode is whole: ``k`` is the Plant interface's, checked to lie in it)."""
+        self.config.check_step(k)
         u, action = self.prepare(u, action)
         at, b = self._mats(u)
         return u @ at + action[..., None] * b

@@ -116,7 +116,7 @@ class TransportConfig(Gym1DConfig):
 
     def step_substeps(self, k: int) -> int:
         """Substeps of control step k (the Gym stops at time index nt - 1)."""
-        return min(self.n_substeps, self.nt - 1 - k * self.n_substeps)
+        return min(self.n_substeps, self.nt - 1 - self.check_step(k) * self.n_substeps)
 
 
 DEFAULT_CONFIG = TransportConfig()
