@@ -162,6 +162,8 @@ CASES = [
      "--missing 99.5 hides every one of the 100 points of transport1d's grid"),
     ("evaluate --controller constant-2.5 --missing 99.9 --fill --seeds 0 --out {root}/x",
      "--missing 99.9 hides every one of the 441 points of ns2d's grid"),
+    ("probe figure --checkpoint {ckpt} --seed -1 --out {root}/x/f.png", "--seed must be"),
+    ("rl train --problem transport1d --algo ppo --timesteps 8 --seed -1 --out {root}/x", "--seed must be"),
 ]
 
 

@@ -314,6 +314,7 @@ def run_rl_train(args) -> int:
     timesteps = args.timesteps if args.timesteps is not None else rl.timesteps
     if not float(timesteps).is_integer() or not 1 <= timesteps <= 10**9:
         raise ValueError(f"--timesteps must be a whole number in 1..1e9, got {timesteps}")
+    check_int(args.seed, "--seed", 0, MAX_SEED)
     out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
     print(files.dumps_json(json.loads((out / "policy.json").read_text())))
     return 0
@@ -401,6 +402,7 @@ def run_probe_figure(args) -> int:
     from pdejepa.plan.probe import LinearProbe
 
     files.check_figure_path(args.out)
+    check_int(args.seed, "--seed", 0, MAX_SEED)
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
     target = resolve_target(args.target, model.config.problem)
