@@ -252,17 +252,17 @@ def test_the_tuned_point_is_bound_to_its_checkpoint_and_evaluate_plans_with_it(t
     res = json.loads((out / "results.json").read_text())
     n = max(16, stored["settings"]["samples"] // 8)
     assert (res["solver"]["n_samples"], res["solver"]["iterations"], res["solver"]["elites"], res["solver"]["noise_beta"],
-            res["solver"]["refine_steps"], res["solver"]["refine"]) == (n, 2, max(1, n // 8), 2.0, 3, "newton")
-    preset = {"samples": n, "iterations": 2, "elites": max(1, n // 8), "noise_beta": 2.0, "refine_steps": 3,
+            res["solver"]["refine_steps"], res["solver"]["refine"]) == (n, 2, max(1, n // 8), 2.0, 1, "newton")
+    preset = {"samples": n, "iterations": 2, "elites": max(1, n // 8), "noise_beta": 2.0, "refine_steps": 1,
               "refine": "newton"}
     assert res["settings_source"] == {k: "solver preset" if k in preset and preset[k] != stored["settings"][k]
                                       else "tuned" for k in SOLVER_FIELDS}
-    # --refine on top: the preset's three steps taken by gradient steps
+    # --refine on top: the preset's step taken by a gradient step
     cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--solver", "icem",
         "--refine", "gradient", "--out", out, "--no-plots", "--force")
     res = json.loads((out / "results.json").read_text())
     assert (res["solver"]["refine_steps"], res["solver"]["refine"], res["settings_source"]["refine"]) == (
-        3, "gradient", "flag")
+        1, "gradient", "flag")
     cli("evaluate", "--controller", "ke-tracking", "--checkpoint", ckpt, "--seeds", "0", "--untuned",
         "--out", out, "--no-plots", "--force")
     res = json.loads((out / "results.json").read_text())

@@ -559,11 +559,11 @@ def adjust_point(point: OperatingPoint, cost: str | None = None, **changes) -> O
 
 def fast_sampler(point: OperatingPoint) -> OperatingPoint:
     """``point`` planned with an eighth of its candidates (at least 16) in two iterations, made
-    to count by iCEM's sampler (noise coloured as 1/f^2, the best eighth carried over) and three
-    Gauss-Newton steps on the final plan: docs/planning.md measures it against the paper's sampler."""
+    to count by iCEM's sampler (noise coloured as 1/f^2, the best eighth carried over) and one
+    Gauss-Newton step on the final plan: docs/planning.md measures it against the paper's sampler."""
     n = max(16, (point.samples or MPPIConfig.n_samples) // 8)
     return dataclasses.replace(point, samples=n, iterations=min(2, point.iterations or MPPIConfig.iterations),
-                               noise_beta=2.0, elites=max(1, n // 8), refine_steps=3, refine="newton")
+                               noise_beta=2.0, elites=max(1, n // 8), refine_steps=1, refine="newton")
 
 
 # the solver presets (--solver): what a point's sampling settings start from, before its flags

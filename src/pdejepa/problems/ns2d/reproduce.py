@@ -365,7 +365,7 @@ def build_planners(s: Settings, runs: dict, fig_dir: Path) -> Section:
             r = runs[name]
             sv = r["solver"]  # the settings the run planned with
             sampler = (f"icem, {sv['n_samples']} + {sv['elites']} elites × {sv['iterations']}, "
-                       f"{sv['refine_steps']} {sv['refine']} steps" if name.endswith("-icem-10")
+                       f"{sv['refine_steps']} {sv['refine']} step{'s' * (sv['refine_steps'] != 1)}" if name.endswith("-icem-10")
                        else f"paper's MPPI, {sv['n_samples']} × {sv['iterations']}")
             body.append([c, sampler, str(len(r["episodes"])), fmt(values(r, "native_reward")),
                          fmt(values(r, "late_field_rmse"), 5), f"{r['summary']['plan_ms_per_episode_step']:.1f}"])
