@@ -245,7 +245,8 @@ def add_parser(sub) -> None:
                       "the field readout of the predictor's rollout latents at h = 1 and 5.")
     g.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     g.add_argument("--readout", default="clean", choices=VARIANTS)
-    g.add_argument("--out", type=Path, default=Path("docs/figures/decoded_fields.png"))
+    g.add_argument("--out", type=Path, default=Path("out/decoded_fields.png"),
+                   help="the figure's path, its format by the suffix (default out/decoded_fields.png)")
     g.set_defaults(func=run_probe_figure)
 
 
