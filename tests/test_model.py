@@ -252,3 +252,17 @@ def test_candidate_rollout_in_bf16_matches_the_plain_rollout():
     assert low.shape == ref.shape and low.dtype == torch.float32  # written into the fp32 buffer
     assert torch.allclose(low, ref, atol=0.05 * ref.abs().max().item())
     assert not torch.equal(low, ref)  # bf16 did run
+
+
+def test_a_checkpoint_folder_has_the_permissions_mkdir_gives(tmp_path):
+    """save_checkpoint writes into a temporary folder (mkdtemp: owner-only) and renames it: the
+    checkpoint is readable by whoever a folder made under the umask is."""
+    import os
+
+    umask = os.umask(0o022)
+    try:
+        path = save_checkpoint(tmp_path / "ckpt", WorldModel(CFG).state_dict(), {"model_config": CFG.to_dict()})
+        (tmp_path / "plain").mkdir()
+    finally:
+        os.umask(umask)
+    assert path.stat().st_mode & 0o777 == (tmp_path / "plain").stat().st_mode & 0o777 == 0o755

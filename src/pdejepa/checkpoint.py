@@ -37,6 +37,9 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # a folder as mkdir makes it (mkdtemp's is private to its owner)
     try:
         save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()}, tmp / MODEL_FILE)
         meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
