@@ -448,6 +448,7 @@ def test_a_new_study_tries_the_checkpoints_tuned_point_first_with_each_goal_and_
     assert r.returncode == 2 and "pass --trials 2 or more" in r.stderr and not run.exists(), r.stderr
     r = cli("tune", *flags, "--trials", 2, "--try", "refine=newton, refine_steps=1,sigma=0.25")
     assert r.returncode == 0, r.stderr
+    assert ": 2 trials (2 complete, 4 more queued), this run 2 in " in r.stdout, r.stdout  # queued ones not counted
     trials = json.loads((run / "tune.json").read_text())["trials"]
     assert trials[0]["registered"] and trials[1]["tried"] == "refine=newton, refine_steps=1,sigma=0.25"
     assert [t["state"] for t in trials] == ["COMPLETE"] * 2 + ["WAITING"] * 4

@@ -544,7 +544,9 @@ def run_tune(args) -> int:
     if best is None:  # the trials are kept in the study and tune.json; nothing is tuned
         raise ValueError(f"no trial of study {name!r} completed (all pruned or failed; the registered settings: "
                          f"{registered}), so no tuned point is written: {out / 'tune.json'} says why each stopped")
-    print(f"study {name}: {len(study.trials)} trials ({len(complete)} complete), this run {args.trials} in "
+    waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)  # queued, not yet run
+    print(f"study {name}: {len(study.trials) - waiting} trials ({len(complete)} complete"
+          f"{f', {waiting} more queued' if waiting else ''}), this run {args.trials} in "
           f"{wall:.0f} s; the registered settings: {registered}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
     if not args.no_write:
