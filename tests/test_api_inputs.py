@@ -48,3 +48,19 @@ def test_a_target_path_may_be_a_path_and_nothing_else_but_a_name(tmp_path):
     for bad in (5, ["linear"]):
         with pytest.raises(TypeError, match="a target is a name or a path"):
             resolve_target(bad)
+
+
+@pytest.mark.parametrize("name, problem", [("constant-2.5", "ns2d"), ("replay", "ns2d"), ("true-mppi", "ns2d"),
+                                           ("optimal", "ns2d"), ("backstepping", "transport1d"),
+                                           ("backstepping", "reaction_diffusion1d")])
+def test_every_controller_refuses_to_act_before_a_reset(name, problem):
+    from pdejepa.problem import get_problem
+
+    ctrl = build_controller(name, problem=problem)
+    frames = np.zeros((1, *get_problem(problem).state_shape))
+    with pytest.raises(RuntimeError, match=r"call reset\(target, n_episodes\) before act\(\)"):
+        ctrl.act(frames, 0)
+    ctrl.reset(resolve_target(None, problem), 1)  # and after it, it acts
+    if hasattr(ctrl, "observe_state"):
+        return  # (a privileged controller also needs the state first: the runner's)
+    assert ctrl.act(frames, 0).shape == (1,)

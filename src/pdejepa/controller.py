@@ -9,6 +9,7 @@ them the state through ``observe_state`` explicitly, so privilege is visible in 
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -24,6 +25,23 @@ class Controller(ABC):
     name: str = "controller"
     problem: Problem
     stride: int
+    n_episodes: int | None = None  # set by reset
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        """Every controller's ``act`` refuses to run before ``reset`` (an API caller's slip) with a
+        message, rather than failing on an attribute that reset sets."""
+        super().__init_subclass__(**kwargs)
+        act = cls.__dict__.get("act")
+        if act is None or getattr(act, "__isabstractmethod__", False):
+            return
+
+        @functools.wraps(act)
+        def act_after_reset(self, measurement, t, mask=None):
+            if self.n_episodes is None:
+                raise RuntimeError(f"{type(self).__name__}: call reset(target, n_episodes) before act()")
+            return act(self, measurement, t, mask)
+
+        cls.act = act_after_reset
 
     def reset(self, target: Target, n_episodes: int) -> None:
         """Start ``n_episodes`` episodes that track ``target``."""

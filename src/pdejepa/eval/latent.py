@@ -80,7 +80,6 @@ class LatentMPPIController(Controller):
         # with score_plans, each step's final plan's planning cost, (B,) per step: how well the solver
         # optimised (benchmarks/plan_latency.py --compare); one more rollout of one candidate a step
         self.plan_costs: list[np.ndarray] | None = [] if score_plans else None
-        self.goals: dict[str, torch.Tensor] | None = None  # the episodes' goals, set by reset
 
     def _grad_mode(self):
         """Inference mode, but where the solver refines plans by autograd through the model
@@ -133,8 +132,6 @@ class LatentMPPIController(Controller):
         return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
 
     def act(self, measurement, t, mask=None):
-        if self.goals is None:
-            raise RuntimeError("call reset(target, n_episodes) before act()")
         if not np.isfinite(measurement).all():  # the encoder would turn it into NaN actions
             raise ValueError("the measurement contains NaN or infinite values")
         key = (len(measurement), torch.get_num_threads())  # this batch, under the process's thread count
