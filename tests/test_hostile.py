@@ -94,6 +94,19 @@ def test_a_corpus_given_as_a_link_is_written_through_it_and_the_link_kept(tmp_pa
     assert not [p for p in tmp_path.rglob("*.partial")]
 
 
+def test_deeply_nested_json_and_damaged_metrics_records_are_one_line_errors(tmp_path):
+    (tmp_path / "ck").mkdir()
+    (tmp_path / "ck" / "meta.json").write_text("[" * 100000)
+    one_line_error(cli("evaluate", "--controller", "latent-mppi", "--cost", "field:1", "--checkpoint", tmp_path / "ck",
+                       "--seeds", "0", "--out", tmp_path / "e"), "is not valid JSON")
+    for record in ('{"step": 4, "train/total": 1.0}', '{"train/total": 1.0, "train/roll": 1, "train/act": 1, '
+                   '"train/var": 1, "train/str": 1}', '{"step": 4, "train/total": {"a": 1}}'):
+        (tmp_path / "m").mkdir(exist_ok=True)
+        (tmp_path / "m" / "metrics.jsonl").write_text(record + "\n")
+        one_line_error(cli("plot", "training", tmp_path / "m"), "a damaged metrics file")
+    assert not (tmp_path / "m" / "training.png").exists() and not (tmp_path / "e").exists()
+
+
 # ---------------------------------------------------------------- empty strings, repeated options
 @pytest.mark.parametrize("args", [
     ["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", ""],
@@ -287,6 +300,10 @@ def test_a_policy_json_that_names_another_algorithm_than_its_weights(tmp_path):
     (bad / "policy.json").write_text(json.dumps({**meta, "algorithm": "sac"}))
     with pytest.raises(ValueError, match="does not fit the sac policy"):
         load_policy(bad)
+    for seed in (None, [1], "abc", 1.5, -1, True):  # and a seed that is no seed names the file
+        (bad / "policy.json").write_text(json.dumps({**meta, "seed": seed}))
+        with pytest.raises(ValueError, match=r"policy.json: seed must be a non-negative integer"):
+            load_policy(bad)
 
 
 # ---------------------------------------------------------------- errors before the first write

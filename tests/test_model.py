@@ -254,9 +254,9 @@ def test_candidate_rollout_in_bf16_matches_the_plain_rollout():
     assert not torch.equal(low, ref)  # bf16 did run
 
 
-def test_a_checkpoint_folder_has_the_permissions_mkdir_gives(tmp_path):
+def test_a_checkpoint_has_the_permissions_mkdir_and_open_give(tmp_path):
     """save_checkpoint writes into a temporary folder (mkdtemp: owner-only) and renames it: the
-    checkpoint is readable by whoever a folder made under the umask is."""
+    checkpoint is readable by whoever a folder and files made under the umask are."""
     import os
 
     umask = os.umask(0o022)
@@ -266,3 +266,6 @@ def test_a_checkpoint_folder_has_the_permissions_mkdir_gives(tmp_path):
     finally:
         os.umask(umask)
     assert path.stat().st_mode & 0o777 == (tmp_path / "plain").stat().st_mode & 0o777 == 0o755
+    # its files as open() makes them: the weights too (safetensors writes them owner-only)
+    assert {f.name: f.stat().st_mode & 0o777 for f in path.iterdir()} == {"model.safetensors": 0o644,
+                                                                         "meta.json": 0o644}

@@ -117,11 +117,18 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     notes.write_text("# my notes\n")
     assert main(args + ["--report", str(notes)]) == 2
     assert "is not a pdejepa reproduce report" in capsys.readouterr().err and notes.read_text() == "# my notes\n"
-    full = blocks((out / "REPORT.md").read_text())
-    assert main(args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]) == 0
+    report = (out / "REPORT.md").read_text()
+    full = blocks(report)
+    # another precision reruns the runs it decides, but is not merged into a report of the other
+    fp32 = args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]
+    assert main(fp32) == 2 and "made with other precision auto, not fp32" in capsys.readouterr().err
+    assert (out / "REPORT.md").read_text() == report
+    assert main(fp32 + ["--report", str(out.parent / "fp32.md")]) == 0
     assert "(3 ran now)" in capsys.readouterr().out
     meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
     assert meta["config"]["precision"] == "fp32"
+    assert main(args + ["--only", "regulation"]) == 0
+    assert "(3 ran now)" in capsys.readouterr().out
     # --only rewrites its own section of the report it replaces and keeps the others', with their runs
     part = blocks((out / "REPORT.md").read_text())
     assert list(part) == list(full)
@@ -362,20 +369,28 @@ def test_a_partial_reproduction_keeps_only_a_report_of_the_same_checkpoint_and_s
 
     report = tmp_path / "r.md"
     rerun = "Rerun: `pdejepa reproduce --only {} --checkpoint ck --out o`"
-    report.write_text("# pdejepa reproduce\n\n- date: D\n- code: abc (the sha256)\n\n"
+    report.write_text("# pdejepa reproduce\n\n- date: D\n- code: abc (the sha256)\n"
+                      "- checkpoint: `ck` (id 0123abcd), RL policies `p`\n- planner precision: auto; wall time 1 min\n\n"
                       f"## 2. Clean\n\n{rerun.format('linear')}\n\n| a |\n\n"
                       f"## 6. Regulation\n\n{rerun.format('regulation')}\n\nold\n\n"
                       "## Runs\n\n| run | episodes | wall time (s) | this invocation | precision | code |\n|---|\n"
                       "| replay-10 | 10 | 3 | ran | None | this |\n| regulation/x | 10 | 9 | reused | fp32 | def |\n")
-    kept = Earlier.read(report, ["regulation"], "ck", quick=False)
+    kept = Earlier.read(report, ["regulation"], "ck", quick=False, out=Path("o"), model_id="0123abcd")
     assert list(kept.sections) == ["linear"] and kept.sections["linear"].startswith("## 2. Clean\n")
     assert (kept.date, kept.code) == ("D", "abc")
     assert kept.runs == [["replay-10", "10", "3", "kept", "None", "abc"], ["regulation/x", "10", "9", "kept", "fp32", "def"]]
     with pytest.raises(ValueError, match="sections of another reproduction"):
-        Earlier.read(report, ["regulation"], "other", quick=False)
+        Earlier.read(report, ["regulation"], "other", quick=False, out=Path("o"))
     with pytest.raises(ValueError, match="another reproduction"):
-        Earlier.read(report, ["regulation"], "ck", quick=True)
+        Earlier.read(report, ["regulation"], "ck", quick=True, out=Path("o"))
+    with pytest.raises(ValueError, match="another reproduction"):  # its runs are in another store
+        Earlier.read(report, ["regulation"], "ck", quick=False, out=Path("o2"))
+    with pytest.raises(ValueError, match="made with other weights 0123abcd, not 99999999"):  # a checkpoint retrained
+        Earlier.read(report, ["regulation"], "ck", quick=False, out=Path("o"), model_id="99999999")
+    with pytest.raises(ValueError, match="made with other precision auto, not bf16"):
+        Earlier.read(report, ["regulation"], "ck", quick=False, out=Path("o"), precision="bf16")
     assert Earlier.read(report, ["linear", "regulation"], "other", quick=True).sections == {}  # nothing kept
-    report.write_text(report.read_text().replace("| replay-10 | 10 | 3 |", "| replay-10 | ten |"))
-    with pytest.raises(ValueError, match="runs table"):
-        Earlier.read(report, ["regulation"], "ck", quick=False)
+    for wall in ("ten", "²"):  # (a superscript two is a digit to str.isdigit)
+        report.write_text(re.sub(r"\| replay-10 \| 10 \| \S+ \|", f"| replay-10 | 10 | {wall} |", report.read_text()))
+        with pytest.raises(ValueError, match="runs table"):
+            Earlier.read(report, ["regulation"], "ck", quick=False, out=Path("o"))

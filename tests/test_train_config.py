@@ -157,6 +157,12 @@ def test_an_edited_meta_that_was_not_resealed_is_refused_before_its_content_is_r
     (ckpt / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="has no meta_sha256"):
         WorldModel.load(ckpt)
+    # a null edited into NaN hashes as the null it was (strict JSON writes NaN as null): refused as edited
+    text = json.dumps(sealed(json.loads((COMMITTED / "meta.json").read_text())))
+    assert '"fused": null' in text
+    (ckpt / "meta.json").write_text(text.replace('"fused": null', '"fused": NaN'))
+    with pytest.raises(ValueError, match="holds a NaN or infinite number"):
+        WorldModel.load(ckpt)
 
 
 @pytest.mark.parametrize("edit, message", [

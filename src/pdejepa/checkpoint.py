@@ -13,6 +13,7 @@ the previous one as ``.NAME.old`` (which a training run recovers from).
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import shutil
 import tempfile
@@ -20,9 +21,9 @@ from pathlib import Path
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
-from pdejepa import typed_config
+from pdejepa import files, typed_config
 from pdejepa.files import dumps_json, read_json, sha256_file, write_json
 
 COMMITTED = Path(__file__).resolve().parent / "checkpoints"  # the models and RL policies shipped with the package
@@ -36,16 +37,13 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     """Write a checkpoint directory atomically (replacing an older one of the same name)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)  # a folder as mkdir makes it (mkdtemp's is private to its owner)
+    tmp = files.plain_folder(Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")))
     try:
-        save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()}, tmp / MODEL_FILE)
+        files.save_tensors({k: v.detach().contiguous().cpu() for k, v in weights.items()}, tmp / MODEL_FILE)
         meta = {**meta, "format": FORMAT, "format_version": FORMAT_VERSION,
                 "model_sha256": sha256_file(tmp / MODEL_FILE)}
         if train_state is not None:
-            save_file({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
+            files.save_tensors({k: v.detach().contiguous().cpu() for k, v in train_state.items()}, tmp / STATE_FILE)
             meta["train_state_sha256"] = sha256_file(tmp / STATE_FILE)
         write_json(tmp / META_FILE, sealed(meta), sort_keys=True)
         old = None
@@ -69,6 +67,17 @@ def meta_digest(meta: dict) -> str:
     return hashlib.sha256(dumps_json(body, indent=None, sort_keys=True).encode()).hexdigest()
 
 
+def _finite(value) -> bool:
+    """Whether a JSON value holds no NaN or infinite number (which strict JSON writes as null)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return all(_finite(v) for v in value)
+    return True
+
+
 def sealed(meta: dict) -> dict:
     """``meta`` with its own hash, as save_checkpoint writes it."""
     return {**meta, "meta_sha256": meta_digest(meta)}
@@ -88,6 +97,8 @@ def read_meta(path: Path, config_type: type | None = None) -> dict:
         raise ValueError(f"{path} is not a pdejepa checkpoint (format tag missing or foreign)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ValueError(f"{path}: checkpoint format version {meta.get('format_version')} is not supported")
+    if not _finite(meta):  # (written as null: a NaN or Infinity there was edited in, and hashes as null)
+        raise ValueError(f"{meta_path} holds a NaN or infinite number: it was edited or is corrupt")
     if "meta_sha256" not in meta:
         raise ValueError(f"{meta_path} has no meta_sha256 (written by an older pdejepa?): it cannot be verified")
     if meta_digest(meta) != meta["meta_sha256"]:

@@ -67,6 +67,21 @@ def _umask() -> int:
     return mask
 
 
+def save_tensors(tensors: dict, path: str | Path) -> Path:
+    """safetensors' ``save_file`` with the permissions a plain open() gives (it writes 0600)."""
+    from safetensors.torch import save_file
+
+    save_file(tensors, str(path))
+    os.chmod(path, 0o666 & ~_umask())
+    return Path(path)
+
+
+def plain_folder(path: Path) -> Path:
+    """``path`` (a folder made by mkdtemp, owner-only) given the permissions mkdir gives."""
+    path.chmod(0o777 & ~_umask())
+    return path
+
+
 def write_text(path: str | Path, text: str) -> Path:
     with atomic_write(path) as tmp:
         tmp.write_text(text)
@@ -97,7 +112,7 @@ def read_json(path: str | Path):
     """The JSON value in ``path``; a ValueError naming the file when it is not valid JSON."""
     try:
         return json.loads(Path(path).read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise ValueError(f"{path} is not valid JSON: {e}") from None
 
 

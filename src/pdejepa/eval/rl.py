@@ -96,9 +96,7 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
         model.learn(total_timesteps=int(timesteps))
         seconds = time.perf_counter() - tic
         files.make_folder(out)
-        from safetensors.torch import save_file
-
-        save_file({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, out / WEIGHTS)
+        files.save_tensors({k: v.detach().contiguous() for k, v in model.policy.state_dict().items()}, out / WEIGHTS)
         stable_baselines3 = stable_baselines3_module()
 
         files.write_json(out / META, {"format": FORMAT, "algorithm": name, "problem": problem, "initial": initial,
@@ -128,7 +126,10 @@ def load_policy(path: str | Path):
             raise ValueError(f"{meta_path} names no problem and no known env ({meta.get('env')!r})")
         meta = {**meta, "problem": owners[0]}
     meta = {"initial": "gym-seeded", **meta}
-    policy = _make(meta["algorithm"], int(meta.get("seed", 0)), meta["problem"], meta["initial"]).policy
+    seed = meta.get("seed", 0)
+    if type(seed) is not int or seed < 0:
+        raise ValueError(f"{meta_path}: seed must be a non-negative integer, got {seed!r}")
+    policy = _make(meta["algorithm"], seed, meta["problem"], meta["initial"]).policy
     try:
         policy.load_state_dict(load_file(path / WEIGHTS))
     except (RuntimeError, KeyError) as e:  # a JSON that names another algorithm or problem than its weights

@@ -31,7 +31,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
-from safetensors.torch import save_file
 
 from pdejepa import files
 from pdejepa.checkpoint import load_tensors
@@ -287,7 +286,7 @@ class LinearProbe(torch.nn.Module):
         weights = stem.with_suffix(".safetensors")
         files.check_writable_file(stem.with_suffix(".json"))  # before the first of the pair is written
         with files.atomic_write(weights) as tmp:
-            save_file({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, str(tmp))
+            files.save_tensors({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, tmp)
         files.write_json(stem.with_suffix(".json"), {**asdict(self.info), "weights_sha256": files.sha256_file(weights)})
         return stem
 

@@ -206,28 +206,39 @@ class Earlier:
     code: str = ""
 
     @classmethod
-    def read(cls, path: Path, keys: list[str], checkpoint: str, quick: bool) -> "Earlier":
-        """``path``'s sections other than ``keys``; refused when they are of another checkpoint or
-        scale (``quick``) than this reproduction's, which would mix two reproductions in one report."""
+    def read(cls, path: Path, keys: list[str], checkpoint: str, quick: bool, out: Path = Path("out/reproduce"),
+             model_id: str | None = None, precision: str = "auto") -> "Earlier":
+        """``path``'s sections other than ``keys``; refused when they are of another reproduction
+        than this one (another checkpoint path or weights, scale ``quick``, run store ``out`` or
+        planner precision), which would mix two in one report."""
         if not path.is_file():
             return cls()
         blocks = re.split(r"(?m)^(?=## )", path.read_text())
         head = dict(re.findall(r"(?m)^- (date|code): (\S+)", blocks[0]))
         kept = cls(date=head.get("date", ""), code=head.get("code", ""))
+        ran_by = {"weights": re.search(r"(?m)^- checkpoint: .*\(id ([0-9a-f]+)\)", blocks[0]),
+                  "precision": re.search(r"(?m)^- planner precision: ([a-z0-9]+);", blocks[0])}
         for block in blocks[1:]:
             key = re.search(r"(?m)^Rerun: `pdejepa reproduce --only (\S+) ", block)
             if key and key.group(1) in SECTIONS and key.group(1) not in keys:
                 line = block[key.start():block.index("\n", key.start())]
-                if f"--checkpoint {checkpoint} " not in line or ("--quick" in line) != quick:
+                if (f"--checkpoint {checkpoint} " not in line or not re.search(rf" --out {re.escape(str(out))}[ `]", line)
+                        or ("--quick" in line) != quick):
                     raise ValueError(f"--only: {path} holds sections of another reproduction ({line}); rerun every "
                                      "section, or write this one elsewhere (--report)")
                 kept.sections[key.group(1)] = block
             elif block.startswith("## Runs\n"):
                 rows = [[c.strip() for c in ln.strip().strip("|").split("|")]
                         for ln in block.splitlines() if ln.startswith("| ")][1:]  # past the header row
-                if any(len(r) < 5 or not r[2].isdigit() for r in rows):
+                if any(len(r) < 5 or not re.fullmatch(r"[0-9]+", r[2]) for r in rows):
                     raise ValueError(f"--report {path}: its runs table is not a reproduce report's; choose another path")
                 kept.runs = [kept.run_row(r) for r in rows]
+        mine = {"weights": model_id, "precision": precision}
+        other = [f"{k} {m.group(1)}, not {mine[k]}" for k, m in ran_by.items()
+                 if kept.sections and mine[k] is not None and (m is None or m.group(1) != mine[k])]
+        if other:
+            raise ValueError(f"--only: {path} was made with other {'; '.join(other)}; rerun every section, or write "
+                             "this one elsewhere (--report)")
         return kept
 
     def run_row(self, cells: list[str]) -> list[str]:
@@ -235,6 +246,14 @@ class Earlier:
         ("this" there meant the earlier invocation's; "unrecorded" where it named none)."""
         code = cells[5] if len(cells) > 5 else ""
         return [*cells[:3], "kept", cells[4], (self.code if code == "this" else code) or "unrecorded"]
+
+
+def model_id(checkpoint: str) -> str:
+    """The first 16 hex digits of a checkpoint's weights' id, as the report's header shows it."""
+    from pdejepa.checkpoint import read_meta
+    from pdejepa.model.world_model import resolve_checkpoint
+
+    return read_meta(resolve_checkpoint(checkpoint))["model_sha256"][:16]
 
 
 def check_report(path: Path) -> None:
@@ -319,7 +338,8 @@ def run_reproduce(args) -> int:
     if args.report is not None:
         check_report(args.report)
     earlier = Earlier() if args.only is None else \
-        Earlier.read(report_path(args), keys, shown(Path(args.checkpoint)), args.quick)  # before any run
+        Earlier.read(report_path(args), keys, shown(Path(args.checkpoint)), args.quick, args.out,
+                     model_id(args.checkpoint), args.precision)  # before any run
     files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data

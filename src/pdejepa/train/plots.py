@@ -15,6 +15,11 @@ from pdejepa import files  # noqa: E402
 from pdejepa.train.masks import KIND_NAMES, PIXELS, RECT, ROWS, MaskConfig, sample_masks  # noqa: E402
 
 
+# what a main-stage record and its validation part hold (train/loop.py logs them)
+TRAIN_KEYS = ("step", "train/total", "train/roll", "train/act", "train/var", "train/str")
+VAL_KEYS = ("val/roll", "val/act", "val/var", "val/str", "val/effective_rank", "val/latent_std")
+
+
 def read_metrics(run_dir: Path) -> list[dict]:
     path = run_dir / "metrics.jsonl"
     if not path.is_file():
@@ -24,8 +29,9 @@ def read_metrics(run_dir: Path) -> list[dict]:
         if line.strip():
             try:
                 records.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path} line {i} is not a JSON record ({e.msg}): a damaged metrics file") from None
+            except (json.JSONDecodeError, RecursionError) as e:
+                raise ValueError(f"{path} line {i} is not a JSON record ({getattr(e, 'msg', 'nested too deep')}): "
+                                 "a damaged metrics file") from None
     return records
 
 
@@ -35,8 +41,13 @@ def plot_training(run_dir: Path, out: str | None = None) -> Path:
     recs = [r for r in read_metrics(run_dir) if isinstance(r, dict) and "train/total" in r]  # the main stages'
     if not recs:
         raise ValueError(f"{run_dir / 'metrics.jsonl'} holds no training record yet: nothing to plot")
-    steps = [r["step"] for r in recs]
     val = [r for r in recs if "val/roll" in r]
+    for r, keys in [(r, TRAIN_KEYS) for r in recs] + [(r, VAL_KEYS) for r in val]:
+        bad = [k for k in keys if type(r.get(k)) not in (int, float)]
+        if bad:
+            raise ValueError(f"{run_dir / 'metrics.jsonl'}: the record of step {r.get('step')!r} has no number "
+                             f"for {', '.join(bad)}: a damaged metrics file")
+    steps = [r["step"] for r in recs]
     vs = [r["step"] for r in val]
     fig, ax = plt.subplots(1, 4, figsize=(18, 3.8))
     ax[0].plot(steps, [r["train/total"] for r in recs])
