@@ -166,3 +166,23 @@ def test_bad_stage_settings_are_refused_with_the_field_named(change, message, ca
     assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--print-config", "--set",
                  "branch.sigma_max=0.1", change]) == 2
     assert message in capsys.readouterr().err
+
+
+
+def test_a_stage_horizon_the_corpus_cannot_fit_is_refused_before_the_first_step(tiny_transport_corpus, windows,
+                                                                                tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--problem", "transport1d", "--data", str(tiny_transport_corpus), "--out",
+                 str(out), "--no-progress", "--threads", "1", "--set", *STAGE, "branch.horizon=500"]) == 2
+    err = capsys.readouterr().err
+    assert "branch.horizon 500" in err
+    assert not (out / "latest").exists() and not (out / "metrics.jsonl").exists()  # no main-stage step ran
+    bound = int(err.split("choose branch.horizon <= ")[1].split(")")[0])
+    model, data, _ = windows  # the bound named is the longest horizon whose windows the corpus holds
+    frames = bs.DecisionFrames(model, data, "train", get_problem("transport1d").hold)
+    cfg = train_preset("tiny", "transport1d")
+    z_ctx, a, z_future = bs.BranchWindows(model, dataclasses.replace(cfg, branch=BranchStageConfig(horizon=bound)),
+                                          frames, None).corpus(64, torch.Generator().manual_seed(0))
+    assert z_future.shape[1] == bound and torch.isfinite(z_future).all()
+    with pytest.raises(ValueError, match=f"branch.horizon {bound + 1}"):
+        bs.BranchWindows(model, dataclasses.replace(cfg, branch=BranchStageConfig(horizon=bound + 1)), frames, None)

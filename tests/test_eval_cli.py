@@ -329,10 +329,16 @@ def test_bad_evaluation_inputs_are_one_line_errors(tmp_path, args, msg):
 def test_bad_cost_numbers_are_refused_before_running(tiny, tmp_path):
     for bad, msg in ((("--cost", "ke:nan"), "finite number >= 0"),
                      (("--temperature", "nan"), "temperature must be a finite number > 0"),
-                     (("--setpoint", "inf"), "setpoint must be a finite number")):
+                     (("--setpoint", "inf"), "setpoint must be a finite number"),
+                     (("--setpoint=-1e20",), "setpoint must be a finite number within ±1e+09"),
+                     (("--sigma", "1e39"), "sigma must be a finite number > 0 and <= 1e+12")):
         r = cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0",
                 "--out", tmp_path / "x", *bad, check=False)
         assert r.returncode == 2 and msg in r.stderr, r.stderr
+    # at the bounds, with the largest weight, the float32 planner's costs stay finite: it plans
+    cli("evaluate", "--controller", "ke-regulate", "--checkpoint", tiny / "run", "--seeds", "0", "--no-plots",
+        "--setpoint=-1e9", "--cost", "ke:1e12", "--sigma", "1e12", "--precision", "fp32", "--out", tmp_path / "y")
+    assert json.loads((tmp_path / "y" / "results.json").read_text())["summary"]["episodes"] == 1
 
 
 def test_a_text_file_named_npy_and_bad_results_files_are_clear_errors(tmp_path):

@@ -102,6 +102,8 @@ def test_one_commands_output_is_never_written_into_anothers(tiny_checkpoint, tin
             before = snapshot(tmp_path)
         one_line_error(cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", out, "--force",
                            "--no-plots"), "not evaluation output")
+        for report in (["describe"], ["audit", "--schedule", "A"], ["audit", "--schedule", "random:100-101"]):
+            one_line_error(cli("data", report[0], tiny_corpus, *report[1:], "--out", out), "not corpus report output")
         assert snapshot(tmp_path) == before
 
 
@@ -230,12 +232,29 @@ def test_true_mppis_memory_estimate_counts_what_its_plant_rolls_out(problem, epi
 def test_true_mppis_memory_is_checked_against_the_machines(args, monkeypatch, tmp_path):
     """8 GiB free: 65536 candidates of the cavity's 10 native frames (10 episodes at a time) or of
     reaction-diffusion's 200 (of 201 nodes, float64) are far more; 64 of them are not."""
+    from pdejepa.eval.evaluation import build
+
     monkeypatch.setattr("pdejepa.limits.available_memory", lambda: 8 * 2**30)
-    monkeypatch.setattr("pdejepa.eval.cli.run_evaluation", lambda ev, out, **kw: {"results": str(out), "summary": {}})
+    monkeypatch.setattr("pdejepa.eval.cli.run_evaluation",  # the controller built, no episode run
+                        lambda ev, out, **kw: build(ev) and {"results": str(out), "summary": {}})
     one_line_error(cli("evaluate", "--controller", "true-mppi", *args, "--no-plots", "--out", tmp_path / "o"),
                    "true-mppi's --samples 65536", "GiB, more than half of the 8.0 GiB this machine has free")
     fits = ["64" if a == "65536" else a for a in args]
     assert cli("evaluate", "--controller", "true-mppi", *fits, "--no-plots", "--out", tmp_path / "o").returncode == 0
+
+
+def test_every_evaluation_checks_its_planners_memory_before_its_first_episode(monkeypatch, tmp_path):
+    """reproduce and tune run evaluations they build themselves: the check is the evaluation's."""
+    from pdejepa.eval.cli import resolve_target
+    from pdejepa.eval.evaluation import Evaluation, run_evaluation
+    from pdejepa.plan.mppi import MPPIConfig
+
+    monkeypatch.setattr("pdejepa.limits.available_memory", lambda: 8 * 2**30)
+    ev = Evaluation(controller="true-mppi", target=resolve_target("linear", "ns2d"), seeds=tuple(range(10)),
+                    mppi=MPPIConfig(n_samples=65536))
+    with pytest.raises(ValueError, match="true-mppi's --samples 65536"):
+        run_evaluation(ev, tmp_path / "o", plots=False, progress=False)
+    assert not (tmp_path / "o").exists()
 
 
 @contextlib.contextmanager

@@ -185,6 +185,14 @@ def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None
                              "choose another folder")
 
 
+def corpus_report_folder(corpus: str | Path, out_dir: str | Path | None) -> Path:
+    """Where ``data describe`` and ``data audit`` write a corpus's reports: ``out_dir``, default the
+    corpus's folder; refused when it holds another command's output (a checkpoint, a run)."""
+    out = Path(out_dir) if out_dir is not None else Path(corpus).resolve().parent
+    check_output_kind(out, "corpus report")
+    return out
+
+
 @contextlib.contextmanager
 def exclusive(output: str | Path, what: str):
     """Hold the advisory lock of ``output`` for the block; raise :class:`Busy` at once (before

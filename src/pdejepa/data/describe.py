@@ -40,7 +40,7 @@ def describe(path: str | Path, out_dir: str | Path | None = None) -> dict:
     """Verify corpus ``path`` (raising a ``ValueError`` naming what is corrupt), then write its
     counts and what was verified to ``describe.json`` and its figure to ``describe.png`` in
     ``out_dir`` (default: the corpus's folder); return the counts."""
-    out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
+    out = files.corpus_report_folder(path, out_dir)
     verified = storage.verify(path)
     with TrajectoryDataset(path, in_memory=False) as ds:
         c = {**counts(ds), "verified": verified}

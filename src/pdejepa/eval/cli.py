@@ -20,14 +20,13 @@ from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import check_checkpoint_problem, controller_names, exact_point, load_model
-from pdejepa.eval.true_model import candidate_bytes, planned_together
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
-from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_fits, check_int
+from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
-from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 
 def resolve_target(spec: str | Path | None, problem: str = DEFAULT) -> Target:
@@ -250,24 +249,6 @@ def add_parser(sub) -> None:
     g.set_defaults(func=run_probe_figure)
 
 
-def check_planner_memory(controller: str, problem: Problem, point: OperatingPoint | None, mppi: MPPIConfig,
-                         episodes: int) -> None:
-    """Refuse, before anything runs, a planner whose candidates would not fit in memory: true-model
-    MPPI's frames of every native step (:func:`candidate_bytes`), a latent planner's candidate latents
-    with headroom for the predictor's activations."""
-    if point is None and controller != "true-mppi":
-        return  # no planner
-    samples = (point and point.samples) or mppi.n_samples
-    horizon = (point and point.horizon) or mppi.horizon
-    if controller == "true-mppi":
-        check_fits(candidate_bytes(problem, samples, horizon, episodes),
-                   f"true-mppi's --samples {samples} x --horizon {horizon} (of {problem.hold} native steps) x "
-                   f"{planned_together(problem, episodes)} episodes planned together")
-    else:
-        check_fits(episodes * samples * horizon * 4096, f"--samples {samples} x --horizon {horizon} x "
-                   f"{episodes} episodes")
-
-
 def run_evaluate(args) -> int:
     problem = get_problem(args.problem)
     check_int(args.mppi_seed, "--mppi-seed", 0, MAX_SEED)
@@ -278,7 +259,6 @@ def run_evaluate(args) -> int:
     mppi = MPPIConfig(n_samples=MPPIConfig.n_samples if args.samples is None else args.samples)  # checked first
     point, settings_source = operating_point(args)
     seeds = tuple(parse_seeds(args.seeds))
-    check_planner_memory(args.controller, problem, point, mppi, len(seeds))
     regulating = point is not None and point.fixed
     for flag in ("noise", "missing"):
         if not 0 <= getattr(args, flag) < 100:

@@ -22,9 +22,11 @@ from pdejepa.target import Target
 from pdejepa.eval import report
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
+from pdejepa.eval.true_model import candidate_bytes, planned_together
+from pdejepa.limits import check_fits
 from pdejepa.plan.costs import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
-from pdejepa.problem import DEFAULT, get_problem
+from pdejepa.problem import DEFAULT, Problem, get_problem
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,29 @@ class Evaluation:
         return "zero" if self.zero_initial else "gym-seeded"
 
 
+def check_planner_memory(controller: str, problem: Problem, point: OperatingPoint | None, mppi: MPPIConfig,
+                         episodes: int) -> None:
+    """Refuse, before anything runs, a planner whose candidates would not fit in memory: true-model
+    MPPI's frames of every native step (:func:`candidate_bytes`), a latent planner's candidate latents
+    with headroom for the predictor's activations."""
+    if point is None and controller != "true-mppi":
+        return  # no planner
+    samples = (point and point.samples) or mppi.n_samples
+    horizon = (point and point.horizon) or mppi.horizon
+    if controller == "true-mppi":
+        check_fits(candidate_bytes(problem, samples, horizon, episodes),
+                   f"true-mppi's --samples {samples} x --horizon {horizon} (of {problem.hold} native steps) x "
+                   f"{planned_together(problem, episodes)} episodes planned together")
+    else:
+        check_fits(episodes * samples * horizon * 4096, f"--samples {samples} x --horizon {horizon} x "
+                   f"{episodes} episodes")
+
+
 def build(ev: Evaluation):
-    """``ev``'s controller (loading its checkpoint and readouts: everything that can refuse it)."""
+    """``ev``'s controller (loading its checkpoint and readouts: everything that can refuse it,
+    its planner's memory included)."""
+    problem = get_problem(ev.problem)
+    check_planner_memory(ev.controller, problem, ev.point, ev.mppi, len(ev.seeds))
     return build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision, mppi=ev.mppi,
                             optimal_iterations=ev.optimal_iterations, point=ev.point, readout=ev.readout,
                             problem=ev.problem)

@@ -227,6 +227,12 @@ MAX_WEIGHT = 1e12
 # smallest normal (1.2e-38): NaN weights. 1e-12 lies far below the committed points' (>= 0.004)
 # and the tuner's range (two decades either side of a point's).
 MIN_TEMPERATURE = 1e-12
+# A setpoint's squared error times MAX_WEIGHT over a horizon's steps stays below float32's max
+# up to |setpoint| ~ 1e13; 1e9 keeps four decades of that, and the committed setpoints are O(1).
+MAX_SETPOINT = 1e9
+# Float32 noise of a sigma past 3.4e38 is inf (and NaN where the draw is 0); the box clips any
+# sigma far beyond its width, so 1e12 refuses nothing that plans differently.
+MAX_SIGMA = 1e12
 
 _TERM = re.compile(r"^(?P<name>[a-z][a-z0-9-]*)(?::(?P<weight>[^@:]+))?(?:@(?P<steps>[0-9,\- ]+))?$")
 
@@ -434,8 +440,8 @@ class OperatingPoint:
         if not (math.isfinite(self.temperature) and self.temperature >= MIN_TEMPERATURE):
             raise ValueError(f"the MPPI temperature must be a finite number > 0, at least {MIN_TEMPERATURE:g} "
                              f"(--temperature), got {self.temperature}")
-        if self.sigma is not None and not (math.isfinite(self.sigma) and self.sigma > 0):
-            raise ValueError(f"the MPPI sigma must be a finite number > 0, got {self.sigma}")
+        if self.sigma is not None and not (math.isfinite(self.sigma) and 0 < self.sigma <= MAX_SIGMA):
+            raise ValueError(f"the MPPI sigma must be a finite number > 0 and <= {MAX_SIGMA:g}, got {self.sigma}")
         if self.cost_from is not None and not 1 <= self.cost_from <= MAX_STEPS_WINDOW:
             raise ValueError(f"the cost's first scored step (--cost-from) must be in 1..{MAX_STEPS_WINDOW}, "
                              f"got {self.cost_from}")
@@ -470,8 +476,8 @@ class OperatingPoint:
                              + ("holds a fixed goal (--no-goal-window plans it without one)" if self.fixed
                                 else "tracks none"))
         if self.setpoint is not None:
-            if not math.isfinite(self.setpoint):
-                raise ValueError(f"the setpoint must be a finite number, got {self.setpoint}")
+            if not (math.isfinite(self.setpoint) and abs(self.setpoint) <= MAX_SETPOINT):
+                raise ValueError(f"the setpoint must be a finite number within ±{MAX_SETPOINT:g}, got {self.setpoint}")
             if not self.fixed:
                 raise ValueError("a setpoint applies only to regulation (a fixed goal, e.g. ke-regulate)")
             goals = objective.needs("goal")

@@ -41,15 +41,26 @@ def encode(model: WorldModel, frames: torch.Tensor) -> torch.Tensor:
     return z.reshape(*frames.shape[:-len(model.config.state_shape)], -1)
 
 
+def check_fits(cfg: TrainConfig, decisions: int, hold: int) -> None:
+    """Refuse a stage whose windows cannot be cut from trajectories of ``decisions`` decision
+    frames (training checks it before its first step, not when the stage starts hours later)."""
+    m = cfg.model
+    if m.stride % hold:
+        raise ValueError(f"the branch stage needs the latent stride ({m.stride}) to be a multiple of the "
+                         f"problem's hold ({hold})")
+    length = m.history + cfg.branch.horizon
+    if decisions - m.stride // hold * (length - 1) < 1:
+        raise ValueError(f"branch.horizon {cfg.branch.horizon}: no window of {length} latents fits the corpus's "
+                         f"{decisions} decision frames (choose branch.horizon <= "
+                         f"{(decisions - 1) // (m.stride // hold) + 1 - m.history})")
+
+
 class DecisionFrames:
     """One split of the corpus at the planner's decision frames (every ``hold``-th native frame,
     where the corpus and the planner change their action), with the frozen encoder's latents."""
 
     def __init__(self, model: WorldModel, dataset, split: str, hold: int) -> None:
         cfg = model.config
-        if cfg.stride % hold:
-            raise ValueError(f"the branch stage needs the latent stride ({cfg.stride}) to be a multiple of the "
-                             f"problem's hold ({hold})")
         self.idx = dataset.indices(split)
         self.hold, self.every = hold, cfg.stride // hold  # decision frames per latent step
         frames = np.ascontiguousarray(dataset.fields(self.idx)[:, ::hold], np.float32)
@@ -77,9 +88,7 @@ class BranchWindows:
         self.model, self.cfg, self.frames, self.plant = model, cfg, frames, plant
         self.k, self.h = model.config.history, cfg.branch.horizon
         self.problem = get_problem(model.config.problem)
-        if frames.n_starts(self.k + self.h) < 1:
-            raise ValueError(f"branch.horizon {self.h}: no window of {self.k + self.h} latents fits the corpus's "
-                             f"{frames.z.shape[1]} decision frames")
+        check_fits(cfg, frames.z.shape[1], frames.hold)
 
     def corpus(self, n: int, gen: torch.Generator):
         """n corpus windows, some histories padded as at an episode's start (training's pad_prob)."""

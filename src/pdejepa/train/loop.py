@@ -235,6 +235,11 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     if dataset.config.problem != cfg.model.problem:
         raise ValueError(f"{data_path} holds {dataset.config.problem} trajectories, the model is of {cfg.model.problem}; "
                          f"pass --problem {dataset.config.problem} (or the {cfg.model.problem} corpus)")
+    if cfg.branch.steps:
+        from pdejepa.problem import get_problem
+        from pdejepa.train.branch_stage import check_fits
+        hold = get_problem(cfg.model.problem).hold
+        check_fits(cfg, -(-dataset.n_frames // hold), hold)
     with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext(), attention_kernel(cfg, device):
         _train(cfg, run_dir, data_path, dataset, fingerprint, dd, device, max_steps, progress)
     if dd.world > 1:

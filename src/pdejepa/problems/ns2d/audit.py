@@ -103,6 +103,7 @@ def audit_range(path: str | Path, spec: str, out_dir: str | Path | None = None) 
     specs = expand_schedules(spec)
     if specs is None:
         raise ValueError(f"bad schedule range {spec!r}: expected random:LO-HI, e.g. random:100-109")
+    out = files.corpus_report_folder(path, out_dir)
     n_train, per = _nearest(path, specs)
     d = np.array([r["nn_rmse"] for r in per.values()])
     summary = {
@@ -111,7 +112,6 @@ def audit_range(path: str | Path, spec: str, out_dir: str | Path | None = None) 
         "nn_rmse_min": float(d.min()), "nn_rmse_median": float(np.median(d)), "nn_rmse_max": float(d.max()),
         "results": per,
     }
-    out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
     files.write_json(out / f"audit_{file_stem(summary['schedules'])}.json", summary)
     return summary
 
@@ -122,6 +122,7 @@ def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dic
     name written as ``-``) into ``out_dir`` (default: the corpus's folder) and returns the
     summary."""
     target = load_target(spec)
+    out = files.corpus_report_folder(path, out_dir)
     train, traces, family, parent = _train_traces(path)
     d = action_rmse(target.actions, traces)
     d_cos = action_rmse(cosine_comparator(len(target.actions)), traces)
@@ -133,7 +134,6 @@ def audit(path: str | Path, spec: str, out_dir: str | Path | None = None) -> dic
         "quantiles": {q: float(np.quantile(d, float(q))) for q in ("0.01", "0.05", "0.5")},
         "cosine_comparator_nn_rmse": float(d_cos.min()),
     }
-    out = Path(out_dir) if out_dir is not None else Path(path).resolve().parent
     stem = out / f"audit_{file_stem(target.name)}"
     _figure(target.actions, traces[nn], d, d_cos, summary, stem.with_suffix(".png"))
     files.write_json(stem.with_suffix(".json"), summary)
