@@ -120,7 +120,12 @@ def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves
         point = adjust_point(operating_points("ns2d")["ke-tracking"], horizon=horizon)
         p, where = planned_point(point, "ke-tracking", ckpt, SOLVERS["mppi"], {})
         assert (p.horizon, where["horizon"]) == (planned, source)
-    refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke").stdout)
+    # a fit of the checkpoint's own readout replaces it only when asked to
+    r = cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke", check=False)
+    assert r.returncode == 2 and "has a clean 'ke' readout (probe-ke.json); pass --force" in r.stderr, r.stderr
+    assert {p.name: p.read_bytes() for p in ckpt.glob("probe-ke.*")} == own
+    refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke",
+                           "--force").stdout)
     assert refit["probe"] == str(ckpt / "probe-ke") and not list(ckpt.glob("probe-ke-h5*"))
 
 
@@ -162,7 +167,11 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
                      (("--controller", "ke-reward", "--cost", "ke:-1"), "finite number >= 0"),
                      (("--controller", "latent-mppi",), "needs --cost"),
                      (("--controller", "latent-mppi", "--cost", "field:1"), "no clean 'field' readout"),
-                     (("--controller", "ke-reward", "--readout", "robust"), "no robust 'ke' readout")):
+                     (("--controller", "ke-reward", "--readout", "robust"), "no robust 'ke' readout"),
+                     (("--controller", "latent-tracking", "--readout", "robust"),
+                      "latent-tracking's cost 'latent:1' reads none"),
+                     (("--controller", "true-mppi", "--problem", "transport1d", "--readout", "robust"),
+                      "true-mppi reads none")):
         r = cli("evaluate", *bad, "--checkpoint", tiny / "run", "--seeds", "0", "--out", tmp_path / "x", check=False)
         assert r.returncode == 2 and msg in r.stderr, r.stderr
     with pytest.raises(SystemExit) as usage:  # argparse's own usage error
@@ -347,6 +356,15 @@ def test_a_text_file_named_npy_and_bad_results_files_are_clear_errors(tmp_path):
     r = cli("evaluate", "--controller", "constant-2.5", "--target", fake, "--seeds", "0", "--out", tmp_path / "x",
             check=False)
     assert r.returncode == 2 and "not a NumPy .npy array" in r.stderr and "allow_pickle" not in r.stderr
+    # a header that claims 1e11 values over 16 bytes of data: refused from the header, nothing allocated
+    header = "{'descr': '<f8', 'fortran_order': False, 'shape': (100000000000,), }"
+    header += " " * (117 - len(header)) + "\n"
+    huge = tmp_path / "huge.npy"
+    huge.write_bytes(b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode() + bytes(16))
+    with open(huge, "rb") as f:  # (what numpy reads it as)
+        assert np.lib.format.read_magic(f) == (1, 0) and np.lib.format.read_array_header_1_0(f)[0] == (10**11,)
+    r = cli("simulate", "--seeds", "0", "--replay", "--target", huge, check=False)
+    assert r.returncode == 2 and "holds an array of shape (100000000000,)" in r.stderr, r.stderr
     good = tmp_path / "good"
     cli("evaluate", "--controller", "constant-2.5", "--seeds", "0", "--out", good, "--no-plots")
     for name, content in (("list.json", "[1, 2]"), ("noeps.json", json.dumps({"controller": "x"})),
@@ -454,3 +472,7 @@ def test_the_decoded_field_figure(ckpt, tmp_path):
     out = tmp_path / "decoded.png"
     cli("probe", "figure", "--checkpoint", ckpt, "--out", out)
     assert out.stat().st_size > 10_000
+    mine = tmp_path / "audit_A.png"  # another command's figure, or a user's file
+    mine.write_bytes(b"not ours")
+    r = cli("probe", "figure", "--checkpoint", ckpt, "--out", mine, check=False)
+    assert r.returncode == 2 and "exists; pass --force to replace it" in r.stderr and mine.read_bytes() == b"not ours"

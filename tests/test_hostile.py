@@ -342,6 +342,13 @@ def test_probe_fit_names_the_option(args, needle):
     one_line_error(cli(*args), needle)
 
 
+@pytest.mark.parametrize("fraction", ["nan", "-0.1", "1.5"])
+def test_plot_masks_names_a_bad_fraction(fraction, tmp_path):
+    one_line_error(cli("plot", "masks", "--fraction", fraction, "--out", tmp_path / "m.png"),
+                   f"--fraction must be a hidden fraction in [0, 1], got {float(fraction)}")
+    assert not (tmp_path / "m.png").exists()
+
+
 # ---------------------------------------------------------------- every problem's probe tools
 @pytest.mark.parametrize("checkpoint, observable", [("transport-cpu", "l2"), ("rd-cpu", "rd-mean")])
 def test_probe_check_and_figure_run_on_the_1d_pdes(checkpoint, observable, tmp_path):

@@ -430,3 +430,11 @@ def test_simulate_plays_the_constant_it_is_given_exactly():
     assert res["controller"] == "constant-2.1234567"
     assert res["reward_mean"] == pytest.approx(native_reward(rollout(f0, acts, p0), named_target("linear").fields,
                                                              acts)[0], abs=1e-9)
+
+
+def test_simulate_records_the_seeds_it_ran():
+    """A range where the seeds are one, else the list: 0,2 is not 0..2."""
+    for seeds, recorded in (("0,2", [0, 2]), ("3,1", [3, 1]), ("1-3", "1..3")):
+        out = cli("simulate", "--seeds", seeds, "--constant", "2.5")
+        res = json.loads(out.stdout)
+        assert (res["seeds"], res["episodes"]) == (recorded, 3 if seeds == "1-3" else 2)

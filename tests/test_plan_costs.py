@@ -55,6 +55,10 @@ def test_cost_from_scores_the_state_terms_from_a_step_on_and_every_action():
     assert OperatingPoint("latent:1", cost_from=4).objective.state_from == 4
     with pytest.raises(ValueError, match="cost-from 6"):
         Objective("latent:1", state_from=6).check_horizon(H)
+    # a state term whose steps all lie before K would score nothing: refused; an action term is not a state term
+    with pytest.raises(ValueError, match="'latent' scores rollout steps \\[1, 2\\], all before"):
+        Objective("latent:1@1-2 + action:0.5", state_from=3).check_horizon(H)
+    Objective("latent:1@2-4 + action:0.5@1", state_from=3).check_horizon(H)
 
 
 def test_fixed_latent_goal_broadcasts_over_the_horizon():

@@ -111,6 +111,8 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     assert links and all(link.startswith("../quick/figures/") and (doc.parent / link).is_file() for link in links)
     rerun = next(ln for ln in doc.read_text().splitlines() if ln.startswith("- rerun:"))
     assert f"--out {out} " in rerun and rerun.endswith(f"--report {doc}`")
+    assert " --quick" in rerun and f" --data {args[args.index('--data') + 1]}" in rerun and " --threads 1" in rerun  # all that decides results
+    assert all(" --threads 1`" in ln for ln in doc.read_text().splitlines() if ln.startswith("Rerun:"))
     assert main(args + ["--report", str(out.parent / "none" / "r.md")]) == 2
     assert "no folder" in capsys.readouterr().err
     notes = out.parent / "notes.md"  # a file that is not a report is never replaced

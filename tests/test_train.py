@@ -43,7 +43,11 @@ def test_cli_trains_a_few_steps_and_writes_artifacts(tmp_path, corpus):
     from pdejepa.cli import main
 
     assert main(["plot", "training", str(run)]) == 0  # the same command line, in this process
-    assert (run / "training.png").stat().st_size > 0
+    figure = (run / "training.png").read_bytes()
+    assert len(figure) > 0
+    assert main(["plot", "training", str(run)]) == 2  # a file at the figure's path is replaced only when asked to
+    assert (run / "training.png").read_bytes() == figure
+    assert main(["plot", "training", str(run), "--force"]) == 0
 
 
 @pytest.mark.parametrize("attention", ["default", "math"])

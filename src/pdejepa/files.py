@@ -137,6 +137,16 @@ def check_figure_path(path: str | Path) -> Path:
     return Path(path)
 
 
+def check_new_figure(path: str | Path, force: bool) -> Path:
+    """:func:`check_figure_path`, and a one-line error where a file stands at ``path`` unless
+    ``force``: a figure command replaces what is there (another command's figure, a user's file)
+    only when asked to."""
+    path = check_figure_path(path)
+    if path.exists() and not force:
+        raise ValueError(f"{path} exists; pass --force to replace it")
+    return path
+
+
 def lock_path(output: str | Path) -> Path:
     """The lock file of an output (a file or a directory, existing or not): a hidden sibling,
     so two writers agree on it whether or not the output exists yet."""

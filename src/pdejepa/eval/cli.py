@@ -228,6 +228,8 @@ def add_parser(sub) -> None:
                    help=f"cap on train trajectories used (default {READOUT_TRAJECTORIES})")
     f.add_argument("--shared", action="store_true",
                    help="the paper's single probe for every rollout step (default: one per step)")
+    f.add_argument("--force", action="store_true",
+                   help="replace the checkpoint's readout of that name (its tuned points were tuned with the old one)")
     f.set_defaults(func=run_probe_fit)
     k = replay_parser(psub, "check", help="probe error along a target's replay (the latents a planner scores)",
                       description="Replay the target's schedule (held as the planner holds actions) from the "
@@ -246,6 +248,7 @@ def add_parser(sub) -> None:
     g.add_argument("--readout", default="clean", choices=VARIANTS)
     g.add_argument("--out", type=Path, default=Path("out/decoded_fields.png"),
                    help="the figure's path, its format by the suffix (default out/decoded_fields.png)")
+    g.add_argument("--force", action="store_true", help="replace a file already at the figure's path")
     g.set_defaults(func=run_probe_figure)
 
 
@@ -312,7 +315,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.data.dataset import TrajectoryDataset
     from pdejepa.eval.readout_study import observable_errors
     from pdejepa.plan.probe_data import readout_split, readout_targets
-    from pdejepa.plan.probe import LinearProbe, r2_score, save_horizon
+    from pdejepa.plan.probe import LinearProbe, probe_path, r2_score, save_horizon
     from pdejepa.plan.probe_data import dataset_rollout_latents
 
     check_int(args.max_trajectories, "--max-trajectories", 2, 10**6)
@@ -327,6 +330,12 @@ def run_probe_fit(args) -> int:
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
+    variant = "clean" if mix is None else "robust"
+    horizon = save_horizon(ckpt, args.observable, variant, args.horizon, not args.shared)
+    stem = probe_path(ckpt, args.observable, variant, horizon)
+    if not args.force and any(stem.with_suffix(x).exists() for x in (".json", ".safetensors")):
+        raise ValueError(f"{ckpt} has a {variant} {args.observable!r} readout ({stem.name}.json); pass --force to "
+                         "replace it with this fit")
     fit, choose, test = readout_split(data, args.max_trajectories)
     target = readout_targets(args.observable, problem)
 
@@ -338,7 +347,7 @@ def run_probe_fit(args) -> int:
                             corruption=None if mix is None else mix.spec)
     z_test, y_test = latents(test, None)  # held out, clean measurements
     probe = probe.with_test_score(z_test, y_test)
-    stem = probe.save(ckpt, save_horizon(ckpt, args.observable, probe.info.variant, args.horizon, probe.info.per_step))
+    stem = probe.save(ckpt, horizon)
     pred = probe(z_test.float()).reshape(y_test.shape)
     report = {"probe": str(stem), "observable": args.observable, "variant": probe.info.variant,
               "corruption": probe.info.corruption, "per_step": probe.info.per_step, "ridge": probe.info.ridge,
@@ -382,7 +391,7 @@ def run_probe_figure(args) -> int:
     from pdejepa.eval.readout_study import plot_decoded_fields
     from pdejepa.plan.probe import LinearProbe
 
-    files.check_figure_path(args.out)
+    files.check_new_figure(args.out, args.force)
     check_int(args.seed, "--seed", 0, MAX_SEED)
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)

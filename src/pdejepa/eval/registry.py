@@ -124,6 +124,10 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     known = controller_names(problem)
     if name not in known:
         raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(known)} (or constant-X)")
+    own = problem.controllers() if problem.controllers is not None else {}
+    if readout != "clean" and (name in RL or name in ("replay", "optimal", "true-mppi") or name in own
+                               or name in problem.baselines):
+        raise ValueError(f"--readout {readout} chooses the fitted readouts a latent-MPPI cost reads; {name} reads none")
     if name in RL:
         return _policy(name, checkpoint, problem)
     if name == "replay":
@@ -133,7 +137,6 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if name == "true-mppi":
         point = point or (exact_point(problem) if problem.true_model_point is not None else None)
         return TrueModelMPPI(problem, mppi, seed, point)
-    own = problem.controllers() if problem.controllers is not None else {}
     if name in own:
         return own[name](ControllerRequest(mppi, point, seed))
     if name in problem.baselines:
@@ -146,5 +149,8 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     model, ckpt = load_model(checkpoint)
     point = point or operating_points(problem)[name]
     point.objective.check_problem(problem)  # before its readouts are looked for
+    if readout != "clean" and not point.objective.needs("readout"):
+        raise ValueError(f"--readout {readout} chooses the fitted readouts a cost reads; {name}'s cost {point.cost!r} "
+                         "reads none")
     readouts = load_readouts(ckpt, model, point, readout, point.horizon or mppi.horizon)
     return LatentMPPIController(model, point, name, readouts, mppi, seed, precision)

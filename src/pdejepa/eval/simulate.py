@@ -46,7 +46,7 @@ def add_parser(sub) -> None:
         help="run an open-loop schedule or a baseline controller on the Gym's seeded episodes",
         description="Roll a constant action, a target's own schedule or a baseline controller from the "
         "Gym's seeded initial states through the problem's exact simulator and print the native reward "
-        "(mean and 95%% CI) and the late field RMSE against the target, beside the benchmark's published "
+        "(mean and 95% CI) and the late field RMSE against the target, beside the benchmark's published "
         "figures where the plant has them.",
     )
     p.add_argument("--problem", choices=sorted(PROBLEMS), default=DEFAULT, help=f"the PDE (default {DEFAULT})")
@@ -97,7 +97,8 @@ def run_controller(problem, name: str, target_spec: str | None, seeds: list[int]
     published = getattr(plant, "published_returns", {})
     print(files.dumps_json({
         "problem": problem.name, "controller": controller.name, "target": target.name, "episodes": len(seeds),
-        "seeds": f"{seeds[0]}..{seeds[-1]}", "reward_mean": reward[0], "reward_ci95": reward[1],
+        "seeds": f"{seeds[0]}..{seeds[-1]}" if list(seeds) == list(range(seeds[0], seeds[-1] + 1)) else list(seeds),
+        "reward_mean": reward[0], "reward_ci95": reward[1],
         "late_field_rmse_mean": late[0], "late_field_rmse_ci95": late[1],
         "published": published or None, "published_source": getattr(plant, "published_source", None)}))
     return 0

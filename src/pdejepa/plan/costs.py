@@ -341,6 +341,10 @@ class Objective:
                 step_mask(wt.steps, horizon, torch.zeros(()))
         if not 1 <= self.state_from <= horizon:
             raise ValueError(f"the cost's first scored step (--cost-from {self.state_from}) must lie in 1..{horizon}")
+        for wt in self.terms:
+            if wt.steps is not None and wt.term.reads_state and max(wt.steps) < self.state_from:
+                raise ValueError(f"the cost term {wt.name!r} scores rollout steps {list(wt.steps)}, all before the "
+                                 f"first scored step (--cost-from {self.state_from}): it would score nothing")
 
     def bind(self, goal: Goal, readouts: Readouts, stride: int, problem: Problem) -> "BoundCost":
         """The cost of one control step of ``problem``: ``goal``, read through ``readouts``, one

@@ -280,7 +280,11 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
 
     model, _ = load_model(settings.checkpoint)
     checkpoint = shown(Path(settings.checkpoint))
-    flags = (" --quick" if settings.quick else "") + (f" --data {settings.data}" if settings.data else "")
+    flags = "".join([" --quick" if settings.quick else "", f" --data {settings.data}" if settings.data else "",
+                     f" --policies {shown(args.policies)}" if args.policies is not None else "",
+                     " --retrain-rl" if args.retrain_rl else "",
+                     f" --precision {settings.precision}" if settings.precision != "auto" else "",
+                     f" --threads {args.threads}" if args.threads is not None else ""])  # all that decides results
     to = f" --report {args.report}" if args.report is not None else ""  # the whole report's, not a section's
     here = report_path(args).resolve().parent  # figure links are relative to the report
     this = code_id()

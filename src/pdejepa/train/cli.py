@@ -101,10 +101,12 @@ def add_parser(sub) -> None:
     pt = psub.add_parser("training", help="the paper's four-panel training figure from a run directory")
     pt.add_argument("run_dir")
     pt.add_argument("--out", default=None, help="PNG path (default RUN_DIR/training.png)")
+    pt.add_argument("--force", action="store_true", help="replace a file already at the figure's path")
     pt.set_defaults(func=run_plot_training)
     pm = psub.add_parser("masks", help="the masking protocol: each pattern hiding about 60%%")
     pm.add_argument("--out", default="masks.png")
-    pm.add_argument("--fraction", type=float, default=0.6)
+    pm.add_argument("--fraction", type=float, default=0.6, help="the hidden fraction drawn (default 0.6)")
+    pm.add_argument("--force", action="store_true", help="replace a file already at the figure's path")
     pm.set_defaults(func=run_plot_masks)
 
 
@@ -128,8 +130,7 @@ def run_train(args) -> int:
 def run_plot_training(args) -> int:
     from pdejepa.train.plots import plot_training
 
-    if args.out:
-        files.check_figure_path(args.out)
+    files.check_new_figure(args.out or Path(args.run_dir) / "training.png", args.force)
     out = plot_training(Path(args.run_dir), args.out)
     print(out)
     return 0
@@ -138,5 +139,8 @@ def run_plot_training(args) -> int:
 def run_plot_masks(args) -> int:
     from pdejepa.train.plots import plot_masks
 
+    if not 0 <= args.fraction <= 1:  # (False for NaN)
+        raise ValueError(f"--fraction must be a hidden fraction in [0, 1], got {args.fraction}")
+    files.check_new_figure(args.out, args.force)
     print(plot_masks(Path(args.out), args.fraction))
     return 0

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import math
 from pathlib import Path
 
 import numpy as np
@@ -141,6 +142,9 @@ def named_target(name: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
     return target_from_actions(acts, lid, name, cfg)
 
 
+MAX_FILE_VALUES = 10**6  # a schedule file's values read at most (a header can claim any shape)
+
+
 def load_target(spec: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
     """A target from a name (linear, A, B, C), ``random:K`` or a path to a .npy action schedule.
 
@@ -157,11 +161,22 @@ def load_target(spec: str, cfg: NSConfig = DEFAULT_CONFIG) -> Target:
     if path.suffix != ".npy" or not path.is_file():
         raise ValueError(f"target must be one of {TARGET_NAMES} or an existing .npy file, got {spec!r} "
                          f"(or {_RANDOM_FORM})")
+    unreadable = ValueError(f"cannot read target schedule {path}: it is not a NumPy .npy array file "
+                            "(write one with numpy.save)")
+    try:
+        with open(path, "rb") as f:  # the header's shape, before an array of any size is allocated
+            version = np.lib.format.read_magic(f)
+            shape = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                     else np.lib.format.read_array_header_2_0)(f)[0]
+    except (ValueError, OSError, EOFError):  # not a .npy file at all
+        raise unreadable from None
+    if math.prod(shape) > MAX_FILE_VALUES:
+        raise ValueError(f"target schedule {path} holds an array of shape {shape}: a schedule is one action per "
+                         "control step")
     try:
         acts = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError):  # pickled, truncated or not a .npy file at all
-        raise ValueError(f"cannot read target schedule {path}: it is not a NumPy .npy array file "
-                         "(write one with numpy.save)") from None
+    except (ValueError, OSError, EOFError):  # pickled or truncated
+        raise unreadable from None
     if not isinstance(acts, np.ndarray) or not np.issubdtype(acts.dtype, np.number):
         raise ValueError(f"target schedule {path} must hold a numeric array, got {getattr(acts, 'dtype', type(acts))}")
     target = target_from_actions(acts, cfg=cfg)
