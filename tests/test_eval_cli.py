@@ -155,10 +155,10 @@ def test_cost_options_replace_the_named_point_and_are_recorded(tiny, tmp_path):
     assert point["temperature"] == 0.5 and point["setpoint"] == 0.2 and point["fixed"]
     ke = np.array(res["episodes"][0]["kinetic_energy"][-50:])  # the error is to the adjusted setpoint
     assert res["episodes"][0]["ke_relative_error"] == pytest.approx(np.mean(np.abs(ke - 0.2) / 0.2))
-    for bad, msg in ((("--controller", "constant-2.5", "--cost", "latent:1"), "the option --cost applies to latent-MPPI controllers, not constant-2.5"),
+    for bad, msg in ((("--controller", "constant-2.5", "--cost", "latent:1"), "the options --cost, --checkpoint apply to latent-MPPI controllers, not constant-2.5"),
                      (("--controller", "latent-regulate", "--setpoint", "0.2"), "goal of one observable"),
-                     (("--controller", "constant-2.5", "--iterations", "4"), "the option --iterations applies to latent-MPPI"),
-                     (("--controller", "constant-2.5", "--first-iterations", "4"), "the option --first-iterations applies to latent-MPPI"),
+                     (("--controller", "constant-2.5", "--iterations", "4"), "the options --iterations, --checkpoint apply to latent-MPPI"),
+                     (("--controller", "constant-2.5", "--first-iterations", "4"), "the options --first-iterations, --checkpoint apply to latent-MPPI"),
                      (("--controller", "ke-reward", "--first-iterations", "0"), "first plan's iteration count"),
                      (("--controller", "ke-reward", "--temperature", "0"), "temperature must be a finite number > 0"),
                      (("--controller", "ke-reward", "--iterations", "0"), "iteration count (--iterations) must be in 1.."),

@@ -146,6 +146,8 @@ RD_MPPI = ["--problem", "reaction_diffusion1d", "--controller", "stabilise-field
     (RD_MPPI, ["--horizon", "100000"], "--horizon must be an integer in 1..1000"),
     (RD_MPPI, ["--mppi-seed", "1180591620717411303424"], "--mppi-seed must be an integer in 0..9223372036854775807"),
     (RD_MPPI, ["--seeds", "0", "--cost", "ke:1"], "rd-flux0, rd-l2, rd-log-l2, rd-mean"),  # another problem's observable
+    # within the native steps, past the latent ones: 1000 native steps are 50 latent steps of rd-cpu (stride 20)
+    (RD_MPPI, ["--seeds", "0", "--horizon", "51"], "a reaction_diffusion1d episode is 50 latent steps of this model"),
 ])
 def test_sizes_are_bounded_before_allocating(base, extra, needle, tmp_path):
     cost = [] if "--cost" in extra or base is RD_MPPI else ["--cost", "ke:1"]
@@ -304,6 +306,10 @@ def test_a_policy_json_that_names_another_algorithm_than_its_weights(tmp_path):
         (bad / "policy.json").write_text(json.dumps({**meta, "seed": seed}))
         with pytest.raises(ValueError, match=r"policy.json: seed must be a non-negative integer"):
             load_policy(bad)
+    for key, value in (("algorithm", None), ("algorithm", ["ppo"]), ("problem", "heat"), ("initial", 0)):
+        (bad / "policy.json").write_text(json.dumps({k: v for k, v in {**meta, key: value}.items() if v is not None}))
+        with pytest.raises(ValueError, match=f"policy.json: {key} must be one of"):
+            load_policy(bad)
 
 
 # ---------------------------------------------------------------- errors before the first write
@@ -330,6 +336,22 @@ def test_tuning_on_reported_seeds_is_refused_before_writing(tmp_path):
               "--controller", "stabilise-field", "--seeds", "0-3", "--out", tmp_path / "tune")
     one_line_error(out, "--seeds 0-3", "reported seeds (< 100)")
     assert not (tmp_path / "tune").exists()
+
+
+def test_a_baseline_refuses_the_options_it_would_ignore(tmp_path):
+    """A flag a controller never reads is refused, not recorded beside results it did not change."""
+    out = cli("evaluate", "--problem", "transport1d", "--controller", "backstepping", "--seeds", "0", "--samples", "7",
+              "--checkpoint", COMMITTED / "rd-cpu", "--precision", "bf16", "--mppi-seed", "9", "--untuned",
+              "--out", tmp_path / "o")
+    one_line_error(out, "the options --samples, --precision, --untuned, --mppi-seed, --checkpoint apply to "
+                   "latent-MPPI controllers, not backstepping")
+    one_line_error(cli("evaluate", "--controller", "stabilise-field", "--temperature", "2", "--seeds", "0",
+                       "--out", tmp_path / "o"), "unknown controller 'stabilise-field' for ns2d",
+                   "stabilise-field is transport1d's: pass --problem transport1d")
+    for controller, corrupt in (("true-mppi", "--noise"), ("optimal", "--missing")):  # they read the true state
+        one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", controller, "--seeds", "0",
+                           corrupt, "10", "--out", tmp_path / "o"), f"{controller} reads the true state")
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -1,6 +1,7 @@
 """Controlling the transport PDE: its cost terms and operating points, and the PPO / SAC
 baselines run as evaluation controllers against the gymnasium env they were trained on."""
 
+import json
 import math
 
 import gymnasium as gym
@@ -103,9 +104,12 @@ def test_the_transport_planners_sample_count_is_the_points_unless_the_command_li
 
 @pytest.fixture(scope="module")
 def ppo(tmp_path_factory):
-    """A PPO policy trained 2,048 steps (one rollout) through the command line."""
+    """A PPO policy trained one rollout (2,048 steps) through the command line: asked for 2,000,
+    it trains the whole rollout, and policy.json records both."""
     out = tmp_path_factory.mktemp("ppo") / "policy"
-    assert main(["rl", "train", "--problem", "transport1d", "--algo", "ppo", "--timesteps", "2048", "--out", str(out)]) == 0
+    assert main(["rl", "train", "--problem", "transport1d", "--algo", "ppo", "--timesteps", "2000", "--out", str(out)]) == 0
+    meta = json.loads((out / "policy.json").read_text())
+    assert (meta["timesteps"], meta["timesteps_trained"]) == (2000, 2048)
     return out
 
 

@@ -70,6 +70,7 @@ def test_a_tune_is_a_study_in_sqlite_that_resumes(tuned):
     assert len(study.trials) == len(record["trials"]) == 2  # the second run added one to the first's
     assert record["seeds"] == [100, 101] and record["metric"] == "native_reward" and record["direction"] == "maximize"
     assert record["sampler"] == {"name": "TPE", "multivariate": True, "seed": 0}  # the last run's sampler
+    assert [t["sampler"]["multivariate"] for t in record["trials"]] == [False, True]  # each trial's run's
     # the first trial is the registered point's settings: the baseline on the same seeds
     assert record["trials"][0]["params"] == {"samples": 512, "elites": "none", "noise": "white", "temperature": 0.1,
                                              "sigma": 0.6, "refine_steps": 0, "horizon": 5, "cost_from": 1,

@@ -21,7 +21,8 @@ def add_parser(sub) -> None:
     g.add_argument("--seed", type=int, default=None, help="random seed (default: the preset's, 0)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
     g.add_argument("--threads", type=int, default=1,
-                   help="torch intra-op threads (default 1; recorded: a partial file is continued only with the same)")
+                   help="torch intra-op threads (default 1; a problem whose arithmetic depends on it records it "
+                   "in the corpus and continues a partial file only with the same)")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
 

@@ -19,14 +19,14 @@ from pdejepa.corruption import Corruption, hidden_points
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
-from pdejepa.eval.registry import check_checkpoint_problem, controller_names, exact_point, load_model
+from pdejepa.eval.registry import RL, check_checkpoint_problem, controller_names, exact_point, load_model
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.probe import VARIANTS
-from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 
 
 def resolve_target(spec: str | Path | None, problem: str = DEFAULT) -> Target:
@@ -44,6 +44,15 @@ TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
                 "elites", "refine_steps", "refine", "cost_from", "goal_window")
+
+
+def check_controller_name(name: str, problem: Problem) -> None:
+    """An unknown controller named before any of its options is judged, with the problem it is of."""
+    if name.startswith("constant-") or name in controller_names(problem):
+        return
+    of = [q for q in PROBLEMS if name in controller_names(q)]
+    raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(controller_names(problem))} "
+                     f"(or constant-X)" + (f"; {name} is {of[0]}'s: pass --problem {of[0]}" if of else ""))
 
 
 def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:
@@ -65,8 +74,14 @@ def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]
         raise ValueError("--point names the operating point of true-mppi on a problem whose true-model MPPI plans "
                          f"a cost string; {args.controller} on {problem.name} has its own")
     if point is None:
-        given = [name for name, v in changes.items() if v is not None and name != "samples"]
-        given += [name for name, unset in (("readout", "clean"), ("solver", "mppi")) if getattr(args, name) != unset]
+        check_controller_name(args.controller, problem)
+        sampled = args.controller == "true-mppi"  # the exact plant sampled by the solver: its count and seed
+        given = [name for name, v in changes.items() if v is not None and not (sampled and name == "samples")]
+        given += [name for name, unset in (("readout", "clean"), ("solver", "mppi"), ("precision", "auto"),
+                                           ("untuned", False), *(() if sampled else (("mppi_seed", 0),)))
+                  if getattr(args, name) != unset]
+        if args.checkpoint is not None and args.controller not in RL:
+            given.append("checkpoint")
         if given:
             one = len(given) == 1
             raise ValueError(f"the option{'' if one else 's'} {', '.join('--' + f.replace('_', '-') for f in given)} "
@@ -133,8 +148,9 @@ def add_parser(sub) -> None:
                       '"latent:1@5 + action:0.01", "reward" (docs/planning.md); required by latent-mppi')
     cost.add_argument("--temperature", type=float, default=None, help="MPPI temperature lambda_T")
     cost.add_argument("--sigma", type=float, default=None, help="MPPI sampling std (default: the point's, else 0.6)")
-    cost.add_argument("--horizon", type=int, default=None, help="MPPI horizon in control steps (default: the point's, "
-                      "else 5; a per-step readout must be fitted for it)")
+    cost.add_argument("--horizon", type=int, default=None,
+                      help="MPPI horizon in latent steps, each the model's stride of control steps (default: the "
+                      "point's, else 5; a per-step readout must be fitted for it)")
     cost.add_argument("--iterations", type=int, default=None,
                       help=f"MPPI refinement iterations R per control step (default: the point's, else "
                       f"{MPPIConfig.iterations})")

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from pdejepa import files
+from pdejepa.controller import PrivilegedController
 from pdejepa.corruption import Corruption
 from pdejepa.target import Target
 from pdejepa.eval import report
@@ -78,9 +79,13 @@ def build(ev: Evaluation):
     its planner's memory included)."""
     problem = get_problem(ev.problem)
     check_planner_memory(ev.controller, problem, ev.point, ev.mppi, len(ev.seeds))
-    return build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision, mppi=ev.mppi,
-                            optimal_iterations=ev.optimal_iterations, point=ev.point, readout=ev.readout,
-                            problem=ev.problem)
+    controller = build_controller(ev.controller, ev.checkpoint, seed=ev.mppi_seed, precision=ev.precision,
+                                  mppi=ev.mppi, optimal_iterations=ev.optimal_iterations, point=ev.point,
+                                  readout=ev.readout, problem=ev.problem)
+    if isinstance(controller, PrivilegedController) and (ev.corruption.noise or ev.corruption.missing):
+        raise ValueError(f"{ev.controller} reads the true state, not the measurement: corrupted measurements "
+                         "(--noise, --missing) would not change its episodes; evaluate it without them")
+    return controller
 
 
 def earlier_figures(results: Path) -> set[str]:

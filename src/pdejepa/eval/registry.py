@@ -152,5 +152,9 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if readout != "clean" and not point.objective.needs("readout"):
         raise ValueError(f"--readout {readout} chooses the fitted readouts a cost reads; {name}'s cost {point.cost!r} "
                          "reads none")
-    readouts = load_readouts(ckpt, model, point, readout, point.horizon or mppi.horizon)
+    horizon, episode = point.horizon or mppi.horizon, problem.n_steps // model.config.stride
+    if horizon > episode:
+        raise ValueError(f"--horizon {horizon}: a {problem.name} episode is {episode} latent steps of this model "
+                         f"(stride {model.config.stride}); plan at most that many")
+    readouts = load_readouts(ckpt, model, point, readout, horizon)
     return LatentMPPIController(model, point, name, readouts, mppi, seed, precision)

@@ -101,6 +101,8 @@ def train_policy(name: str, timesteps: int, seed: int, out: str | Path, problem:
 
         files.write_json(out / META, {"format": FORMAT, "algorithm": name, "problem": problem, "initial": initial,
                                       "env": get_problem(problem).rl.env_id, "timesteps": int(timesteps),
+                                      # (whole rollouts: PPO collects n_steps env steps before its first update)
+                                      "timesteps_trained": int(model.num_timesteps),
                                       "seed": seed, "train_seconds": seconds, "torch_threads": torch.get_num_threads(),
                                       "stable_baselines3": stable_baselines3.__version__,
                                       "weights_sha256": files.sha256_file(out / WEIGHTS)})
@@ -126,6 +128,9 @@ def load_policy(path: str | Path):
             raise ValueError(f"{meta_path} names no problem and no known env ({meta.get('env')!r})")
         meta = {**meta, "problem": owners[0]}
     meta = {"initial": "gym-seeded", **meta}
+    for key, allowed in (("algorithm", ALGORITHMS), ("problem", tuple(PROBLEMS)), ("initial", INITIALS)):
+        if meta.get(key) not in allowed:
+            raise ValueError(f"{meta_path}: {key} must be one of {', '.join(allowed)}, got {meta.get(key)!r}")
     seed = meta.get("seed", 0)
     if type(seed) is not int or seed < 0:
         raise ValueError(f"{meta_path}: seed must be a non-negative integer, got {seed!r}")

@@ -498,6 +498,8 @@ def run_tune(args) -> int:
         chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
 
         def objective(trial) -> float:
+            # the sampler of the run the trial ran in (a study may be resumed under another)
+            trial.set_user_attr("sampler", {"multivariate": args.multivariate, "seed": args.sampler_seed})
             point = suggest(trial, base, problem, horizon_choices)
             values, ms = [], 0.0
             for i, chunk in enumerate(chunks):  # a chunk is its seeds on every goal: the pruner compares like with like
