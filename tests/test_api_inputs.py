@@ -64,3 +64,29 @@ def test_every_controller_refuses_to_act_before_a_reset(name, problem):
     if hasattr(ctrl, "observe_state"):
         return  # (a privileged controller also needs the state first: the runner's)
     assert ctrl.act(frames, 0).shape == (1,)
+
+
+@pytest.mark.parametrize("name, problem", [("constant-2.5", "ns2d"), ("backstepping", "transport1d")])
+def test_reset_and_act_refuse_what_no_episode_is(name, problem):
+    """A NaN or ragged target at reset, and at act a step outside the episode or a measurement that
+    is not reset's batch of states (the env's unbatched observation, say): each a ValueError."""
+    import dataclasses
+
+    from pdejepa.problem import get_problem
+
+    ctrl, target = build_controller(name, problem=problem), resolve_target(None, problem)
+    shape = get_problem(problem).state_shape
+    for bad, needle in ((dataclasses.replace(target, fields=np.full_like(target.fields, np.nan)), "non-finite"),
+                        (dataclasses.replace(target, fields=target.fields[:10]), "frames for"),
+                        (target, "n_episodes must be an integer >= 1")):
+        with pytest.raises(ValueError, match=needle):
+            ctrl.reset(bad, 0 if bad is target else 1)
+    ctrl.reset(target, 2)
+    frames = np.zeros((2, *shape))
+    for t in (-1, target.actions.shape[0], 2.0, True):
+        with pytest.raises(ValueError, match="t is the native step"):
+            ctrl.act(frames, t)
+    for wrong in (np.zeros(shape), np.zeros((1, *shape))):
+        with pytest.raises(ValueError, match=r"must be \(n_episodes, \*state_shape\)"):
+            ctrl.act(wrong, 0)
+    assert ctrl.act(frames, np.int64(0)).shape == (2,)

@@ -438,3 +438,25 @@ def test_simulate_records_the_seeds_it_ran():
         out = cli("simulate", "--seeds", seeds, "--constant", "2.5")
         res = json.loads(out.stdout)
         assert (res["seeds"], res["episodes"]) == (recorded, 3 if seeds == "1-3" else 2)
+
+
+def test_a_checkpoint_replaces_only_an_older_checkpoint_and_is_written_through_a_link(tmp_path):
+    import torch
+
+    from pdejepa.checkpoint import save_checkpoint
+    from pdejepa.files import read_json
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("work")
+    before = snapshot(tmp_path)
+    with pytest.raises(ValueError, match="is not a pdejepa checkpoint"):
+        save_checkpoint(mine, {"w": torch.zeros(2)}, {"step": 0})
+    assert snapshot(tmp_path) == before
+    real, link = tmp_path / "real", tmp_path / "link"
+    real.mkdir()
+    link.symlink_to(real)
+    for step in (0, 1):  # the second replaces the first, through the link
+        save_checkpoint(link, {"w": torch.zeros(2)}, {"step": step})
+    assert link.is_symlink() and read_json(real / "meta.json")["step"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "mine", "real"]  # no .old left behind

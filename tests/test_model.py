@@ -23,6 +23,12 @@ def test_encode_shapes_and_full_mask_equals_no_mask():
     z = m.encode(f)
     assert z.shape == (2, 3, CFG.latent_dim)
     assert torch.equal(z, m.encode(f, torch.ones(2, 3, 21, 21)))
+    assert torch.equal(z, m.encode(f.double()))  # float64 input (numpy's) is read in the weights' precision
+    for bad in (torch.full((2, 3, 21, 21), 255, dtype=torch.uint8), torch.full((2, 3, 21, 21), 0.5)):
+        with pytest.raises(ValueError, match=r"0 \(hidden\) and 1 \(observed\) only"):  # it would scale the fields
+            m.encode(f, bad)
+    with pytest.raises(ValueError, match="floating-point"):
+        m.encode(f.to(torch.int64))
 
 
 def test_hidden_pixels_do_not_reach_the_encoder_and_hidden_patches_use_the_mask_token():

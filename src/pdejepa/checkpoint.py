@@ -34,8 +34,12 @@ MODEL_FILE, META_FILE, STATE_FILE = "model.safetensors", "meta.json", "train_sta
 
 def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
                     train_state: dict[str, torch.Tensor] | None = None) -> Path:
-    """Write a checkpoint directory atomically (replacing an older one of the same name)."""
-    path = Path(path)
+    """Write a checkpoint directory atomically, replacing an older checkpoint of the same name
+    (never another folder: a user's, another command's); a link is written through, not replaced."""
+    path = Path(path).resolve() if Path(path).is_symlink() else Path(path)
+    if path.exists() and not _replaceable(path):
+        raise ValueError(f"{path} exists and is not a pdejepa checkpoint (no {META_FILE} of this format): "
+                         "a checkpoint replaces only an older checkpoint; choose another path")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = files.plain_folder(Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")))
     try:
@@ -49,7 +53,9 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
         old = None
         if path.exists():
             old = path.with_name(f".{path.name}.old")
-            if old.exists():
+            if old.is_symlink() or old.is_file():
+                old.unlink()
+            elif old.exists():
                 shutil.rmtree(old)
             os.replace(path, old)
         os.replace(tmp, path)
@@ -59,6 +65,18 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     return path
+
+
+def _replaceable(path: Path) -> bool:
+    """An empty folder, or one holding a checkpoint of this format (what save_checkpoint may replace)."""
+    if not path.is_dir():
+        return False
+    if not any(path.iterdir()):
+        return True
+    try:
+        return read_json(path / META_FILE).get("format") == FORMAT
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def meta_digest(meta: dict) -> str:

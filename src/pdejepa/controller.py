@@ -19,6 +19,22 @@ from pdejepa.problem import Problem
 from pdejepa.target import Target
 
 
+def check_target(target: Target, problem: Problem) -> None:
+    """Refuse a target of another problem (its frames of another shape, or over more steps than an
+    episode has; fewer is a shortened episode) or one that is no target (not one frame more than
+    actions, a non-finite value): stepped past its episode the plant would fail deep inside, or
+    never return, and a NaN goal plans NaN actions."""
+    frames, steps = target.fields.shape[1:], target.actions.shape[0]
+    if frames != problem.state_shape or steps > problem.n_steps:
+        raise ValueError(f"target {target.name!r} is not a {problem.name} goal: its frames are {frames} over {steps} "
+                         f"steps, {problem.name}'s {problem.state_shape} over at most {problem.n_steps}")
+    if target.actions.ndim != 1 or target.fields.shape[0] != steps + 1 or steps < 1:
+        raise ValueError(f"target {target.name!r} holds {target.fields.shape[0]} frames for {steps} actions: a target "
+                         "is T >= 1 actions (T,) and the T + 1 frames (T+1, *state_shape) they reach")
+    if not (np.isfinite(target.fields).all() and np.isfinite(target.actions).all()):
+        raise ValueError(f"target {target.name!r} holds non-finite frames or actions")
+
+
 class Controller(ABC):
     """Acts every ``stride`` native steps on a batch of episodes of ``problem``."""
 
@@ -39,13 +55,24 @@ class Controller(ABC):
         def act_after_reset(self, measurement, t, mask=None):
             if self.n_episodes is None:
                 raise RuntimeError(f"{type(self).__name__}: call reset(target, n_episodes) before act()")
+            steps = self.target.actions.shape[0]
+            if isinstance(t, (bool, np.bool_)) or not isinstance(t, (int, np.integer)) or not 0 <= t < steps:
+                raise ValueError(f"{type(self).__name__}.act: t is the native step, an integer in 0..{steps - 1}, "
+                                 f"got {t!r}")
+            want = (self.n_episodes, *self.problem.state_shape)
+            if tuple(np.shape(measurement)) != want:
+                raise ValueError(f"{type(self).__name__}.act: the measurement must be (n_episodes, *state_shape) = "
+                                 f"{want} (reset's {self.n_episodes} episodes), got {tuple(np.shape(measurement))}")
             return act(self, measurement, t, mask)
 
         cls.act = act_after_reset
 
     def reset(self, target: Target, n_episodes: int) -> None:
         """Start ``n_episodes`` episodes that track ``target``."""
-        self.target, self.n_episodes = target, n_episodes
+        check_target(target, self.problem)
+        if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
+            raise ValueError(f"n_episodes must be an integer >= 1, got {n_episodes!r}")
+        self.target, self.n_episodes = target, int(n_episodes)
 
     @abstractmethod
     def act(self, measurement: np.ndarray, t: int, mask: np.ndarray | None = None) -> np.ndarray:

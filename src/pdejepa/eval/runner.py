@@ -10,9 +10,9 @@ from tqdm import tqdm
 
 from pdejepa.corruption import Corruption, Sensor
 from pdejepa.target import Target
+from pdejepa.controller import check_target
 from pdejepa.eval.controllers import Controller, PrivilegedController
 from pdejepa.fill import harmonic_fill
-from pdejepa.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -26,16 +26,6 @@ class Episodes:
     returns: np.ndarray  # (B,) the benchmark's native return of each episode, scored by the plant that ran it
 
 
-def check_target(target: Target, problem: Problem) -> None:
-    """Refuse a target of another problem (its frames of another shape, or over more steps than an
-    episode has; fewer is a shortened episode): stepped past its episode, the plant would fail
-    deep inside, or never return."""
-    frames, steps = target.fields.shape[1:], target.actions.shape[0]
-    if frames != problem.state_shape or steps > problem.n_steps:
-        raise ValueError(f"target {target.name!r} is not a {problem.name} goal: its frames are {frames} over {steps} "
-                         f"steps, {problem.name}'s {problem.state_shape} over at most {problem.n_steps}")
-
-
 def run_episodes(controller: Controller, target: Target, seeds, corruption: Corruption = Corruption(),
                  initial: np.ndarray | None = None, progress: bool = False, fill: bool = False) -> Episodes:
     """Run ``controller`` on its problem's seeded initial states (or the frames ``initial``)
@@ -44,6 +34,8 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
     measurement with its hidden points filled from the observed ones (:func:`harmonic_fill`)
     and no mask. ``progress`` draws a bar."""
     seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("run_episodes needs at least one episode seed")
     problem, plant = controller.problem, controller.problem.make_plant()
     check_target(target, problem)
     state = plant.start(seeds, initial)

@@ -64,9 +64,14 @@ class WorldModel(nn.Module):
         shape = self.config.state_shape
         if tuple(fields.shape[-len(shape):]) != shape:
             raise ValueError(f"fields must end in {shape}, got {tuple(fields.shape)}")
+        if not fields.is_floating_point():
+            raise ValueError(f"fields must be a floating-point tensor, got {fields.dtype}")
         if mask is not None and mask.shape != fields.shape[:-1]:
             raise ValueError(f"mask must have shape {tuple(fields.shape[:-1])}, got {tuple(mask.shape)}")
-        return self.encoder(self.scale_fields(fields), mask)
+        if mask is not None and not ((mask == 0) | (mask == 1)).all():  # the encoder multiplies the fields by it
+            raise ValueError("mask must hold 0 (hidden) and 1 (observed) only")
+        weights = self.encoder.pos.dtype  # (float64 numpy input, say, is read in the weights' precision)
+        return self.encoder(self.scale_fields(fields.to(weights)), mask)
 
     def scale_fields(self, fields: torch.Tensor) -> torch.Tensor:
         """The encoder's input: x = fields / field_scale, or sign(x) log(1 + |x|) (``symlog``),

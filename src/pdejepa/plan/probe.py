@@ -411,4 +411,7 @@ def load_readouts(ckpt: Path, model, point, variant: str = "clean", horizon: int
         else:
             probes[name] = probe
     shape = tuple(field_probe.info.out_shape) if field_probe is not None else model.config.state_shape
+    if shape != tuple(model.config.state_shape):  # its costs reshape the readout's values to the state's axes
+        raise ValueError(f"the field readout of {ckpt} reads fields of shape {shape}, not this model's states "
+                         f"{tuple(model.config.state_shape)}; refit it")
     return Readouts(field_probe, shape, probes, record)
