@@ -96,6 +96,24 @@ def test_windows_align_frames_and_actions(tiny, raw, in_memory):
             assert actions[b, k].item() == pytest.approx(native.mean(), abs=1e-7)
 
 
+@pytest.mark.parametrize("in_memory", [True, False])
+def test_windows_and_fields_refuse_indices_outside_the_corpus(tiny, in_memory):
+    """A negative or past-the-end trajectory or start wraps (in memory) or reads nothing (from the
+    file): either way not the window asked for, so each is refused alike."""
+    data = TrajectoryDataset(tiny, in_memory=in_memory)
+    sampler = WindowSampler(data, "train", 2, 3, 2)
+    last = (sampler.n_starts - 1) * TINY.stride
+    assert sampler.windows([sampler.trajectories[0]], [last])[0].shape == (1, 5, 21, 21, 2)  # the last that fits
+    for start in (-TINY.stride, last + TINY.stride, 1):
+        with pytest.raises(ValueError, match="window starts must be multiples of"):
+            sampler.windows([sampler.trajectories[0]], [start])
+    for bad in ([-1], [data.n]):
+        with pytest.raises(ValueError, match="trajectory indices must lie in"):
+            data.fields(bad)
+        with pytest.raises(ValueError, match="is not one of the corpus's"):
+            sampler.windows(bad, [0])
+
+
 def test_sampling_is_deterministic_uniform_and_storage_independent(tiny, raw):
     lazy = WindowSampler(TrajectoryDataset(tiny, in_memory=False), "val", 1, 2, 4)
     loaded = WindowSampler(TrajectoryDataset(tiny, in_memory=True), "val", 1, 2, 4)

@@ -57,8 +57,9 @@ def test_residual_rollout_matches_manual_steps():
         delta = m.predictor.net(torch.cat([zh.flatten(1), (a_all[:, i:i + k] - 2.0) / 2.0], -1))
         zs.append(zh[:, -1] + delta)
         assert torch.allclose(out[:, i], zs[-1], atol=1e-6)
-    with pytest.raises(ValueError):
-        m.rollout(z_hist[:, 1:], a_hist, acts)
+    for bad in ((z_hist[:, 1:], a_hist, acts), (z_hist[..., 1:], a_hist, acts), (z_hist, a_hist, acts[:, :0])):
+        with pytest.raises(ValueError, match="must be"):  # a history, latent width or horizon of no rollout
+            m.rollout(*bad)
 
 
 def test_pad_history_rule():

@@ -164,7 +164,7 @@ def test_bad_cost_strings_are_clear_errors(spec, msg):
 def test_the_weight_and_temperature_bounds_keep_the_float32_planner_finite():
     """At the largest weights and the smallest temperature a point accepts, the float32 MPPI
     weights of large costs are finite and sum to 1; past them (which the point refuses) they
-    turn NaN."""
+    turn NaN, or the costs overflow (which the weights refuse)."""
     from pdejepa.plan.costs import MAX_WEIGHT, MIN_TEMPERATURE
     from pdejepa.plan.mppi import weights
 
@@ -174,7 +174,9 @@ def test_the_weight_and_temperature_bounds_keep_the_float32_planner_finite():
     costs = point.objective.bind(Goal(latents=torch.zeros(D)), Readouts(), 2, NS2D)(z, a)
     w = weights(costs, point.temperature)
     assert torch.isfinite(w).all() and torch.allclose(w.sum(-1), torch.ones(B))
-    assert torch.isnan(weights(costs, 1e-320)).all() and torch.isnan(weights(costs / MAX_WEIGHT * 1e39, 1.0)).all()
+    assert torch.isnan(weights(costs, 1e-320)).all()
+    with pytest.raises(ValueError, match="infinite for every candidate"):  # costs past float32's range
+        weights(costs / MAX_WEIGHT * 1e39, 1.0)
     with pytest.raises(ValueError, match=r"temperature must be a finite number > 0, at least 1e-12 \(--temperature\)"):
         OperatingPoint("latent:1", temperature=1e-320)
 
@@ -183,6 +185,9 @@ def test_parse_reads_weights_and_steps():
     assert parse_cost("latent:1@5 + action:0.01") == (WeightedTerm("latent", 1.0, (5,)), WeightedTerm("action", 0.01, None))
     assert parse_cost(" reward ") == (WeightedTerm("reward", 1.0, None),)
     assert parse_cost("ke:1e2@3-5") == (WeightedTerm("ke", 100.0, (3, 4, 5)),)
+    assert parse_cost("ke@1, 3 - 4") == (WeightedTerm("ke", 1.0, (1, 3, 4)),)  # spaces around , and -
+    with pytest.raises(ValueError, match="bad rollout steps @1 2"):  # not step 12
+        parse_cost("ke@1 2")
     assert Objective("field:1 + ke:2 + field-enstrophy + latent").needs("readout") == {"field", "ke"}
     assert Objective("field:1 + ke:2 + field-enstrophy + latent").needs("goal") == {"field", "ke", "enstrophy", "latent"}
 

@@ -102,6 +102,12 @@ def test_weights_are_the_plain_softmax_and_ignore_a_common_offset():
     np.testing.assert_allclose(w[0], ref, rtol=1e-12)
     np.testing.assert_allclose(w[1], weights(j[1:] - 1000.0, 0.1).numpy()[0], rtol=1e-12)
     assert np.isfinite(w).all() and np.allclose(w.sum(1), 1.0)
+    inf = weights(torch.tensor([[1.0, float("inf"), 2.0]]), 0.1)  # an overflowed candidate weighs nothing
+    np.testing.assert_allclose(inf[0].numpy(), weights(torch.tensor([[1.0, 2.0]]), 0.1)[0, [0, 0, 1]].numpy() *
+                               np.array([1, 0, 1]), rtol=1e-6)
+    for bad in ([[1.0, float("nan")]], [[float("inf"), float("inf")]]):  # they would turn every weight NaN
+        with pytest.raises(ValueError, match="costs are NaN, or infinite for every candidate"):
+            weights(torch.tensor(bad), 0.1)
 
 
 def test_executes_the_first_action_and_warm_starts_with_the_shifted_plan():
@@ -152,6 +158,11 @@ def test_bad_shapes_and_configs_are_errors():
         _MPPIConfig(temperature=0.0)
     with pytest.raises(ValueError):
         _MPPIConfig(a_init=5.0)
+    for bad in (dict(temperature=1e-300), dict(sigma=1e39), dict(horizon=10**12), dict(n_samples=2.5),
+                dict(iterations=2.0), dict(horizon=True), dict(first_iterations=1.5)):  # as OperatingPoint refuses them
+        with pytest.raises(ValueError):
+            _MPPIConfig(**bad)
+    assert _MPPIConfig(n_samples=np.int64(8)).n_samples == 8
 
 
 # ---- the sampler's options beside the paper's (iCEM) and gradient refinement

@@ -15,6 +15,20 @@ MAX_TRAIN_STEPS = 10_000_000  # optimiser steps of one training run (the paper's
 MAX_STEPS_WINDOW = 10_000  # rollout steps a cost term may name (@a-b); a horizon is far shorter
 MAX_RANGE_MEMBERS = 10_000  # members of a seeded goal family audited in one command
 MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed's range
+# The planner sums weighted costs in float32 (max 3.4e38): weights up to 1e12 (the committed
+# points' reach 100) leave the terms' values 26 decades before a cost overflows to inf and the
+# MPPI weights turn NaN.
+MAX_WEIGHT = 1e12
+# The MPPI weights divide float32 costs by the temperature, which rounds to 0 below float32's
+# smallest normal (1.2e-38): NaN weights. 1e-12 lies far below the committed points' (>= 0.004)
+# and the tuner's range (two decades either side of a point's).
+MIN_TEMPERATURE = 1e-12
+# A setpoint's squared error times MAX_WEIGHT over a horizon's steps stays below float32's max
+# up to |setpoint| ~ 1e13; 1e9 keeps four decades of that, and the committed setpoints are O(1).
+MAX_SETPOINT = 1e9
+# Float32 noise of a sigma past 3.4e38 is inf (and NaN where the draw is 0); the box clips any
+# sigma far beyond its width, so 1e12 refuses nothing that plans differently.
+MAX_SIGMA = 1e12
 
 
 def max_threads() -> int:

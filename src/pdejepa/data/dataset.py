@@ -74,6 +74,8 @@ class TrajectoryDataset:
     def fields(self, indices) -> np.ndarray:
         """Float32 frames (n, T+1, ny, nx, 2) of the trajectories ``indices``, in that order."""
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if len(idx) and not (0 <= idx.min() and idx.max() < self.n):
+            raise ValueError(f"trajectory indices must lie in 0..{self.n - 1}, got {idx.min()}..{idx.max()}")
         if self.in_memory:
             return self._fields[idx]
         self._verify(np.unique(idx))
@@ -160,8 +162,21 @@ class WindowSampler:
         return latent_step_actions(native, self.stride)
 
     def windows(self, traj, starts) -> tuple[torch.Tensor, torch.Tensor]:
-        """The windows of trajectories ``traj`` at native start frames ``starts``."""
-        traj, starts = np.asarray(traj, np.int64), np.asarray(starts, np.int64)
+        """The windows of trajectories ``traj`` (of this split where it is held in memory) at native
+        start frames ``starts`` (multiples of the corpus's stride whose window ends inside the
+        trajectory)."""
+        traj, starts = np.asarray(traj, np.int64).reshape(-1), np.asarray(starts, np.int64).reshape(-1)
+        if traj.shape != starts.shape:
+            raise ValueError(f"windows takes one start per trajectory, got {len(traj)} trajectories, {len(starts)} starts")
+        known = np.isin(traj, self.trajectories) if self._local is not None else (0 <= traj) & (traj < self.dataset.n)
+        if not known.all():
+            raise ValueError(f"trajectory {traj[~known][0]} is not one of the "
+                             + (f"{len(self.trajectories)} this sampler holds" if self._local is not None
+                                else f"corpus's {self.dataset.n}"))
+        if ((starts < 0) | (starts % self._align != 0) | (starts // self._align >= self.n_starts)).any():
+            raise ValueError(f"window starts must be multiples of {self._align} in 0.."
+                             f"{(self.n_starts - 1) * self._align} (a window spans {self.stride * (self.length - 1) + 1} "
+                             f"frames of {self.dataset.n_frames}), got {starts.min()}..{starts.max()}")
         fields = torch.from_numpy(np.ascontiguousarray(self._window_fields(traj, starts), np.float32))
         actions = torch.from_numpy(self._window_actions(traj, starts).astype(np.float32))
         return fields, actions

@@ -88,11 +88,12 @@ class WorldModel(nn.Module):
         """Autoregressive rollout. z_history (B, K, D) oldest first, ending at z_t; a_history
         (B, K-1) the actions between consecutive history latents; actions (B, H) the actions
         a_t..a_{t+H-1} -> predicted z_{t+1..t+H} (B, H, D)."""
-        k = self.config.history
-        if z_history.ndim != 3 or z_history.shape[1] != k:
-            raise ValueError(f"z_history must be (B, {k}, D), got {tuple(z_history.shape)}")
-        if a_history.shape != (z_history.shape[0], k - 1) or actions.ndim != 2 or actions.shape[0] != z_history.shape[0]:
-            raise ValueError(f"a_history must be (B, {k - 1}) and actions (B, H); got "
+        k, d = self.config.history, self.config.latent_dim
+        if z_history.ndim != 3 or z_history.shape[1:] != (k, d):
+            raise ValueError(f"z_history must be (B, {k}, {d}), got {tuple(z_history.shape)}")
+        if (a_history.shape != (z_history.shape[0], k - 1) or actions.ndim != 2 or actions.shape[0] != z_history.shape[0]
+                or actions.shape[1] < 1):
+            raise ValueError(f"a_history must be (B, {k - 1}) and actions (B, H), H >= 1; got "
                              f"{tuple(a_history.shape)} and {tuple(actions.shape)}")
         a_all = torch.cat([a_history, actions], dim=1)
         zs = list(z_history.unbind(1))
@@ -110,8 +111,8 @@ class WorldModel(nn.Module):
         slots of the first layer (B, hidden)."""
         k, d = self.config.history, self.config.latent_dim
         b = z_history.shape[0]
-        if z_history.ndim != 3 or z_history.shape[1] != k or a_history.shape != (b, k - 1):
-            raise ValueError(f"z_history must be (B, {k}, D) and a_history (B, {k - 1}); got "
+        if z_history.ndim != 3 or z_history.shape[1:] != (k, d) or a_history.shape != (b, k - 1):
+            raise ValueError(f"z_history must be (B, {k}, {d}) and a_history (B, {k - 1}); got "
                              f"{tuple(z_history.shape)} and {tuple(a_history.shape)}")
         cd = dtype or z_history.dtype
         linears = [m for m in self.predictor.net if isinstance(m, nn.Linear)]

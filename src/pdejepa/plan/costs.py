@@ -41,7 +41,8 @@ from typing import Callable, Mapping
 import numpy as np
 import torch
 
-from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_STEPS_WINDOW
+from pdejepa.limits import (MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_SETPOINT, MAX_SIGMA, MAX_STEPS_WINDOW,
+                            MAX_WEIGHT, MIN_TEMPERATURE)
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problem import PROBLEMS, Problem, get_problem
@@ -219,20 +220,6 @@ TERMS: dict[str, Callable[[], Term]] = {
     **{f"field-{name}": functools.partial(FieldObservableTerm, name) for name in OBSERVABLES},
 }
 
-# The planner sums weighted costs in float32 (max 3.4e38): weights up to 1e12 (the committed
-# points' reach 100) leave the terms' values 26 decades before a cost overflows to inf and the
-# MPPI weights turn NaN.
-MAX_WEIGHT = 1e12
-# The MPPI weights divide float32 costs by the temperature, which rounds to 0 below float32's
-# smallest normal (1.2e-38): NaN weights. 1e-12 lies far below the committed points' (>= 0.004)
-# and the tuner's range (two decades either side of a point's).
-MIN_TEMPERATURE = 1e-12
-# A setpoint's squared error times MAX_WEIGHT over a horizon's steps stays below float32's max
-# up to |setpoint| ~ 1e13; 1e9 keeps four decades of that, and the committed setpoints are O(1).
-MAX_SETPOINT = 1e9
-# Float32 noise of a sigma past 3.4e38 is inf (and NaN where the draw is 0); the box clips any
-# sigma far beyond its width, so 1e12 refuses nothing that plans differently.
-MAX_SIGMA = 1e12
 
 _TERM = re.compile(r"^(?P<name>[a-z][a-z0-9-]*)(?::(?P<weight>[^@:]+))?(?:@(?P<steps>[0-9,\- ]+))?$")
 
@@ -251,8 +238,8 @@ class WeightedTerm:
 def _steps(text: str, spec: str) -> tuple[int, ...]:
     bad = f"bad rollout steps @{text} in cost {spec!r}"
     steps = []
-    for part in text.replace(" ", "").split(","):
-        lo, dash, hi = part.partition("-")
+    for part in text.split(","):
+        lo, dash, hi = (side.strip() for side in part.partition("-"))  # spaces around , and - only: "1 2" is no 12
         if not lo.isdigit() or (hi and not hi.isdigit()):
             raise ValueError(f"{bad}: expected e.g. @5, @3,4,5 or @3-5")
         if max(int(lo), int(hi or lo)) > MAX_STEPS_WINDOW:

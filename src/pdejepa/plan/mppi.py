@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Callable
 
 import torch
 
-from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES
+from pdejepa.limits import MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_SIGMA, MAX_STEPS_WINDOW, MIN_TEMPERATURE
 from pdejepa.plan.newton import Linearised, newton
 from pdejepa.plan.noise import coloured
 from pdejepa.plan.refine import refine
@@ -57,9 +58,17 @@ class MPPIConfig:
     refine: str = "gradient"  # how: "gradient" (projected gradient descent) or "newton" (Gauss-Newton)
 
     def __post_init__(self) -> None:
+        counts = ("n_samples", "iterations", "horizon", "elites", "refine_steps") + \
+            (("first_iterations",) if self.first_iterations is not None else ())
+        if not all(isinstance(getattr(self, k), numbers.Integral) and not isinstance(getattr(self, k), bool)
+                   for k in counts):
+            raise ValueError(f"MPPI counts ({', '.join(counts)}) must be integers: {self}")
         if not all(math.isfinite(v) for v in (self.sigma, self.temperature, self.a_min, self.a_max, self.a_init,
                                               self.noise_beta, self.sigma_decay, self.refine_rate)):
             raise ValueError(f"MPPI settings must be finite numbers: {self}")
+        if self.temperature < MIN_TEMPERATURE or self.sigma > MAX_SIGMA or self.horizon > MAX_STEPS_WINDOW:
+            raise ValueError(f"temperature must be >= {MIN_TEMPERATURE:g}, sigma <= {MAX_SIGMA:g} and horizon <= "
+                             f"{MAX_STEPS_WINDOW} (float32 costs and weights stay finite): {self}")
         if not 0 <= self.noise_beta <= MAX_NOISE_BETA or not 0 < self.sigma_decay <= 1 or not 0 < self.refine_rate <= 1:
             raise ValueError(f"noise_beta must lie in [0, {MAX_NOISE_BETA:g}], sigma_decay and refine_rate in "
                              f"(0, 1]: {self}")
@@ -115,7 +124,11 @@ def shift(plan: torch.Tensor) -> torch.Tensor:
 
 
 def weights(costs: torch.Tensor, temperature: float) -> torch.Tensor:
-    """w_i = exp(-(J_i - min J) / lambda_T) / sum_j (...), over the last axis."""
+    """w_i = exp(-(J_i - min J) / lambda_T) / sum_j (...), over the last axis (an infinite cost
+    weighs 0; a NaN, or no finite cost at all, would turn every weight NaN: refused)."""
+    if torch.isnan(costs).any() or not torch.isfinite(costs).any(dim=-1).all():
+        raise ValueError("the planner's costs are NaN, or infinite for every candidate: a goal, readout or weight "
+                         "out of float32's range, or a prediction that overflowed")
     shifted = costs - costs.min(dim=-1, keepdim=True).values
     return torch.softmax(-shifted / temperature, dim=-1)
 
