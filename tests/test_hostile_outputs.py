@@ -460,3 +460,21 @@ def test_a_checkpoint_replaces_only_an_older_checkpoint_and_is_written_through_a
         save_checkpoint(link, {"w": torch.zeros(2)}, {"step": step})
     assert link.is_symlink() and read_json(real / "meta.json")["step"] == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "mine", "real"]  # no .old left behind
+
+
+def test_an_evaluation_stopped_while_drawing_leaves_no_figure_of_the_results_it_replaced(tmp_path, monkeypatch):
+    from pdejepa.eval.cli import resolve_target
+    from pdejepa.eval.evaluation import Evaluation, run_evaluation
+
+    out, target = tmp_path / "ev", resolve_target("linear", "ns2d")
+    run_evaluation(Evaluation(controller="constant-2.5", target=target, seeds=(0,)), out, progress=False)
+    assert (out / "actions.png").exists()
+
+    def stopped(*_, **__):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("pdejepa.eval.report.plot", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        run_evaluation(Evaluation(controller="constant-3", target=target, seeds=(0,)), out, force=True, progress=False)
+    assert json.loads((out / "results.json").read_text())["controller"] == "constant-3"
+    assert not list(out.glob("*.png"))  # the constant-2.5 figures went before the new results were written

@@ -82,6 +82,13 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path, tiny_corpus, tiny_unprobed_
     for name in ("replay", "ke-tracking"):
         assert (tmp_path / "qs" / name / "results.json").is_file()
         assert (tmp_path / "qs" / name / "kinetic_energy.png").stat().st_size > 0
+    # a second quickstart into DIR while one runs there is refused before it replaces any row
+    from pdejepa.files import exclusive
+
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "qs").rglob("*.json")}
+    with exclusive(tmp_path / "qs", "quickstart output"):
+        assert main(qs) == 2 and "is in use by process" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "qs").rglob("*.json")} == before
 
 
 def test_transport_quickstart_with_the_committed_models(tmp_path):

@@ -321,3 +321,21 @@ def test_a_checkpoint_with_non_finite_weights_is_refused_when_loaded(tmp_path, t
     (ckpt / "meta.json").write_text(json.dumps(sealed(meta)))
     with pytest.raises(ValueError, match=f"weights \\['{name}'\\] hold non-finite values"):
         WorldModel.load(ckpt)
+
+
+def test_a_resumed_run_never_deletes_what_was_put_into_its_checkpoints(tmp_path, tiny_corpus):
+    """A probe fitted into latest (or a note in best) would go with the checkpoint a resumed run
+    replaces: the resume is refused before its first step, the run untouched; a finished run
+    asked again does nothing and is not refused."""
+    run = tmp_path / "run"
+    assert _train(run, tiny_corpus, "--max-steps", "4").returncode == 0
+    (run / "latest" / "probe-ke.json").write_text("{}")
+    before = _snapshot(run)
+    out = _train(run, tiny_corpus)
+    assert out.returncode == 2 and "holds files of its own (probe-ke.json)" in out.stderr, out.stderr
+    assert _snapshot(run) == before
+    (run / "latest" / "probe-ke.json").unlink()
+    assert _train(run, tiny_corpus).returncode == 0  # to the end
+    (run / "best" / "NOTES.txt").write_text("mine")
+    before = _snapshot(run / "best")
+    assert _train(run, tiny_corpus).returncode == 0 and _snapshot(run / "best") == before

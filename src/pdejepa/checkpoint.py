@@ -37,9 +37,7 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     """Write a checkpoint directory atomically, replacing an older checkpoint of the same name
     (never another folder: a user's, another command's); a link is written through, not replaced."""
     path = Path(path).resolve() if Path(path).is_symlink() else Path(path)
-    if path.exists() and not _replaceable(path):
-        raise ValueError(f"{path} exists and is not a pdejepa checkpoint (no {META_FILE} of this format): "
-                         "a checkpoint replaces only an older checkpoint; choose another path")
+    check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = files.plain_folder(Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")))
     try:
@@ -67,16 +65,24 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     return path
 
 
-def _replaceable(path: Path) -> bool:
-    """An empty folder, or one holding a checkpoint of this format (what save_checkpoint may replace)."""
-    if not path.is_dir():
-        return False
-    if not any(path.iterdir()):
-        return True
+def check_replaceable(path: Path) -> None:
+    """Refuse to replace ``path`` unless it is absent, an empty folder, or an older checkpoint of
+    this format holding nothing of its own (a probe fitted into it, a tuned point, a user's note):
+    replacing deletes the folder."""
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return
     try:
-        return read_json(path / META_FILE).get("format") == FORMAT
+        ours = path.is_dir() and read_json(path / META_FILE).get("format") == FORMAT
     except (OSError, ValueError, AttributeError):
-        return False
+        ours = False
+    if not ours:
+        raise ValueError(f"{path} exists and is not a pdejepa checkpoint (no {META_FILE} of this format): "
+                         "a checkpoint replaces only an older checkpoint; choose another path")
+    extra = sorted(p.name for p in path.iterdir() if p.name not in (MODEL_FILE, META_FILE, STATE_FILE))
+    if extra:
+        raise ValueError(f"checkpoint {path} holds files of its own ({', '.join(extra[:4])}"
+                         f"{', ...' if len(extra) > 4 else ''}), which a new checkpoint there would delete: "
+                         "move them out (or copy the checkpoint elsewhere) first")
 
 
 def meta_digest(meta: dict) -> str:

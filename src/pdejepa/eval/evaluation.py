@@ -166,8 +166,9 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "readouts": None if ev.point is None else dict(controller.readouts.record),
                    "optimal": controller.config if ev.controller == "optimal" else None,
                    "optimum": ev.optimum, "figures": sorted(figures)}
+        for stale in earlier:  # the replaced results' figures go first: a run stopped from here on never
+            (out / stale).unlink(missing_ok=True)  # leaves its results beside the figures of others
         report.write_results(out, results, records, summary)
-        written = report.plot(out, records, ev.target, label or ev.controller, problem) if plots else []
-        for stale in earlier - {p.name for p in written}:  # figures of the replaced results
-            (out / stale).unlink(missing_ok=True)
+        if plots:
+            report.plot(out, records, ev.target, label or ev.controller, problem)
     return {**results, "summary": summary, "results": str(out / report.RESULTS)}

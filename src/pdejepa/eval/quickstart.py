@@ -79,11 +79,15 @@ def run_quickstart(args) -> int:
     solver = args.solver or spec.solver
     evaluations = quickstart_evaluations(problem, seeds, args.checkpoint, solver, args.untuned, args.precision)
     controllers = [build(ev) for _, ev in evaluations]  # every row's loads before the first row writes
-    rows = []
-    for (row, ev), controller in zip(evaluations, controllers):
-        res = run_evaluation(ev, out / row.controller, force=True, label=row.label, controller=controller)
-        summary = res["summary"]
-        rows.append(table_row(spec, row, len(seeds), summary, res["precision"]))
+    with files.exclusive(out, "quickstart output"):  # one quickstart at a time in DIR: rows of one run only
+        files.check_output_kind(out, "quickstart")
+        # the table of an earlier run goes first: a run stopped halfway leaves its rows and no table
+        (out / "table.json").unlink(missing_ok=True)
+        rows = []
+        for (row, ev), controller in zip(evaluations, controllers):
+            res = run_evaluation(ev, out / row.controller, force=True, label=row.label, controller=controller)
+            rows.append(table_row(spec, row, len(seeds), res["summary"], res["precision"]))
+        files.write_json(out / "table.json", rows)
     print(format_table(spec, rows))
     used = sorted({r["precision"] for r in rows if r["precision"]})
     if used:
@@ -91,7 +95,6 @@ def run_quickstart(args) -> int:
               f"(--solver; mppi is the paper's)")
     if spec.note:
         print(spec.note)
-    files.write_json(out / "table.json", rows)
     print(f"results and plots: {out}/")
     return 0
 

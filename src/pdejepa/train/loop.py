@@ -23,7 +23,7 @@ import torch
 import torch.distributed as dist
 
 from pdejepa import __version__, files
-from pdejepa.checkpoint import save_checkpoint
+from pdejepa.checkpoint import check_replaceable, save_checkpoint
 from pdejepa.data import storage
 from pdejepa.model.world_model import WorldModel
 from pdejepa.train import losses, rundir
@@ -286,6 +286,9 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
             raise ValueError(f"{ckpt / 'train_state.safetensors'} is not this run's training state ({e}); "
                              "it cannot be resumed") from None
         best = float("inf") if meta.get("best_val_roll") is None else meta["best_val_roll"]  # null: none yet
+    if step < cfg.total_steps and max_steps != 0:  # the checkpoints a resumed run replaces, before its first step
+        for name in ("latest", "best"):
+            check_replaceable(run_dir / name)
     logger = None
     if dd.main:
         files.make_folder(run_dir)
