@@ -49,6 +49,8 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None, help="world model with a KE probe (default: the committed cpu one)")
     ap.add_argument("--ours-only", action="store_true", help="rows 1 and 2 only (pdejepa's settings, quiet and busy)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats must be >= 1, got {args.repeats}")
     model = ["--checkpoint", args.checkpoint] if args.checkpoint else []
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS")}
     with tempfile.TemporaryDirectory() as tmp:

@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from pdejepa.limits import positive_int
 from pdejepa.problems.ns2d.audit import audit
 from pdejepa.data.config import PRESET_NAMES, preset
 from pdejepa.data.generate import generate
@@ -25,9 +26,11 @@ from pdejepa.data.generate import generate
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=PRESET_NAMES, default="paper")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=positive_int, default=1)
     p.add_argument("--keep", default=None, help="move the generated file here instead of deleting it")
     args = p.parse_args()
+    if args.keep and (Path(args.keep).exists() or not Path(args.keep).resolve().parent.is_dir()):
+        p.error(f"--keep {args.keep}: a new file's path in an existing folder (checked before the generation)")
     cfg = preset(args.preset)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f"{args.preset}.h5"

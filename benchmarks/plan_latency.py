@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pdejepa.limits import positive_int
 from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
@@ -213,9 +214,9 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None)
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--episodes", type=int, default=50)
-    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--repeats", type=positive_int, default=5)
+    ap.add_argument("--episodes", type=positive_int, default=50)
+    ap.add_argument("--threads", type=positive_int, default=None)
     ap.add_argument("--point", default="ke-reward", choices=sorted(operating_points("ns2d")))
     ap.add_argument("--cost", default=None, help='time this cost string instead, e.g. "field:1 + action:0.05"')
     ap.add_argument("--floor", action="store_true", help="also time the predictor's layers alone (1 episode)")
@@ -225,7 +226,7 @@ def main() -> None:
     ap.add_argument("--compare", default=None, metavar="SETTINGS",
                     help="also run the paper's MPPI and the point with these settings side by side, e.g. "
                     "samples=128,noise_beta=2,elites=16,refine_steps=3")
-    ap.add_argument("--compare-episodes", type=int, default=10, metavar="N",
+    ap.add_argument("--compare-episodes", type=positive_int, default=10, metavar="N",
                     help="--compare also times both planners with N episodes batched (default 10, the "
                     "quickstart's rows; 1: one episode only)")
     args = ap.parse_args()

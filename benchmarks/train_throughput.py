@@ -18,6 +18,7 @@ import time
 
 import torch
 
+from pdejepa.limits import positive_int
 from pdejepa.model import WorldModel
 from pdejepa.train.config import train_preset
 from pdejepa.train.loop import attention_kernel
@@ -60,8 +61,8 @@ def windows_per_second(preset: str, precision: str, attention: str, device: str,
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--steps", type=int, default=3)
-    ap.add_argument("--batch", type=int, default=32, help="windows per step on the CPU (presets' own on CUDA)")
+    ap.add_argument("--steps", type=positive_int, default=3)
+    ap.add_argument("--batch", type=positive_int, default=32, help="windows per step on the CPU (presets' own on CUDA)")
     ap.add_argument("--presets", default="cpu,transport-branch-cpu", help="comma-separated training presets")
     args = ap.parse_args()
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])

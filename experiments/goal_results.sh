@@ -41,7 +41,7 @@ print('$1 vs $2: late field RMSE difference', round(c['mean_difference'], 5), '+
   pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --corruption $MIX --max-trajectories 1800
 [ -f "$CKPT/probe-field-robust.json" ] || \
   pdejepa probe fit --checkpoint "$CKPT" --data "$DATA" --observable field --corruption $MIX
-pdejepa probe figure --checkpoint "$CKPT" --out docs/figures/decoded_fields.png
+pdejepa probe figure --checkpoint "$CKPT" --out docs/figures/decoded_fields.png --force  # the docs' figure, redrawn
 
 if [ "${WITH_SCREEN:-0}" = 1 ]; then  # tuning: seeds >= 100 and goals random:K, K < 100; never the reported ones
   S=$OUT/screen

@@ -8,7 +8,12 @@ set -euo pipefail
 OUT=${1:-src/pdejepa/checkpoints/rl}
 SAC_STEPS=${2:-1e4}
 export OMP_NUM_THREADS=1
-for initial in zero gym-seeded; do
-  pdejepa rl train --algo ppo --initial "$initial" --out "$OUT/ppo-$initial"
-  pdejepa rl train --algo sac --initial "$initial" --timesteps "$SAC_STEPS" --out "$OUT/sac-$initial"
+for initial in zero gym-seeded; do  # each policy trained into a new folder, then put in place of the old
+  for algo in ppo sac; do
+    new="$OUT/.$algo-$initial.new"
+    rm -rf "$new"
+    pdejepa rl train --algo "$algo" --initial "$initial" $([ "$algo" = sac ] && echo --timesteps "$SAC_STEPS") \
+      --out "$new"
+    rm -rf "$OUT/$algo-$initial" && mv "$new" "$OUT/$algo-$initial"
+  done
 done

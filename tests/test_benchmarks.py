@@ -184,3 +184,25 @@ def test_timings_names_the_machine_kinds_from_the_cpu_flags_and_refuses_unknown_
     out = subprocess.run([sys.executable, str(BENCH / "timings.py"), "--problems", "ns2d,heat"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode != 0 and "--problems: unknown heat" in out.stderr
+
+
+@pytest.mark.parametrize("script, args, needle", [
+    ("plan_latency.py", ["--repeats", "0"], "--repeats: expected a whole number >= 1, got 0"),
+    ("plan_latency.py", ["--threads", "0"], "--threads: expected a whole number >= 1, got 0"),
+    ("train_throughput.py", ["--steps", "-3"], "--steps: expected a whole number >= 1, got -3"),
+    ("busy_machine.py", ["--repeats", "0"], "--repeats must be >= 1, got 0"),
+])
+def test_the_benchmarks_refuse_counts_that_time_nothing(script, args, needle):
+    """A count of 0 printed NaN timings (or negative throughputs) with exit code 0."""
+    r = subprocess.run([sys.executable, str(BENCH / script), *args], capture_output=True, text=True)
+    assert r.returncode == 2 and needle in r.stderr, r.stderr
+
+
+def test_data_generation_checks_where_it_keeps_the_corpus_before_generating(tmp_path):
+    mine = tmp_path / "mine.h5"
+    mine.write_text("precious")
+    for keep in (mine, tmp_path / "no" / "such" / "x.h5"):
+        r = subprocess.run([sys.executable, str(BENCH / "data_generation.py"), "--preset", "tiny", "--keep", str(keep)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2 and "a new file's path in an existing folder" in r.stderr, r.stderr
+    assert mine.read_text() == "precious"

@@ -21,3 +21,12 @@ def test_simulate_constant_matches_known_value(capsys):
 def test_simulate_bad_input_is_a_clear_error(capsys):
     assert main(["simulate", "--constant", "9"]) == 2
     assert "--constant must be in [0, 4]" in capsys.readouterr().err
+
+
+def test_ctrl_c_while_the_commands_load_is_one_line(capsys, monkeypatch):
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("pdejepa.cli.build_parser", interrupted)
+    assert main(["simulate", "--constant", "2.5"]) == 130
+    assert capsys.readouterr().err.strip() == "pdejepa: interrupted while starting; nothing was written"

@@ -124,6 +124,12 @@ def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves
     r = cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke", check=False)
     assert r.returncode == 2 and "has a clean 'ke' readout (probe-ke.json); pass --force" in r.stderr, r.stderr
     assert {p.name: p.read_bytes() for p in ckpt.glob("probe-ke.*")} == own
+    from pdejepa.files import exclusive
+
+    with exclusive(ckpt, "checkpoint's readouts"):  # another fit into it under way: refused at once
+        r = cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke", "--force",
+                check=False)
+        assert r.returncode == 2 and "is in use by process" in r.stderr, r.stderr
     refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke",
                            "--force").stdout)
     assert refit["probe"] == str(ckpt / "probe-ke") and not list(ckpt.glob("probe-ke-h5*"))

@@ -59,7 +59,11 @@ def empty_value(argv: list[str]) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()  # (imports every command's modules: a second or two)
+    except KeyboardInterrupt:
+        print("pdejepa: interrupted while starting; nothing was written", file=sys.stderr)
+        return 130
     argv = sys.argv[1:] if argv is None else list(argv)
     empty = empty_value(argv)
     if empty is not None:

@@ -5,6 +5,7 @@ derived from the memory it has free."""
 
 from __future__ import annotations
 
+import argparse
 import os
 
 MAX_SAMPLES = 65_536  # MPPI candidates per episode
@@ -61,4 +62,15 @@ def check_int(value: int, option: str, lo: int, hi: int) -> int:
     """``value`` when it is an integer in lo..hi; a ValueError naming ``option`` and the range."""
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ValueError(f"{option} must be an integer in {lo}..{hi}, got {value!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a count of at least 1 (the benchmark scripts' repeats, steps, episodes)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
     return value

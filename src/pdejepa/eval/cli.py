@@ -329,10 +329,6 @@ def run_compare(args) -> int:
 def run_probe_fit(args) -> int:
     from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
-    from pdejepa.eval.readout_study import observable_errors
-    from pdejepa.plan.probe_data import readout_split, readout_targets
-    from pdejepa.plan.probe import LinearProbe, probe_path, r2_score, save_horizon
-    from pdejepa.plan.probe_data import dataset_rollout_latents
 
     check_int(args.max_trajectories, "--max-trajectories", 2, 10**6)
     check_int(args.seed, "--seed", 0, MAX_SEED)
@@ -346,6 +342,16 @@ def run_probe_fit(args) -> int:
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
+    with files.exclusive(ckpt, "checkpoint's readouts"):  # one fit at a time into a checkpoint
+        return _probe_fit(args, model, ckpt, problem, mix, data)
+
+
+def _probe_fit(args, model, ckpt: Path, problem: Problem, mix, data) -> int:
+    """``probe fit`` under the checkpoint's lock."""
+    from pdejepa.eval.readout_study import observable_errors
+    from pdejepa.plan.probe import LinearProbe, probe_path, r2_score, save_horizon
+    from pdejepa.plan.probe_data import dataset_rollout_latents, readout_split, readout_targets
+
     variant = "clean" if mix is None else "robust"
     horizon = save_horizon(ckpt, args.observable, variant, args.horizon, not args.shared)
     stem = probe_path(ckpt, args.observable, variant, horizon)

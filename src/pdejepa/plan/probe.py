@@ -287,7 +287,8 @@ class LinearProbe(torch.nn.Module):
         files.check_writable_file(stem.with_suffix(".json"))  # before the first of the pair is written
         with files.atomic_write(weights) as tmp:
             files.save_tensors({"weight": self.weight.contiguous(), "bias": self.bias.reshape(-1).contiguous()}, tmp)
-        files.write_json(stem.with_suffix(".json"), {**asdict(self.info), "weights_sha256": files.sha256_file(weights)})
+            digest = files.sha256_file(tmp)  # these bytes' hash, whatever another writer renames in meanwhile
+        files.write_json(stem.with_suffix(".json"), {**asdict(self.info), "weights_sha256": digest})
         return stem
 
     @classmethod
