@@ -583,3 +583,31 @@ def test_the_summary_says_why_the_registered_settings_have_no_score():
     done = optuna.trial.create_trial(state=optuna.trial.TrialState.COMPLETE, value=0.25)
     assert baseline_summary(done, "late_field_rmse") == "late_field_rmse 0.25"
     assert baseline_summary(None, "native_reward") == "not in this study"
+
+
+def test_a_stopped_tune_reruns_the_registered_settings_it_never_scored(tiny_checkpoint, tmp_path, monkeypatch):
+    """Ctrl-C inside the first trial (the registered settings, the baseline) fails it, kill -9 leaves a
+    trial running: the resumed tune marks the running one failed and scores the baseline again."""
+    import optuna
+
+    from pdejepa.eval import tune as tune_module
+
+    run = tmp_path / "run"
+    tune = ("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100", "--chunks", 1,
+            "--no-write", "--out", run, "--trials", 1)
+    real = tune_module.run_evaluation
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tune_module, "run_evaluation", stopped)
+    assert cli(*tune).returncode == 130
+    monkeypatch.setattr(tune_module, "run_evaluation", real)
+    name = next(s.study_name for s in optuna.get_all_study_summaries(f"sqlite:///{run / 'study.db'}"))
+    study = optuna.load_study(study_name=name, storage=f"sqlite:///{run / 'study.db'}")
+    study.ask()  # a trial a killed run left running
+    assert [t.state.name for t in study.trials] == ["FAIL", "RUNNING"]
+    assert cli(*tune).returncode == 0
+    record = json.loads((run / "tune.json").read_text())
+    assert [t["state"] for t in record["trials"]] == ["FAIL", "FAIL", "COMPLETE"]
+    assert record["registered"]["state"] == "COMPLETE" and record["trials"][2]["registered"]

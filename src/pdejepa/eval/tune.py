@@ -467,8 +467,15 @@ def run_tune(args) -> int:
         if study is not None:
             check_resumable(study, name, url, direction, attrs)
         fresh = study is None or not study.trials
+        # a resumed study whose registered settings were never scored (a run stopped inside that trial)
+        # runs them again: they are the baseline every trial is against
+        # (in DIR's own study.db, which only this lock's holder writes; a shared --storage may run them elsewhere)
+        own = args.storage is None
+        redo = own and not fresh and not any(t.user_attrs.get("registered") and t.state in (
+            optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED, optuna.trial.TrialState.WAITING)
+            for t in study.trials)
         # the --try trials run after those queued ahead: a new study's registered settings, a resumed one's waiting
-        ahead = 1 if fresh else sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)
+        ahead = 1 if fresh else sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials) + redo
         if tries and ahead + len(tries) > args.trials:
             queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
             raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
@@ -484,9 +491,13 @@ def run_tune(args) -> int:
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.sampler = optuna.samplers.TPESampler(seed=(args.sampler_seed + len(study.trials)) % SEEDS,
                                                        multivariate=args.multivariate)
+        for t in study.trials if own else ():  # under the lock nothing runs there: a running trial was stopped
+            if t.state == optuna.trial.TrialState.RUNNING:
+                study.tell(t.number, state=optuna.trial.TrialState.FAIL)
         if fresh:  # a new study: the registered settings first, the baseline every trial is against
             for key, value in attrs.items():
                 study.set_user_attr(key, value)
+        if fresh or redo:
             study.enqueue_trial(registered_params(base, problem), user_attrs={"registered": True})
         for params, text in zip(tries, args.tries):
             study.enqueue_trial(params, user_attrs={"tried": text})
@@ -526,7 +537,9 @@ def run_tune(args) -> int:
         best = study.best_trial if complete else None
         best_point = None if best is None else suggest(optuna.trial.FixedTrial(best.params), base, problem,
                                                        horizon_choices)
-        baseline = next((t for t in study.trials if t.user_attrs.get("registered")), None)
+        baselines = [t for t in study.trials if t.user_attrs.get("registered")]  # a scored one before a stopped one
+        baseline = next((t for t in baselines if t.state == optuna.trial.TrialState.COMPLETE), None) or \
+            next(iter(baselines), None)
         record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
                   "checkpoint_id": model.checkpoint_id, "target": ",".join(t.name for t in targets),
                   "seeds": list(seeds),
