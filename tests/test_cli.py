@@ -30,3 +30,11 @@ def test_ctrl_c_while_the_commands_load_is_one_line(capsys, monkeypatch):
     monkeypatch.setattr("pdejepa.cli.build_parser", interrupted)
     assert main(["simulate", "--constant", "2.5"]) == 130
     assert capsys.readouterr().err.strip() == "pdejepa: interrupted while starting; nothing was written"
+
+
+def test_an_unknown_option_is_one_line_naming_its_command(capsys, tmp_path):
+    assert main(["evaluate", "--controller", "constant-2.5", "--seeds", "0", "--bogus", "1", "--out",
+                 str(tmp_path / "x")]) == 2
+    assert capsys.readouterr().err.strip() == ("pdejepa evaluate: error: unrecognized arguments: --bogus 1 "
+                                               "(see pdejepa evaluate --help)")
+    assert not (tmp_path / "x").exists()

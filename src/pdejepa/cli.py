@@ -71,7 +71,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pdejepa {command}: error: {empty}: an empty value (give a path, a name or a number)".replace(
             "pdejepa : ", "pdejepa: "), file=sys.stderr)
         return 2
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # named by the command they were given to (argparse's own message names only pdejepa)
+        prog = " ".join(["pdejepa"] + ([args.command] if getattr(args, "command", None) else []))
+        print(f"{prog}: error: unrecognized arguments: {' '.join(unknown)} (see {prog} --help)", file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
