@@ -137,3 +137,17 @@ def test_missing_or_malformed_configs_are_one_line_errors(tiny_corpus, tmp_path,
         assert main(["data", command, str(bad), "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err
         assert f"bad.h5 {message}" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("label", ["family", "init_kind", "branch_step", "redraws"])  # (split, parent: the layout)
+def test_an_edited_trajectory_label_is_refused_by_every_reader(tiny_corpus, tmp_path, label):
+    """Labels rewritten through h5py (valid HDF5 checksums) read as another corpus's families or
+    splits: the labels' CRC32, stored when the generation finished, refuses them."""
+    bad = _copy(tiny_corpus, tmp_path, f"{label}.h5")
+    with h5py.File(bad, "r+") as f:
+        assert "labels_crc" in f.attrs
+        f[label][0] = f[label][0] + 1
+    for read in (storage.verify, storage.fingerprint, TrajectoryDataset):
+        with pytest.raises(ValueError, match="per-trajectory labels .* do not match their CRC32"):
+            read(bad)
+    storage.verify(tiny_corpus)  # the intact corpus

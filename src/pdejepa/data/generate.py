@@ -80,6 +80,7 @@ def _generate(config: DataConfig, out: Path, progress: bool) -> Path:
                 frames, actions = plant.simulate_chunk(plan)
                 storage.write_chunk(f, c, plan, frames, actions)
                 bar.update(len(plan.actions))
+        f.attrs["labels_crc"] = storage.labels_crc(partial, f)
         f.attrs["complete"] = True
         f.flush()
     finally:

@@ -209,6 +209,13 @@ def check_chunks(path: Path, f: h5py.File, chunks) -> None:
                              f"do not match their CRC32; regenerate the file")
 
 
+def labels_crc(path: Path, f: h5py.File) -> int:
+    """CRC32 of the per-trajectory labels (family, initial kind, split, ...), each read through its
+    checksums: stored as the ``labels_crc`` attribute when a generation finishes, and checked when
+    the corpus is opened (files written before it carry none)."""
+    return crc(read_rows(path, f[name], 0, f[name].shape[0]) for name in PER_TRAJECTORY)
+
+
 def verify(path: str | Path) -> dict[str, int | str]:
     """Read all of corpus ``path``: every HDF5 chunk (checked against its fletcher32 checksum)
     and every generation chunk (against its CRC32). Return what was checked, or raise a
@@ -223,7 +230,8 @@ def verify(path: str | Path) -> dict[str, int | str]:
         for name in PER_TRAJECTORY:
             read_rows(path, f[name], 0, f[name].shape[0])
         return {"hdf5_chunks": sum(f[k].id.get_num_chunks() for k in f), "generation_chunks": len(chunks),
-                "checks": "fletcher32 per HDF5 chunk, CRC32 per generation chunk"}
+                "checks": "fletcher32 per HDF5 chunk, CRC32 per generation chunk"
+                + (", CRC32 of the labels" if "labels_crc" in f.attrs else "")}
 
 
 def fingerprint(path: str | Path) -> str:
@@ -233,6 +241,7 @@ def fingerprint(path: str | Path) -> str:
     f, _, _ = open_corpus(path)
     with f:
         configs = "\0".join(str(f.attrs[k]) for k in ("config", "simulator"))
+        configs += f"\0{f.attrs['labels_crc']}" if "labels_crc" in f.attrs else ""
         crcs = read(path, f["chunk_crc"], slice(None), 0)
     h = hashlib.sha256(configs.encode())
     h.update(np.asarray(crcs, dtype="<u4").tobytes())
@@ -304,6 +313,9 @@ def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, object]:
             if not np.array_equal(read_rows(path, f[k], 0, n), getattr(lay, k)):
                 raise ValueError(f"{path} is corrupt: its {k} is not the one its stored config lays out "
                                  "(the file was changed after generation); regenerate it")
+        if "labels_crc" in f.attrs and labels_crc(path, f) != f.attrs["labels_crc"]:
+            raise ValueError(f"{path} is corrupt: its per-trajectory labels ({', '.join(PER_TRAJECTORY)}) do not "
+                             "match their CRC32 (the file was changed after generation); regenerate it")
     except ValueError:
         f.close()
         raise
