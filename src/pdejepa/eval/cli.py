@@ -19,7 +19,8 @@ from pdejepa.corruption import Corruption, hidden_points
 from pdejepa.eval.evaluation import Evaluation, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
 from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
-from pdejepa.eval.registry import RL, check_checkpoint_problem, controller_names, exact_point, load_model
+from pdejepa.eval.registry import (RL, check_checkpoint_problem, check_controller_name, controller_names,
+                                   exact_point, load_model)
 from pdejepa.eval.tuned import planned_point
 from pdejepa.plan.costs import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
@@ -44,15 +45,6 @@ TARGETS = "; ".join(f"{q.name}: {', '.join(q.targets)}, {q.target_forms}" for q 
 
 SOLVER_FLAGS = ("samples", "sigma", "horizon", "iterations", "first_iterations", "noise_beta", "sigma_decay",
                 "elites", "refine_steps", "refine", "cost_from", "goal_window")
-
-
-def check_controller_name(name: str, problem: Problem) -> None:
-    """An unknown controller named before any of its options is judged, with the problem it is of."""
-    if name.startswith("constant-") or name in controller_names(problem):
-        return
-    of = [q for q in PROBLEMS if name in controller_names(q)]
-    raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(controller_names(problem))} "
-                     f"(or constant-X)" + (f"; {name} is {of[0]}'s: pass --problem {of[0]}" if of else ""))
 
 
 def operating_point(args) -> tuple[OperatingPoint | None, dict[str, str] | None]:

@@ -15,7 +15,7 @@ from pdejepa.eval.true_model import TrueModelMPPI
 from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import load_readouts
-from pdejepa.problem import DEFAULT, Problem, get_problem
+from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 
 RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the policy's JSON names
 
@@ -104,6 +104,15 @@ def _policy(name: str, checkpoint: str | None, problem: Problem) -> Controller:
     return controller
 
 
+def check_controller_name(name: str, problem: Problem) -> None:
+    """A one-line error for a controller ``problem`` does not know, naming the problem it is of."""
+    if name.startswith("constant-") or name in controller_names(problem):
+        return
+    of = [q for q in PROBLEMS if name in controller_names(q)]
+    raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(controller_names(problem))} "
+                     f"(or constant-X)" + (f"; {name} is {of[0]}'s: pass --problem {of[0]}" if of else ""))
+
+
 def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, precision: str = "auto",
                      mppi: MPPIConfig = MPPIConfig(), optimal_iterations: int | None = None,
                      point: OperatingPoint | None = None, readout: str = "clean",
@@ -115,19 +124,15 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     problem = get_problem(problem)
     if not isinstance(name, str):
         raise TypeError(f"a controller is named by a string (e.g. 'constant-{problem.a_ref:g}'), got {name!r}")
+    if readout != "clean" and name != GENERIC and name not in operating_points(problem):  # not a latent planner
+        raise ValueError(f"--readout {readout} chooses the fitted readouts a latent-MPPI cost reads; {name} reads none")
     if name.startswith("constant-"):
         try:
             value = float(name[len("constant-"):])
         except ValueError:
             raise ValueError(f"bad constant controller {name!r}; e.g. constant-{problem.a_ref:g}") from None
         return ConstantController(value, problem)
-    known = controller_names(problem)
-    if name not in known:
-        raise ValueError(f"unknown controller {name!r} for {problem.name}; known: {', '.join(known)} (or constant-X)")
-    own = problem.controllers() if problem.controllers is not None else {}
-    if readout != "clean" and (name in RL or name in ("replay", "optimal", "true-mppi") or name in own
-                               or name in problem.baselines):
-        raise ValueError(f"--readout {readout} chooses the fitted readouts a latent-MPPI cost reads; {name} reads none")
+    check_controller_name(name, problem)
     if name in RL:
         return _policy(name, checkpoint, problem)
     if name == "replay":
@@ -137,6 +142,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     if name == "true-mppi":
         point = point or (exact_point(problem) if problem.true_model_point is not None else None)
         return TrueModelMPPI(problem, mppi, seed, point)
+    own = problem.controllers() if problem.controllers is not None else {}
     if name in own:
         return own[name](ControllerRequest(mppi, point, seed))
     if name in problem.baselines:

@@ -10,7 +10,6 @@ from tqdm import tqdm
 
 from pdejepa.corruption import Corruption, Sensor
 from pdejepa.target import Target
-from pdejepa.controller import check_target
 from pdejepa.eval.controllers import Controller, PrivilegedController
 from pdejepa.fill import harmonic_fill
 
@@ -36,8 +35,8 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("run_episodes needs at least one episode seed")
+    controller.reset(target, len(seeds))  # (checks the target against the problem before anything is allocated)
     problem, plant = controller.problem, controller.problem.make_plant()
-    check_target(target, problem)
     state = plant.start(seeds, initial)
     frames0 = plant.frames(state)
     b, n_steps, stride = len(seeds), target.actions.shape[0], controller.stride
@@ -45,7 +44,6 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
     fields[:, 0] = frames0
     actions = np.empty((b, n_steps))
     sensor = Sensor(corruption, seeds, frames0.shape[1:])
-    controller.reset(target, b)
     times = []
     for t in tqdm(range(0, n_steps, stride), desc=controller.name, disable=not progress, leave=False):
         measurement, mask = sensor.measure(fields[:, : t + 1])
