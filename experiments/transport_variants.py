@@ -51,7 +51,7 @@ from pdejepa.plan.costs import Readouts
 from pdejepa.plan.mppi import solve
 from pdejepa.plan.probe import LinearProbe, r2_score
 from pdejepa.plan.probe_data import dataset_rollout_latents
-from pdejepa.plan.costs import operating_points
+from pdejepa.plan.operating_point import operating_points
 from pdejepa.problem import get_problem
 
 DATA = "data/transport1d-paper.h5"
@@ -286,7 +286,7 @@ def spearman(a, b):
 def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
     from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
-    from pdejepa.plan.costs import adjust_point
+    from pdejepa.plan.operating_point import adjust_point
     from pdejepa.plan.mppi import MPPIConfig, weights
 
     problem = get_problem("transport1d")
@@ -337,7 +337,7 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
     from the prediction and read from the encoded true states, for the first and the fifth push."""
     from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
-    from pdejepa.plan.costs import adjust_point
+    from pdejepa.plan.operating_point import adjust_point
     from pdejepa.plan.mppi import MPPIConfig
 
     problem = get_problem("transport1d")

@@ -11,7 +11,7 @@ from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.cli import resolve_target
 from pdejepa.eval.registry import build_controller
 from pdejepa.eval.tuned import load_tuned, tuned_path
-from pdejepa.plan.costs import operating_points
+from pdejepa.plan.operating_point import operating_points
 
 POINT = operating_points("reaction_diffusion1d")["stabilise-field"]
 

@@ -114,7 +114,7 @@ def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves
     assert r.returncode == 2 and "reads 5 rollout steps, not 4" in r.stderr and "--horizon 4" in r.stderr, r.stderr
     # a registered point of that horizon keeps it; one of a horizon without a readout plans the checkpoint's
     from pdejepa.eval.tuned import planned_point
-    from pdejepa.plan.costs import SOLVERS, adjust_point, operating_points
+    from pdejepa.plan.operating_point import SOLVERS, adjust_point, operating_points
 
     for horizon, planned, source in ((3, 3, "registered"), (4, 5, "readout")):
         point = adjust_point(operating_points("ns2d")["ke-tracking"], horizon=horizon)

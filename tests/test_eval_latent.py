@@ -10,7 +10,8 @@ import torch
 from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.model import MODEL_PRESETS, WorldModel
-from pdejepa.plan.costs import operating_points, Readouts, adjust_point
+from pdejepa.plan.costs import Readouts
+from pdejepa.plan.operating_point import operating_points, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
@@ -108,7 +109,7 @@ def test_a_goal_window_scores_each_step_against_the_mean_of_the_frames_its_actio
     """With goal_window, the field and observable goals of rollout step h at control step t are
     the target's means over native frames t + 2h - 1 and t + 2h (the last frame repeated past the
     end); the latent goal stays the frame's. Without it, the frames themselves."""
-    from pdejepa.plan.costs import OperatingPoint
+    from pdejepa.plan.operating_point import OperatingPoint
 
     model = SpyModel()
     d = model.config.latent_dim
@@ -307,7 +308,7 @@ def test_planning_threads_do_not_change_the_actions(precision, solver, episodes,
     whose BLAS split depends on the thread count: docs/planning.md.)"""
     from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
     from pdejepa.eval.registry import build_controller
-    from pdejepa.plan.costs import SOLVERS
+    from pdejepa.plan.operating_point import SOLVERS
     from pdejepa.threads import torch_threads
 
     actions = {}
@@ -333,7 +334,7 @@ def test_refinement_steps_lower_the_plans_cost_through_the_committed_model(preci
     in bf16), the action in the box, and the point's iCEM settings reach the solver."""
     from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
     from pdejepa.model.world_model import WorldModel as WM
-    from pdejepa.plan.costs import fast_sampler
+    from pdejepa.plan.operating_point import fast_sampler
     from pdejepa.plan.probe import load_readouts
 
     model = WM.load(DEFAULT_CHECKPOINT)

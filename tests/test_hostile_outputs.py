@@ -137,7 +137,7 @@ def test_a_figure_name_without_a_format_is_refused_before_the_work(tmp_path):
 
 def test_fewer_candidates_than_a_tuned_points_elites_keep_their_share():
     from pdejepa.eval.tuned import planned_point
-    from pdejepa.plan.costs import SOLVERS, operating_points
+    from pdejepa.plan.operating_point import SOLVERS, operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("reaction_diffusion1d")

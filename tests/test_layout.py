@@ -90,3 +90,19 @@ def test_nothing_in_src_imports_experiments_or_tests():
                 modules = [node.module or ""] if isinstance(node, ast.ImportFrom) else [a.name for a in node.names]
                 assert not any(m.split(".")[0] in ("experiments", "tests") or m.endswith("_gym_loop")
                                for m in modules), f
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/data.md"])
+def test_the_docs_python_snippets_import_what_exists(doc):
+    """Each name a documented snippet imports from pdejepa exists where it says (a module moved
+    or renamed breaks the user's first copy-paste; running the snippets is an episode's time)."""
+    import importlib
+
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / doc).read_text(), re.S)
+    imports = [node for block in blocks for node in ast.walk(ast.parse(block))
+               if isinstance(node, ast.ImportFrom) and node.module.startswith("pdejepa")]
+    assert imports, f"{doc} has no python snippet importing pdejepa"
+    for node in imports:
+        module = importlib.import_module(node.module)
+        missing = [a.name for a in node.names if not hasattr(module, a.name)]
+        assert not missing, f"{doc}: from {node.module} import {', '.join(missing)}: no such name"

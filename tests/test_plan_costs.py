@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from pdejepa.plan.costs import operating_points, Goal, Objective, OperatingPoint, Readouts, WeightedTerm, parse_cost
+from pdejepa.plan.costs import Goal, Objective, Readouts, WeightedTerm, parse_cost
+from pdejepa.plan.operating_point import operating_points, OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.problem import get_problem
@@ -165,7 +166,7 @@ def test_the_weight_and_temperature_bounds_keep_the_float32_planner_finite():
     """At the largest weights and the smallest temperature a point accepts, the float32 MPPI
     weights of large costs are finite and sum to 1; past them (which the point refuses) they
     turn NaN, or the costs overflow (which the weights refuse)."""
-    from pdejepa.plan.costs import MAX_WEIGHT, MIN_TEMPERATURE
+    from pdejepa.limits import MAX_WEIGHT, MIN_TEMPERATURE
     from pdejepa.plan.mppi import weights
 
     z = torch.tensor(rng.normal(size=(B, N, H, D)) * 1e3, dtype=torch.float32)

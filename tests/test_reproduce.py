@@ -298,7 +298,7 @@ def test_a_readout_saved_for_another_horizon_decides_only_the_runs_of_that_horiz
     import shutil
 
     from pdejepa.eval.evaluation import Evaluation
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
     from pdejepa.reproduce.runs import configuration
 
     ckpt = tmp_path / "ckpt"

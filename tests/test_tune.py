@@ -212,7 +212,7 @@ def test_the_metric_is_one_the_points_episodes_record(tiny_checkpoint, tmp_path)
     """--metric is checked against what an evaluation of the point really records (the
     regulation metrics where it regulates) before anything runs, not read off a name's suffix."""
     from pdejepa.eval.tune import direction_of, episode_metrics
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("ns2d")
@@ -287,7 +287,7 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
 
     from pdejepa.eval.tune import registered_params, suggest
     from pdejepa.plan.mppi import MPPIConfig
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("transport1d")
@@ -309,7 +309,7 @@ def test_white_noise_and_no_elites_are_choices_of_the_search():
     assert again.solver(MPPIConfig()).iterations == base.solver(MPPIConfig()).iterations
     assert again.solver(MPPIConfig()).first_plan().iterations == base.solver(MPPIConfig()).first_plan().iterations
     # a point's own iterations become the trial's, clipped into the space; no first plan's: the later ones'
-    from pdejepa.plan.costs import adjust_point
+    from pdejepa.plan.operating_point import adjust_point
 
     own = registered_params(adjust_point(base, iterations=2, first_iterations=9), problem)
     assert (own["iterations"], own["first_iterations"]) == (2, 9)
@@ -321,7 +321,7 @@ def test_the_goals_frame_or_window_is_searched_where_a_point_tracks_a_field_or_o
     from optuna.trial import FixedTrial
 
     from pdejepa.eval.tune import registered_params, suggest
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("ns2d")
@@ -345,7 +345,7 @@ def test_the_refinement_method_is_searched_where_a_trial_refines():
     from optuna.trial import FixedTrial
 
     from pdejepa.eval.tune import registered_params, suggest
-    from pdejepa.plan.costs import adjust_point, operating_points
+    from pdejepa.plan.operating_point import adjust_point, operating_points
     from pdejepa.problem import get_problem
 
     problem = get_problem("ns2d")
@@ -374,7 +374,7 @@ def test_a_tune_searches_the_horizons_the_checkpoints_readouts_are_fitted_for(ti
 
     from pdejepa.eval.tune import horizons, suggest_horizon
     from pdejepa.eval.tuned import saved_horizons
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
 
     points = operating_points("ns2d")
     base = points["ke-tracking"]
@@ -558,7 +558,7 @@ def test_every_committed_tuned_point_loads_against_its_checkpoint():
     from pdejepa.eval.tuned import TUNED_DIR, checkpoint_id, load_tuned
     from pdejepa.model.config import ModelConfig
     from pdejepa.checkpoint import read_meta
-    from pdejepa.plan.costs import operating_points
+    from pdejepa.plan.operating_point import operating_points
 
     found = sorted(COMMITTED.glob(f"*/{TUNED_DIR}/*.json"))
     assert found  # the cavity's field-tracking point is tuned

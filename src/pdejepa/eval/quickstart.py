@@ -14,7 +14,7 @@ from pdejepa.eval.latent import PRECISIONS
 from pdejepa.eval.registry import check_checkpoint_problem
 from pdejepa.eval.simulate import parse_seeds
 from pdejepa.eval.tuned import planned_point
-from pdejepa.plan.costs import SOLVERS, operating_points
+from pdejepa.plan.operating_point import SOLVERS, operating_points
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
 DEFAULT_CHECKPOINT = COMMITTED / PROBLEMS[DEFAULT].quickstart.checkpoint

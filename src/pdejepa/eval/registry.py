@@ -12,7 +12,7 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalSchedule
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.costs import GENERIC, OperatingPoint, adjust_point, operating_points
+from pdejepa.plan.operating_point import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.probe import load_readouts
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
@@ -120,7 +120,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     """A controller of ``problem`` by name. ``constant-X`` accepts any X in the problem's action
     box; latent-MPPI points load the checkpoint and the readouts their cost reads (``readout``:
     the clean or robust ones); ``point`` replaces the named operating point (see
-    :func:`pdejepa.plan.costs.adjust_point`); ``latent-mppi`` needs one."""
+    :func:`pdejepa.plan.operating_point.adjust_point`); ``latent-mppi`` needs one."""
     problem = get_problem(problem)
     if not isinstance(name, str):
         raise TypeError(f"a controller is named by a string (e.g. 'constant-{problem.a_ref:g}'), got {name!r}")

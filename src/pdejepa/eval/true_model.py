@@ -15,7 +15,8 @@ import math
 import numpy as np
 import torch
 
-from pdejepa.plan.costs import Goal, OperatingPoint, Readouts, SetpointIntegrator
+from pdejepa.plan.costs import Goal, Readouts
+from pdejepa.plan.operating_point import OperatingPoint, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.controller import PrivilegedController
 from pdejepa.problem import Problem

@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from pdejepa import files
-from pdejepa.plan.costs import OperatingPoint
+from pdejepa.plan.operating_point import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
 
 TUNED_DIR = "tuned"

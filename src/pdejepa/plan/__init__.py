@@ -4,9 +4,10 @@ Tensors in, actions out: nothing here imports the simulator (``pdejepa.envs``), 
 can only know the world through the model it is handed.
 """
 
-from pdejepa.plan.costs import TERMS, Goal, Objective, OperatingPoint, Readouts, operating_points, parse_cost
+from pdejepa.plan.costs import TERMS, Goal, Objective, Readouts, parse_cost
 from pdejepa.plan.mppi import MPPIConfig, MPPIResult, initial_plan, shift, solve, weights
 from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.plan.operating_point import OperatingPoint, operating_points
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
 __all__ = [

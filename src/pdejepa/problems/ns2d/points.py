@@ -1,5 +1,5 @@
 """The cavity's operating points: the paper's ("Latent MPPI", "Fixed kinetic-energy regulation")
-as cost strings, and ours on decoded fields, as :class:`pdejepa.plan.costs.OperatingPoint` settings.
+as cost strings, and ours on decoded fields, as :class:`pdejepa.plan.operating_point.OperatingPoint` settings.
 
 The two regulation weights are not given in the paper; they are chosen so that the cost spread
 is O(lambda_T) (docs/planning.md). ``field-tracking``'s sigma was screened on seeds 100+ and

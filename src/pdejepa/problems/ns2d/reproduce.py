@@ -10,7 +10,7 @@ import numpy as np
 
 from pdejepa.corruption import Corruption
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import adjust_point, fast_sampler, operating_points
+from pdejepa.plan.operating_point import adjust_point, fast_sampler, operating_points
 from pdejepa.problems.ns2d import NS2D, figures, paper
 from pdejepa.reproduce.report import Row, Section, Settings, fmt, mean, paired_line, table, values
 

@@ -1,4 +1,4 @@
-"""The transport PDE's operating points, as :class:`pdejepa.plan.costs.OperatingPoint` settings.
+"""The transport PDE's operating points, as :class:`pdejepa.plan.operating_point.OperatingPoint` settings.
 
 The Gym's stabilisation u -> 0 through the encoded zero state, the L2-norm probe or the decoded
 profile, with the reward's own control cost (the sum of |U|: ``effort``); regulation of the

@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from pdejepa.eval.evaluation import Evaluation
-from pdejepa.plan.costs import adjust_point, operating_points
+from pdejepa.plan.operating_point import adjust_point, operating_points
 from pdejepa.problems.transport1d import TRANSPORT1D
 from pdejepa.reproduce.report import Section, Settings, fmt, paired_line, table, values
 
