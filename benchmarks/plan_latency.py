@@ -49,8 +49,8 @@ from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController, cpu_has_amx_bf16, resolve_precision
 from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import Readouts
-from pdejepa.plan.operating_point import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.probe import LinearProbe, ProbeInfo, load_readouts
 from pdejepa.threads import torch_threads
 from pdejepa.typed_config import parse_settings

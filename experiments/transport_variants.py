@@ -286,8 +286,8 @@ def spearman(a, b):
 def ranking(checkpoint, horizon, seeds=tuple(range(100, 110)), n=256):
     from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
-    from pdejepa.plan.operating_point import adjust_point
     from pdejepa.plan.mppi import MPPIConfig, weights
+    from pdejepa.plan.operating_point import adjust_point
 
     problem = get_problem("transport1d")
     point = adjust_point(operating_points("transport1d")["stabilise-field"], horizon=horizon)
@@ -337,8 +337,8 @@ def pushes(checkpoint, horizon, seeds, values=(0.0, 2.0, 5.0, 10.0, 15.0, 20.0))
     from the prediction and read from the encoded true states, for the first and the fifth push."""
     from pdejepa.eval.true_model import TrueModelMPPI
     from pdejepa.eval.runner import run_episodes
-    from pdejepa.plan.operating_point import adjust_point
     from pdejepa.plan.mppi import MPPIConfig
+    from pdejepa.plan.operating_point import adjust_point
 
     problem = get_problem("transport1d")
     point = adjust_point(operating_points("transport1d")["stabilise-field"], horizon=horizon)

@@ -36,8 +36,8 @@ def test_plan_latency(tiny_checkpoint):
     tiny one's (the arithmetic differs in size only; the committed checkpoint's planning is
     exercised in test_eval_latent.py)."""
     from pdejepa.eval.latent import cpu_has_amx_bf16, resolve_precision
-    from pdejepa.plan.operating_point import operating_points
     from pdejepa.plan.mppi import MPPIConfig
+    from pdejepa.plan.operating_point import operating_points
 
     cfg = MPPIConfig()
     compare = ("--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1,refine=newton,goal_window=true")

@@ -11,8 +11,8 @@ from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.model import MODEL_PRESETS, WorldModel
 from pdejepa.plan.costs import Readouts
-from pdejepa.plan.operating_point import operating_points, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import operating_points, adjust_point
 from pdejepa.plan.probe import LinearProbe, ProbeInfo
 
 TARGET = load_target("linear")

@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from pdejepa.plan.costs import Goal, Objective, Readouts, WeightedTerm, parse_cost
-from pdejepa.plan.operating_point import operating_points, OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.plan.operating_point import operating_points, OperatingPoint
 from pdejepa.problem import get_problem
 from pdejepa.problems.ns2d import enstrophy, kinetic_energy, upper_mean_u
 from pdejepa.problems.ns2d import reward as ns2d_reward

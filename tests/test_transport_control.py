@@ -15,8 +15,8 @@ from pdejepa.cli import main
 from pdejepa.eval.rl import WEIGHTS, train_policy
 from pdejepa.eval.runner import run_episodes
 from pdejepa.plan.costs import Goal, Objective, Readouts
-from pdejepa.plan.operating_point import operating_points, OperatingPoint, adjust_point
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import operating_points, OperatingPoint, adjust_point
 from pdejepa.problem import get_problem
 from pdejepa.problems.transport1d import l2_norm, log_l2_norm, recirculation, spatial_mean
 
@@ -368,8 +368,8 @@ def test_the_setpoint_integrator_moves_each_episodes_setpoint_by_the_measured_er
 def test_integral_action_removes_the_offset_of_a_biased_model():
     # a static plant y = a and a model that believes y = a + 0.3: MPPI on the model settles 0.3 below
     # the setpoint; with the integrator the measured y reaches it (the real solver, cost and integrator)
-    from pdejepa.plan.operating_point import SetpointIntegrator
     from pdejepa.plan.mppi import initial_plan, solve
+    from pdejepa.plan.operating_point import SetpointIntegrator
 
     readouts = Readouts(probes={"mean": lambda z: z[..., 0]})
     final = {}

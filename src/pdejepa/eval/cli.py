@@ -22,10 +22,10 @@ from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import (RL, check_checkpoint_problem, check_controller_name, controller_names,
                                    exact_point, load_model)
 from pdejepa.eval.tuned import planned_point
-from pdejepa.plan.operating_point import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
+from pdejepa.plan.operating_point import GENERIC, SOLVERS, OperatingPoint, operating_points
 from pdejepa.plan.probe import VARIANTS
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 

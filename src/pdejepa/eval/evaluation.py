@@ -25,8 +25,8 @@ from pdejepa.eval.registry import build_controller
 from pdejepa.eval.runner import run_episodes
 from pdejepa.eval.true_model import candidate_bytes, planned_together
 from pdejepa.limits import check_fits
-from pdejepa.plan.operating_point import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import OperatingPoint
 from pdejepa.problem import DEFAULT, Problem, get_problem
 
 

@@ -16,8 +16,8 @@ import torch
 from pdejepa import threads
 from pdejepa.eval.controllers import Controller
 from pdejepa.plan.costs import Goal, Readouts
-from pdejepa.plan.operating_point import OperatingPoint, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
+from pdejepa.plan.operating_point import OperatingPoint, SetpointIntegrator
 from pdejepa.problem import get_problem
 from pdejepa.target import window_means
 

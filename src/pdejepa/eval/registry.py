@@ -12,8 +12,8 @@ from pdejepa.eval.controllers import ConstantController, Controller, ReplayContr
 from pdejepa.eval.latent import LatentMPPIController
 from pdejepa.eval.optimal import OptimalSchedule
 from pdejepa.eval.true_model import TrueModelMPPI
-from pdejepa.plan.operating_point import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import GENERIC, OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.probe import load_readouts
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from pdejepa.plan.costs import Goal, Readouts
-from pdejepa.plan.operating_point import OperatingPoint, SetpointIntegrator
 from pdejepa.plan.mppi import MPPIConfig, initial_plan, solve
 from pdejepa.controller import PrivilegedController
+from pdejepa.plan.operating_point import OperatingPoint, SetpointIntegrator
 from pdejepa.problem import Problem
 from pdejepa.target import window_means
 

@@ -30,8 +30,8 @@ from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_po
                                 tuned_path, write_tuned)
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
-from pdejepa.plan.operating_point import OperatingPoint, adjust_point, operating_points
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
+from pdejepa.plan.operating_point import OperatingPoint, adjust_point, operating_points
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem, get_problem
 from pdejepa.target import HELD_OUT_K, member_index
 from pdejepa.typed_config import parse_settings

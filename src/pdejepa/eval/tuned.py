@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 
 from pdejepa import files
-from pdejepa.plan.operating_point import OperatingPoint
 from pdejepa.plan.mppi import MPPIConfig
+from pdejepa.plan.operating_point import OperatingPoint
 
 TUNED_DIR = "tuned"
 # what a tune may set; the cost's terms and weights and the target stay the point's
