@@ -410,6 +410,137 @@ def check_resumable(study, name: str, url: str, direction: str, attrs: dict) -> 
                          f"tune's are {now['targets']} and {now['seeds']}: {again}")
 
 
+def check_tries(texts: list[str], start: dict, base: OperatingPoint, problem: Problem,
+                horizon_choices: tuple[int, ...]) -> list[dict]:
+    """``--try``'s trial parameters, each refused before the study exists where a setting lies
+    out of its range or is one the trial would not ask (refine with no refine steps)."""
+    tries = [tried_params(text, start) for text in texts]
+    for params, text in zip(tries, texts):
+        trial = TriedTrial(params)
+        try:
+            suggest(trial, base, problem, horizon_choices)
+        except ValueError as e:
+            raise ValueError(f"--try {text!r}: {e}") from None
+        unasked = sorted(k for k in params if k not in trial.params and params[k] != start.get(k))
+        if unasked:
+            raise ValueError(f"--try {text!r}: this trial does not ask {', '.join(unasked)} (a method with "
+                             "refine_steps > 0, β with noise=coloured, a share with elites=carried)")
+    return tries
+
+
+def scored_trial(args, first: Evaluation, base: OperatingPoint, problem: Problem, horizon_choices: tuple[int, ...],
+                 targets: list, seeds: tuple[int, ...], out: Path):
+    """Optuna's objective: a trial's settings evaluated chunk by chunk of ``seeds`` on every goal
+    (the pruner compares like with like), its mean metric reported after each chunk; pruned by the
+    median pruner, or as soon as its planning takes more than ``--budget-ms``."""
+    import optuna
+
+    chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
+
+    def objective(trial) -> float:
+        # the sampler of the run the trial ran in (a study may be resumed under another)
+        trial.set_user_attr("sampler", {"multivariate": args.multivariate, "seed": args.sampler_seed})
+        point = suggest(trial, base, problem, horizon_choices)
+        values, ms = [], 0.0
+        for i, chunk in enumerate(chunks):
+            for g, target in enumerate(targets):
+                ev = dataclasses.replace(first, target=target, seeds=tuple(int(s) for s in chunk), point=point)
+                run = f"{trial.number:04d}-{i}" if len(targets) == 1 else f"{trial.number:04d}-{i}-{g}"
+                res = run_evaluation(ev, out / "trials" / run, force=True, plots=False, progress=False)
+                values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
+                ms = max(ms, res["summary"]["plan_ms_per_episode_step"])
+                trial.set_user_attr("plan_ms_per_episode_step", ms)
+                if args.budget_ms is not None and ms > args.budget_ms:
+                    trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
+                    raise optuna.TrialPruned()
+            trial.report(float(np.mean(values)), i)
+            if i < len(chunks) - 1 and trial.should_prune():
+                trial.set_user_attr("pruned_for", "median pruner")
+                raise optuna.TrialPruned()
+        return float(np.mean(values))
+
+    return objective
+
+
+def open_study(args, url: str, name: str, out: Path, direction: str, attrs: dict, n_tries: int):
+    """The study ``name`` at ``url``, made or resumed (refused where it cannot be: another
+    search, other episodes, or too few ``--trials`` to reach the last ``--try``), with its
+    sampler, and whether it is new and whether its registered settings must be scored again (a
+    resumed study whose run stopped inside that trial: they are the baseline every trial is
+    against). Call it under the run folder's lock."""
+    import optuna
+
+    storage, study = stored_study(url, name)
+    if study is not None:
+        check_resumable(study, name, url, direction, attrs)
+    fresh = study is None or not study.trials
+    # in DIR's own study.db, which only the lock's holder writes; a shared --storage may run them elsewhere
+    own = args.storage is None
+    redo = own and not fresh and not any(t.user_attrs.get("registered") and t.state in (
+        optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED, optuna.trial.TrialState.WAITING)
+        for t in study.trials)
+    # the --try trials run after those queued ahead: a new study's registered settings, a resumed one's waiting
+    ahead = 1 if fresh else sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials) + redo
+    if n_tries and ahead + n_tries > args.trials:
+        queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
+        raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
+                         f"{n_tries} tried; pass --trials {ahead + n_tries} or more")
+    if storage is None:  # a SQLite file not made yet: the default one is made in the run directory
+        if own:
+            files.make_folder(out)
+        storage = open_storage(url)
+    study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
+                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
+    # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
+    with warnings.catch_warnings():  # (multivariate is an experimental argument of Optuna's)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.sampler = optuna.samplers.TPESampler(seed=(args.sampler_seed + len(study.trials)) % SEEDS,
+                                                   multivariate=args.multivariate)
+    for t in study.trials if own else ():  # under the lock nothing runs there: a running trial was stopped
+        if t.state == optuna.trial.TrialState.RUNNING:
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+    return study, fresh, redo
+
+
+def best_trial(study):
+    """The study's best complete trial; None where none completed."""
+    import optuna
+
+    complete = any(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    return study.best_trial if complete else None
+
+
+def registered_trial(study):
+    """The trial of the registered settings: a scored one before a stopped one; None without one."""
+    import optuna
+
+    baselines = [t for t in study.trials if t.user_attrs.get("registered")]
+    return next((t for t in baselines if t.state == optuna.trial.TrialState.COMPLETE), None) or \
+        next(iter(baselines), None)
+
+
+def tune_record(args, study, name: str, url: str, problem: Problem, targets: list, seeds: tuple[int, ...],
+                base: OperatingPoint, best_point: OperatingPoint | None, checkpoint_id: str, direction: str,
+                wall: float) -> dict:
+    """tune.json: the run's settings, every trial of the study, the registered settings' trial
+    (a scored one before a stopped one) and the best."""
+    best, baseline = best_trial(study), registered_trial(study)
+    return {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
+            "checkpoint_id": checkpoint_id, "target": ",".join(t.name for t in targets),
+            "seeds": list(seeds),
+            "metric": args.metric, "direction": direction, "study": name, "storage": url,
+            "search_space": SEARCH_SPACE,
+            "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
+            "trials_this_run": args.trials, "wall_seconds_this_run": wall,
+            "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
+                        **t.user_attrs} for t in study.trials],
+            "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
+                                                         "value": baseline.value, "state": baseline.state.name},
+            "best": None if best is None else {"number": best.number, "value": best.value, "params": best.params,
+                                               "point": dataclasses.asdict(best_point),
+                                               "baseline_point": dataclasses.asdict(base)}}
+
+
 def run_tune(args) -> int:
     import optuna
 
@@ -441,17 +572,7 @@ def run_tune(args) -> int:
     model = build(first).model  # refuses a bad checkpoint or missing readouts before the study exists
     horizon_choices = horizons(base, fitted, saved)
     start = registered_params(tuned_point(ckpt, args.controller, base) or base, problem)
-    tries = [tried_params(text, start) for text in args.tries]
-    for params, text in zip(tries, args.tries):  # refused before the study exists: a setting out of its range,
-        trial = TriedTrial(params)  # or one the trial would not ask (refine with no refine steps)
-        try:
-            suggest(trial, base, problem, horizon_choices)
-        except ValueError as e:
-            raise ValueError(f"--try {text!r}: {e}") from None
-        unasked = sorted(k for k in params if k not in trial.params and params[k] != start.get(k))
-        if unasked:
-            raise ValueError(f"--try {text!r}: this trial does not ask {', '.join(unasked)} (a method with "
-                             "refine_steps > 0, β with noise=coloured, a share with elites=carried)")
+    tries = check_tries(args.tries, start, base, problem, horizon_choices)
     out = Path(args.out)
     files.check_output_kind(out, "tune")
     url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
@@ -463,37 +584,7 @@ def run_tune(args) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     with files.exclusive(out, "tune run"):
         files.check_output_kind(out, "tune")  # again under the lock: another writer may have finished meanwhile
-        storage, study = stored_study(url, name)
-        if study is not None:
-            check_resumable(study, name, url, direction, attrs)
-        fresh = study is None or not study.trials
-        # a resumed study whose registered settings were never scored (a run stopped inside that trial)
-        # runs them again: they are the baseline every trial is against
-        # (in DIR's own study.db, which only this lock's holder writes; a shared --storage may run them elsewhere)
-        own = args.storage is None
-        redo = own and not fresh and not any(t.user_attrs.get("registered") and t.state in (
-            optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED, optuna.trial.TrialState.WAITING)
-            for t in study.trials)
-        # the --try trials run after those queued ahead: a new study's registered settings, a resumed one's waiting
-        ahead = 1 if fresh else sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials) + redo
-        if tries and ahead + len(tries) > args.trials:
-            queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
-            raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
-                             f"{len(tries)} tried; pass --trials {ahead + len(tries)} or more")
-        if storage is None:  # a SQLite file not made yet: the default one is made in the run directory
-            if args.storage is None:
-                files.make_folder(out)
-            storage = open_storage(url)
-        study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
-                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0))
-        # a resumed study's sampler seed moves on by its trials, so that it does not propose the first ones again
-        with warnings.catch_warnings():  # (multivariate is an experimental argument of Optuna's)
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            study.sampler = optuna.samplers.TPESampler(seed=(args.sampler_seed + len(study.trials)) % SEEDS,
-                                                       multivariate=args.multivariate)
-        for t in study.trials if own else ():  # under the lock nothing runs there: a running trial was stopped
-            if t.state == optuna.trial.TrialState.RUNNING:
-                study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+        study, fresh, redo = open_study(args, url, name, out, direction, attrs, len(tries))
         if fresh:  # a new study: the registered settings first, the baseline every trial is against
             for key, value in attrs.items():
                 study.set_user_attr(key, value)
@@ -506,61 +597,23 @@ def run_tune(args) -> int:
                 study.enqueue_trial(params, user_attrs={"warm_start": str(args.warm_start)})
             for params in current_tuned_params(ckpt, args.controller, base, problem):
                 study.enqueue_trial(params, user_attrs={"tuned_before": str(tuned_path(ckpt, args.controller))})
-        chunks = [c for c in np.array_split(np.array(seeds), args.chunks) if len(c)]
-
-        def objective(trial) -> float:
-            # the sampler of the run the trial ran in (a study may be resumed under another)
-            trial.set_user_attr("sampler", {"multivariate": args.multivariate, "seed": args.sampler_seed})
-            point = suggest(trial, base, problem, horizon_choices)
-            values, ms = [], 0.0
-            for i, chunk in enumerate(chunks):  # a chunk is its seeds on every goal: the pruner compares like with like
-                for g, target in enumerate(targets):
-                    ev = dataclasses.replace(first, target=target, seeds=tuple(int(s) for s in chunk), point=point)
-                    run = f"{trial.number:04d}-{i}" if len(targets) == 1 else f"{trial.number:04d}-{i}-{g}"
-                    res = run_evaluation(ev, out / "trials" / run, force=True, plots=False, progress=False)
-                    values += [e[args.metric] for e in report.load_results(res["results"])["episodes"]]
-                    ms = max(ms, res["summary"]["plan_ms_per_episode_step"])
-                    trial.set_user_attr("plan_ms_per_episode_step", ms)
-                    if args.budget_ms is not None and ms > args.budget_ms:
-                        trial.set_user_attr("pruned_for", f"planning {ms:.1f} ms > budget {args.budget_ms:g} ms")
-                        raise optuna.TrialPruned()
-                trial.report(float(np.mean(values)), i)
-                if i < len(chunks) - 1 and trial.should_prune():
-                    trial.set_user_attr("pruned_for", "median pruner")
-                    raise optuna.TrialPruned()
-            return float(np.mean(values))
-
         tic = time.perf_counter()
-        study.optimize(objective, n_trials=args.trials, catch=(ValueError,))
+        study.optimize(scored_trial(args, first, base, problem, horizon_choices, targets, seeds, out),
+                       n_trials=args.trials, catch=(ValueError,))
         wall = time.perf_counter() - tic
-        complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-        best = study.best_trial if complete else None
+        best = best_trial(study)
         best_point = None if best is None else suggest(optuna.trial.FixedTrial(best.params), base, problem,
                                                        horizon_choices)
-        baselines = [t for t in study.trials if t.user_attrs.get("registered")]  # a scored one before a stopped one
-        baseline = next((t for t in baselines if t.state == optuna.trial.TrialState.COMPLETE), None) or \
-            next(iter(baselines), None)
-        record = {"problem": problem.name, "controller": args.controller, "checkpoint": str(args.checkpoint),
-                  "checkpoint_id": model.checkpoint_id, "target": ",".join(t.name for t in targets),
-                  "seeds": list(seeds),
-                  "metric": args.metric, "direction": direction, "study": name, "storage": url,
-                  "search_space": SEARCH_SPACE,
-                  "sampler": {"name": "TPE", "multivariate": args.multivariate, "seed": args.sampler_seed},
-                  "trials_this_run": args.trials, "wall_seconds_this_run": wall,
-                  "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
-                              **t.user_attrs} for t in study.trials],
-                  "registered": None if baseline is None else {"number": baseline.number, "params": baseline.params,
-                                                               "value": baseline.value, "state": baseline.state.name},
-                  "best": None if best is None else {"number": best.number, "value": best.value, "params": best.params,
-                                                     "point": dataclasses.asdict(best_point),
-                                                     "baseline_point": dataclasses.asdict(base)}}
+        record = tune_record(args, study, name, url, problem, targets, seeds, base, best_point, model.checkpoint_id,
+                             direction, wall)
         files.write_json(out / "tune.json", record, indent=1)
-    registered = baseline_summary(baseline, args.metric)
+    registered = baseline_summary(registered_trial(study), args.metric)
     if best is None:  # the trials are kept in the study and tune.json; nothing is tuned
         raise ValueError(f"no trial of study {name!r} completed (all pruned or failed; the registered settings: "
                          f"{registered}), so no tuned point is written: {out / 'tune.json'} says why each stopped")
     waiting = sum(t.state == optuna.trial.TrialState.WAITING for t in study.trials)  # queued, not yet run
-    print(f"study {name}: {len(study.trials) - waiting} trials ({len(complete)} complete"
+    complete = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    print(f"study {name}: {len(study.trials) - waiting} trials ({complete} complete"
           f"{f', {waiting} more queued' if waiting else ''}), this run {args.trials} in "
           f"{wall:.0f} s; the registered settings: {registered}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
