@@ -39,6 +39,23 @@ def test_a_controller_is_named_by_a_string(name):
         build_controller(name)
 
 
+@pytest.mark.parametrize("name, problem", [("constant-2.5", "ns2d"), ("replay", "ns2d"), ("optimal", "ns2d"),
+                                           ("backstepping", "transport1d"), ("ppo", "transport1d")])
+def test_a_controller_that_plans_no_cost_refuses_an_operating_point(name, problem, tmp_path):
+    """build ignored the point of a baseline, whose evaluation then ran every episode and failed
+    writing its results (no readouts to record)."""
+    from pdejepa.eval.evaluation import Evaluation, run_evaluation
+    from pdejepa.plan.operating_point import OperatingPoint
+
+    point = OperatingPoint("field:1", fixed=True)
+    with pytest.raises(ValueError, match=f"applies to latent-MPPI controllers and true-mppi; {name} plans with none"):
+        build_controller(name, problem=problem, point=point)
+    ev = Evaluation(name, resolve_target(None, problem), (0,), problem=problem, point=point)
+    with pytest.raises(ValueError, match="applies to latent-MPPI controllers"):
+        run_evaluation(ev, tmp_path / "run", plots=False)
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_target_path_may_be_a_path_and_nothing_else_but_a_name(tmp_path):
     schedule = np.linspace(1.0, 3.0, 199)
     np.save(tmp_path / "ramp.npy", schedule)
@@ -86,7 +103,12 @@ def test_reset_and_act_refuse_what_no_episode_is(name, problem):
     for t in (-1, target.actions.shape[0], 2.0, True):
         with pytest.raises(ValueError, match="t is the native step"):
             ctrl.act(frames, t)
-    for wrong in (np.zeros(shape), np.zeros((1, *shape))):
-        with pytest.raises(ValueError, match=r"must be \(n_episodes, \*state_shape\)"):
+    for wrong in (np.zeros(shape), np.zeros((1, *shape)), frames.astype(complex)):  # (complex: cast to real)
+        with pytest.raises(ValueError, match=r"must be real numbers of shape \(n_episodes, \*state_shape\)"):
             ctrl.act(wrong, 0)
+    with pytest.raises(ValueError, match=r"the mask must be \(n_episodes, \*grid\)"):
+        ctrl.act(frames, 0, np.ones(shape))
     assert ctrl.act(frames, np.int64(0)).shape == (2,)
+    import torch  # a tensor of the caller's autograd graph is read by its values
+
+    assert ctrl.act(torch.zeros((2, *shape), requires_grad=True), 0).shape == (2,)

@@ -112,6 +112,14 @@ def test_windows_and_fields_refuse_indices_outside_the_corpus(tiny, in_memory):
             data.fields(bad)
         with pytest.raises(ValueError, match="is not one of the corpus's"):
             sampler.windows(bad, [0])
+    # a boolean mask read trajectories 0 and 1 (True, False as indices), a float was truncated
+    with pytest.raises(ValueError, match=r"trajectory indices must be integers, got bool .*np.flatnonzero"):
+        data.fields(data.split == 0)
+    with pytest.raises(ValueError, match="trajectory indices must be integers, got float64"):
+        data.fields([1.9])
+    with pytest.raises(ValueError, match="window starts must be integers"):
+        sampler.windows([sampler.trajectories[0]], [0.5])
+    assert data.fields(np.flatnonzero(data.split == 1)).shape[0] == (data.split == 1).sum()
 
 
 def test_sampling_is_deterministic_uniform_and_storage_independent(tiny, raw):

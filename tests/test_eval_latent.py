@@ -2,10 +2,13 @@
 times, determinism."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+
+import pdejepa
 
 from pdejepa.problems.ns2d.targets import load_target
 from pdejepa.eval.latent import LatentMPPIController
@@ -71,6 +74,17 @@ def test_acting_before_a_reset_or_on_a_non_finite_measurement_is_a_clear_error()
         with pytest.raises(ValueError, match="NaN or infinite"):
             ctrl.act(broken, 0)
     np.testing.assert_array_equal(ctrl.act(meas, 0), fresh.act(meas, 0))
+    # a NaN where the mask says nothing was measured is never read: the same action as a 0 there
+    masked, nan_masked = controller(), controller()
+    masked.reset(TARGET, 2)
+    nan_masked.reset(TARGET, 2)
+    mask = np.ones((2, 21, 21))
+    mask[1, 3, 4] = 0
+    zeroed, unmeasured = meas.copy(), meas.copy()
+    zeroed[1, 3, 4], unmeasured[1, 3, 4] = 0.0, np.nan
+    np.testing.assert_array_equal(nan_masked.act(unmeasured, 0, mask), masked.act(zeroed, 0, mask))
+    with pytest.raises(ValueError, match="NaN or infinite values at observed points"):
+        nan_masked.act(unmeasured, 2, np.ones((2, 21, 21)))
 
 
 def test_history_holds_the_last_k_measurements_and_executed_actions():
@@ -274,6 +288,28 @@ def test_the_committed_checkpoint_and_its_probe_load_and_plan_a_step():
         ctrl.reset(TARGET, 1)
         a = ctrl.act(TARGET.fields[None, 0], 0)
         assert a.shape == (1,) and 0.0 <= a[0] <= 4.0
+
+
+def test_readouts_of_another_checkpoint_or_state_shape_are_refused():
+    """Readouts fitted on another checkpoint planned silently with the wrong costs (a transport
+    model with another model's probes scored 0 where its own scored 180): refused by the probes'
+    checkpoint id, and a field readout of another state shape by its shape."""
+    from pdejepa.eval.registry import load_model
+    from pdejepa.plan.operating_point import operating_points
+    from pdejepa.plan.probe import load_readouts
+
+    point = adjust_point(operating_points("transport1d")["stabilise-field"], horizon=10)  # the readouts' H
+    committed = Path(pdejepa.__file__).parent / "checkpoints"
+    model, ckpt = load_model(committed / "transport-branch-cpu")
+    other, other_ckpt = load_model(committed / "transport-cpu-refit")
+    assert model.checkpoint_id != other.checkpoint_id
+    own = load_readouts(ckpt, model, point)
+    LatentMPPIController(model, point, "stabilise-field", own)  # its own: accepted
+    with pytest.raises(ValueError, match="fitted on checkpoint .* not on this model's"):
+        LatentMPPIController(model, point, "stabilise-field", load_readouts(other_ckpt, other, point))
+    reshaped = Readouts(own.field, (50, 2), own.probes, own.record)
+    with pytest.raises(ValueError, match=r"reads fields of shape \(50, 2\), not this model's states \(100, 1\)"):
+        LatentMPPIController(model, point, "stabilise-field", reshaped)
 
 
 def test_auto_precision_follows_the_cpu_flags(monkeypatch):

@@ -51,6 +51,28 @@ def test_runner_holds_each_action_for_the_stride_and_matches_an_open_loop_rollou
     assert ep.plan_seconds.shape == (2, 5)
 
 
+@pytest.mark.parametrize("problem", ["ns2d", "transport1d"])
+def test_the_runner_refuses_seeds_and_initial_frames_it_would_misread(problem):
+    """A text of seeds ran its characters ("10": seeds 1 and 0), floats and bools were truncated;
+    one initial frame for two seeds was broadcast to both (1D) or a deep matrix error (the
+    cavity), a complex one cast to real: each is refused before an episode runs."""
+    from pdejepa.problem import get_problem
+
+    prob = get_problem(problem)
+    ctrl, target = ConstantController(prob.a_ref, prob), prob.make_plant().target(prob.default_target)
+    for seeds, error in (("10", TypeError), ([1.9], ValueError), ([True], ValueError), ([-1], ValueError),
+                         ([2**32], ValueError)):
+        with pytest.raises(error, match="episode seed"):
+            run_episodes(ctrl, target, seeds)
+    frame = np.zeros((1, *prob.state_shape))
+    for bad in (frame, np.zeros((2, 3)), np.stack([frame[0], frame[0]]).astype(complex)):
+        with pytest.raises(ValueError, match=r"initial frames must be real numbers of shape \(2, "):
+            run_episodes(ctrl, target, [0, 1], initial=bad)
+    with pytest.raises(ValueError, match="initial frames contain NaN"):
+        run_episodes(ctrl, target, [0, 1], initial=np.full((2, *prob.state_shape), np.nan))
+    assert run_episodes(ctrl, target, np.arange(2), initial=np.zeros((2, *prob.state_shape))).seeds == [0, 1]
+
+
 def test_privileged_controllers_see_the_true_state_and_invalid_actions_fail():
     seen = []
 

@@ -29,6 +29,20 @@ def test_encode_shapes_and_full_mask_equals_no_mask():
             m.encode(f, bad)
     with pytest.raises(ValueError, match="floating-point"):
         m.encode(f.to(torch.int64))
+    with pytest.raises(TypeError, match="encode reads torch tensors"):  # (a numpy array: an AttributeError)
+        m.encode(f.numpy())
+    with pytest.raises(ValueError, match="at least one state"):  # (an empty batch: a reshape error)
+        m.encode(f[:0])
+
+
+def test_a_rollout_reads_float64_and_bf16_inputs_in_the_weights_precision():
+    """float64 (numpy's) or bf16 histories were a dtype error inside the predictor's first layer."""
+    m = _model()
+    k, d = CFG.history, CFG.latent_dim
+    z, a_hist, actions = torch.randn(2, k, d), torch.rand(2, k - 1) * 4, torch.rand(2, 3) * 4
+    want = m.rollout(z, a_hist, actions)
+    assert torch.equal(m.rollout(z.double(), a_hist.double(), actions.double()), want)
+    assert m.rollout(z.bfloat16(), a_hist, actions).dtype == torch.float32
 
 
 def test_hidden_pixels_do_not_reach_the_encoder_and_hidden_patches_use_the_mask_token():
@@ -38,6 +52,8 @@ def test_hidden_pixels_do_not_reach_the_encoder_and_hidden_patches_use_the_mask_
     g = f.clone()
     g[mask == 0] = 1e3  # change only hidden values
     assert torch.allclose(m.encode(f, mask), m.encode(g, mask))
+    g[mask == 0] = float("nan")  # a sensor's NaN where it measured nothing (NaN x 0 would be NaN)
+    assert torch.equal(m.encode(f, mask), m.encode(g, mask))
     mask = torch.ones(1, 21, 21)
     mask[0, :3, :3] = 0  # exactly patch 0 hidden
     x, hidden = m.encoder.patches(f[:1] / CFG.field_scale, mask)
@@ -148,7 +164,10 @@ def test_load_errors(tmp_path):
         WorldModel.load(tmp_path / "foreign")
     m = _model()
     path = save_checkpoint(tmp_path / "ok", m.state_dict(), {"model_config": CFG.to_dict()})
+    torch.manual_seed(5)
+    state = torch.get_rng_state()
     loaded = WorldModel.load(path)
+    assert torch.equal(torch.get_rng_state(), state)  # the caller's torch RNG: not advanced by the initial weights
     f = torch.randn(1, 21, 21, 2)
     assert torch.equal(loaded.encode(f), m.encode(f)) and loaded.checkpoint_id
     other = ModelConfig(**{**CFG.to_dict(), "latent_dim": 8, "predictor_hidden": (32, 32)})

@@ -105,8 +105,8 @@ def test_weights_are_the_plain_softmax_and_ignore_a_common_offset():
     inf = weights(torch.tensor([[1.0, float("inf"), 2.0]]), 0.1)  # an overflowed candidate weighs nothing
     np.testing.assert_allclose(inf[0].numpy(), weights(torch.tensor([[1.0, 2.0]]), 0.1)[0, [0, 0, 1]].numpy() *
                                np.array([1, 0, 1]), rtol=1e-6)
-    for bad in ([[1.0, float("nan")]], [[float("inf"), float("inf")]]):  # they would turn every weight NaN
-        with pytest.raises(ValueError, match="costs are NaN, or infinite for every candidate"):
+    for bad in ([[1.0, float("nan")]], [[float("inf"), float("inf")]], [[1.0, -float("inf")]]):  # all NaN weights
+        with pytest.raises(ValueError, match="costs are NaN or -inf, or infinite for every candidate"):
             weights(torch.tensor(bad), 0.1)
 
 

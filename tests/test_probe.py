@@ -111,6 +111,26 @@ def test_bad_probe_files_are_clear_errors(tmp_path):
         meta.write_text(json.dumps({**json.loads(good_meta), "weights_sha256": sha256_file(weights)}))
         with pytest.raises(ValueError, match="corrupt or not a safetensors|holds no probe"):
             LinearProbe.load(tmp_path, "ke", "sha", d)
+    # NaN weights, saved under their own hash (a fit on a NaN truth wrote them): refused as they load
+    save_file({"weight": torch.full((d,), float("nan")), "bias": torch.zeros(1)}, str(weights))
+    meta.write_text(json.dumps({**json.loads(good_meta), "weights_sha256": sha256_file(weights)}))
+    with pytest.raises(ValueError, match="holds NaN or infinite weights"):
+        LinearProbe.load(tmp_path, "ke", "sha", d)
+
+
+def test_a_fit_refuses_non_finite_data_no_samples_and_no_ridge():
+    """A NaN truth gave NaN weights that save wrote; no samples and no ridge weight were deep
+    linear-algebra errors."""
+    z, y = make_data()
+    zt, yt = torch.tensor(z), torch.tensor(y)
+    bad = yt.clone()
+    bad[3] = float("nan")
+    with pytest.raises(ValueError, match="hold NaN or infinite values"):
+        LinearProbe.fit(zt, bad, zt, yt, "ke", "sha")
+    with pytest.raises(ValueError, match="needs training and validation samples, got 0"):
+        LinearProbe.fit(zt[:0], yt[:0], zt, yt, "ke", "sha")
+    with pytest.raises(ValueError, match="at least one ridge weight"):
+        LinearProbe.fit(zt, yt, zt, yt, "ke", "sha", ridges=())
 
 
 @pytest.mark.parametrize("field, value, msg", [

@@ -2,6 +2,7 @@
 encoder, and the transport corpus (branches, policies, reading it back)."""
 
 import json
+import re
 import h5py
 import numpy as np
 import pytest
@@ -134,3 +135,25 @@ def test_a_corpus_config_with_another_problems_families_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"the transport corpus acts every step \(stride 1\), got stride 2"):
         generate(preset("tiny", "transport1d", stride=2), tmp_path / "t.h5", progress=False)
     assert not (tmp_path / "t.h5").exists()
+
+
+@pytest.mark.parametrize("config, change, needle", [
+    ("ns2d", dict(dt=0.0), "the cavity's dt must be a finite number > 0"),
+    ("ns2d", dict(density=-1.0), "density must be"),  # (it simulated as +1)
+    ("ns2d", dict(viscosity=float("nan"), dx=0.0), "dx, viscosity must be finite numbers > 0"),
+    ("transport1d", dict(dt=0.0), "the TransportConfig's dt must be"),
+    ("transport1d", dict(c_low=5.0, c_high=1.0), "c_low <= c_high"),
+    ("reaction_diffusion1d", dict(control_sample_rate=1e-6), "dt <= control_sample_rate <= T"),
+    ("reaction_diffusion1d", dict(T=float("inf")), "T must be"),
+])
+def test_a_simulator_config_refuses_a_step_grid_or_constant_that_cannot_simulate(config, change, needle):
+    """A zero step or viscosity was a ZeroDivisionError, a NaN one simulated NaN, a negative density
+    ran as a positive one."""
+    from pdejepa.problems.ns2d.solver import NSConfig
+    from pdejepa.problems.reaction_diffusion1d.solver import ReactionDiffusionConfig
+    from pdejepa.problems.transport1d.solver import TransportConfig
+
+    kind = {"ns2d": NSConfig, "transport1d": TransportConfig, "reaction_diffusion1d": ReactionDiffusionConfig}[config]
+    kind()  # the Gym's own settings
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        kind(**change)

@@ -365,6 +365,27 @@ def test_the_setpoint_integrator_moves_each_episodes_setpoint_by_the_measured_er
         adjust_point(operating_points("transport1d")["mean-regulate"], integral=-1.0)
 
 
+def test_the_setpoint_integrator_reads_hidden_points_filled_not_as_the_sensors_zeros():
+    """A measurement whose hidden points a sensor zeroed reads a mean 30 % low; the integrator
+    reads the observed points' fill, so a state at the setpoint moves nothing (it settled the
+    loop 1 / (1 - 0.3) - 1 = 43 % above the setpoint)."""
+    from pdejepa.corruption import Corruption, Sensor
+    from pdejepa.plan.operating_point import SetpointIntegrator
+
+    point = adjust_point(operating_points("transport1d")["mean-regulate"], integral=0.25)
+    state = np.full((2, 1, 100, 1), point.setpoint)  # (B, t+1, *state_shape): at the setpoint
+    measurement, mask = Sensor(Corruption(missing=0.3), [0, 1], state.shape[2:]).measure(state)
+    assert measurement[..., 0].mean() < 0.75 * point.setpoint  # the zeros the sensor left
+    for with_mask in (True, False):
+        integ = SetpointIntegrator.of(point, TRANSPORT, 2)
+        integ.update(measurement, mask if with_mask else None)
+        moved = integ.goal(torch.float64, "cpu").reshape(-1).numpy() - point.setpoint
+        if with_mask:
+            np.testing.assert_allclose(moved, 0.0, atol=1e-12)
+        else:
+            assert (moved > 0.1).all()
+
+
 def test_integral_action_removes_the_offset_of_a_biased_model():
     # a static plant y = a and a model that believes y = a + 0.3: MPPI on the model settles 0.3 below
     # the setpoint; with the integrator the measured y reaches it (the real solver, cost and integrator)

@@ -59,10 +59,17 @@ class Controller(ABC):
             if isinstance(t, (bool, np.bool_)) or not isinstance(t, (int, np.integer)) or not 0 <= t < steps:
                 raise ValueError(f"{type(self).__name__}.act: t is the native step, an integer in 0..{steps - 1}, "
                                  f"got {t!r}")
+            if isinstance(measurement, torch.Tensor):  # (one of a caller's autograd graph: read its values)
+                measurement = measurement.detach().cpu().numpy()
+            measurement = np.asarray(measurement)
             want = (self.n_episodes, *self.problem.state_shape)
-            if tuple(np.shape(measurement)) != want:
-                raise ValueError(f"{type(self).__name__}.act: the measurement must be (n_episodes, *state_shape) = "
-                                 f"{want} (reset's {self.n_episodes} episodes), got {tuple(np.shape(measurement))}")
+            if measurement.shape != want or measurement.dtype.kind not in "iuf":
+                raise ValueError(f"{type(self).__name__}.act: the measurement must be real numbers of shape "
+                                 f"(n_episodes, *state_shape) = {want} (reset's {self.n_episodes} episodes), got "
+                                 f"{measurement.dtype} of shape {measurement.shape}")
+            if mask is not None and np.shape(mask) != want[:-1]:
+                raise ValueError(f"{type(self).__name__}.act: the mask must be (n_episodes, *grid) = {want[:-1]}, "
+                                 f"got {np.shape(mask)}")
             return act(self, measurement, t, mask)
 
         cls.act = act_after_reset

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import os
 
+import numpy as np
+
 MAX_SAMPLES = 65_536  # MPPI candidates per episode
 MAX_ITERATIONS = 1_000  # MPPI refinements per plan
 MAX_NOISE_BETA = 4.0  # the sampling noise's spectral exponent (1/f^beta over the horizon)
@@ -16,6 +18,7 @@ MAX_TRAIN_STEPS = 10_000_000  # optimiser steps of one training run (the paper's
 MAX_STEPS_WINDOW = 10_000  # rollout steps a cost term may name (@a-b); a horizon is far shorter
 MAX_RANGE_MEMBERS = 10_000  # members of a seeded goal family audited in one command
 MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed's range
+MAX_GYM_SEED = 2**32 - 1  # an episode's seed: the Gym draws its initial states after np.random.seed(s)
 # The planner sums weighted costs in float32 (max 3.4e38): weights up to 1e12 (the committed
 # points' reach 100) leave the terms' values 26 decades before a cost overflows to inf and the
 # MPPI weights turn NaN.
@@ -63,6 +66,21 @@ def check_int(value: int, option: str, lo: int, hi: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ValueError(f"{option} must be an integer in {lo}..{hi}, got {value!r}")
     return value
+
+
+def check_episode_seeds(seeds) -> list[int]:
+    """``seeds`` (an iterable of integers: range(3), [0, 7]) as ints, each in 0..MAX_GYM_SEED: a
+    string would run its characters as seeds ("10": 1 and 0), a float or bool be truncated."""
+    if isinstance(seeds, (str, bytes)):
+        raise TypeError(f"episode seeds are integers, e.g. range(3) or [0, 7], got the text {seeds!r} "
+                        "(pdejepa.eval.simulate.parse_seeds reads '0-49')")
+    out = []
+    for s in seeds:
+        if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)) or not 0 <= s <= MAX_GYM_SEED:
+            raise ValueError(f"an episode seed must be an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), "
+                             f"got {s!r}")
+        out.append(int(s))
+    return out
 
 
 def positive_int(text: str) -> int:

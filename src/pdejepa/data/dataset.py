@@ -23,6 +23,16 @@ from pdejepa.data.config import SPLITS
 DEFAULT_MEMORY_BUDGET = 8 * 2**30  # bytes of float32 fields loaded when in_memory is None
 
 
+def integer_indices(values, what: str) -> np.ndarray:
+    """``values`` as int64 indices (1D), refused unless they are integers: a boolean mask would
+    read trajectories 0 and 1, a float be truncated."""
+    idx = np.asarray(values)
+    if idx.size and idx.dtype.kind not in "iu":
+        raise ValueError(f"{what} must be integers, got {idx.dtype} values"
+                         + (" (a boolean mask: pass np.flatnonzero(mask))" if idx.dtype.kind == "b" else ""))
+    return idx.astype(np.int64).reshape(-1)
+
+
 class TrajectoryDataset:
     """A validated corpus file. ``n``; per trajectory ``split``, ``family``, ``init_kind``,
     ``parent``, ``branch_step``, ``redraws`` (N,) and ``actions`` (N, T) as NumPy; ``config``, the stored
@@ -73,7 +83,7 @@ class TrajectoryDataset:
 
     def fields(self, indices) -> np.ndarray:
         """Float32 frames (n, T+1, ny, nx, 2) of the trajectories ``indices``, in that order."""
-        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        idx = integer_indices(indices, "trajectory indices")
         if len(idx) and not (0 <= idx.min() and idx.max() < self.n):
             raise ValueError(f"trajectory indices must lie in 0..{self.n - 1}, got {idx.min()}..{idx.max()}")
         if self.in_memory:
@@ -165,7 +175,7 @@ class WindowSampler:
         """The windows of trajectories ``traj`` (of this split where it is held in memory) at native
         start frames ``starts`` (multiples of the corpus's stride whose window ends inside the
         trajectory)."""
-        traj, starts = np.asarray(traj, np.int64).reshape(-1), np.asarray(starts, np.int64).reshape(-1)
+        traj, starts = integer_indices(traj, "window trajectories"), integer_indices(starts, "window starts")
         if traj.shape != starts.shape:
             raise ValueError(f"windows takes one start per trajectory, got {len(traj)} trajectories, {len(starts)} starts")
         known = np.isin(traj, self.trajectories) if self._local is not None else (0 <= traj) & (traj < self.dataset.n)

@@ -68,10 +68,17 @@ class LatentMPPIController(Controller):
         if missing:
             raise ValueError(f"{name} (cost {point.cost!r}) needs the readouts {missing} of this checkpoint")
         for readout in [readouts.field, *readouts.probes.values()]:
+            fitted = getattr(getattr(readout, "info", None), "checkpoint_id", None)  # a fitted probe's
+            if fitted is not None and model.checkpoint_id is not None and fitted != model.checkpoint_id:
+                raise ValueError(f"a readout of {name} was fitted on checkpoint {fitted[:12]}, not on this model's "
+                                 f"{model.checkpoint_id[:12]}: load this checkpoint's (load_readouts)")
             steps = getattr(readout, "steps", None)
             if readout is not None and steps is not None and steps != mppi.horizon:
                 raise ValueError(f"a readout was fitted per step for H = {steps}, but the planner's horizon "
                                  f"is {mppi.horizon}")
+        if readouts.field is not None and tuple(readouts.field_shape) != tuple(model.config.state_shape):
+            raise ValueError(f"the field readout reads fields of shape {tuple(readouts.field_shape)}, not this "
+                             f"model's states {tuple(model.config.state_shape)}")
         self.objective.check_horizon(mppi.horizon)  # scored steps within 1..H, checked before any episode
         self.model, self.point, self.name, self.readouts, self.mppi = model, point, name, readouts, mppi
         self.stride = model.config.stride
@@ -133,8 +140,10 @@ class LatentMPPIController(Controller):
         return self.objective.bind(self._goal(t), self.readouts, self.stride, self.problem)
 
     def act(self, measurement, t, mask=None):
-        if not np.isfinite(measurement).all():  # the encoder would turn it into NaN actions
-            raise ValueError("the measurement contains NaN or infinite values")
+        seen = np.asarray(measurement) if mask is None else np.asarray(measurement)[np.asarray(mask) > 0]
+        if not np.isfinite(seen).all():  # the encoder would turn it into NaN actions (hidden points it never reads)
+            raise ValueError("the measurement contains NaN or infinite values" + ("" if mask is None else
+                                                                                 " at observed points"))
         key = (len(measurement), torch.get_num_threads())  # this batch, under the process's thread count
         # the batch's thread choice (none yet: the process's)
         with self._grad_mode(), threads.torch_threads(self.plan_threads.get(key)):
@@ -142,7 +151,7 @@ class LatentMPPIController(Controller):
 
     def _act(self, measurement, t, mask, key):
         if self.integrator is not None:
-            self.integrator.update(measurement)
+            self.integrator.update(measurement, mask)
         # copies: a measurement may be a read-only array (a target's frames), which torch cannot share
         fields = torch.tensor(measurement, dtype=torch.float32, device=self.device)
         m = None if mask is None else torch.tensor(mask, dtype=torch.float32, device=self.device)

@@ -22,11 +22,9 @@ RL = ("ppo", "sac", "rl")  # a trained policy; "rl": whichever algorithm the pol
 
 @dataclass(frozen=True)
 class ControllerRequest:
-    """What a problem's controller factory may read: the solver settings, the operating point
-    (true-model MPPI on a cost string) and the planner's seed."""
+    """What a problem's controller factory may read: the solver settings and the planner's seed."""
 
     mppi: MPPIConfig
-    point: OperatingPoint | None
     seed: int
 
 
@@ -126,6 +124,9 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         raise TypeError(f"a controller is named by a string (e.g. 'constant-{problem.a_ref:g}'), got {name!r}")
     if readout != "clean" and name != GENERIC and name not in operating_points(problem):  # not a latent planner
         raise ValueError(f"--readout {readout} chooses the fitted readouts a latent-MPPI cost reads; {name} reads none")
+    if point is not None and name not in (GENERIC, "true-mppi") and name not in operating_points(problem):
+        raise ValueError(f"an operating point (a cost and its solver settings) applies to latent-MPPI controllers "
+                         f"and true-mppi; {name} plans with none")
     if name.startswith("constant-"):
         try:
             value = float(name[len("constant-"):])
@@ -144,7 +145,7 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
         return TrueModelMPPI(problem, mppi, seed, point)
     own = problem.controllers() if problem.controllers is not None else {}
     if name in own:
-        return own[name](ControllerRequest(mppi, point, seed))
+        return own[name](ControllerRequest(mppi, seed))
     if name in problem.baselines:
         raise ValueError(f"{problem.name} lists the baseline {name!r} but supplies no factory for it")
     if name == GENERIC and point is None:

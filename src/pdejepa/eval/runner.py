@@ -12,6 +12,7 @@ from pdejepa.corruption import Corruption, Sensor
 from pdejepa.target import Target
 from pdejepa.eval.controllers import Controller, PrivilegedController
 from pdejepa.fill import harmonic_fill
+from pdejepa.limits import check_episode_seeds
 
 
 @dataclass(frozen=True)
@@ -32,11 +33,19 @@ def run_episodes(controller: Controller, target: Target, seeds, corruption: Corr
     possibly shorter) and simulated in float64. ``fill``: the controller receives each
     measurement with its hidden points filled from the observed ones (:func:`harmonic_fill`)
     and no mask. ``progress`` draws a bar."""
-    seeds = [int(s) for s in seeds]
+    seeds = check_episode_seeds(seeds)
     if not seeds:
         raise ValueError("run_episodes needs at least one episode seed")
+    problem = controller.problem
+    if initial is not None:
+        initial, shape = np.asarray(initial), (len(seeds), *problem.state_shape)
+        if initial.dtype.kind not in "iuf" or initial.shape != shape:
+            raise ValueError(f"the initial frames must be real numbers of shape {shape} (one frame per seed), "
+                             f"got {initial.dtype} of shape {initial.shape}")
+        if not np.isfinite(initial).all():
+            raise ValueError("the initial frames contain NaN or infinite values")
     controller.reset(target, len(seeds))  # (checks the target against the problem before anything is allocated)
-    problem, plant = controller.problem, controller.problem.make_plant()
+    plant = problem.make_plant()
     state = plant.start(seeds, initial)
     frames0 = plant.frames(state)
     b, n_steps, stride = len(seeds), target.actions.shape[0], controller.stride

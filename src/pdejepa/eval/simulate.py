@@ -6,11 +6,10 @@ from __future__ import annotations
 import collections
 
 from pdejepa import files, metrics
+from pdejepa.limits import MAX_GYM_SEED
 from pdejepa.problem import DEFAULT, PROBLEMS, get_problem
 
-
 MAX_SEEDS = 1000  # episodes per command: each keeps its 200 frames in memory (1.4 MB)
-MAX_SEED = 2**32 - 1  # the Gym draws with np.random.seed(s)
 
 
 def parse_seeds(spec: str) -> list[int]:
@@ -32,8 +31,8 @@ def parse_seeds(spec: str) -> list[int]:
     if total > MAX_SEEDS:
         raise ValueError(f"seeds {spec!r} name {total} episodes, more than {MAX_SEEDS}; split the run")
     seeds = [s for lo, hi in ranges for s in range(lo, hi + 1)]
-    if min(seeds) < 0 or max(seeds) > MAX_SEED:
-        raise ValueError(f"seeds must lie in [0, {MAX_SEED}] (the Gym's np.random.seed), got {spec!r}")
+    if min(seeds) < 0 or max(seeds) > MAX_GYM_SEED:
+        raise ValueError(f"seeds must lie in [0, {MAX_GYM_SEED}] (the Gym's np.random.seed), got {spec!r}")
     repeated = sorted(s for s, n in collections.Counter(seeds).items() if n > 1)
     if repeated:
         raise ValueError(f"seeds {spec!r} repeat {repeated[:5]}: each episode must be counted once")

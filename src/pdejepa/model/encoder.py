@@ -55,7 +55,8 @@ class ViTEncoder(nn.Module):
         (N, T) flags of fully hidden patches."""
         cfg = self.cfg
         n, g, p = fields.shape[0], cfg.grid, cfg.patch
-        x = torch.cat([fields * mask[..., None], mask[..., None]], dim=-1)  # (N, g[, g], C+1)
+        observed = torch.where(mask[..., None] > 0, fields, 0.0)  # (a NaN where nothing was measured stays out)
+        x = torch.cat([observed, mask[..., None]], dim=-1)  # (N, g[, g], C+1)
         if cfg.dims == 1:
             hidden = mask.reshape(n, g // p, p).sum(dim=2) == 0
             return x.reshape(n, g // p, p * (cfg.channels + 1)), hidden

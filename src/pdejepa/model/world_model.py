@@ -62,8 +62,11 @@ class WorldModel(nn.Module):
         """Raw states (..., *state_shape) (the cavity's: velocity fields (..., 21, 21, 2)); mask
         (..., *grid), 1 = observed -> (..., D)."""
         shape = self.config.state_shape
-        if tuple(fields.shape[-len(shape):]) != shape:
-            raise ValueError(f"fields must end in {shape}, got {tuple(fields.shape)}")
+        if not isinstance(fields, torch.Tensor) or not (mask is None or isinstance(mask, torch.Tensor)):
+            raise TypeError(f"encode reads torch tensors (torch.as_tensor(fields)), got {type(fields).__name__}"
+                            + ("" if mask is None else f" and a {type(mask).__name__} mask"))
+        if tuple(fields.shape[-len(shape):]) != shape or not fields.numel():
+            raise ValueError(f"fields must be (..., *{shape}) with at least one state, got {tuple(fields.shape)}")
         if not fields.is_floating_point():
             raise ValueError(f"fields must be a floating-point tensor, got {fields.dtype}")
         if mask is not None and mask.shape != fields.shape[:-1]:
@@ -95,7 +98,8 @@ class WorldModel(nn.Module):
                 or actions.shape[1] < 1):
             raise ValueError(f"a_history must be (B, {k - 1}) and actions (B, H), H >= 1; got "
                              f"{tuple(a_history.shape)} and {tuple(actions.shape)}")
-        a_all = torch.cat([a_history, actions], dim=1)
+        weights = self.encoder.pos.dtype  # (float64 or bf16 input is read in the weights' precision)
+        z_history, a_all = z_history.to(weights), torch.cat([a_history, actions], dim=1).to(weights)
         zs = list(z_history.unbind(1))
         out = []
         for h in range(actions.shape[1]):
@@ -346,7 +350,8 @@ class WorldModel(nn.Module):
         weights, meta = load_checkpoint(ckpt, config_type=ModelConfig)
         if "model_config" not in meta:
             raise ValueError(f"{ckpt}: meta.json has no model_config")
-        model = cls(ModelConfig.from_dict(meta["model_config"]))
+        with torch.random.fork_rng(devices=[]):  # the initial weights it replaces leave the caller's torch RNG as it was
+            model = cls(ModelConfig.from_dict(meta["model_config"]))
         model.load_weights(weights, source=str(ckpt))
         model.checkpoint_id = meta["model_sha256"]
         return model.to(map_location).eval()

@@ -125,10 +125,10 @@ def shift(plan: torch.Tensor) -> torch.Tensor:
 
 def weights(costs: torch.Tensor, temperature: float) -> torch.Tensor:
     """w_i = exp(-(J_i - min J) / lambda_T) / sum_j (...), over the last axis (an infinite cost
-    weighs 0; a NaN, or no finite cost at all, would turn every weight NaN: refused)."""
-    if torch.isnan(costs).any() or not torch.isfinite(costs).any(dim=-1).all():
-        raise ValueError("the planner's costs are NaN, or infinite for every candidate: a goal, readout or weight "
-                         "out of float32's range, or a prediction that overflowed")
+    weighs 0; a NaN or -inf cost, or no finite cost at all, would turn every weight NaN: refused)."""
+    if not (costs > -math.inf).all() or not torch.isfinite(costs).any(dim=-1).all():  # (NaN > -inf is false)
+        raise ValueError("the planner's costs are NaN or -inf, or infinite for every candidate: a goal, readout or "
+                         "weight out of float32's range, a prediction that overflowed, or a cost unbounded below")
     shifted = costs - costs.min(dim=-1, keepdim=True).values
     return torch.softmax(-shifted / temperature, dim=-1)
 

@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from pdejepa.fill import harmonic_fill
 from pdejepa.limits import (MAX_ITERATIONS, MAX_NOISE_BETA, MAX_SAMPLES, MAX_SETPOINT, MAX_SIGMA, MAX_STEPS_WINDOW,
                             MIN_TEMPERATURE)
 from pdejepa.plan.costs import Objective
@@ -172,9 +173,12 @@ class SetpointIntegrator:
         """The one observable ``point``'s setpoint is the goal of (its __post_init__ checks there is one)."""
         return next(iter(point.objective.needs("goal")))
 
-    def update(self, measurement: np.ndarray) -> None:
-        """Accumulate this plan's error: ``measurement`` (B, *state_shape)."""
-        self.offset += self.gain * (self.setpoint - np.asarray(self.observable(np.asarray(measurement))))
+    def update(self, measurement: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Accumulate this plan's error: ``measurement`` (B, *state_shape); where ``mask`` (B, *grid)
+        hides points, the observable reads them filled from the observed ones (:func:`harmonic_fill`),
+        not the zeros a sensor leaves there, which would settle the loop beside the setpoint."""
+        measurement = np.asarray(measurement) if mask is None else harmonic_fill(measurement, mask)
+        self.offset += self.gain * (self.setpoint - np.asarray(self.observable(measurement)))
 
     def goal(self, dtype: torch.dtype, device) -> torch.Tensor:
         """The moved setpoints, (B, 1, 1): broadcast against (B, N, H) predictions."""

@@ -248,6 +248,12 @@ class LinearProbe(torch.nn.Module):
         if z_train.ndim not in (2, 3) or y_train.shape[:steps_axes] != z_train.shape[:-1]:
             raise ValueError(f"expected z (n, [H,] D) and y (n, [H,] ...), got {tuple(z_train.shape)} and "
                              f"{tuple(y_train.shape)}")
+        if not len(z_train) or not len(z_val):
+            raise ValueError(f"a probe fit needs training and validation samples, got {len(z_train)} and {len(z_val)}")
+        if not all(torch.isfinite(t).all() for t in (z_train, y_train, z_val, y_val)):
+            raise ValueError("the probe's training or validation latents or truths hold NaN or infinite values")
+        if not len(ridges):
+            raise ValueError("a probe fit needs at least one ridge weight")
         out_shape = list(y_train.shape[steps_axes:])
         m = math.prod(out_shape) if out_shape else None
         flat = (lambda y, lead: y.reshape(*lead, m)) if m else (lambda y, lead: y.reshape(*lead))
@@ -329,6 +335,8 @@ class LinearProbe(torch.nn.Module):
         if w is None or b is None or tuple(w.shape) != w_shape or b.numel() != math.prod(b_shape):
             raise ValueError(f"{weights} holds no {'per-step ' if info.per_step else ''}probe of "
                              f"{latent_dim}-dimensional latents (weight {None if w is None else tuple(w.shape)})")
+        if not (torch.isfinite(w).all() and torch.isfinite(b).all()):
+            raise ValueError(f"{weights} holds NaN or infinite weights; refit the probe")
         if info.per_step and len(info.ridge) != steps:  # stored_steps reads the horizon from the ridges
             raise ValueError(f"{meta} lists {len(info.ridge)} ridge weights for the {steps} rollout steps of "
                              f"{weights.name}; refit the probe")

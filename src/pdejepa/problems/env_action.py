@@ -4,12 +4,24 @@ benchmark's ``np.random.seed`` accepts, each with a clear error for anything els
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
 import torch
 
-MAX_SEED = 2**32 - 1  # the Gym draws its initial states after np.random.seed(s)
+from pdejepa.limits import MAX_GYM_SEED
+
+
+def check_positive(config, names: tuple[str, ...], what: str) -> None:
+    """A ValueError naming each of ``config``'s settings ``names`` that is not a finite number > 0
+    (a zero step or viscosity divides by zero, a NaN one simulates NaN, a negative density runs)."""
+    bad = {k: getattr(config, k) for k in names}
+    bad = {k: v for k, v in bad.items()
+           if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)}
+    if bad:
+        raise ValueError(f"{what}'s {', '.join(bad)} must be {'a finite number' if len(bad) == 1 else 'finite numbers'} > 0, got "
+                         + ", ".join(f"{k}={v!r}" for k, v in bad.items()))
 
 
 def check_real(x, what: str):
@@ -80,8 +92,8 @@ def check_reset(seed, options) -> dict:
     """The reset's options as a dict, after checking ``seed`` (None or an integer in 0..2**32-1)
     and ``options`` (None or a mapping): before anything of the env changes."""
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
-                             or not 0 <= seed <= MAX_SEED):
-        raise ValueError(f"seed must be None or an integer in 0..{MAX_SEED} (the Gym's np.random.seed), got {seed!r}")
+                             or not 0 <= seed <= MAX_GYM_SEED):
+        raise ValueError(f"seed must be None or an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), got {seed!r}")
     if options is not None and not isinstance(options, Mapping):
         raise ValueError(f"options must be a dict (or None), got {type(options).__name__}")
     return dict(options or {})

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pdejepa.problems.env_action import check_positive
+
 
 @dataclass(frozen=True)
 class Gym1DConfig:
@@ -26,6 +28,16 @@ class Gym1DConfig:
     terminal_norm_limit: float = 20.0  # TunedReward1D's hard-coded "< 20"
     reward_sample_rate: float = 0.01  # TunedReward1D.reward's default, never overridden
     max_state_value: float = 1e10  # limit_pde_state_size=True
+
+    def __post_init__(self) -> None:
+        check_positive(self, ("T", "dt", "X", "dx", "control_sample_rate", "reward_sample_rate", "max_control_value",
+                              "max_state_value"), f"the {type(self).__name__}")
+        if not (self.dt <= self.control_sample_rate <= self.T and self.dt <= self.reward_sample_rate
+                and self.c_low <= self.c_high):
+            raise ValueError(f"the {type(self).__name__} needs dt <= control_sample_rate <= T, dt <= "
+                             f"reward_sample_rate and c_low <= c_high, got dt={self.dt}, control_sample_rate="
+                             f"{self.control_sample_rate}, T={self.T}, reward_sample_rate={self.reward_sample_rate}, "
+                             f"c_low={self.c_low}, c_high={self.c_high}")
 
     def check_step(self, k: int) -> int:
         """``k`` when it is a control step of the episode (0..n_steps-1, ``n_steps`` the PDE's); a

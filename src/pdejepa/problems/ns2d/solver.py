@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from pdejepa.problems.affine import affine_power
-from pdejepa.problems.env_action import check_real
+from pdejepa.problems.env_action import check_positive, check_real
 
 Array = np.ndarray | torch.Tensor
 
@@ -45,6 +45,7 @@ class NSConfig:
     stable_factor: float = 0.5
 
     def __post_init__(self) -> None:
+        check_positive(self, ("dx", "dy", "dt", "viscosity", "density", "stable_factor"), "the cavity")
         max_dt = 0.5 * min(self.dx, self.dy) ** 2 / self.viscosity
         if self.dt > self.stable_factor * max_dt:
             raise ValueError(

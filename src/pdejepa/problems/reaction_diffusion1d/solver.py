@@ -85,6 +85,7 @@ class ReactionDiffusionConfig(Gym1DConfig):
     kernel_grid: str = "notebook"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.kernel_grid not in ("notebook", "script"):
             raise ValueError(f"kernel_grid must be 'notebook' or 'script', not {self.kernel_grid!r}")
         if self.dt / self.dx**2 > 0.5:

@@ -92,6 +92,7 @@ class TransportConfig(Gym1DConfig):
     kernel_grid: str | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.gym_version not in ("head", "2025-01", "2024-01"):
             raise ValueError(f"gym_version must be 'head', '2025-01' or '2024-01', not {self.gym_version!r}")
         if self.kernel_grid is None:
