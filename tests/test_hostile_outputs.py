@@ -349,6 +349,14 @@ def test_a_quickstart_is_never_written_into_another_commands_folder(monkeypatch,
     one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0",
                        "--no-plots", "--out", qs, "--force"), "holds quickstart output", "not evaluation output")
     assert snapshot(tmp_path) == before
+    # a folder whose row folders hold a user's evaluations (no table.json): its rows would replace them
+    mine = tmp_path / "mine"
+    (mine / "backstepping").mkdir(parents=True)
+    (mine / "backstepping" / "results.json").write_text('{"seeds": [0, 1, 2, 3, 4]}')
+    before = snapshot(tmp_path)
+    one_line_error(cli("quickstart", "--problem", "transport1d", "--seeds", "0", "--out", mine),
+                   "holds evaluations in backstepping/ that no quickstart wrote", "no table.json")
+    assert snapshot(tmp_path) == before
 
 
 # ---------------------------------------------------------------- runs paired across tasks, damaged runs

@@ -91,14 +91,30 @@ def test_quickstart_with_a_tiny_checkpoint(tmp_path, tiny_corpus, tiny_unprobed_
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "qs").rglob("*.json")} == before
 
 
-def test_transport_quickstart_with_the_committed_models(tmp_path):
+def test_transport_quickstart_with_the_committed_models(tmp_path, monkeypatch):
     """The transport table on two seeds: every row runs, backstepping's is the batched rollout's,
     every row's reward is that of its recorded actions played again, and the decoded-profile
     planner holds the state far better than the zero action (a planner that ignored its cost
-    would play about its nominal zero)."""
+    would play about its nominal zero). A run stopped after its first row leaves that row and an
+    empty table, and the next run into its folder replaces them."""
+    from pdejepa.eval import quickstart
     from pdejepa.problems.transport1d import solver as tp
 
-    assert main(["quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs")]) == 0
+    command = ["quickstart", "--problem", "transport1d", "--seeds", "0-1", "--out", str(tmp_path / "qs")]
+    real, calls = quickstart.run_evaluation, []
+
+    def stopped_at_the_second_row(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(quickstart, "run_evaluation", stopped_at_the_second_row)
+    assert main(command) == 130
+    assert json.loads((tmp_path / "qs" / "table.json").read_text()) == []
+    assert [p.name for p in (tmp_path / "qs").iterdir() if p.is_dir()] == ["backstepping"]
+    monkeypatch.setattr(quickstart, "run_evaluation", real)
+    assert main(command) == 0
     rows = json.loads((tmp_path / "qs" / "table.json").read_text())
     assert [r["controller"] for r in rows] == ["backstepping (full model)", "zero action", "JEPA decoded-profile MPPI",
                                                "JEPA latent MPPI (zero goal)", "PPO (stable-baselines3)", "SAC (stable-baselines3)"]

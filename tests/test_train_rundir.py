@@ -164,11 +164,14 @@ def test_a_run_history_without_an_intact_checkpoint_is_refused_and_kept(tmp_path
 def test_pruning_keeps_the_checkpoint_just_written_and_orders_steps_numerically(tmp_path):
     from pdejepa.train.rundir import prune_periodic
 
-    for step in (9_999_998, 9_999_999, 10_000_000, 10_000_001):
+    for step in (9_999_997, 9_999_998, 9_999_999, 10_000_000, 10_000_001):
         (tmp_path / f"step_{step:07d}").mkdir()
+    (tmp_path / "step_9999997" / "probe-ke.json").write_text("{}")  # a probe fitted into it: not the run's to delete
     prune_periodic(tmp_path, keep=2, current=10_000_000)
     # kept: the current one, the newest older one, and the newer one (a stale timeline's, replaced when reached)
-    assert sorted(p.name for p in tmp_path.glob("step_*")) == ["step_10000000", "step_10000001", "step_9999999"]
+    assert sorted(p.name for p in tmp_path.glob("step_*")) == ["step_10000000", "step_10000001", "step_9999997",
+                                                                "step_9999999"]
+    assert (tmp_path / "step_9999997" / "probe-ke.json").is_file()
 
 
 def test_resume_on_another_corpus_is_refused_a_moved_copy_resumes(tmp_path, tiny_corpus, straight):

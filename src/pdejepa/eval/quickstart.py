@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pdejepa import files
+from pdejepa.eval import report
 from pdejepa.checkpoint import COMMITTED
 from pdejepa.eval.evaluation import Evaluation, build, run_evaluation
 from pdejepa.eval.latent import PRECISIONS
@@ -75,14 +76,17 @@ def run_quickstart(args) -> int:
     spec = problem.quickstart
     out = Path(args.out or "out/quickstart" + ("" if problem.name == DEFAULT else f"-{problem.name}"))
     files.check_output_kind(out, "quickstart")  # its rows' folders are its own; another command's folder is not
+    check_rows_are_its_own(out, spec)
     seeds = tuple(parse_seeds(args.seeds or spec.seeds))
     solver = args.solver or spec.solver
     evaluations = quickstart_evaluations(problem, seeds, args.checkpoint, solver, args.untuned, args.precision)
     controllers = [build(ev) for _, ev in evaluations]  # every row's loads before the first row writes
     with files.exclusive(out, "quickstart output"):  # one quickstart at a time in DIR: rows of one run only
-        files.check_output_kind(out, "quickstart")
-        # the table of an earlier run goes first: a run stopped halfway leaves its rows and no table
-        (out / "table.json").unlink(missing_ok=True)
+        files.check_output_kind(out, "quickstart")  # (both again under the lock: another writer may have finished)
+        check_rows_are_its_own(out, spec)
+        # the table of an earlier run is emptied first: a run stopped halfway leaves its rows and an empty
+        # table, which marks DIR as a quickstart's for the next run
+        files.write_json(out / "table.json", [])
         rows = []
         for (row, ev), controller in zip(evaluations, controllers):
             res = run_evaluation(ev, out / row.controller, force=True, label=row.label, controller=controller)
@@ -97,6 +101,15 @@ def run_quickstart(args) -> int:
         print(spec.note)
     print(f"results and plots: {out}/")
     return 0
+
+
+def check_rows_are_its_own(out: Path, spec) -> None:
+    """Refuse a DIR whose row folders hold evaluations that no quickstart wrote (no table.json
+    beside them): each row replaces its folder's results."""
+    theirs = [row.controller for row in spec.rows if (out / row.controller / report.RESULTS).exists()]
+    if theirs and not (out / "table.json").is_file():
+        raise ValueError(f"--out {out} holds evaluations in {', '.join(theirs)}/ that no quickstart wrote (there is no "
+                         "table.json), which its rows would replace: choose another folder, or move them away")
 
 
 def table_row(spec, row, episodes: int, summary: dict, precision: str | None) -> dict:

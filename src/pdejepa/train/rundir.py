@@ -15,7 +15,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from pdejepa.checkpoint import load_checkpoint, read_meta
+from pdejepa.checkpoint import check_replaceable, load_checkpoint, read_meta
 from pdejepa.model.config import ModelConfig
 
 OWN_FILES = ("latest", "best", "step_*", "metrics.jsonl", "config.json")  # what a training run writes
@@ -83,7 +83,12 @@ def remove_temporaries(run_dir: Path) -> None:
 def prune_periodic(run_dir: Path, keep: int, current: int) -> None:
     """Keep the checkpoint of step ``current`` and the newest ``keep - 1`` older ones. A newer
     one (left by a timeline that was resumed from an earlier step) is replaced when training
-    gets there, never counted."""
+    gets there, never counted. One that holds files of its own (a probe fitted into it, a tuned
+    point) or is not intact is kept: pruning deletes the folder."""
     older = sorted((s, p) for s, p in periodic(run_dir).items() if s < current)
     for _, p in older[: max(0, len(older) - (keep - 1))]:
+        try:
+            check_replaceable(p)
+        except ValueError:
+            continue
         shutil.rmtree(p)
