@@ -133,6 +133,19 @@ def test_probe_fit_for_another_horizon_leaves_the_checkpoints_readout_and_serves
     refit = json.loads(cli("probe", "fit", "--checkpoint", ckpt, "--data", tiny_corpus, "--observable", "ke",
                            "--force").stdout)
     assert refit["probe"] == str(ckpt / "probe-ke") and not list(ckpt.glob("probe-ke-h5*"))
+    # a checkpoint of a training run that trains meanwhile (which replaces RUN/latest): refused at once,
+    # by the probe fit and by the tune that would write a tuned point into it
+    run = tmp_path / "run"
+    shutil.copytree(ckpt, run / "latest")
+    (run / "config.json").write_text("{}")
+    with exclusive(run, "training run"):
+        for command in (("probe", "fit", "--checkpoint", run / "latest", "--data", tiny_corpus, "--observable", "ke",
+                         "--force"),
+                        ("tune", "--checkpoint", run / "latest", "--controller", "ke-tracking", "--seeds", "100-101",
+                         "--trials", "1", "--out", tmp_path / "tune")):
+            r = cli(*command, check=False)
+            assert r.returncode == 2 and f"training run {run} is in use by process" in r.stderr, r.stderr
+    assert not (tmp_path / "tune").exists()
 
 
 def test_regulation_reports_steady_state_metrics(tiny, tmp_path):

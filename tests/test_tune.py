@@ -180,7 +180,9 @@ def test_a_tune_writes_only_its_own_output_and_one_at_a_time(tuned, tmp_path):
 @pytest.mark.parametrize("storage, needle", [
     ("bogus", "--storage 'bogus' is not a database URL"),
     ("sqlite:///{tmp}/notes.txt", "file is not a database"),
-    ("sqlite:///{tmp}/no/such/folder/study.db", "unable to open database file"),
+    ("sqlite:///{tmp}/no/such/folder/shared.db", "unable to open database file"),
+    # another folder's own study: its tune, resumed, would take this one's running trials for stopped ones
+    ("sqlite:///{tmp}/other/study.db", "is the own study of a tune into"),
     ("postgresql://tuner@127.0.0.1:1/study", "cannot open the study's storage postgresql://"),
 ])
 def test_a_storage_optuna_cannot_open_is_one_line_before_anything_is_written(storage, needle, tiny_checkpoint,
@@ -611,3 +613,19 @@ def test_a_stopped_tune_reruns_the_registered_settings_it_never_scored(tiny_chec
     record = json.loads((run / "tune.json").read_text())
     assert [t["state"] for t in record["trials"]] == ["FAIL", "FAIL", "COMPLETE"]
     assert record["registered"]["state"] == "COMPLETE" and record["trials"][2]["registered"]
+
+
+def test_a_tune_that_could_not_write_its_tuned_point_is_refused_before_its_trials(tiny_checkpoint, tmp_path,
+                                                                                   monkeypatch):
+    """A read-only checkpoint failed only after every trial had run (`cannot make the folder`)."""
+    import os
+
+    from pdejepa.eval import tuned
+
+    real = os.access
+    monkeypatch.setattr(tuned.os, "access", lambda path, mode: False if Path(path) == Path(tiny_checkpoint)
+                        else real(path, mode))  # (root may write a folder whatever its mode: the check is mocked)
+    r = cli("tune", "--checkpoint", tiny_checkpoint, "--controller", "ke-tracking", "--seeds", "100-101",
+            "--trials", 1, "--out", tmp_path / "t")
+    one_line_error(r, f"cannot write a tuned point into {tiny_checkpoint} (read-only)", "--no-write")
+    assert not (tmp_path / "t").exists()

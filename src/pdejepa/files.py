@@ -229,6 +229,18 @@ def exclusive(output: str | Path, what: str):
         os.close(fd)
 
 
+@contextlib.contextmanager
+def checkpoint_writer(checkpoint: str | Path, what: str):
+    """Hold the lock of ``checkpoint`` (one writer of its readouts or tuned points at a time) and,
+    where it lies in a training run (``RUN/latest``), the run's: a run that trains meanwhile
+    replaces that checkpoint, and what was written into it would be bound to a model gone."""
+    checkpoint = Path(checkpoint)
+    run = checkpoint.resolve().parent
+    in_run = any((run / m).exists() for m in OUTPUT_KINDS["training run"] if m != "latest")
+    with exclusive(run, "training run") if in_run else contextlib.nullcontext(), exclusive(checkpoint, what):
+        yield
+
+
 def _locked(path: Path, what: str, output) -> tuple[int, bool]:
     """The descriptor of lock file ``path``, locked, and whether this call made the file. A file
     that a failed writer removed between our open and our lock is not the lock any more: retried."""

@@ -334,7 +334,7 @@ def run_probe_fit(args) -> int:
     data = TrajectoryDataset(args.data, in_memory=False)  # only a subset is read
     if data.config.problem != problem.name:
         raise ValueError(f"{args.data} holds {data.config.problem} trajectories, the checkpoint is a {problem.name} model")
-    with files.exclusive(ckpt, "checkpoint's readouts"):  # one fit at a time into a checkpoint
+    with files.checkpoint_writer(ckpt, "checkpoint's readouts"):  # one fit at a time into a checkpoint
         return _probe_fit(args, model, ckpt, problem, mix, data)
 
 

@@ -26,8 +26,8 @@ from pdejepa.eval import report
 from pdejepa.eval.evaluation import Evaluation, build, regulation, run_evaluation
 from pdejepa.eval.runner import Episodes
 from pdejepa.eval.simulate import parse_seeds
-from pdejepa.eval.tuned import (TUNED_DIR, checkpoint_id, load_tuned, planned_point, readout_horizon, saved_horizons,
-                                tuned_path, write_tuned)
+from pdejepa.eval.tuned import (TUNED_DIR, check_tuned_writable, checkpoint_id, load_tuned, planned_point,
+                                readout_horizon, saved_horizons, tuned_path, write_tuned)
 from pdejepa.limits import check_int
 from pdejepa.model.world_model import resolve_checkpoint
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
@@ -462,7 +462,25 @@ def scored_trial(args, first: Evaluation, base: OperatingPoint, problem: Problem
     return objective
 
 
-def open_study(args, url: str, name: str, out: Path, direction: str, attrs: dict, n_tries: int):
+OWN_STUDY = "study.db"  # DIR's own study: only the holder of DIR's lock writes it
+
+
+def study_url(storage: str | None, out: Path) -> tuple[str, bool]:
+    """The study's storage URL and whether it is DIR's own (its study.db, which only a tune into
+    DIR uses: a resumed tune may then mark the trials it finds running as stopped). A --storage
+    naming another folder's study.db is refused: that file is its folder's tune's own study."""
+    own = (out / OWN_STUDY).resolve()
+    if storage is None:
+        return f"sqlite:///{own}", True
+    path = Path(storage[len("sqlite:///"):]).resolve() if storage.startswith("sqlite:///") else None
+    if path is not None and path.name == OWN_STUDY and path != own:
+        raise ValueError(f"--storage {storage}: {path} is the own study of a tune into {path.parent}, which "
+                         f"takes its running trials for stopped ones: give a shared study another file name, or "
+                         f"pass --out {path.parent}")
+    return storage, path == own
+
+
+def open_study(args, url: str, own: bool, name: str, out: Path, direction: str, attrs: dict, n_tries: int):
     """The study ``name`` at ``url``, made or resumed (refused where it cannot be: another
     search, other episodes, or too few ``--trials`` to reach the last ``--try``), with its
     sampler, and whether it is new and whether its registered settings must be scored again (a
@@ -474,8 +492,7 @@ def open_study(args, url: str, name: str, out: Path, direction: str, attrs: dict
     if study is not None:
         check_resumable(study, name, url, direction, attrs)
     fresh = study is None or not study.trials
-    # in DIR's own study.db, which only the lock's holder writes; a shared --storage may run them elsewhere
-    own = args.storage is None
+    # in DIR's own study.db only the lock's holder runs trials; a shared --storage may run them elsewhere
     redo = own and not fresh and not any(t.user_attrs.get("registered") and t.state in (
         optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED, optuna.trial.TrialState.WAITING)
         for t in study.trials)
@@ -485,7 +502,7 @@ def open_study(args, url: str, name: str, out: Path, direction: str, attrs: dict
         queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
         raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
                          f"{n_tries} tried; pass --trials {ahead + n_tries} or more")
-    if storage is None:  # a SQLite file not made yet: the default one is made in the run directory
+    if storage is None:  # a SQLite file not made yet: DIR's own is made in the run directory
         if own:
             files.make_folder(out)
         storage = open_storage(url)
@@ -575,7 +592,11 @@ def run_tune(args) -> int:
     tries = check_tries(args.tries, start, base, problem, horizon_choices)
     out = Path(args.out)
     files.check_output_kind(out, "tune")
-    url = args.storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    if not args.no_write:  # where the tuned point goes, refused now rather than after every trial
+        check_tuned_writable(ckpt)
+        with files.checkpoint_writer(ckpt, "checkpoint's tuned points"):
+            pass  # (a training run writing the checkpoint meanwhile: refused)
+    url, own = study_url(args.storage, out)
     name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
     episodes = {"targets": [t.name for t in targets], "seeds": list(seeds)}  # what a trial's score is a mean over
     attrs = {"search_space": SEARCH_SPACE, "horizons": list(horizon_choices), "episodes": episodes,
@@ -584,7 +605,7 @@ def run_tune(args) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     with files.exclusive(out, "tune run"):
         files.check_output_kind(out, "tune")  # again under the lock: another writer may have finished meanwhile
-        study, fresh, redo = open_study(args, url, name, out, direction, attrs, len(tries))
+        study, fresh, redo = open_study(args, url, own, name, out, direction, attrs, len(tries))
         if fresh:  # a new study: the registered settings first, the baseline every trial is against
             for key, value in attrs.items():
                 study.set_user_attr(key, value)
@@ -618,6 +639,7 @@ def run_tune(args) -> int:
           f"{wall:.0f} s; the registered settings: {registered}; best #{best.number}: {best.value:.5f} "
           f"with {best.params}")
     if not args.no_write:
-        path = write_tuned(ckpt, args.controller, model.checkpoint_id, best_point, record)
+        with files.checkpoint_writer(ckpt, "checkpoint's tuned points"):
+            path = write_tuned(ckpt, args.controller, model.checkpoint_id, best_point, record)
         print(f"tuned point: {path} (evaluate and quickstart use it; {TUNED_DIR}/ beside the checkpoint)")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 from pdejepa import files
@@ -24,6 +25,15 @@ SOLVER_FIELDS = ("temperature", "sigma", "horizon", "samples", "iterations", "fi
 
 def tuned_path(checkpoint: Path, controller: str) -> Path:
     return Path(checkpoint) / TUNED_DIR / f"{controller}.json"
+
+
+def check_tuned_writable(checkpoint: Path) -> None:
+    """A one-line error where ``checkpoint``'s tuned points cannot be written (a read-only copy)."""
+    folder = checkpoint / TUNED_DIR
+    where = folder if folder.is_dir() else checkpoint
+    if not os.access(where, os.W_OK):
+        raise ValueError(f"cannot write a tuned point into {where} (read-only): tune a copy of the checkpoint, "
+                         "or pass --no-write")
 
 
 def write_tuned(checkpoint: Path, controller: str, checkpoint_id: str, point: OperatingPoint, record: dict) -> Path:
