@@ -486,3 +486,21 @@ def test_an_evaluation_stopped_while_drawing_leaves_no_figure_of_the_results_it_
         run_evaluation(Evaluation(controller="constant-3", target=target, seeds=(0,)), out, force=True, progress=False)
     assert json.loads((out / "results.json").read_text())["controller"] == "constant-3"
     assert not list(out.glob("*.png"))  # the constant-2.5 figures went before the new results were written
+
+
+def test_a_link_loop_as_out_and_a_tensor_file_that_cannot_be_written_are_one_line_errors(tmp_path):
+    """pathlib's resolve() of a link loop is a RuntimeError, safetensors' write errors (a full
+    disk) a SafetensorError: each was a traceback."""
+    from pdejepa.files import save_tensors
+
+    (tmp_path / "l1").symlink_to(tmp_path / "l2")
+    (tmp_path / "l2").symlink_to(tmp_path / "l1")
+    import sys
+
+    loop = ("Symlink loop", "a link that leads back to itself") if sys.version_info < (3, 13) else ("l1",)
+    one_line_error(cli("evaluate", "--problem", "transport1d", "--controller", "constant-0", "--seeds", "0",
+                       "--no-plots", "--out", tmp_path / "l1"), *loop)
+    import torch
+
+    with pytest.raises(OSError, match=f"cannot write {tmp_path}/no/such/w.safetensors: Error while serializing"):
+        save_tensors({"w": torch.zeros(2)}, tmp_path / "no" / "such" / "w.safetensors")

@@ -91,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
             e = f"{e.filename}: {e.strerror}"
         print(f"pdejepa {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # pathlib's resolve() of a link that leads back to itself (Python < 3.13)
+        if not str(e).startswith("Symlink loop") or os.environ.get("PDEJEPA_DEBUG"):
+            raise
+        print(f"pdejepa {args.command}: error: {e}: a link that leads back to itself; give another path",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:  # every writer is atomic or resumable: nothing half-written is left as done
         print(f"pdejepa {args.command}: interrupted (what was written completely is kept; rerun to resume or "
               "redo the rest)", file=sys.stderr)

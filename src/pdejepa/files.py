@@ -69,9 +69,13 @@ def _umask() -> int:
 
 def save_tensors(tensors: dict, path: str | Path) -> Path:
     """safetensors' ``save_file`` with the permissions a plain open() gives (it writes 0600)."""
+    from safetensors import SafetensorError
     from safetensors.torch import save_file
 
-    save_file(tensors, str(path))
+    try:
+        save_file(tensors, str(path))
+    except SafetensorError as e:  # (its I/O errors, a full disk among them, come as this)
+        raise OSError(f"cannot write {path}: {str(e).splitlines()[0]}") from None
     os.chmod(path, 0o666 & ~_umask())
     return Path(path)
 
