@@ -114,6 +114,18 @@ def test_a_kill_between_the_renames_of_a_save_is_recovered_bit_identically(tmp_p
     _assert_same_run(straight, run)
 
 
+def test_a_damaged_latest_meta_is_resumed_past_and_replaced(tmp_path, tiny_corpus, straight):
+    """latest with an emptied meta.json: the rerun said it resumed from best, then refused to
+    replace latest as "not a pdejepa checkpoint". The run's own latest is replaced."""
+    run = tmp_path / "run"
+    assert _train(run, tiny_corpus, "--max-steps", "4").returncode == 0
+    (run / "latest" / "meta.json").write_text("")
+    out = _train(run, tiny_corpus)
+    assert out.returncode == 0, out.stderr
+    assert "latest is missing or broken: resuming from" in out.stdout
+    _assert_same_run(straight, run)
+
+
 def test_only_periodic_checkpoints_left_resumes_from_the_newest(tmp_path, tiny_corpus):
     sets = [*SETS, "ckpt_every=2", "keep_periodic=2"]
     reference = _train(tmp_path / "ref", tiny_corpus, sets=sets)

@@ -33,11 +33,12 @@ MODEL_FILE, META_FILE, STATE_FILE = "model.safetensors", "meta.json", "train_sta
 
 
 def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
-                    train_state: dict[str, torch.Tensor] | None = None) -> Path:
+                    train_state: dict[str, torch.Tensor] | None = None, damaged_ok: bool = False) -> Path:
     """Write a checkpoint directory atomically, replacing an older checkpoint of the same name
-    (never another folder: a user's, another command's); a link is written through, not replaced."""
+    (never another folder: a user's, another command's; ``damaged_ok``: :func:`check_replaceable`'s);
+    a link is written through, not replaced."""
     path = Path(path).resolve() if Path(path).is_symlink() else Path(path)
-    check_replaceable(path)
+    check_replaceable(path, damaged_ok)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = files.plain_folder(Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")))
     try:
@@ -65,16 +66,17 @@ def save_checkpoint(path: Path, weights: dict[str, torch.Tensor], meta: dict,
     return path
 
 
-def check_replaceable(path: Path) -> None:
+def check_replaceable(path: Path, damaged_ok: bool = False) -> None:
     """Refuse to replace ``path`` unless it is absent, an empty folder, or an older checkpoint of
     this format holding nothing of its own (a probe fitted into it, a tuned point, a user's note):
-    replacing deletes the folder."""
+    replacing deletes the folder. ``damaged_ok``: also a folder of a checkpoint's files alone whose
+    meta.json is unreadable (a training run's own ``latest``, which its resume found broken)."""
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
         return
     try:
         ours = path.is_dir() and read_json(path / META_FILE).get("format") == FORMAT
     except (OSError, ValueError, AttributeError):
-        ours = False
+        ours = damaged_ok and path.is_dir() and {p.name for p in path.iterdir()} <= {MODEL_FILE, META_FILE, STATE_FILE}
     if not ours:
         raise ValueError(f"{path} exists and is not a pdejepa checkpoint (no {META_FILE} of this format): "
                          "a checkpoint replaces only an older checkpoint; choose another path")

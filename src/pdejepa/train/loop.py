@@ -287,8 +287,8 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
                              "it cannot be resumed") from None
         best = float("inf") if meta.get("best_val_roll") is None else meta["best_val_roll"]  # null: none yet
     if step < cfg.total_steps and max_steps != 0:  # the checkpoints a resumed run replaces, before its first step
-        for name in ("latest", "best"):
-            check_replaceable(run_dir / name)
+        for name in ("latest", "best"):  # (the run's own: one its resume found broken is replaced)
+            check_replaceable(run_dir / name, damaged_ok=True)
     logger = None
     if dd.main:
         files.make_folder(run_dir)
@@ -310,7 +310,8 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
         tensors.update(_log_window(*(log or (acc, n_acc))))
         save_checkpoint(run_dir / name, model.state_dict(),
                         _meta(cfg, step if at is None else at, data_path, fingerprint,
-                              {"optim_param_groups": groups, "best_val_roll": best, **(extra or {})}), tensors)
+                              {"optim_param_groups": groups, "best_val_roll": best, **(extra or {})}), tensors,
+                        damaged_ok=True)  # (the run's own checkpoints: a broken one is replaced)
 
     end = cfg.total_steps if max_steps is None else min(cfg.total_steps, step + max_steps)
     local_batch = cfg.batch_size // dd.world
