@@ -170,6 +170,32 @@ def test_a_foreign_partial_is_replaced_and_said_so(partial, tmp_path, tiny_corpu
     _same_file(tmp_path / "c.h5", tiny_corpus)
 
 
+def test_a_failed_write_keeps_the_finished_chunks_and_says_what_to_do(partial, tmp_path, tiny_corpus,
+                                                                      monkeypatch):
+    """HDF5's write error (a full disk) was a bare "File write failed" and, where it had damaged
+    the file, every rerun failed the same way with nothing said: it is one line naming the file,
+    the chunks kept, and the next step; a rerun once it can write continues bit-identically."""
+    from pdejepa.data import storage
+
+    real = storage.write_chunk
+
+    def disk_full(f, chunk, *rest):
+        raise RuntimeError("Can't synchronously write data (file write failed)\nmore lines")
+
+    monkeypatch.setattr(storage, "write_chunk", disk_full)
+    r = main(["data", "generate", "--preset", "tiny", "--out", str(tmp_path / "c.h5"), "--quiet"])
+    assert r == 2
+    with h5py.File(partial, "r") as f:
+        assert f.attrs["chunks_done"] == 1  # the finished chunk is kept
+    with pytest.raises(OSError, match=rf"writing {partial} failed \(Can't synchronously write data \(file write "
+                                      r"failed\)\); its 1 finished chunks are kept: if the disk is full, free space "
+                                      rf"and rerun to continue; if a rerun fails the same way, delete {partial}"):
+        generate(preset("tiny"), tmp_path / "c.h5", progress=False)
+    monkeypatch.setattr(storage, "write_chunk", real)
+    generate(preset("tiny"), tmp_path / "c.h5", progress=False)
+    _same_file(tmp_path / "c.h5", tiny_corpus)
+
+
 @pytest.fixture
 def no_simulation(monkeypatch):
     def fail(*args):

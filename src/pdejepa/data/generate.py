@@ -71,15 +71,8 @@ def _generate(config: DataConfig, out: Path, progress: bool) -> Path:
     lay = layout(config)
     plant = get_problem(config.problem).make_plant()
     f, done = _open_partial(partial, config, lay, plant.config, plant.numerics())
+    _write_chunks(f, done, config, lay, plant, out.name, progress)
     try:
-        already = lay.chunks[done - 1][1] if done else 0
-        with tqdm(total=config.n_trajectories, initial=already, unit="traj", desc=f"generating {out.name}",
-                  disable=not progress, smoothing=0.1) as bar:
-            for c in range(done, len(lay.chunks)):
-                plan = plant.draw_chunk(config, c, lay)
-                frames, actions = plant.simulate_chunk(plan)
-                storage.write_chunk(f, c, plan, frames, actions)
-                bar.update(len(plan.actions))
         f.attrs["labels_crc"] = storage.labels_crc(partial, f)
         f.attrs["complete"] = True
         f.flush()
@@ -89,3 +82,27 @@ def _generate(config: DataConfig, out: Path, progress: bool) -> Path:
     os.replace(partial, out)
     files.fsync(out.parent)  # makes the rename itself durable
     return out
+
+
+def _write_chunks(f: h5py.File, done: int, config: DataConfig, lay: Layout, plant, name: str, progress: bool) -> None:
+    """Simulate and write the chunks after the first ``done``; a write error (a full disk, a file
+    that an earlier failed write damaged) is a one-line error naming the file and what to do. The
+    file is closed where anything fails."""
+    try:
+        already = lay.chunks[done - 1][1] if done else 0
+        with tqdm(total=config.n_trajectories, initial=already, unit="traj", desc=f"generating {name}",
+                  disable=not progress, smoothing=0.1) as bar:
+            for c in range(done, len(lay.chunks)):
+                plan = plant.draw_chunk(config, c, lay)
+                frames, actions = plant.simulate_chunk(plan)
+                try:
+                    storage.write_chunk(f, c, plan, frames, actions)
+                except (RuntimeError, OSError) as e:  # HDF5's write errors
+                    raise OSError(f"writing {f.filename} failed ({str(e).splitlines()[0]}); its {c} finished chunks "
+                                  "are kept: if the disk is full, free space and rerun to continue"
+                                  + (f"; if a rerun fails the same way, delete {f.filename} to start over"
+                                     if c == done else "")) from None
+                bar.update(len(plan.actions))
+    except BaseException:
+        f.close()
+        raise
