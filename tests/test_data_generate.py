@@ -209,6 +209,16 @@ def test_an_out_that_is_a_directory_is_refused_before_simulating(tmp_path, capsy
     assert main(["data", "generate", "--preset", "tiny", "--out", str(d), "--force", "--quiet"]) == 2
     assert f"error: {d} is a directory; give the corpus file's path" in capsys.readouterr().err
     assert sorted(tmp_path.iterdir()) == [d] and list(d.iterdir()) == []
+    # a corpus in a checkpoint's folder (--force over its model.safetensors, or beside it): refused
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "meta.json").write_text("{}")
+    (ckpt / "model.safetensors").write_bytes(b"weights")
+    for name in ("model.safetensors", "c.h5"):
+        assert main(["data", "generate", "--preset", "tiny", "--out", str(ckpt / name), "--force", "--quiet"]) == 2
+        assert f"lies in the checkpoint {ckpt} (meta.json, model.safetensors)" in capsys.readouterr().err
+    assert sorted(p.name for p in ckpt.iterdir()) == ["meta.json", "model.safetensors"]
+    assert (ckpt / "model.safetensors").read_bytes() == b"weights"
 
 
 @pytest.mark.parametrize("args, message", [

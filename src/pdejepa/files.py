@@ -199,6 +199,16 @@ def check_output_kind(out: str | Path, kind: str, option: str = "--out") -> None
                              "choose another folder")
 
 
+def check_not_in_checkpoint(path: str | Path, what: str) -> None:
+    """A one-line error where file ``path`` lies in a checkpoint's or an RL policy's folder: a file
+    there blocks the checkpoint's replacement and resumes, and one named like theirs replaces it."""
+    folder = Path(path).resolve().parent
+    for kind in ("checkpoint", "RL policy"):
+        found = [m for m in OUTPUT_KINDS[kind] if (folder / m).exists()]
+        if found:
+            raise ValueError(f"{path} lies in the {kind} {folder} ({', '.join(found)}): write {what} elsewhere")
+
+
 def corpus_report_folder(corpus: str | Path, out_dir: str | Path | None) -> Path:
     """Where ``data describe`` and ``data audit`` write a corpus's reports: ``out_dir``, default the
     corpus's folder; refused when it holds another command's output (a checkpoint, a run)."""

@@ -45,6 +45,7 @@ def generate(config: DataConfig, out: str | Path, force: bool = False, progress:
         choose_threads(threads)  # 1 .. four per core, or a one-line error
     if out.is_dir():
         raise IsADirectoryError(f"{out} is a directory; give the corpus file's path, e.g. {out / 'corpus.h5'}")
+    files.check_not_in_checkpoint(out, "a corpus")
     with files.exclusive(out, "corpus"):
         if out.exists() and not force:
             raise FileExistsError(f"{out} already exists; pass --force (force=True) to overwrite it")
