@@ -64,16 +64,17 @@ def load_model(path: str | None) -> tuple[WorldModel, str]:
     return WorldModel(MODEL_PRESETS["cpu"]).eval(), "random init, cpu preset size"
 
 
-def random_readouts(point: OperatingPoint, latent_dim: int, field_shape=(21, 21, 2)) -> Readouts:
-    """Per-step readouts of the right shapes with random weights: the time of a step does not
-    depend on the values."""
-    h, d, m = MPPIConfig.horizon, latent_dim, int(np.prod(field_shape))
+def random_readouts(point: OperatingPoint, model: WorldModel, field_shape=(21, 21, 2)) -> Readouts:
+    """Per-step readouts of ``model``'s latents, of the right shapes with random weights: the time
+    of a step does not depend on the values."""
+    h, d, m = MPPIConfig.horizon, model.config.latent_dim, int(np.prod(field_shape))
+    bench = model.checkpoint_id or "random init"
     needs = point.objective.needs("readout")
     field = None
     if "field" in needs:
-        info = ProbeInfo("field", "bench", [0.0] * h, 0.0, per_step=True, out_shape=list(field_shape))
+        info = ProbeInfo("field", bench, [0.0] * h, 0.0, per_step=True, out_shape=list(field_shape))
         field = LinearProbe(torch.randn(h, d, m) / d, torch.zeros(h, m), info)
-    probes = {name: LinearProbe(torch.randn(h, d) / d, torch.zeros(h), ProbeInfo(name, "bench", [0.0] * h, 0.0,
+    probes = {name: LinearProbe(torch.randn(h, d) / d, torch.zeros(h), ProbeInfo(name, bench, [0.0] * h, 0.0,
                                                                                   per_step=True))
               for name in needs - {"field"}}
     return Readouts(field, field_shape, probes)
@@ -81,7 +82,7 @@ def random_readouts(point: OperatingPoint, latent_dim: int, field_shape=(21, 21,
 
 def controller(model, n_episodes: int, precision: str, point: OperatingPoint):
     """A latent-MPPI controller reset on the linear target, and a measurement for it."""
-    readouts = random_readouts(point, model.config.latent_dim)
+    readouts = random_readouts(point, model)
     ctrl = LatentMPPIController(model, point, point.cost, readouts, precision=precision)
     target = load_target("linear")
     ctrl.reset(target, n_episodes)
@@ -162,7 +163,7 @@ def compare(model, checkpoint: str | None, point: OperatingPoint, settings: str,
     other = adjust_point(point, **parse_settings(settings, fields, "--compare"))
     target = load_target("linear")
     readouts = (load_readouts(Path(checkpoint), model, point) if checkpoint
-                else random_readouts(point, model.config.latent_dim))
+                else random_readouts(point, model))
     rows = {}
     points = {"paper": point, "new": other}
     ctrls = {name: LatentMPPIController(model, p, p.cost, readouts, precision=precision) for name, p in points.items()}

@@ -174,15 +174,17 @@ def test_a_tune_writes_only_its_own_output_and_one_at_a_time(tuned, tmp_path):
     before = snapshot(copy)
     with files.exclusive(copy, "tune run"):  # another tune of this folder (flock: a second open is a second writer)
         one_line_error(cli(*tune, "--out", copy), f"tune run {copy} is in use by process")
-    assert snapshot(copy) == before and study_size(copy) == 2
+        # and a tune into another folder whose --storage is this folder's own study: it would take the
+        # trials running here for stopped ones
+        one_line_error(cli(*tune, "--storage", f"sqlite:///{copy / 'study.db'}", "--out", tmp_path / "elsewhere"),
+                       f"tune run {copy} is in use by process")
+    assert snapshot(copy) == before and study_size(copy) == 2 and not (tmp_path / "elsewhere").exists()
 
 
 @pytest.mark.parametrize("storage, needle", [
     ("bogus", "--storage 'bogus' is not a database URL"),
     ("sqlite:///{tmp}/notes.txt", "file is not a database"),
     ("sqlite:///{tmp}/no/such/folder/shared.db", "unable to open database file"),
-    # another folder's own study: its tune, resumed, would take this one's running trials for stopped ones
-    ("sqlite:///{tmp}/other/study.db", "is the own study of a tune into"),
     ("postgresql://tuner@127.0.0.1:1/study", "cannot open the study's storage postgresql://"),
 ])
 def test_a_storage_optuna_cannot_open_is_one_line_before_anything_is_written(storage, needle, tiny_checkpoint,

@@ -12,6 +12,7 @@ and several machines can share one study. The best trial is written as a tuned p
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import math
@@ -462,22 +463,18 @@ def scored_trial(args, first: Evaluation, base: OperatingPoint, problem: Problem
     return objective
 
 
-OWN_STUDY = "study.db"  # DIR's own study: only the holder of DIR's lock writes it
+OWN_STUDY = "study.db"  # a tune folder's own study: a tune that uses it holds that folder's lock
 
 
-def study_url(storage: str | None, out: Path) -> tuple[str, bool]:
-    """The study's storage URL and whether it is DIR's own (its study.db, which only a tune into
-    DIR uses: a resumed tune may then mark the trials it finds running as stopped). A --storage
-    naming another folder's study.db is refused: that file is its folder's tune's own study."""
-    own = (out / OWN_STUDY).resolve()
+def study_url(storage: str | None, out: Path) -> tuple[str, Path | None]:
+    """The study's storage URL, and the tune folder whose own study it is (DIR/study.db: DIR's by
+    default, or the one a --storage names), or None for a shared storage. A tune of a folder's
+    own study holds that folder's lock, so that no other tune uses it meanwhile: it may then take
+    the trials it finds running for stopped ones."""
     if storage is None:
-        return f"sqlite:///{own}", True
+        return f"sqlite:///{(out / OWN_STUDY).resolve()}", out
     path = Path(storage[len("sqlite:///"):]).resolve() if storage.startswith("sqlite:///") else None
-    if path is not None and path.name == OWN_STUDY and path != own:
-        raise ValueError(f"--storage {storage}: {path} is the own study of a tune into {path.parent}, which "
-                         f"takes its running trials for stopped ones: give a shared study another file name, or "
-                         f"pass --out {path.parent}")
-    return storage, path == own
+    return storage, path.parent if path is not None and path.name == OWN_STUDY else None
 
 
 def open_study(args, url: str, own: bool, name: str, out: Path, direction: str, attrs: dict, n_tries: int):
@@ -485,7 +482,7 @@ def open_study(args, url: str, own: bool, name: str, out: Path, direction: str, 
     search, other episodes, or too few ``--trials`` to reach the last ``--try``), with its
     sampler, and whether it is new and whether its registered settings must be scored again (a
     resumed study whose run stopped inside that trial: they are the baseline every trial is
-    against). Call it under the run folder's lock."""
+    against). ``own``: a tune folder's own study, whose lock the caller holds."""
     import optuna
 
     storage, study = stored_study(url, name)
@@ -502,8 +499,8 @@ def open_study(args, url: str, own: bool, name: str, out: Path, direction: str, 
         queued = "the registered settings run" if fresh else f"{ahead} trial(s) still waiting in the study run"
         raise ValueError(f"--trials {args.trials} ends this run before its last --try: {queued} ahead of the "
                          f"{n_tries} tried; pass --trials {ahead + n_tries} or more")
-    if storage is None:  # a SQLite file not made yet: DIR's own is made in the run directory
-        if own:
+    if storage is None:  # a SQLite file not made yet: the default one is made in the run directory
+        if args.storage is None:
             files.make_folder(out)
         storage = open_storage(url)
     study = optuna.create_study(study_name=name, storage=storage, direction=direction, load_if_exists=True,
@@ -596,16 +593,17 @@ def run_tune(args) -> int:
         check_tuned_writable(ckpt)
         with files.checkpoint_writer(ckpt, "checkpoint's tuned points"):
             pass  # (a training run writing the checkpoint meanwhile: refused)
-    url, own = study_url(args.storage, out)
+    url, folder = study_url(args.storage, out)
+    other = folder is not None and folder.resolve() != out.resolve()  # another tune folder's own study
     name = args.study or f"{problem.name}-{args.controller}-{model.checkpoint_id[:12]}"
     episodes = {"targets": [t.name for t in targets], "seeds": list(seeds)}  # what a trial's score is a mean over
     attrs = {"search_space": SEARCH_SPACE, "horizons": list(horizon_choices), "episodes": episodes,
              "metric": args.metric, "point": {"problem": problem.name, "controller": args.controller,
                                               "checkpoint_id": model.checkpoint_id}}
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    with files.exclusive(out, "tune run"):
+    with files.exclusive(out, "tune run"), files.exclusive(folder, "tune run") if other else contextlib.nullcontext():
         files.check_output_kind(out, "tune")  # again under the lock: another writer may have finished meanwhile
-        study, fresh, redo = open_study(args, url, own, name, out, direction, attrs, len(tries))
+        study, fresh, redo = open_study(args, url, folder is not None, name, out, direction, attrs, len(tries))
         if fresh:  # a new study: the registered settings first, the baseline every trial is against
             for key, value in attrs.items():
                 study.set_user_attr(key, value)
