@@ -50,7 +50,7 @@ class Quickstart:
     reference_name: str = "published"
     reference_ci: bool = False  # the reference's first value is followed by its 95% CI in ``reference``
     note: str = ""
-    solver: str = "mppi"  # the latent rows' sampler preset (pdejepa.plan.operating_point.SOLVERS), the one that wins here
+    solver: str = "mppi"  # the latent rows' sampler preset (plan.operating_point.SOLVERS), the one that wins here
 
 
 @dataclass(frozen=True)

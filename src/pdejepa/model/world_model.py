@@ -350,7 +350,7 @@ class WorldModel(nn.Module):
         weights, meta = load_checkpoint(ckpt, config_type=ModelConfig)
         if "model_config" not in meta:
             raise ValueError(f"{ckpt}: meta.json has no model_config")
-        with torch.random.fork_rng(devices=[]):  # the initial weights it replaces leave the caller's torch RNG as it was
+        with torch.random.fork_rng(devices=[]):  # its initial weights, replaced: the caller's RNG is left as it was
             model = cls(ModelConfig.from_dict(meta["model_config"]))
         model.load_weights(weights, source=str(ckpt))
         model.checkpoint_id = meta["model_sha256"]

@@ -20,7 +20,8 @@ def check_positive(config, names: tuple[str, ...], what: str) -> None:
     bad = {k: v for k, v in bad.items()
            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0)}
     if bad:
-        raise ValueError(f"{what}'s {', '.join(bad)} must be {'a finite number' if len(bad) == 1 else 'finite numbers'} > 0, got "
+        kind = "a finite number" if len(bad) == 1 else "finite numbers"
+        raise ValueError(f"{what}'s {', '.join(bad)} must be {kind} > 0, got "
                          + ", ".join(f"{k}={v!r}" for k, v in bad.items()))
 
 
@@ -93,7 +94,8 @@ def check_reset(seed, options) -> dict:
     and ``options`` (None or a mapping): before anything of the env changes."""
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
                              or not 0 <= seed <= MAX_GYM_SEED):
-        raise ValueError(f"seed must be None or an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), got {seed!r}")
+        raise ValueError(f"seed must be None or an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), "
+                         f"got {seed!r}")
     if options is not None and not isinstance(options, Mapping):
         raise ValueError(f"options must be a dict (or None), got {type(options).__name__}")
     return dict(options or {})
