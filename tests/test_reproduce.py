@@ -125,12 +125,15 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     fp32 = args[:-4] + ["--out", str(out), "--only", "regulation", "--precision", "fp32"]
     assert main(fp32) == 2 and "made with other precision auto, not fp32" in capsys.readouterr().err
     assert (out / "REPORT.md").read_text() == report
-    assert main(fp32 + ["--report", str(out.parent / "fp32.md")]) == 0
-    assert "(3 ran now)" in capsys.readouterr().out
-    meta = json.loads((out / "runs" / "regulation" / "ke-regulate" / "run.json").read_text())
-    assert meta["config"]["precision"] == "fp32"
+    # nor written elsewhere from DIR's runs: it would replace the runs, figures and CSV of DIR's report
+    stored = {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and not p.name.startswith(".")}
+    assert main(fp32 + ["--report", str(out.parent / "fp32.md")]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out} holds REPORT.md of another reproduction" in err and "made with other precision auto" in err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and not p.name.startswith(".")} == stored
+    assert not (out.parent / "fp32.md").exists()
     assert main(args + ["--only", "regulation"]) == 0
-    assert "(3 ran now)" in capsys.readouterr().out
+    assert "(0 ran now)" in capsys.readouterr().out
     # --only rewrites its own section of the report it replaces and keeps the others', with their runs
     part = blocks((out / "REPORT.md").read_text())
     assert list(part) == list(full)
@@ -149,6 +152,20 @@ def test_a_second_invocation_reuses_every_run_and_another_configuration_reruns(q
     alone = tmp_path_factory.mktemp("alone") / "r.md"  # a new report of one section holds that section alone
     assert main(args + ["--only", "reaction_diffusion", "--report", str(alone)]) == 0
     assert list(blocks(alone.read_text())) == ["head", "10", "Runs"]
+    # the folder spelled relative to here, absolute in its report: the same folder
+    import os
+    import shutil
+
+    moved = out.parent / "moved"
+    shutil.copytree(out, moved)
+    (moved / "REPORT.md").write_text((moved / "REPORT.md").read_text().replace(str(out), str(moved)))
+    here = os.getcwd()
+    os.chdir(out.parent)
+    try:
+        relative = [a if a != str(out) else "moved" for a in args]
+        assert main(relative + ["--only", "reaction_diffusion"]) == 0, capsys.readouterr().err
+    finally:
+        os.chdir(here)
 
 
 def blocks(report: str) -> dict[str, str]:
@@ -246,6 +263,50 @@ def test_a_stored_run_is_reused_whatever_its_provenance_fields_say(tmp_path):
     store = RunStore(tmp_path, progress=False)
     store.get("c", ev)
     assert not store.runs["c"].reused
+
+
+def test_a_stored_run_whose_results_or_record_were_edited_is_rerun(tmp_path):
+    """Only run.json was compared: another run's results.json copied in, a reward or a seed edited,
+    an episode dropped, passed for the configuration's (the report's row then another
+    controller's); a run.json missing its wall time, or not an object, was a traceback. Each is
+    rerun; a store written before run.json recorded its results' hash is checked against the
+    configuration's controller, target and seeds."""
+    from pdejepa.eval.evaluation import Evaluation
+    from pdejepa.reproduce.runs import RunStore
+
+    target = get_problem("ns2d").make_plant().target("linear")
+    ev, other = Evaluation("constant-2.5", target, (0, 1)), Evaluation("constant-2", target, (0, 1))
+    RunStore(tmp_path, progress=False).get("c", ev)
+    RunStore(tmp_path, progress=False).get("d", other)
+    run = tmp_path / "runs" / "c"
+    good, record = (run / "results.json").read_text(), (run / "run.json").read_text()
+
+    def reused():
+        store = RunStore(tmp_path, progress=False)
+        store.get("c", ev)
+        was = store.runs["c"].reused
+        (run / "results.json").write_text(good)  # (rerun: the same results again, bit for bit)
+        (run / "run.json").write_text(record)
+        return was
+
+    assert reused()
+    res = json.loads(good)
+    dropped = {**res, "episodes": res["episodes"][:1]}
+    edited = {**res, "episodes": [{**res["episodes"][0], "native_reward": 1e6}, res["episodes"][1]]}
+    for results in ((tmp_path / "runs" / "d" / "results.json").read_text(), json.dumps(dropped), json.dumps(edited)):
+        (run / "results.json").write_text(results)
+        assert not reused()
+    meta = json.loads(record)
+    for bad in ({k: v for k, v in meta.items() if k != "seconds"}, {**meta, "seconds": None},
+                {**meta, "seconds": float("nan")}, {**meta, "code": 123}, []):
+        (run / "run.json").write_text(json.dumps(bad))
+        assert not reused()
+    older = {k: v for k, v in meta.items() if k != "results_sha256"}  # a store of before the hash
+    (run / "run.json").write_text(json.dumps(older))
+    assert reused()
+    (run / "run.json").write_text(json.dumps(older))
+    (run / "results.json").write_text(json.dumps(dropped))
+    assert not reused()
 
 
 def test_a_run_of_other_code_is_reused_and_named_as_such_or_rerun_when_asked(tmp_path, monkeypatch):

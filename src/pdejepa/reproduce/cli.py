@@ -195,6 +195,12 @@ def read_csv(path: Path) -> list[list[str]]:
     return [r for r in old[1:] if r]
 
 
+def _same_path(written: str | None, path: str | Path) -> bool:
+    """Whether a path a report wrote (relative to the folder it was run from, or absolute) is
+    ``path``: the same text, or the same file from here."""
+    return written is not None and (written == str(path) or Path(written).resolve() == Path(path).resolve())
+
+
 @dataclass
 class Earlier:
     """What a partial reproduction (``--only``) keeps of the report it replaces: the text of each
@@ -222,7 +228,8 @@ class Earlier:
             key = re.search(r"(?m)^Rerun: `pdejepa reproduce --only (\S+) ", block)
             if key and key.group(1) in SECTIONS and key.group(1) not in keys:
                 line = block[key.start():block.index("\n", key.start())]
-                if (f"--checkpoint {checkpoint} " not in line or not re.search(rf" --out {re.escape(str(out))}[ `]", line)
+                given = dict(re.findall(r" --(checkpoint|out) (\S+?)(?=[ `])", line))
+                if (not _same_path(given.get("checkpoint"), checkpoint) or not _same_path(given.get("out"), out)
                         or ("--quick" in line) != quick):
                     raise ValueError(f"--only: {path} holds sections of another reproduction ({line}); rerun every "
                                      "section, or write this one elsewhere (--report)")
@@ -344,6 +351,14 @@ def run_reproduce(args) -> int:
     earlier = Earlier() if args.only is None else \
         Earlier.read(report_path(args), keys, shown(Path(args.checkpoint)), args.quick, args.out,
                      model_id(args.checkpoint), args.precision)  # before any run
+    own = args.out / REPORT
+    if own.is_file() and own.resolve() != report_path(args).resolve():  # DIR's runs, figures and CSV are its report's
+        try:
+            Earlier.read(own, [], shown(Path(args.checkpoint)), args.quick, args.out, model_id(args.checkpoint),
+                         args.precision)
+        except ValueError as e:
+            raise ValueError(f"--out {args.out} holds {REPORT} of another reproduction, whose runs, figures and {CSV} "
+                             f"this one would replace: write it into another --out ({e})") from None
     files.make_folder(args.out)
     with files.exclusive(args.out, "reproduction"):
         data = args.data

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,11 +97,35 @@ class Run:
     code: str | None = None  # code_id() of the code that ran it (None: a store written before it was recorded)
 
 
-def _stored_matches(meta: Path, config: dict) -> bool:
-    """Whether the run.json at ``meta`` was written for ``config`` (one of another layout: no)."""
-    stored = files.read_json(meta).get("config")
-    return (isinstance(stored, dict) and {"controller", "problem"} <= stored.keys()
-            and deciding(stored) == deciding(config))
+def _reusable(out: Path, config: dict) -> dict | None:
+    """The run.json of run folder ``out`` when its results may stand for ``config``'s: written for
+    it (its deciding fields), well-formed, and beside the results.json it records (by its SHA-256;
+    in a store written before that was recorded, results of the configuration's controller,
+    problem, target and seeds). None otherwise, and the run is rerun: a hand-edited or replaced
+    results.json never passes for the configuration's."""
+    meta_path, results_path = out / RUN_META, out / report.RESULTS
+    if not (meta_path.is_file() and results_path.is_file()):
+        return None
+    try:
+        meta = files.read_json(meta_path)
+        res = report.load_results(results_path)
+    except (ValueError, OSError):
+        return None
+    stored = meta.get("config") if isinstance(meta, dict) else None
+    if not (isinstance(stored, dict) and {"controller", "problem"} <= stored.keys()
+            and deciding(stored) == deciding(config)):
+        return None
+    seconds, code = meta.get("seconds"), meta.get("code")
+    if (isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds)
+            or seconds < 0 or not (code is None or isinstance(code, str))):
+        return None
+    digest = meta.get("results_sha256")
+    if digest is not None:
+        return meta if files.sha256_file(results_path) == digest else None
+    same = (res.get("controller") == config["controller"] and res.get("problem") == config["problem"]
+            and res.get("target") == config["target"]["name"]
+            and [e["seed"] for e in res["episodes"]] == config["seeds"])
+    return meta if same else None
 
 
 class RunStore:
@@ -136,13 +161,13 @@ class RunStore:
                 raise ValueError(f"run {name} needs the optimum run {ev.optimum} first")
             config["optimum"] = {"run": ev.optimum, "config": self.configs[ev.optimum]}
         self.configs[name] = config
-        meta = out / RUN_META
-        reused = (out / report.RESULTS).is_file() and meta.is_file() and _stored_matches(meta, config)
-        code = files.read_json(meta).get("code") if reused else code_id()
+        meta, stored = out / RUN_META, _reusable(out, config)
+        reused = stored is not None
+        code = stored.get("code") if reused else code_id()
         if reused and self.rerun_other_code and code != code_id():
             reused, code = False, code_id()
         if reused:
-            results, seconds = report.load_results(out), float(files.read_json(meta)["seconds"])
+            results, seconds = report.load_results(out), float(stored["seconds"])
         else:
             meta.unlink(missing_ok=True)  # a half-done rerun must not pass for the old configuration
             tic = time.perf_counter()
@@ -151,7 +176,8 @@ class RunStore:
             run_evaluation(ev, out, force=True, plots=False, progress=False)
             seconds = time.perf_counter() - tic
             results = report.load_results(out)
-            files.write_json(meta, {"config": config, "seconds": seconds, "code": code})
+            files.write_json(meta, {"config": config, "seconds": seconds, "code": code,
+                                    "results_sha256": files.sha256_file(out / report.RESULTS)})
         self.runs[name] = Run(name, results, seconds, reused, code)
         line = f"{name}: {'reused' if reused else f'{seconds:.0f} s'} ({len(ev.seeds)} episodes)"
         if self._bar is not None:
