@@ -72,6 +72,19 @@ def test_compare_and_regret_are_plain_paired_differences(tmp_path):
     d = ra["episodes"][1]["native_reward"] - rb["episodes"][0]["native_reward"]
     assert cmp["native_reward"]["mean_difference"] == pytest.approx(d)
     assert cmp["native_reward"]["a_wins"] == int(d > 0) and cmp["native_reward"]["b_wins"] == int(d < 0)
+    # three pairs: ci95 is 1.96 SE, ci95_t and p_value scipy's Student's t interval and paired t test
+    from scipy import stats
+
+    c = tmp_path / "c"
+    cli("evaluate", "--controller", "constant-3", "--seeds", "0-2", "--out", c, "--no-plots")
+    x, y = (np.array([e["native_reward"] for e in json.loads((d / "results.json").read_text())["episodes"]])
+            for d in (a, c))
+    got = json.loads(cli("compare", a, c).stdout)["native_reward"]
+    diff = x - y
+    se = diff.std(ddof=1) / np.sqrt(3)
+    assert got["ci95"] == pytest.approx(1.96 * se, rel=1e-9)
+    assert got["ci95_t"] == pytest.approx(stats.t.ppf(0.975, 2) * se, rel=1e-9)
+    assert got["p_value"] == pytest.approx(stats.ttest_rel(x, y).pvalue, rel=1e-9)
     other = tmp_path / "other-task"  # the same seed on another target does not pair
     cli("evaluate", "--controller", "constant-3", "--target", "A", "--seeds", "1", "--out", other, "--no-plots")
     r = cli("compare", a, other, check=False)

@@ -193,7 +193,8 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run_evaluate)
 
     c = sub.add_parser("compare", help="paired comparison of two evaluations on matched seeds",
-                       description="Paired differences A - B on the seeds both runs share, with 95% CIs and win counts.")
+                       description="Paired differences A - B on the seeds both runs share, with 95% CIs (ci95: 1.96 SE, as "
+                                   "evaluate prints; ci95_t: Student's t), the paired t test's p-value and win counts.")
     c.add_argument("a", help="results directory (or results.json) A")
     c.add_argument("b", help="results directory (or results.json) B")
     c.set_defaults(func=run_compare)

@@ -13,7 +13,7 @@ from pdejepa import files, metrics
 from pdejepa.target import Target
 from pdejepa.eval.runner import Episodes
 from pdejepa.problem import DEFAULT, PROBLEMS, Problem
-from pdejepa.stats import t_half_widths
+from pdejepa.stats import paired, t_half_widths
 
 # metric -> True when higher is better (for paired win counts); the tracked observable's
 # (``late_OBS_rmse``, ``OBS_relative_error``: lower is better; ``final_OBS``: no direction) join them
@@ -206,7 +206,8 @@ def _finite_number(v) -> bool:
 
 
 def compare(a: dict, b: dict, names: tuple[str, str] = ("run A", "run B")) -> dict:
-    """Paired differences A - B on matched seeds, with 95% CIs and win counts per metric.
+    """Paired differences A - B on matched seeds, with 95% CIs (1.96 SE and Student's t), the paired
+    t test's p-value and win counts per metric.
     Episodes pair only within one task: the same problem, target and initial-state protocol.
     A metric is paired where both runs record it; one that some of a run's matched episodes lack,
     or hold as no finite number, is an error naming the run (``names``: where each was read)."""
@@ -230,7 +231,11 @@ def compare(a: dict, b: dict, names: tuple[str, str] = ("run A", "run B")) -> di
                                  "results.json edited or damaged?)")
         d = np.array([ea[s][key] - eb[s][key] for s in seeds])
         mean, ci = metrics.mean_ci95(d)
-        entry = {"mean_difference": mean, "ci95": ci}
+        t = paired([ea[s][key] for s in seeds], [eb[s][key] for s in seeds], True)
+        # ci95 is 1.96 SE as evaluate's summaries print it; ci95_t the Student's t interval (n - 1 degrees
+        # of freedom) and p_value the paired t test's, as reproduce's reports print them: at 10 pairs the
+        # first is 13 % narrower, at 2 six times
+        entry = {"mean_difference": mean, "ci95": ci, "ci95_t": t.ci95, "p_value": t.p_value}
         if higher_better is not None:
             sign = d if higher_better else -d
             entry.update(a_wins=int((sign > 0).sum()), b_wins=int((sign < 0).sum()), ties=int((sign == 0).sum()))
