@@ -211,8 +211,14 @@ def test_a_cavity_policy_scores_in_evaluation_what_it_scores_in_its_env(quick):
     assert res["episodes"][0]["native_reward"] == pytest.approx(total, rel=1e-6)
 
 
-def test_bad_reproduce_arguments_are_one_line_errors_before_anything_runs(tmp_path, capsys):
+def test_bad_reproduce_arguments_are_one_line_errors_before_anything_runs(tmp_path, capsys, tiny_transport_corpus):
     out = tmp_path / "r"
+    # a corpus of another problem than the checkpoint's: refused before the runs, not after them
+    assert main(["reproduce", "--quick", "--only", "aperiodic", "--data", str(tiny_transport_corpus), "--out",
+                 str(out)]) == 2
+    assert f"--data {tiny_transport_corpus} is a transport1d corpus; the checkpoint's audit reads a ns2d one" in \
+        capsys.readouterr().err
+    assert not out.exists()
     assert main(["reproduce", "--only", "linear,bogus", "--out", str(out)]) == 2
     assert "unknown sections ['bogus']" in capsys.readouterr().err
     assert main(["reproduce", "--only", "native", "--policies", str(tmp_path / "none"), "--out", str(out)]) == 2

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from pdejepa import files
 from pdejepa.problem import DEFAULT
-from pdejepa.checkpoint import COMMITTED
+from pdejepa.checkpoint import COMMITTED, read_meta
 from pdejepa.eval.quickstart import DEFAULT_CHECKPOINT
 from pdejepa.reproduce.report import shown
 from pdejepa.reproduce.runs import RunStore, code_id, configuration
@@ -257,7 +257,6 @@ class Earlier:
 
 def model_id(checkpoint: str) -> str:
     """The first 16 hex digits of a checkpoint's weights' id, as the report's header shows it."""
-    from pdejepa.checkpoint import read_meta
     from pdejepa.model.world_model import resolve_checkpoint
 
     return read_meta(resolve_checkpoint(checkpoint))["model_sha256"][:16]
@@ -344,8 +343,17 @@ def report_text(args, settings: Settings, sections: list[Section], store: RunSto
 def run_reproduce(args) -> int:
     tic = time.perf_counter()
     keys = selected(args.only)
-    if args.data is not None and not args.data.is_file():
-        raise FileNotFoundError(f"--data {args.data}: no such corpus")
+    if args.data is not None:  # the corpus the checkpoint's audit reads: of the checkpoint's problem
+        if not args.data.is_file():
+            raise FileNotFoundError(f"--data {args.data}: no such corpus")
+        from pdejepa.data.dataset import TrajectoryDataset
+        from pdejepa.model.config import ModelConfig
+        from pdejepa.model.world_model import resolve_checkpoint
+
+        held = TrajectoryDataset(args.data, in_memory=False).config.problem
+        trained = ModelConfig.from_dict(read_meta(resolve_checkpoint(args.checkpoint))["model_config"]).problem
+        if held != trained:
+            raise ValueError(f"--data {args.data} is a {held} corpus; the checkpoint's audit reads a {trained} one")
     if args.report is not None:
         check_report(args.report)
     earlier = Earlier() if args.only is None else \
