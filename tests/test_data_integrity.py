@@ -151,3 +151,23 @@ def test_an_edited_trajectory_label_is_refused_by_every_reader(tiny_corpus, tmp_
         with pytest.raises(ValueError, match="per-trajectory labels .* do not match their CRC32"):
             read(bad)
     storage.verify(tiny_corpus)  # the intact corpus
+
+
+def test_labels_outside_their_names_or_names_of_another_order_are_refused(tiny_corpus, tmp_path):
+    """A file written before the labels' CRC (or with it removed) read a family 99 as nothing:
+    describe's counts then summed to fewer trajectories than the corpus has; a file whose
+    families are named in another order would be read by this package's order."""
+    import json
+
+    out_of_range = _copy(tiny_corpus, tmp_path, "range.h5")
+    with h5py.File(out_of_range, "r+") as f:
+        del f.attrs["labels_crc"]
+        f["family"][0] = 99
+    with pytest.raises(ValueError, match=r"its family labels hold \d+\.\.99, its problem names \d+"):
+        storage.verify(out_of_range)
+    reordered = _copy(tiny_corpus, tmp_path, "order.h5")
+    with h5py.File(reordered, "r+") as f:
+        names = json.loads(f.attrs["family_names"])
+        f.attrs["family_names"] = json.dumps(names[::-1])
+    with pytest.raises(ValueError, match="names its family labels .* they would be misread"):
+        TrajectoryDataset(reordered)

@@ -273,6 +273,22 @@ def _configs(f: h5py.File, path: Path) -> tuple[DataConfig, object]:
     return out[0], out[1]
 
 
+def _check_label_names(path: Path, f: h5py.File, cfg: DataConfig) -> None:
+    """Refuse a corpus whose family or initial-state labels this package would misread: named in
+    another order than its problem's (a file of another version), or outside the names (edited)."""
+    problem = get_problem(cfg.problem)
+    for dset, attr, names in (("family", "family_names", problem.families),
+                              ("init_kind", "init_kind_names", problem.init_kinds)):
+        stored = f.attrs.get(attr)
+        if stored is not None and json.loads(stored) != list(names):
+            raise ValueError(f"{path} names its {dset} labels {json.loads(stored)}, this package {list(names)}: "
+                             f"they would be misread; regenerate it")
+        values = read_rows(path, f[dset], 0, f[dset].shape[0])
+        if len(values) and not (0 <= values.min() and values.max() < len(names)):
+            raise ValueError(f"{path} is corrupt: its {dset} labels hold {values.min()}..{values.max()}, its "
+                             f"problem names {len(names)} (the file was changed after generation); regenerate it")
+
+
 def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, object]:
     """Open a finished corpus read-only and return it with its stored configs (the corpus's
     and its problem's simulator's), or raise a
@@ -316,6 +332,7 @@ def open_corpus(path: str | Path) -> tuple[h5py.File, DataConfig, object]:
         if "labels_crc" in f.attrs and labels_crc(path, f) != f.attrs["labels_crc"]:
             raise ValueError(f"{path} is corrupt: its per-trajectory labels ({', '.join(PER_TRAJECTORY)}) do not "
                              "match their CRC32 (the file was changed after generation); regenerate it")
+        _check_label_names(path, f, cfg)
     except ValueError:
         f.close()
         raise
