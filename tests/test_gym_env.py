@@ -17,6 +17,12 @@ def test_env_checker_and_registration():
     env = gym.make(ENV_ID)
     check_env(env.unwrapped, skip_render_check=True)
     assert env.unwrapped.action_space.low[0] == 0 and env.unwrapped.action_space.high[0] == 4
+    from pdejepa.eval.rl import make_env
+
+    zero = make_env("ns2d", "zero")  # the RL baselines' env from the quiescent cavity, wrappers and all
+    check_env(zero, skip_render_check=True)  # (its start wrapper was a local class the checker could not rebuild)
+    obs, _ = zero.reset(seed=3)
+    assert not obs.any()
 
 
 def test_episode_reward_equals_batched_rollout_metric():

@@ -302,10 +302,13 @@ def test_a_policy_json_that_names_another_algorithm_than_its_weights(tmp_path):
     (bad / "policy.json").write_text(json.dumps({**meta, "algorithm": "sac"}))
     with pytest.raises(ValueError, match="does not fit the sac policy"):
         load_policy(bad)
-    for seed in (None, [1], "abc", 1.5, -1, True):  # and a seed that is no seed names the file
-        (bad / "policy.json").write_text(json.dumps({**meta, "seed": seed}))
-        with pytest.raises(ValueError, match=r"policy.json: seed must be a non-negative integer"):
+    for seed in (None, [1], "abc", 1.5, -1, True, 2**32):  # and a seed that is no seed names the file (past
+        (bad / "policy.json").write_text(json.dumps({**meta, "seed": seed}))  # 2**32 - 1: stable-baselines3's error)
+        with pytest.raises(ValueError, match=r"policy.json: seed must be an integer in 0..4294967295"):
             load_policy(bad)
+    one_line_error(cli("rl", "train", "--problem", "transport1d", "--algo", "ppo", "--timesteps", "1", "--seed",
+                       str(2**32), "--out", tmp_path / "p"), "--seed must be an integer in 0..4294967295")
+    assert not (tmp_path / "p").exists()
     for key, value in (("algorithm", None), ("algorithm", ["ppo"]), ("problem", "heat"), ("initial", 0)):
         (bad / "policy.json").write_text(json.dumps({k: v for k, v in {**meta, key: value}.items() if v is not None}))
         with pytest.raises(ValueError, match=f"policy.json: {key} must be one of"):

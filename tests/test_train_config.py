@@ -93,6 +93,12 @@ def test_configs_round_trip_through_json_and_k1_stays_legal(tmp_path, tiny_corpu
     ("mask.p_full=-0.1", "mask: p_full must be >= 0, got -0.1"),
     ('attention="flash"', "attention must be default or math, got 'flash'"),
     ("steps=0", None),  # legal: a continuation-only schedule
+    # a floor above the peak ramped the learning rate up 3000x; a warm-up past stage 1 never decayed
+    ("min_lr=0.001", "min_lr 0.001 must be <= lr 0.0003: stage 1's cosine decays from lr to min_lr"),
+    ("warmup_steps=13", "warmup_steps 13 must be <= steps 12: stage 1 warms up within its steps, then decays"),
+    ("model.pad_action=1e300", "model: pad_action 1e+300 must lie in ns2d's action box [0, 4]: the action an "
+                               "episode's start is padded with"),  # (a float32 overflow deep in training)
+    ("mask.p_rect=1e308", "mask: p_rect must be <= 1000000.0, got 1e+308"),
 ])
 def test_set_overrides_are_type_and_range_checked(override, message):
     if message is None:
@@ -133,6 +139,20 @@ def test_train_options_fail_in_one_line_before_anything_runs(tmp_path, tiny_corp
     err = capsys.readouterr().err
     assert code == 2
     assert err.startswith(f"pdejepa train: error: {message}") and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+def test_windows_that_would_not_fit_in_memory_are_refused_before_anything_runs(tmp_path, tiny_corpus, capsys,
+                                                                               monkeypatch):
+    """batch_size and val_windows were bounded alone: 65,536 windows of 194 frames asked numpy for
+    42 GiB (a traceback), or, under the free memory, took it from a shared machine."""
+    monkeypatch.setattr("pdejepa.limits.available_memory", lambda: 2**30)  # 1 GiB free: half of it is the bound
+    out = tmp_path / "big"
+    code = main(["train", "--preset", "tiny", "--data", str(tiny_corpus), "--out", str(out), "--no-progress",
+                 "--set", "val_windows=16384", "horizon=40"])  # 16,392 windows x 44 frames x 3.5 kB: 2.4 GiB
+    err = capsys.readouterr().err
+    assert code == 2 and "the windows' frames (batch_size 8 + val_windows 16384, each history 4 + horizon 40 " \
+        "frames) asks for about 2.4 GiB, more than half of the 1.0 GiB" in err and err.count("\n") == 1, err
     assert not out.exists()
 
 

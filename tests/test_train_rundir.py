@@ -241,6 +241,12 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp
         wb, mb = load_checkpoint(run / name)
         assert ma["step"] == mb["step"] == 4 and all(torch.equal(wa[k], wb[k]) for k in wa)
     assert [r["step"] for r in _records(run)] == [2, 4]
+    assert err.endswith(f"the checkpoints in {run} are from earlier steps")
+    calls.clear()  # at a new run's first step: nothing was saved, and the message says so
+    calls.extend([1] * 5)
+    first = tmp_path / "first"
+    assert main([*args[:args.index("--out") + 1], str(first), *args[args.index("--out") + 2:]]) == 2
+    assert capsys.readouterr().err.strip().endswith("no checkpoint was written (no step finished)")
 
 
 def test_resume_after_a_stop_off_the_logging_period_equals_an_uninterrupted_run(tmp_path, tiny_corpus, straight):

@@ -156,7 +156,8 @@ class WindowSampler:
         if self.n_starts < 1 or len(self.trajectories) == 0:
             raise ValueError(f"no {split} window of {history} history + {horizon} horizon latents ({span + 1} frames "
                              f"at stride {stride}) fits {len(self.trajectories)} trajectories of "
-                             f"{self.dataset.n_frames} frames: choose a shorter horizon")
+                             f"{self.dataset.n_frames} frames: choose a shorter horizon or history, or a "
+                             "smaller stride")
         self._align = align
         self._local = self.dataset.fields(self.trajectories) if in_memory and not self.dataset.in_memory else None
 

@@ -22,7 +22,7 @@ from pdejepa.plan.probe_data import READOUT_TRAJECTORIES
 from pdejepa.eval.registry import (RL, check_checkpoint_problem, check_controller_name, controller_names,
                                    exact_point, load_model)
 from pdejepa.eval.tuned import planned_point
-from pdejepa.limits import MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
+from pdejepa.limits import MAX_GYM_SEED, MAX_OPTIMAL_ITERATIONS, MAX_SAMPLES, MAX_SEED, check_int
 from pdejepa.plan.mppi import REFINERS, MPPIConfig
 from pdejepa.plan.observables import OBSERVABLES
 from pdejepa.plan.operating_point import GENERIC, SOLVERS, OperatingPoint, operating_points
@@ -307,7 +307,7 @@ def run_rl_train(args) -> int:
     timesteps = args.timesteps if args.timesteps is not None else rl.timesteps
     if not float(timesteps).is_integer() or not 1 <= timesteps <= 10**9:
         raise ValueError(f"--timesteps must be a whole number in 1..1e9, got {timesteps}")
-    check_int(args.seed, "--seed", 0, MAX_SEED)
+    check_int(args.seed, "--seed", 0, MAX_GYM_SEED)  # (stable-baselines3's and the Gym's seeds)
     out = train_policy(args.algo, int(timesteps), args.seed, args.out, args.problem, args.initial)
     print(files.dumps_json(json.loads((out / "policy.json").read_text())))
     return 0
@@ -407,7 +407,7 @@ def run_probe_figure(args) -> int:
     from pdejepa.plan.probe import LinearProbe
 
     files.check_new_figure(args.out, args.force)
-    check_int(args.seed, "--seed", 0, MAX_SEED)
+    check_int(args.seed, "--seed", 0, MAX_GYM_SEED)  # (the Gym's seeded initial state)
     model, ckpt = load_model(args.checkpoint)
     probe = LinearProbe.load(ckpt, "field", model.checkpoint_id, model.config.latent_dim, args.readout)
     target = resolve_target(args.target, model.config.problem)

@@ -20,11 +20,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import gymnasium
 import numpy as np
 import torch
 
 from pdejepa import files
 from pdejepa.eval.controllers import Controller
+from pdejepa.limits import MAX_GYM_SEED
 from pdejepa.problem import PROBLEMS, get_problem
 
 ALGORITHMS = ("ppo", "sac")
@@ -51,8 +53,6 @@ def _algorithm(name: str):
 
 def make_env(problem: str, initial: str = "gym-seeded"):
     """The problem's gymnasium env with actions in [-1, 1], starting from ``initial`` states."""
-    import gymnasium as gym
-
     spec = get_problem(problem).rl
     if spec is None:
         raise ValueError(f"no RL env for problem {problem!r}")
@@ -60,19 +60,25 @@ def make_env(problem: str, initial: str = "gym-seeded"):
         raise ValueError(f"unknown initial-state protocol {initial!r}; expected one of {INITIALS}")
     if initial not in spec.initials:
         raise ValueError(f"{problem}'s RL episodes start from {' or '.join(spec.initials)} states, not {initial}")
-    env = gym.make(spec.env_id)
+    env = gymnasium.make(spec.env_id)
     if spec.rescale:
-        env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+        env = gymnasium.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
     if initial == "zero":
-        class ZeroStart(gym.Wrapper):
-            """Every episode from the quiescent cavity (zero velocity and pressure)."""
-
-            def reset(self, *, seed=None, options=None):
-                zero = np.zeros(self.observation_space.shape)
-                return self.env.reset(seed=seed, options={**(options or {}), "initial_fields": zero})
-
         env = ZeroStart(env)
     return env
+
+
+class ZeroStart(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
+    """Every episode from the quiescent state (zero velocity and pressure). A class of the module
+    that records its arguments, so that gymnasium's checker (and a copy) can rebuild it."""
+
+    def __init__(self, env) -> None:
+        gymnasium.utils.RecordConstructorArgs.__init__(self)
+        gymnasium.Wrapper.__init__(self, env)
+
+    def reset(self, *, seed=None, options=None):
+        zero = np.zeros(self.observation_space.shape)
+        return self.env.reset(seed=seed, options={**(options or {}), "initial_fields": zero})
 
 
 def _make(name: str, seed: int, problem: str, initial: str):
@@ -132,8 +138,8 @@ def load_policy(path: str | Path):
         if meta.get(key) not in allowed:
             raise ValueError(f"{meta_path}: {key} must be one of {', '.join(allowed)}, got {meta.get(key)!r}")
     seed = meta.get("seed", 0)
-    if type(seed) is not int or seed < 0:
-        raise ValueError(f"{meta_path}: seed must be a non-negative integer, got {seed!r}")
+    if type(seed) is not int or not 0 <= seed <= MAX_GYM_SEED:
+        raise ValueError(f"{meta_path}: seed must be an integer in 0..{MAX_GYM_SEED}, got {seed!r}")
     policy = _make(meta["algorithm"], seed, meta["problem"], meta["initial"]).policy
     try:
         policy.load_state_dict(load_file(path / WEIGHTS))

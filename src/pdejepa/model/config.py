@@ -87,7 +87,12 @@ class ModelConfig:
             raise ValueError(f"patch {self.patch} does not tile the grid of {self.grid} points per axis")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
-        shape = get_problem(self.problem).state_shape
+        problem = get_problem(self.problem)
+        if not problem.action_low <= self.pad_action <= problem.action_high:  # (NaN fails too)
+            raise ValueError(f"pad_action {self.pad_action!r} must lie in {problem.name}'s action box "
+                             f"[{problem.action_low:g}, {problem.action_high:g}]: the action an episode's start is "
+                             "padded with")
+        shape = problem.state_shape
         if self.state_shape != shape:
             raise ValueError(f"a model of problem {self.problem} takes states {shape}, this config {self.state_shape} "
                              "(a checkpoint or config of another problem?)")

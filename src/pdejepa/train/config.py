@@ -112,6 +112,12 @@ class TrainConfig:
         typed_config.check_range(self, "continuation_lr min_lr weight_decay grad_clip w_var w_cov w_str w_act",
                                  at_least=0)
         typed_config.check_range(self, "pad_prob", at_least=0, at_most=1)
+        if self.min_lr > self.lr:
+            raise ValueError(f"min_lr {self.min_lr:g} must be <= lr {self.lr:g}: stage 1's cosine decays from lr "
+                             "to min_lr")
+        if self.steps and self.warmup_steps > self.steps:
+            raise ValueError(f"warmup_steps {self.warmup_steps} must be <= steps {self.steps}: stage 1 warms up "
+                             "within its steps, then decays")
         if self.main_steps < 1:
             raise ValueError("steps + continuation_steps must be >= 1")
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ import torch.distributed as dist
 from pdejepa import __version__, files
 from pdejepa.checkpoint import check_replaceable, save_checkpoint
 from pdejepa.data import storage
+from pdejepa.limits import check_fits
 from pdejepa.model.world_model import WorldModel
 from pdejepa.train import losses, rundir
 from pdejepa.train.config import TrainConfig
@@ -204,6 +206,13 @@ def _check_resumable(ckpt: Path, meta: dict, cfg: TrainConfig, data_path: Path, 
                          f"resume with that corpus or use a new --out directory")
 
 
+def _kept(run_dir: Path) -> str:
+    """What a stopped run leaves, in words: its checkpoints of earlier steps, or none."""
+    if any((run_dir / name).is_dir() for name in ("latest", "best")) or rundir.periodic(run_dir):
+        return f"the checkpoints in {run_dir} are from earlier steps"
+    return "no checkpoint was written (no step finished)"
+
+
 def attention_kernel(cfg: TrainConfig, device: str):
     """The attention kernel the run computes with (``cfg.attention``, on the CPU)."""
     from torch.nn.attention import SDPBackend, sdpa_kernel
@@ -235,11 +244,15 @@ def train(cfg: TrainConfig, run_dir: str | Path, data_path: str | Path, device: 
     if dataset.config.problem != cfg.model.problem:
         raise ValueError(f"{data_path} holds {dataset.config.problem} trajectories, the model is of {cfg.model.problem}; "
                          f"pass --problem {dataset.config.problem} (or the {cfg.model.problem} corpus)")
+    window_frames = (cfg.batch_size + cfg.val_windows) * (cfg.model.history + cfg.horizon)
+    check_fits(window_frames * math.prod(cfg.model.state_shape) * 4,
+               f"the windows' frames (batch_size {cfg.batch_size} + val_windows {cfg.val_windows}, each history "
+               f"{cfg.model.history} + horizon {cfg.horizon} frames)")
     if cfg.branch.steps:
         from pdejepa.problem import get_problem
-        from pdejepa.train.branch_stage import check_fits
+        from pdejepa.train.branch_stage import check_fits as check_branch_fits
         hold = get_problem(cfg.model.problem).hold
-        check_fits(cfg, -(-dataset.n_frames // hold), hold)
+        check_branch_fits(cfg, -(-dataset.n_frames // hold), hold)
     with files.exclusive(run_dir, "training run") if dd.main else contextlib.nullcontext(), attention_kernel(cfg, device):
         _train(cfg, run_dir, data_path, dataset, fingerprint, dd, device, max_steps, progress)
     if dd.world > 1:
@@ -331,7 +344,7 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
         if not torch.isfinite(terms["total"]):
             values = ", ".join(f"{key} {float(v.detach()):.4g}" for key, v in terms.items())
             raise ValueError(f"the training loss of step {step + 1} is not finite ({values}); stopped before "
-                             f"its update, the checkpoints in {run_dir} are from earlier steps")
+                             f"its update, {_kept(run_dir)}")
         opt.zero_grad(set_to_none=True)
         terms["total"].backward()
         if cfg.grad_clip > 0:
@@ -401,7 +414,7 @@ def _branch_stage(cfg: TrainConfig, run_dir: Path, model: WorldModel, dataset, d
         loss = bs.stage_loss(model, windows.draw(cfg.branch.batch_size, gen, step))
         if not torch.isfinite(loss):
             raise ValueError(f"the branch stage's loss at step {step + 1} is not finite ({float(loss):.4g}); stopped "
-                             f"before its update, the checkpoints in {run_dir} are from earlier steps")
+                             f"before its update, {_kept(run_dir)}")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -28,7 +28,8 @@ class MaskConfig:
 
     def __post_init__(self) -> None:
         typed_config.check_range(self, "p_full frac_low frac_high", at_least=0, at_most=1)
-        typed_config.check_range(self, "p_rect p_pixels p_rows", at_least=0)
+        typed_config.check_range(self, "p_rect p_pixels p_rows", at_least=0, at_most=1e6)  # relative weights: their
+        # sum stays finite (an inf sum drew every mask as rows)
         if self.frac_low > self.frac_high:
             raise ValueError(f"frac_low {self.frac_low} is above frac_high {self.frac_high}")
         if self.p_rect + self.p_pixels + self.p_rows <= 0:
