@@ -109,7 +109,8 @@ def check_rows_are_its_own(out: Path, spec) -> None:
     theirs = [row.controller for row in spec.rows if (out / row.controller / report.RESULTS).exists()]
     if theirs and not (out / "table.json").is_file():
         raise ValueError(f"--out {out} holds evaluations in {', '.join(theirs)}/ that no quickstart wrote (there is no "
-                         "table.json), which its rows would replace: choose another folder, or move them away")
+                         "table.json: another command's, or an earlier version's stopped quickstart), which its rows "
+                         "would replace: choose another folder, or move them away")
 
 
 def table_row(spec, row, episodes: int, summary: dict, precision: str | None) -> dict:
