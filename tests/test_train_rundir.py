@@ -360,3 +360,21 @@ def test_a_resumed_run_never_deletes_what_was_put_into_its_checkpoints(tmp_path,
     (run / "best" / "NOTES.txt").write_text("mine")
     before = _snapshot(run / "best")
     assert _train(run, tiny_corpus).returncode == 0 and _snapshot(run / "best") == before
+
+
+def test_a_resume_on_another_thread_count_says_it_is_not_bit_for_bit(tmp_path, tiny_corpus):
+    """A run continued on another torch thread count ended equal to neither count's uninterrupted
+    run, silently: the checkpoints record the count, and such a resume says so."""
+    import torch
+
+    run = tmp_path / "run"
+    assert _train(run, tiny_corpus, "--max-steps", "4").returncode == 0
+    assert json.loads((run / "latest" / "meta.json").read_text())["torch_threads"] == 1
+    before = torch.get_num_threads()
+    try:  # the last --threads wins: two threads for the resume
+        out = _train(run, tiny_corpus, "--max-steps", "2", "--threads", "2")
+    finally:
+        torch.set_num_threads(before)
+    assert out.returncode == 0, out.stderr
+    assert "trained on 1 torch threads and resumes on 2: it continues, but not bit for bit" in out.stderr
+    assert "--threads 1" in out.stderr

@@ -19,6 +19,7 @@ import numpy as np
 from pdejepa import files
 from pdejepa.controller import PrivilegedController
 from pdejepa.corruption import Corruption
+from pdejepa.data import numerics
 from pdejepa.target import Target
 from pdejepa.eval import report
 from pdejepa.eval.registry import build_controller
@@ -158,6 +159,9 @@ def run_evaluation(ev: Evaluation, out: Path, force: bool = False, plots: bool =
                    "initial": ev.initial, "seeds": list(ev.seeds), "stride": controller.stride,
                    "mppi_seed": ev.mppi_seed, "mppi_samples": getattr(controller, "mppi", ev.mppi).n_samples,
                    "precision": getattr(controller, "precision", None),
+                   # what the plant's last bits depend on (the cavity's pressure map follows NumPy's BLAS
+                   # threads), as corpora record it: equal fingerprints resimulate bit for bit
+                   "plant_numerics": {**problem.make_plant().numerics(), **numerics.settings()},
                    "planning_threads": sorted(set(getattr(controller, "plan_threads", {}).values())) or None,
                    "operating_point": None if ev.point is None else dataclasses.asdict(ev.point),
                    "solver": dataclasses.asdict(controller.mppi) if hasattr(controller, "mppi") else None,

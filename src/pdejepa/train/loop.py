@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,7 +188,8 @@ def validate(objective: TrainingObjective, windows, cfg: TrainConfig, device: st
 
 def _meta(cfg: TrainConfig, step: int, data_path: Path, fingerprint: str, extra: dict) -> dict:
     return {"model_config": cfg.model.to_dict(), "train_config": cfg.to_dict(), "step": step,
-            "data": str(data_path), "data_fingerprint": fingerprint, "pdejepa_version": __version__, **extra}
+            "data": str(data_path), "data_fingerprint": fingerprint, "pdejepa_version": __version__,
+            "torch_threads": torch.get_num_threads(), **extra}  # (a resume on another count is not bit for bit)
 
 
 def _check_resumable(ckpt: Path, meta: dict, cfg: TrainConfig, data_path: Path, fingerprint: str) -> None:
@@ -287,6 +289,11 @@ def _train(cfg: TrainConfig, run_dir: Path, data_path: Path, dataset, fingerprin
         ckpt, weights, meta, state = resume
         if ckpt.name != "latest" and dd.main:
             print(f"{run_dir / 'latest'} is missing or broken: resuming from {ckpt.name} (step {meta['step']})")
+        trained_on = meta.get("torch_threads")
+        if trained_on not in (None, torch.get_num_threads()) and dd.main:
+            print(f"{run_dir} trained on {trained_on} torch threads and resumes on {torch.get_num_threads()}: it "
+                  f"continues, but not bit for bit as a run on {trained_on} would (pass --threads {trained_on})",
+                  file=sys.stderr)
         model.load_weights({k2: v.to(device) for k2, v in weights.items()}, source=str(ckpt))
         step = meta["step"]
         try:  # (the state is hashed: what fails here was written by other code)
