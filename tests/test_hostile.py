@@ -375,6 +375,38 @@ def test_plot_masks_names_a_bad_fraction(fraction, tmp_path):
 
 
 # ---------------------------------------------------------------- every problem's probe tools
+def test_the_decoded_field_figure_reads_frames_a_latent_step_ends_on():
+    """transport's frames 15 and 31 were drawn against the predictions of frames 14 and 30."""
+    from pdejepa.eval.readout_study import figure_frames
+
+    assert figure_frames(51, 2, (0.1, 0.3, 0.6), 5) == [10, 16, 30]  # (was 10, 15, 31)
+    assert figure_frames(200, 2, (0.1, 0.3, 0.6), 5) == [20, 60, 120]  # the cavity's, as before
+    assert figure_frames(1001, 1, (0.6,), 5) == [601] and figure_frames(1001, 2, (0.6,), 5) == [600]
+
+
+
+def test_the_decoded_field_figure_of_a_readout_of_fewer_steps_draws_those(tmp_path):
+    """A per-step field readout of 3 steps was an IndexError (the figure read step 5)."""
+    import numpy as np
+    import torch
+
+    from pdejepa.eval.probe_check import replay_fields
+    from pdejepa.eval.readout_study import plot_decoded_fields
+    from pdejepa.eval.registry import load_model
+    from pdejepa.plan.probe import LinearProbe, ProbeInfo
+    from pdejepa.problem import get_problem
+
+    model, _ = load_model(COMMITTED / "transport-cpu")
+    d, m = model.config.latent_dim, int(np.prod(model.config.state_shape))
+    probe = LinearProbe(torch.zeros(3, d, m), torch.zeros(3, m),
+                        ProbeInfo("field", model.checkpoint_id, [0.0] * 3, 0.0, per_step=True,
+                                  out_shape=list(model.config.state_shape)))
+    target = get_problem("transport1d").make_plant().target("zero")
+    fields, actions = replay_fields(target, [0], model.config.stride, "transport1d")
+    path = plot_decoded_fields(model, probe, target.fields, fields[0].numpy(), actions[0].numpy(), tmp_path / "f.png")
+    assert path.stat().st_size > 1000
+
+
 @pytest.mark.parametrize("checkpoint, observable", [("transport-cpu", "l2"), ("rd-cpu", "rd-mean")])
 def test_probe_check_and_figure_run_on_the_1d_pdes(checkpoint, observable, tmp_path):
     ckpt = COMMITTED / checkpoint

@@ -40,6 +40,12 @@ def observable_errors(field_probe: LinearProbe, observables: Mapping[str, Observ
     return out
 
 
+def figure_frames(n_frames: int, stride: int, fractions, longest: int) -> list[int]:
+    """The frames nearest ``fractions`` of an episode of ``n_frames`` that a latent step ends on (a
+    multiple of the stride: the decoded prediction is of that frame), at least ``longest`` steps in."""
+    return [stride * max(int(round(f * n_frames / stride)), longest) for f in fractions]
+
+
 def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarray, fields: np.ndarray,
                         actions: np.ndarray, out: Path, fractions=(0.1, 0.3, 0.6), horizons=(1, 5)) -> Path:
     """The state's magnitude |U| (the norm over channels) at a few native frames (``fractions``
@@ -56,10 +62,11 @@ def plot_decoded_fields(model, field_probe: LinearProbe, target_fields: np.ndarr
 
     stride = model.config.stride
     horizon = field_probe.steps or max(horizons)
+    horizons = tuple(sorted({min(h, horizon) for h in horizons}))  # (a per-step readout of fewer steps reads those)
     z, y = rollout_latents(model, torch.as_tensor(fields)[None], torch.as_tensor(actions)[None], identity, horizon)
     decoded = field_probe(z.float()).reshape(y.shape).numpy()  # (starts, H, *grid, C)
     magnitude = lambda f: np.sqrt((np.asarray(f) ** 2).sum(axis=-1))  # noqa: E731
-    frames = [max(int(round(f * len(fields))), stride * max(horizons)) for f in fractions]
+    frames = figure_frames(len(fields), stride, fractions, max(horizons))
     image = fields.ndim == 4  # (T+1, ny, nx, C)
     cols = 3 + len(horizons) if image else 2
     fig, axes = plt.subplots(len(frames), cols, figsize=(2.1 * cols if image else 4.2 * cols, 2.2 * len(frames)),
