@@ -259,7 +259,8 @@ def main() -> None:
              for k in ("ms_per_step_1_episode", f"ms_per_episode_step_{args.episodes}_batched")
              if {"fp32", "bf16"} <= set(rows)}
     auto = resolve_precision("auto", torch.device("cpu"))
-    out = {"model": source, "threads": torch.get_num_threads(), "point": args.point, "cost": point.cost,
+    out = {"model": source, "threads": torch.get_num_threads(),
+           "point": args.point if args.cost is None else None, "cost": point.cost,  # (--cost: a point of its own)
            "candidates": 512, "horizon": 5, "iterations": 3, "predictor_gflop_per_step_1_episode": flops / 1e9,
            **rows, "bf16_over_fp32": ratio, "cpu_has_amx_bf16": cpu_has_amx_bf16(), "auto_precision": auto}
     if args.compare is not None:  # in the precision the planner picks here

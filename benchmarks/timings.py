@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pdejepa.limits import positive_int
+
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ("ns2d", "transport1d", "reaction_diffusion1d")
 SUITE = [sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "loadfile", "tests"]  # the README's
@@ -79,7 +81,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--problems", default=",".join(PROBLEMS), help="the quickstarts to time (default all three)")
     ap.add_argument("--suite", action="store_true", help="also time the README's test command (install excluded)")
-    ap.add_argument("--repeats", type=int, default=20, help="plan_latency.py's repeats (default 20)")
+    ap.add_argument("--repeats", type=positive_int, default=20, help="plan_latency.py's repeats (default 20)")
     ap.add_argument("--json", type=Path, default=None, help="also write the measurements here")
     args = ap.parse_args()
     problems = [p for p in args.problems.split(",") if p]

@@ -146,7 +146,7 @@ CASES = [
     ("evaluate --controller latent-tracking --checkpoint {root}/nowhere --seeds 0 --out {root}/x", "no checkpoint"),
     ("probe fit --checkpoint {ckpt} --data {root}/nowhere.h5", "no corpus file"),
     ("probe fit --checkpoint {ckpt} --data {corpus} --horizon 0", "--horizon must be an integer in 1.."),
-    ("probe fit --checkpoint {ckpt} --data {corpus} --max-trajectories -5", "--max-trajectories must be an integer in 2.."),
+    ("probe fit --checkpoint {ckpt} --data {corpus} --max-trajectories -5", "--max-trajectories must be an integer in 3.."),
     ("probe check --checkpoint {ckpt} --seeds 0,0", "each episode must be counted once"),
     ("simulate --constant nan --seeds 0", "--constant must be in [0, 4]"),
     ("simulate --constant 4.0000001 --seeds 0", "--constant must be in [0, 4] for ns2d, got 4.0000001"),

@@ -42,8 +42,8 @@ def test_plan_latency(tiny_checkpoint):
     cfg = MPPIConfig()
     compare = ("--compare", "samples=16,noise_beta=2.0,elites=2,refine_steps=1,refine=newton,goal_window=true")
     for extra, point, cost in ((compare, "ke-reward", operating_points("ns2d")["ke-reward"].cost),
-                               (("--cost", "reward + field-ke:1", "--floor", "--precisions", "fp32"), "ke-reward",
-                                "reward + field-ke:1")):
+                               (("--cost", "reward + field-ke:1", "--floor", "--precisions", "fp32"), None,
+                                "reward + field-ke:1")):  # (--cost plans a point of its own: it was labelled ke-reward)
         res = json.loads(run("plan_latency.py", "--repeats", "1", "--episodes", "2", "--checkpoint",
                              str(tiny_checkpoint), *extra))
         assert res["model"] == str(tiny_checkpoint) and res["threads"] == 1  # OMP_NUM_THREADS=1
@@ -191,6 +191,7 @@ def test_timings_names_the_machine_kinds_from_the_cpu_flags_and_refuses_unknown_
     ("plan_latency.py", ["--threads", "0"], "--threads: expected a whole number >= 1, got 0"),
     ("train_throughput.py", ["--steps", "-3"], "--steps: expected a whole number >= 1, got -3"),
     ("busy_machine.py", ["--repeats", "0"], "--repeats must be >= 1, got 0"),
+    ("timings.py", ["--repeats", "0"], "--repeats: expected a whole number >= 1, got 0"),  # (a child's traceback)
 ])
 def test_the_benchmarks_refuse_counts_that_time_nothing(script, args, needle):
     """A count of 0 printed NaN timings (or negative throughputs) with exit code 0."""

@@ -360,8 +360,11 @@ def test_a_baseline_refuses_the_options_it_would_ignore(tmp_path):
 @pytest.mark.parametrize("args, needle", [
     (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--horizon", "100000"], "--horizon must be"),
     (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--seed", "-1"], "--seed must be"),
+    # two trajectories passed the range, then the split refused them (fit, choose and test need one each)
+    (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--max-trajectories", "2"],
+     "--max-trajectories must be an integer in 3..1000000"),
     (["probe", "fit", "--checkpoint", COMMITTED / "cpu", "--data", "x.h5", "--max-trajectories", "10000000000"],
-     "--max-trajectories must be an integer in 2..1000000"),
+     "--max-trajectories must be an integer in 3..1000000"),
 ])
 def test_probe_fit_names_the_option(args, needle):
     one_line_error(cli(*args), needle)

@@ -323,7 +323,7 @@ def run_probe_fit(args) -> int:
     from pdejepa.corruption import parse_corruption_mix
     from pdejepa.data.dataset import TrajectoryDataset
 
-    check_int(args.max_trajectories, "--max-trajectories", 2, 10**6)
+    check_int(args.max_trajectories, "--max-trajectories", 3, 10**6)  # (fit, choose and test need one each)
     check_int(args.seed, "--seed", 0, MAX_SEED)
     mix = parse_corruption_mix(args.corruption) if args.corruption else None
     model, ckpt = load_model(args.checkpoint)
