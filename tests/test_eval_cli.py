@@ -65,10 +65,12 @@ def test_compare_and_regret_are_plain_paired_differences(tmp_path):
     assert not (b / "results.json").exists()
     cli("evaluate", "--controller", "constant-3", "--seeds", "1", "--out", b, "--no-plots", "--optimum", opt)
     ra, rb, ro = (json.loads((d / "results.json").read_text()) for d in (a, b, opt))
-    from pdejepa.problem import get_problem  # what the plant's last bits depend on is recorded (BLAS threads)
+    import hashlib  # what the plant's last bits depend on is recorded: the pressure map it ran with
 
-    assert ra["plant_numerics"]["pressure_map_sha256"] == get_problem("ns2d").make_plant().numerics()[
-        "pressure_map_sha256"] and "OMP_NUM_THREADS" in ra["plant_numerics"]
+    from pdejepa.problems.ns2d.solver import pressure_map
+
+    digest = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in pressure_map())).hexdigest()
+    assert ra["plant_numerics"]["pressure_map_sha256"] == digest and "OMP_NUM_THREADS" in ra["plant_numerics"]
     assert rb["summary"]["regret_to_optimum"]["mean"] == pytest.approx(
         ro["episodes"][1]["native_reward"] - rb["episodes"][0]["native_reward"])
     cmp = json.loads(cli("compare", a, b).stdout)

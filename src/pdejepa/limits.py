@@ -62,10 +62,11 @@ def check_fits(nbytes: float, option: str) -> None:
 
 
 def check_int(value: int, option: str, lo: int, hi: int) -> int:
-    """``value`` when it is an integer in lo..hi; a ValueError naming ``option`` and the range."""
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+    """``value`` as an int when it is an integer (a NumPy one too, not a bool) in lo..hi; a
+    ValueError naming ``option`` and the range."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
         raise ValueError(f"{option} must be an integer in {lo}..{hi}, got {value!r}")
-    return value
+    return int(value)
 
 
 def check_episode_seeds(seeds) -> list[int]:
@@ -74,13 +75,7 @@ def check_episode_seeds(seeds) -> list[int]:
     if isinstance(seeds, (str, bytes)):
         raise TypeError(f"episode seeds are integers, e.g. range(3) or [0, 7], got the text {seeds!r} "
                         "(pdejepa.eval.simulate.parse_seeds reads '0-49')")
-    out = []
-    for s in seeds:
-        if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)) or not 0 <= s <= MAX_GYM_SEED:
-            raise ValueError(f"an episode seed must be an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), "
-                             f"got {s!r}")
-        out.append(int(s))
-    return out
+    return [check_int(s, "an episode seed (the Gym's np.random.seed)", 0, MAX_GYM_SEED) for s in seeds]
 
 
 def positive_int(text: str) -> int:

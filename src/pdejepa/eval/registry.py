@@ -122,9 +122,10 @@ def build_controller(name: str, checkpoint: str | None = None, seed: int = 0, pr
     problem = get_problem(problem)
     if not isinstance(name, str):
         raise TypeError(f"a controller is named by a string (e.g. 'constant-{problem.a_ref:g}'), got {name!r}")
-    if readout != "clean" and name != GENERIC and name not in operating_points(problem):  # not a latent planner
+    latent = name == GENERIC or name in operating_points(problem)
+    if readout != "clean" and not latent:
         raise ValueError(f"--readout {readout} chooses the fitted readouts a latent-MPPI cost reads; {name} reads none")
-    if point is not None and name not in (GENERIC, "true-mppi") and name not in operating_points(problem):
+    if point is not None and not latent and name != "true-mppi":
         raise ValueError(f"an operating point (a cost and its solver settings) applies to latent-MPPI controllers "
                          f"and true-mppi; {name} plans with none")
     if name.startswith("constant-"):

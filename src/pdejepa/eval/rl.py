@@ -26,7 +26,7 @@ import torch
 
 from pdejepa import files
 from pdejepa.eval.controllers import Controller
-from pdejepa.limits import MAX_GYM_SEED
+from pdejepa.limits import MAX_GYM_SEED, check_int
 from pdejepa.problem import PROBLEMS, get_problem
 
 ALGORITHMS = ("ppo", "sac")
@@ -137,9 +137,7 @@ def load_policy(path: str | Path):
     for key, allowed in (("algorithm", ALGORITHMS), ("problem", tuple(PROBLEMS)), ("initial", INITIALS)):
         if meta.get(key) not in allowed:
             raise ValueError(f"{meta_path}: {key} must be one of {', '.join(allowed)}, got {meta.get(key)!r}")
-    seed = meta.get("seed", 0)
-    if type(seed) is not int or not 0 <= seed <= MAX_GYM_SEED:
-        raise ValueError(f"{meta_path}: seed must be an integer in 0..{MAX_GYM_SEED}, got {seed!r}")
+    seed = check_int(meta.get("seed", 0), f"{meta_path}: seed", 0, MAX_GYM_SEED)
     policy = _make(meta["algorithm"], seed, meta["problem"], meta["initial"]).policy
     try:
         policy.load_state_dict(load_file(path / WEIGHTS))

@@ -10,7 +10,7 @@ from typing import Mapping
 import numpy as np
 import torch
 
-from pdejepa.limits import MAX_GYM_SEED
+from pdejepa.limits import MAX_GYM_SEED, check_int
 
 
 def check_positive(config, names: tuple[str, ...], what: str) -> None:
@@ -92,10 +92,8 @@ def one_action(action, low: float, high: float, what: str) -> tuple[float, float
 def check_reset(seed, options) -> dict:
     """The reset's options as a dict, after checking ``seed`` (None or an integer in 0..2**32-1)
     and ``options`` (None or a mapping): before anything of the env changes."""
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
-                             or not 0 <= seed <= MAX_GYM_SEED):
-        raise ValueError(f"seed must be None or an integer in 0..{MAX_GYM_SEED} (the Gym's np.random.seed), "
-                         f"got {seed!r}")
+    if seed is not None:
+        check_int(seed, "seed", 0, MAX_GYM_SEED)  # (None, or one the Gym's np.random.seed takes)
     if options is not None and not isinstance(options, Mapping):
         raise ValueError(f"options must be a dict (or None), got {type(options).__name__}")
     return dict(options or {})

@@ -97,8 +97,8 @@ class Run:
     code: str | None = None  # code_id() of the code that ran it (None: a store written before it was recorded)
 
 
-def _reusable(out: Path, config: dict) -> dict | None:
-    """The run.json of run folder ``out`` when its results may stand for ``config``'s: written for
+def _reusable(out: Path, config: dict) -> tuple[dict, dict] | None:
+    """The run.json and results of run folder ``out`` when they may stand for ``config``'s: written for
     it (its deciding fields), well-formed, and beside the results.json it records (by its SHA-256;
     in a store written before that was recorded, results of the configuration's controller,
     problem, target and seeds). None otherwise, and the run is rerun: a hand-edited or replaced
@@ -121,11 +121,11 @@ def _reusable(out: Path, config: dict) -> dict | None:
         return None
     digest = meta.get("results_sha256")
     if digest is not None:
-        return meta if files.sha256_file(results_path) == digest else None
+        return (meta, res) if files.sha256_file(results_path) == digest else None
     same = (res.get("controller") == config["controller"] and res.get("problem") == config["problem"]
             and res.get("target") == config["target"]["name"]
             and [e["seed"] for e in res["episodes"]] == config["seeds"])
-    return meta if same else None
+    return (meta, res) if same else None
 
 
 class RunStore:
@@ -163,11 +163,11 @@ class RunStore:
         self.configs[name] = config
         meta, stored = out / RUN_META, _reusable(out, config)
         reused = stored is not None
-        code = stored.get("code") if reused else code_id()
+        code = stored[0].get("code") if reused else code_id()
         if reused and self.rerun_other_code and code != code_id():
             reused, code = False, code_id()
         if reused:
-            results, seconds = report.load_results(out), float(stored["seconds"])
+            results, seconds = stored[1], float(stored[0]["seconds"])
         else:
             meta.unlink(missing_ok=True)  # a half-done rerun must not pass for the old configuration
             tic = time.perf_counter()
